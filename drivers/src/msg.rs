@@ -1,0 +1,339 @@
+//! The ROS 2 messages Hydra reads, with their CDR layouts (field order as in the .msg files).
+
+use crate::cdr::{CdrReader, CdrWriter};
+use crate::Error;
+
+/// builtin_interfaces/Time.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, PartialOrd, Ord)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    pub fn from_nanos(ns: i64) -> Self {
+        Self {
+            sec: ns.div_euclid(1_000_000_000) as i32,
+            nanosec: ns.rem_euclid(1_000_000_000) as u32,
+        }
+    }
+    pub fn nanos(&self) -> i64 {
+        self.sec as i64 * 1_000_000_000 + self.nanosec as i64
+    }
+}
+
+/// std_msgs/Header.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+impl Header {
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
+        let sec = r.i32("header.stamp.sec")?;
+        let nanosec = r.u32("header.stamp.nanosec")?;
+        let frame_id = r.string("header.frame_id")?;
+        Ok(Self {
+            stamp: Time { sec, nanosec },
+            frame_id,
+        })
+    }
+    fn write(&self, w: &mut CdrWriter) {
+        w.i32(self.stamp.sec);
+        w.u32(self.stamp.nanosec);
+        w.string(&self.frame_id);
+    }
+}
+
+/// A message type with a CDR layout and a ROS 2 type name.
+pub trait RosMessage: Sized {
+    const TYPE_NAME: &'static str;
+    fn decode(payload: &[u8]) -> Result<Self, Error>;
+    fn encode(&self) -> Vec<u8>;
+}
+
+/// sensor_msgs/JointState.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointState {
+    pub header: Header,
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
+impl RosMessage for JointState {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/JointState";
+    fn decode(payload: &[u8]) -> Result<Self, Error> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            header: Header::read(&mut r)?,
+            name: r.strings("name")?,
+            position: r.f64s("position")?,
+            velocity: r.f64s("velocity")?,
+            effort: r.f64s("effort")?,
+        })
+    }
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.header.write(&mut w);
+        w.strings(&self.name);
+        w.f64s(&self.position);
+        w.f64s(&self.velocity);
+        w.f64s(&self.effort);
+        w.finish()
+    }
+}
+
+/// sensor_msgs/Image.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Image {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: bool,
+    pub step: u32,
+    pub data: Vec<u8>,
+}
+
+impl RosMessage for Image {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/Image";
+    fn decode(payload: &[u8]) -> Result<Self, Error> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            header: Header::read(&mut r)?,
+            height: r.u32("height")?,
+            width: r.u32("width")?,
+            encoding: r.string("encoding")?,
+            is_bigendian: r.bool("is_bigendian")?,
+            step: r.u32("step")?,
+            data: r.bytes("data")?,
+        })
+    }
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.header.write(&mut w);
+        w.u32(self.height);
+        w.u32(self.width);
+        w.string(&self.encoding);
+        w.bool(self.is_bigendian);
+        w.u32(self.step);
+        w.bytes(&self.data);
+        w.finish()
+    }
+}
+
+/// sensor_msgs/CompressedImage.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    pub data: Vec<u8>,
+}
+
+impl RosMessage for CompressedImage {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/CompressedImage";
+    fn decode(payload: &[u8]) -> Result<Self, Error> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            header: Header::read(&mut r)?,
+            format: r.string("format")?,
+            data: r.bytes("data")?,
+        })
+    }
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.header.write(&mut w);
+        w.string(&self.format);
+        w.bytes(&self.data);
+        w.finish()
+    }
+}
+
+/// sensor_msgs/RegionOfInterest.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RegionOfInterest {
+    pub x_offset: u32,
+    pub y_offset: u32,
+    pub height: u32,
+    pub width: u32,
+    pub do_rectify: bool,
+}
+
+/// sensor_msgs/CameraInfo.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct CameraInfo {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub distortion_model: String,
+    pub d: Vec<f64>,
+    pub k: [f64; 9],
+    pub r: [f64; 9],
+    pub p: [f64; 12],
+    pub binning_x: u32,
+    pub binning_y: u32,
+    pub roi: RegionOfInterest,
+}
+
+impl RosMessage for CameraInfo {
+    const TYPE_NAME: &'static str = "sensor_msgs/msg/CameraInfo";
+    fn decode(payload: &[u8]) -> Result<Self, Error> {
+        let mut r = CdrReader::new(payload)?;
+        Ok(Self {
+            header: Header::read(&mut r)?,
+            height: r.u32("height")?,
+            width: r.u32("width")?,
+            distortion_model: r.string("distortion_model")?,
+            d: r.f64s("d")?,
+            k: r.f64_array("k")?,
+            r: r.f64_array("r")?,
+            p: r.f64_array("p")?,
+            binning_x: r.u32("binning_x")?,
+            binning_y: r.u32("binning_y")?,
+            roi: RegionOfInterest {
+                x_offset: r.u32("roi.x_offset")?,
+                y_offset: r.u32("roi.y_offset")?,
+                height: r.u32("roi.height")?,
+                width: r.u32("roi.width")?,
+                do_rectify: r.bool("roi.do_rectify")?,
+            },
+        })
+    }
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.header.write(&mut w);
+        w.u32(self.height);
+        w.u32(self.width);
+        w.string(&self.distortion_model);
+        w.f64s(&self.d);
+        w.f64_array(&self.k);
+        w.f64_array(&self.r);
+        w.f64_array(&self.p);
+        w.u32(self.binning_x);
+        w.u32(self.binning_y);
+        w.u32(self.roi.x_offset);
+        w.u32(self.roi.y_offset);
+        w.u32(self.roi.height);
+        w.u32(self.roi.width);
+        w.bool(self.roi.do_rectify);
+        w.finish()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn header() -> Header {
+        Header {
+            stamp: Time {
+                sec: 12,
+                nanosec: 345,
+            },
+            frame_id: "camera_color_optical_frame".into(),
+        }
+    }
+
+    #[test]
+    fn round_trips() {
+        let js = JointState {
+            header: header(),
+            name: vec!["joint2".into(), "joint1".into()],
+            position: vec![0.5, -1.0],
+            velocity: vec![0.0, 0.0],
+            effort: vec![],
+        };
+        assert_eq!(JointState::decode(&js.encode()).unwrap(), js);
+        let img = Image {
+            header: header(),
+            height: 2,
+            width: 3,
+            encoding: "16UC1".into(),
+            is_bigendian: false,
+            step: 6,
+            data: (0..12).collect(),
+        };
+        assert_eq!(Image::decode(&img.encode()).unwrap(), img);
+        let ci = CameraInfo {
+            header: header(),
+            height: 720,
+            width: 1280,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.1, -0.2, 0.0, 0.0, 0.01],
+            k: [900.0, 0.0, 640.0, 0.0, 900.0, 360.0, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [
+                900.0, 0.0, 640.0, 0.0, 0.0, 900.0, 360.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+            binning_x: 0,
+            binning_y: 0,
+            roi: RegionOfInterest {
+                do_rectify: true,
+                ..Default::default()
+            },
+        };
+        assert_eq!(CameraInfo::decode(&ci.encode()).unwrap(), ci);
+        let c = CompressedImage {
+            header: header(),
+            format: "png".into(),
+            data: vec![1, 2, 3],
+        };
+        assert_eq!(CompressedImage::decode(&c.encode()).unwrap(), c);
+    }
+
+    #[test]
+    fn truncated_payload_is_an_error_naming_the_field() {
+        let js = JointState {
+            header: header(),
+            name: vec!["a".into()],
+            position: vec![1.0],
+            ..Default::default()
+        };
+        let bytes = js.encode();
+        for cut in 0..bytes.len() - 1 {
+            // every strict prefix that ends inside a field must fail cleanly
+            if let Err(e) = JointState::decode(&bytes[..cut]) {
+                assert!(e.to_string().contains("CDR"), "{e}");
+            }
+        }
+        let err = JointState::decode(&bytes[..bytes.len() - 6])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("position") || err.contains("velocity") || err.contains("effort"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn huge_sequence_length_is_rejected_without_allocating() {
+        let mut w = CdrWriter::new();
+        Header::default().write(&mut w);
+        w.u32(u32::MAX); // name count
+        let err = JointState::decode(&w.finish()).unwrap_err().to_string();
+        assert!(err.contains("name"), "{err}");
+    }
+
+    #[test]
+    fn big_endian_payload_decodes() {
+        // Header with CDR_BE, stamp sec=1 nanosec=2, frame_id "a"
+        let mut b = vec![0x00, 0x00, 0, 0];
+        b.extend_from_slice(&1i32.to_be_bytes());
+        b.extend_from_slice(&2u32.to_be_bytes());
+        b.extend_from_slice(&2u32.to_be_bytes());
+        b.extend_from_slice(b"a\0");
+        b.extend_from_slice(&[0, 0]); // pad to 4
+        b.extend_from_slice(&5u32.to_be_bytes());
+        b.extend_from_slice(b"jpeg\0");
+        b.extend_from_slice(&[0, 0, 0]);
+        b.extend_from_slice(&1u32.to_be_bytes());
+        b.push(7);
+        let c = CompressedImage::decode(&b).unwrap();
+        assert_eq!(c.header.stamp, Time { sec: 1, nanosec: 2 });
+        assert_eq!(c.format, "jpeg");
+        assert_eq!(c.data, vec![7]);
+    }
+}

@@ -1,0 +1,39 @@
+//! The robot model posed per configuration: forward kinematics applied to the surface samples.
+
+use nalgebra::{Point3, Vector3};
+
+use crate::rng::Rng;
+use crate::robot::{link_meshes, sample_surfaces, Robot, RobotError, SurfaceSamples};
+
+/// A loaded robot with its surface samples in link frames.
+pub struct RobotModel {
+    pub robot: Robot,
+    pub samples: SurfaceSamples,
+}
+
+impl RobotModel {
+    pub fn load(robot: Robot, mesh_points: usize, rng: &mut Rng) -> Result<Self, RobotError> {
+        let meshes = link_meshes(&robot)?;
+        let samples = sample_surfaces(&meshes, mesh_points, rng);
+        Ok(Self { robot, samples })
+    }
+
+    /// Samples and normals in the root frame at joint values `q` (all joints of the tree).
+    pub fn posed(&self, q: &[f64]) -> (Vec<Point3<f64>>, Vec<Vector3<f64>>) {
+        let poses = self.robot.link_poses(q);
+        let s = &self.samples;
+        let pts = s
+            .points
+            .iter()
+            .zip(&s.link)
+            .map(|(p, &l)| poses[l as usize] * p)
+            .collect();
+        let nrm = s
+            .normals
+            .iter()
+            .zip(&s.link)
+            .map(|(n, &l)| poses[l as usize] * n)
+            .collect();
+        (pts, nrm)
+    }
+}

@@ -1,0 +1,482 @@
+//! Robust point-to-plane ICP on se(3) (paper Sec. II-B), all configurations in one objective.
+//!
+//! Outer loop: per-configuration nearest neighbours within a radius (KD-tree). Inner loop: IRLS
+//! on fixed matches, the 6x6 normal equations summed per configuration and reduced in a fixed
+//! order (deterministic), solved, and applied through the exact exponential.
+
+use nalgebra::{
+    Isometry3, Matrix3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6,
+};
+use rayon::prelude::*;
+
+use crate::register::kabsch::kabsch;
+use crate::register::kdtree::KdTree;
+use crate::register::robust::{huber_weight, mad_sigma};
+use crate::register::se3::{exp_se3, log_se3};
+use crate::rng::Rng;
+
+/// One robot configuration: observed points (camera frame) and the posed model (base frame).
+pub struct ConfigData {
+    pub observed: Vec<Point3<f64>>,
+    pub model_points: Vec<Point3<f64>>,
+    pub model_normals: Vec<Vector3<f64>>,
+    /// Link index of each model point (for the clustered covariance).
+    pub model_link: Vec<u32>,
+    tree: KdTree,
+}
+
+impl ConfigData {
+    pub fn new(
+        observed: Vec<Point3<f64>>,
+        model_points: Vec<Point3<f64>>,
+        model_normals: Vec<Vector3<f64>>,
+        model_link: Vec<u32>,
+    ) -> Self {
+        let tree = KdTree::new(&model_points);
+        Self {
+            observed,
+            model_points,
+            model_normals,
+            model_link,
+            tree,
+        }
+    }
+
+    fn observed_centroid(&self) -> Point3<f64> {
+        centroid(&self.observed)
+    }
+}
+
+fn centroid(p: &[Point3<f64>]) -> Point3<f64> {
+    Point3::from(p.iter().fold(Vector3::zeros(), |s, q| s + q.coords) / p.len().max(1) as f64)
+}
+
+#[derive(Clone, Debug)]
+pub struct RegisterParams {
+    /// Pairs farther apart than this are not matched (m; the reference uses 0.1).
+    pub max_correspondence_distance: f64,
+    pub max_outer_iterations: usize,
+    pub max_inner_iterations: usize,
+    /// Stop when an increment moves less than this (m) ...
+    pub translation_tolerance: f64,
+    /// ... and rotates less than this (rad).
+    pub rotation_tolerance: f64,
+    /// κ = huber_k · σ (eq. 12).
+    pub huber_k: f64,
+    /// Lower bound of σ (m), so κ never reaches 0 on perfect data.
+    pub sigma_floor: f64,
+    /// Initial hypotheses tried besides the Kabsch init (0 = Kabsch only).
+    pub hypotheses: usize,
+    /// Rotation of the perturbed hypotheses about the data centroid (degrees).
+    pub hypothesis_angle_deg: f64,
+    /// Translation of the perturbed hypotheses (m).
+    pub hypothesis_shift: f64,
+    /// Observed points per configuration when ranking hypotheses.
+    pub coarse_points: usize,
+    pub coarse_iterations: usize,
+    /// Point-to-point distances are truncated here in the hypothesis score (m).
+    pub score_distance: f64,
+}
+
+impl Default for RegisterParams {
+    fn default() -> Self {
+        Self {
+            max_correspondence_distance: 0.1,
+            max_outer_iterations: 60,
+            max_inner_iterations: 3,
+            translation_tolerance: 1e-5,
+            rotation_tolerance: 1e-5,
+            huber_k: crate::register::robust::HUBER_K,
+            sigma_floor: 1e-4,
+            hypotheses: 8,
+            hypothesis_angle_deg: 25.0,
+            hypothesis_shift: 0.05,
+            coarse_points: 300,
+            coarse_iterations: 15,
+            score_distance: 0.02,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RegisterError {
+    #[error("need at least 3 configurations, have {0}")]
+    TooFewConfigurations(usize),
+    #[error("configuration {0} has no observed points")]
+    EmptyConfiguration(usize),
+    #[error("the configuration centroids are collinear or coincident: move the robot to more varied poses")]
+    Degenerate,
+    #[error("only {0} correspondences within {1} m: the initial estimate is too far off or the mask is wrong")]
+    TooFewMatches(usize, f64),
+}
+
+#[derive(Clone, Debug)]
+pub struct ConfigReport {
+    pub points: usize,
+    pub matched: usize,
+    pub inlier_fraction: f64,
+    pub residual_rms: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Registration {
+    /// T_base_camera: camera (optical) coordinates to base coordinates.
+    pub transform: Isometry3<f64>,
+    /// Covariance of (rotation, translation) perturbations in the base frame, clustered by
+    /// configuration and link (rad², m²).
+    pub covariance: Matrix6<f64>,
+    /// (JᵀWJ)⁻¹σ², which treats every point as independent.
+    pub covariance_independent: Matrix6<f64>,
+    pub sigma: f64,
+    pub inlier_fraction: f64,
+    pub residual_rms: f64,
+    pub iterations: usize,
+    pub converged: bool,
+    pub per_config: Vec<ConfigReport>,
+    /// Score of each hypothesis tried (the Kabsch init first) and which one was kept.
+    pub hypothesis_scores: Vec<f64>,
+    pub chosen_hypothesis: usize,
+    /// Ratio of the largest to the smallest eigenvalue of JᵀWJ (rotation in rad, translation in m).
+    pub condition_number: f64,
+}
+
+#[derive(Clone, Copy)]
+struct Match {
+    o: Point3<f64>,
+    m: Point3<f64>,
+    n: Vector3<f64>,
+    cluster: u32,
+}
+
+/// Nearest model point of the same configuration for every (strided) observed point (eq. 1's C).
+fn correspondences(
+    configs: &[ConfigData],
+    theta: &Isometry3<f64>,
+    dmax: f64,
+    stride: &[usize],
+) -> Vec<Vec<Match>> {
+    configs
+        .par_iter()
+        .enumerate()
+        .map(|(ci, c)| {
+            c.observed
+                .iter()
+                .step_by(stride[ci])
+                .filter_map(|o| {
+                    let (j, _) = c.tree.nearest_within(&(theta * o), dmax)?;
+                    Some(Match {
+                        o: *o,
+                        m: c.model_points[j],
+                        n: c.model_normals[j],
+                        cluster: (ci as u32) << 16 | c.model_link[j],
+                    })
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// b_i = nᵢᵀ(mᵢ - Θ oᵢ) (eq. 10).
+#[inline]
+fn residual(m: &Match, theta: &Isometry3<f64>) -> f64 {
+    m.n.dot(&(m.m - theta * m.o))
+}
+
+/// aᵢ = nᵢᵀ R D(oᵢ) = [oᵢ × n', n'] with n' = Rᵀnᵢ (eqs. 8-10).
+#[inline]
+fn jacobian_row(m: &Match, theta: &Isometry3<f64>) -> Vector6<f64> {
+    let n = theta.rotation.inverse() * m.n;
+    let w = m.o.coords.cross(&n);
+    Vector6::new(w.x, w.y, w.z, n.x, n.y, n.z)
+}
+
+/// Σ wᵢ aᵢaᵢᵀ and Σ wᵢ aᵢ bᵢ: the normal equations of ||√W (A δθ - B)||² (eq. 11 with rows
+/// scaled by √w, so the IRLS minimises the Huber loss).
+fn build_linear_system(
+    matches: &[Vec<Match>],
+    theta: &Isometry3<f64>,
+    kappa: f64,
+) -> (Matrix6<f64>, Vector6<f64>) {
+    let parts: Vec<(Matrix6<f64>, Vector6<f64>)> = matches
+        .par_iter()
+        .map(|ms| {
+            let mut h = Matrix6::zeros();
+            let mut g = Vector6::zeros();
+            for m in ms {
+                let b = residual(m, theta);
+                let w = huber_weight(b, kappa);
+                let a = jacobian_row(m, theta);
+                h.ger(w, &a, &a, 1.0);
+                g.axpy(w * b, &a, 1.0);
+            }
+            (h, g)
+        })
+        .collect();
+    parts
+        .into_iter()
+        .fold((Matrix6::zeros(), Vector6::zeros()), |(h, g), (h2, g2)| {
+            (h + h2, g + g2)
+        })
+}
+
+fn all_residuals(matches: &[Vec<Match>], theta: &Isometry3<f64>) -> Vec<f64> {
+    matches
+        .iter()
+        .flatten()
+        .map(|m| residual(m, theta))
+        .collect()
+}
+
+/// Solves H δ = g with a small Levenberg damping so a rank-deficient H cannot blow up.
+fn solve(h: &Matrix6<f64>, g: &Vector6<f64>) -> Option<Vector6<f64>> {
+    let damp = 1e-9 * h.trace().max(1e-12) / 6.0;
+    (h + Matrix6::identity() * damp)
+        .cholesky()
+        .map(|c| c.solve(g))
+}
+
+fn small(step: &Vector6<f64>, p: &RegisterParams) -> bool {
+    step.fixed_rows::<3>(0).norm() < p.rotation_tolerance
+        && step.fixed_rows::<3>(3).norm() < p.translation_tolerance
+}
+
+struct Run {
+    theta: Isometry3<f64>,
+    iterations: usize,
+    converged: bool,
+}
+
+fn strides(configs: &[ConfigData], max_points: Option<usize>) -> Vec<usize> {
+    configs
+        .iter()
+        .map(|c| max_points.map_or(1, |m| c.observed.len().div_ceil(m.max(1)).max(1)))
+        .collect()
+}
+
+/// The ICP proper from one start.
+fn icp(
+    configs: &[ConfigData],
+    theta0: Isometry3<f64>,
+    p: &RegisterParams,
+    max_outer: usize,
+    stride: &[usize],
+) -> Result<Run, RegisterError> {
+    let mut theta = theta0;
+    for outer in 1..=max_outer {
+        let matches = correspondences(configs, &theta, p.max_correspondence_distance, stride);
+        let n: usize = matches.iter().map(Vec::len).sum();
+        if n < 6 {
+            return Err(RegisterError::TooFewMatches(
+                n,
+                p.max_correspondence_distance,
+            ));
+        }
+        let before = theta;
+        for _ in 0..p.max_inner_iterations {
+            let sigma = mad_sigma(&all_residuals(&matches, &theta), p.sigma_floor);
+            let (h, g) = build_linear_system(&matches, &theta, p.huber_k * sigma);
+            let Some(step) = solve(&h, &g) else { break };
+            theta *= exp_se3(&step); // Θ ← Θ exp(δθ) (eq. 2, exact eq. 3)
+            if small(&step, p) {
+                break;
+            }
+        }
+        if small(&log_se3(&(before.inverse() * theta)), p) {
+            return Ok(Run {
+                theta,
+                iterations: outer,
+                converged: true,
+            });
+        }
+    }
+    Ok(Run {
+        theta,
+        iterations: max_outer,
+        converged: false,
+    })
+}
+
+/// Truncated mean squared point-to-point distance: ranks hypotheses on a common scale.
+fn score(
+    configs: &[ConfigData],
+    theta: &Isometry3<f64>,
+    p: &RegisterParams,
+    stride: &[usize],
+) -> f64 {
+    let tau2 = p.score_distance * p.score_distance;
+    let (sum, n) = configs
+        .par_iter()
+        .enumerate()
+        .map(|(ci, c)| {
+            c.observed
+                .iter()
+                .step_by(stride[ci])
+                .fold((0.0, 0usize), |(s, n), o| {
+                    let d2 = c
+                        .tree
+                        .nearest_within(&(theta * o), p.score_distance)
+                        .map_or(tau2, |(_, d)| d);
+                    (s + d2, n + 1)
+                })
+        })
+        .collect::<Vec<_>>()
+        .into_iter()
+        .fold((0.0, 0), |(a, b), (c, d)| (a + c, b + d));
+    sum / n.max(1) as f64
+}
+
+/// Kabsch of the per-configuration centroids of observed and model points (paper Sec. II-D).
+pub fn centroid_init(configs: &[ConfigData]) -> Option<Isometry3<f64>> {
+    let obs: Vec<Point3<f64>> = configs.iter().map(ConfigData::observed_centroid).collect();
+    let model: Vec<Point3<f64>> = configs.iter().map(|c| centroid(&c.model_points)).collect();
+    kabsch(&obs, &model)
+}
+
+/// The init and `n` seeded perturbations of it, rotated about the observed data's centroid.
+fn hypotheses(
+    configs: &[ConfigData],
+    init: Isometry3<f64>,
+    p: &RegisterParams,
+    rng: &mut Rng,
+) -> Vec<Isometry3<f64>> {
+    let all: Vec<Point3<f64>> = configs
+        .iter()
+        .map(|c| init * c.observed_centroid())
+        .collect();
+    let c = centroid(&all).coords;
+    let mut out = vec![init];
+    for _ in 0..p.hypotheses {
+        let axis = Vector3::new(rng.normal(), rng.normal(), rng.normal()).normalize();
+        let rot = UnitQuaternion::from_scaled_axis(axis * p.hypothesis_angle_deg.to_radians());
+        let shift = Vector3::new(rng.normal(), rng.normal(), rng.normal())
+            * (p.hypothesis_shift / 3f64.sqrt());
+        let about = Isometry3::from_parts(Translation3::from(c + shift), rot)
+            * Isometry3::from_parts(Translation3::from(-c), UnitQuaternion::identity());
+        out.push(about * init);
+    }
+    out
+}
+
+fn block_rotate(r: &Matrix3<f64>, cov: &Matrix6<f64>) -> Matrix6<f64> {
+    let mut b = Matrix6::zeros();
+    b.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
+    b.fixed_view_mut::<3, 3>(3, 3).copy_from(r);
+    b * cov * b.transpose()
+}
+
+/// Registers all configurations: Kabsch init, multi-start on a subsample, full ICP from the best.
+pub fn register(
+    configs: &[ConfigData],
+    p: &RegisterParams,
+    rng: &mut Rng,
+) -> Result<Registration, RegisterError> {
+    if configs.len() < 3 {
+        return Err(RegisterError::TooFewConfigurations(configs.len()));
+    }
+    if let Some(i) = configs
+        .iter()
+        .position(|c| c.observed.is_empty() || c.model_points.is_empty())
+    {
+        return Err(RegisterError::EmptyConfiguration(i));
+    }
+    let init = centroid_init(configs).ok_or(RegisterError::Degenerate)?;
+    let coarse = strides(configs, Some(p.coarse_points));
+    let starts = hypotheses(configs, init, p, rng);
+    let mut scores = Vec::with_capacity(starts.len());
+    let mut best: Option<(f64, usize, Isometry3<f64>)> = None;
+    for (i, s) in starts.into_iter().enumerate() {
+        let theta = match icp(configs, s, p, p.coarse_iterations, &coarse) {
+            Ok(r) => r.theta,
+            Err(RegisterError::TooFewMatches(..)) => {
+                scores.push(f64::INFINITY);
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        let sc = score(configs, &theta, p, &coarse);
+        scores.push(sc);
+        if best.as_ref().is_none_or(|b| sc < b.0) {
+            best = Some((sc, i, theta));
+        }
+    }
+    let (_, chosen, start) = best.ok_or(RegisterError::TooFewMatches(
+        0,
+        p.max_correspondence_distance,
+    ))?;
+    let full = strides(configs, None);
+    let run = icp(configs, start, p, p.max_outer_iterations, &full)?;
+    let theta = run.theta;
+
+    // Statistics at the solution, on fresh matches.
+    let matches = correspondences(configs, &theta, p.max_correspondence_distance, &full);
+    let res = all_residuals(&matches, &theta);
+    let sigma = mad_sigma(&res, p.sigma_floor);
+    let kappa = p.huber_k * sigma;
+    let (h, _) = build_linear_system(&matches, &theta, kappa);
+    let h_inv = h
+        .try_inverse()
+        .unwrap_or_else(|| Matrix6::from_diagonal_element(f64::INFINITY));
+    let r = theta.rotation.to_rotation_matrix().into_inner();
+    let covariance_independent = block_rotate(&r, &(h_inv * sigma * sigma));
+
+    // Cluster-robust (sandwich) covariance: residuals within a link of one configuration are
+    // correlated (mesh and depth errors are smooth), so the clusters, not the points, are the
+    // independent samples.
+    let mut clusters: std::collections::BTreeMap<u32, Vector6<f64>> = Default::default();
+    for m in matches.iter().flatten() {
+        let b = residual(m, &theta);
+        let w = huber_weight(b, kappa);
+        *clusters.entry(m.cluster).or_insert_with(Vector6::zeros) +=
+            jacobian_row(m, &theta) * (w * b);
+    }
+    let g = clusters.len() as f64;
+    let meat = clusters
+        .values()
+        .fold(Matrix6::zeros(), |acc, s| acc + s * s.transpose())
+        * (g / (g - 1.0).max(1.0));
+    let covariance = block_rotate(&r, &(h_inv * meat * h_inv));
+
+    let mut per_config = Vec::with_capacity(configs.len());
+    let mut off = 0;
+    let (mut inl, mut wsum, mut wb2) = (0usize, 0.0, 0.0);
+    for (c, ms) in configs.iter().zip(&matches) {
+        let rs = &res[off..off + ms.len()];
+        off += ms.len();
+        let inliers: Vec<f64> = rs
+            .iter()
+            .copied()
+            .filter(|b| b.abs() <= 3.0 * sigma)
+            .collect();
+        inl += inliers.len();
+        for &b in rs {
+            let w = huber_weight(b, kappa);
+            wsum += w;
+            wb2 += w * b * b;
+        }
+        per_config.push(ConfigReport {
+            points: c.observed.len(),
+            matched: ms.len(),
+            inlier_fraction: inliers.len() as f64 / c.observed.len().max(1) as f64,
+            residual_rms: (inliers.iter().map(|b| b * b).sum::<f64>()
+                / inliers.len().max(1) as f64)
+                .sqrt(),
+        });
+    }
+    let total: usize = configs.iter().map(|c| c.observed.len()).sum();
+    let eig = h.symmetric_eigenvalues();
+    let condition_number = eig.max() / eig.min().max(1e-300);
+    Ok(Registration {
+        transform: theta,
+        covariance,
+        covariance_independent,
+        sigma,
+        inlier_fraction: inl as f64 / total.max(1) as f64,
+        residual_rms: (wb2 / wsum.max(1e-300)).sqrt(),
+        iterations: run.iterations,
+        converged: run.converged,
+        per_config,
+        hypothesis_scores: scores,
+        chosen_hypothesis: chosen,
+        condition_number,
+    })
+}

@@ -1,0 +1,224 @@
+//! The result file (JSON, written atomically) and the summary printed for people.
+
+use std::io::Write;
+use std::path::Path;
+
+use nalgebra::{Isometry3, Matrix6};
+use serde::Serialize;
+
+use crate::register::Registration;
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Metrics {
+    pub configurations: usize,
+    pub points: usize,
+    pub inlier_fraction: f64,
+    pub residual_rms_m: f64,
+    pub iterations: usize,
+    pub converged: bool,
+    pub solve_seconds: f64,
+    pub total_seconds: f64,
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct ConfigurationReport {
+    pub index: usize,
+    pub stamp: f64,
+    pub points: usize,
+    pub matched: usize,
+    pub inlier_fraction: f64,
+    pub residual_rms_m: f64,
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct CalibrationResult {
+    pub parent_frame: String,
+    pub child_frame: String,
+    #[serde(rename = "T_parent_child")]
+    pub t_parent_child: [[f64; 4]; 4],
+    pub translation_m: [f64; 3],
+    pub quaternion_xyzw: [f64; 4],
+    /// Standard deviations of the translation along the parent's x, y, z (mm) ...
+    pub stddev_mm: [f64; 3],
+    /// ... and of the rotation about them (degrees), clustered by configuration and link.
+    pub stddev_deg: [f64; 3],
+    /// The same from (JᵀWJ)⁻¹σ², treating every point as independent (far too optimistic).
+    pub stddev_independent_mm: [f64; 3],
+    pub stddev_independent_deg: [f64; 3],
+    pub configurations_used: Vec<usize>,
+    pub metrics: Metrics,
+    pub per_configuration: Vec<ConfigurationReport>,
+    pub stage_seconds: Vec<(String, f64)>,
+    pub recording: String,
+    pub seed: u64,
+    pub sigma_m: f64,
+    pub hypothesis_scores: Vec<f64>,
+    pub chosen_hypothesis: usize,
+    pub condition_number: f64,
+}
+
+fn stddevs(c: &Matrix6<f64>) -> ([f64; 3], [f64; 3]) {
+    let s = |i: usize| c[(i, i)].max(0.0).sqrt();
+    (
+        [s(3) * 1e3, s(4) * 1e3, s(5) * 1e3],
+        [s(0).to_degrees(), s(1).to_degrees(), s(2).to_degrees()],
+    )
+}
+
+pub fn matrix_rows(t: &Isometry3<f64>) -> [[f64; 4]; 4] {
+    let m = t.to_homogeneous();
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+impl CalibrationResult {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        reg: &Registration,
+        parent_frame: String,
+        child_frame: String,
+        configurations_used: Vec<usize>,
+        stamps: &[f64],
+        solve_seconds: f64,
+        total_seconds: f64,
+        stage_seconds: Vec<(String, f64)>,
+        recording: String,
+        seed: u64,
+    ) -> Self {
+        let t = &reg.transform;
+        let q = t.rotation.coords; // (x, y, z, w)
+        let (stddev_mm, stddev_deg) = stddevs(&reg.covariance);
+        let (stddev_independent_mm, stddev_independent_deg) = stddevs(&reg.covariance_independent);
+        let per_configuration = reg
+            .per_config
+            .iter()
+            .zip(&configurations_used)
+            .zip(stamps)
+            .map(|((c, &index), &stamp)| ConfigurationReport {
+                index,
+                stamp,
+                points: c.points,
+                matched: c.matched,
+                inlier_fraction: c.inlier_fraction,
+                residual_rms_m: c.residual_rms,
+            })
+            .collect();
+        Self {
+            parent_frame,
+            child_frame,
+            t_parent_child: matrix_rows(t),
+            translation_m: [t.translation.x, t.translation.y, t.translation.z],
+            quaternion_xyzw: [q.x, q.y, q.z, q.w],
+            stddev_mm,
+            stddev_deg,
+            stddev_independent_mm,
+            stddev_independent_deg,
+            metrics: Metrics {
+                configurations: configurations_used.len(),
+                points: reg.per_config.iter().map(|c| c.points).sum(),
+                inlier_fraction: reg.inlier_fraction,
+                residual_rms_m: reg.residual_rms,
+                iterations: reg.iterations,
+                converged: reg.converged,
+                solve_seconds,
+                total_seconds,
+            },
+            configurations_used,
+            per_configuration,
+            stage_seconds,
+            recording,
+            seed,
+            sigma_m: reg.sigma,
+            hypothesis_scores: reg.hypothesis_scores.clone(),
+            chosen_hypothesis: reg.chosen_hypothesis,
+            condition_number: reg.condition_number,
+        }
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("plain data serialises")
+    }
+
+    /// A few lines for people.
+    pub fn summary(&self) -> String {
+        let mut s = String::new();
+        let m = &self.metrics;
+        s += &format!(
+            "T_{}_{} (maps {} coordinates to {}):\n",
+            self.parent_frame, self.child_frame, self.child_frame, self.parent_frame
+        );
+        for row in &self.t_parent_child {
+            s += &format!(
+                "  [{:>10.6} {:>10.6} {:>10.6} {:>10.6}]\n",
+                row[0], row[1], row[2], row[3]
+            );
+        }
+        let [x, y, z] = self.translation_m;
+        let [qx, qy, qz, qw] = self.quaternion_xyzw;
+        s += &format!("translation [m]      {x:.6} {y:.6} {z:.6}\n");
+        s += &format!("quaternion xyzw      {qx:.6} {qy:.6} {qz:.6} {qw:.6}\n");
+        s += &format!(
+            "stddev               {:.2} {:.2} {:.2} mm, {:.3} {:.3} {:.3} deg\n",
+            self.stddev_mm[0],
+            self.stddev_mm[1],
+            self.stddev_mm[2],
+            self.stddev_deg[0],
+            self.stddev_deg[1],
+            self.stddev_deg[2]
+        );
+        s += &format!(
+            "configurations       {} {:?}, {} points, inliers {:.1} %, residual rms {:.2} mm\n",
+            m.configurations,
+            self.configurations_used,
+            m.points,
+            m.inlier_fraction * 100.0,
+            m.residual_rms_m * 1e3
+        );
+        s += &format!(
+            "iterations           {}{}\n",
+            m.iterations,
+            if m.converged {
+                ""
+            } else {
+                " (cap reached, not converged)"
+            }
+        );
+        let stages: Vec<String> = self
+            .stage_seconds
+            .iter()
+            .map(|(k, v)| format!("{k} {:.1} ms", v * 1e3))
+            .collect();
+        s += &format!(
+            "time                 total {:.1} ms: {}\n",
+            m.total_seconds * 1e3,
+            stages.join(", ")
+        );
+        s
+    }
+}
+
+/// Writes `contents` to `path` through a temporary file in the same folder and a rename, so a
+/// reader never sees a half-written file and an earlier result survives a failure.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d,
+        _ => Path::new("."),
+    };
+    let name = path
+        .file_name()
+        .ok_or_else(|| std::io::Error::other("output path has no file name"))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(contents)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}

@@ -1,0 +1,328 @@
+//! The kinematic tree of a URDF below a chosen root link: joints with origin, axis, limits and
+//! mimic, links with their visual geometry.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+
+use crate::robot::RobotError;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JointKind {
+    Revolute,
+    Continuous,
+    Prismatic,
+    Fixed,
+}
+
+#[derive(Clone, Debug)]
+pub struct Mimic {
+    pub joint: String,
+    pub multiplier: f64,
+    pub offset: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Joint {
+    pub name: String,
+    pub kind: JointKind,
+    /// Parent link index (into `Robot::links`).
+    pub parent: usize,
+    pub child: usize,
+    /// T_parent_jointframe at zero joint value.
+    pub origin: Isometry3<f64>,
+    pub axis: Vector3<f64>,
+    pub lower: f64,
+    pub upper: f64,
+    pub velocity: f64,
+    pub mimic: Option<Mimic>,
+}
+
+impl Joint {
+    /// A joint whose value comes from the joint states (not fixed, not mimicking another).
+    pub fn is_actuated(&self) -> bool {
+        self.kind != JointKind::Fixed && self.mimic.is_none()
+    }
+}
+
+#[derive(Clone, Debug)]
+pub enum Shape {
+    Mesh { path: PathBuf, scale: Vector3<f64> },
+    Box { size: Vector3<f64> },
+    Cylinder { radius: f64, length: f64 },
+    Sphere { radius: f64 },
+}
+
+#[derive(Clone, Debug)]
+pub struct Visual {
+    /// T_link_visual.
+    pub origin: Isometry3<f64>,
+    pub shape: Shape,
+}
+
+#[derive(Clone, Debug)]
+pub struct Link {
+    pub name: String,
+    pub visuals: Vec<Visual>,
+}
+
+/// A URDF robot below its root link. `joints` are in topological order (parents first).
+#[derive(Clone, Debug)]
+pub struct Robot {
+    pub name: String,
+    pub root: usize,
+    pub links: Vec<Link>,
+    pub joints: Vec<Joint>,
+}
+
+/// URDF origin: xyz, then fixed-axis roll-pitch-yaw, R = Rz(yaw) Ry(pitch) Rx(roll).
+pub fn urdf_pose(xyz: [f64; 3], rpy: [f64; 3]) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(xyz[0], xyz[1], xyz[2]),
+        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    )
+}
+
+/// Where mesh file names point: `package://NAME/rest` through the package map, `file://` as an
+/// absolute path, anything else relative to the URDF's folder.
+pub fn resolve_mesh_path(
+    filename: &str,
+    urdf_dir: &Path,
+    packages: &HashMap<String, PathBuf>,
+) -> Result<PathBuf, RobotError> {
+    if let Some(rest) = filename.strip_prefix("package://") {
+        let (pkg, rel) = rest.split_once('/').unwrap_or((rest, ""));
+        let base = packages
+            .get(pkg)
+            .ok_or_else(|| RobotError::UnknownPackage {
+                package: pkg.to_string(),
+                filename: filename.to_string(),
+                known: {
+                    let mut k: Vec<String> = packages.keys().cloned().collect();
+                    k.sort();
+                    k
+                },
+            })?;
+        return Ok(base.join(rel));
+    }
+    if let Some(abs) = filename.strip_prefix("file://") {
+        return Ok(PathBuf::from(abs));
+    }
+    let p = Path::new(filename);
+    Ok(if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        urdf_dir.join(p)
+    })
+}
+
+impl Robot {
+    /// Parses URDF text. `root` names the link the calibration is expressed in (the URDF's own
+    /// root when `None`); links above it are left out.
+    pub fn from_urdf_str(
+        text: &str,
+        urdf_path: &Path,
+        root: Option<&str>,
+        packages: &HashMap<String, PathBuf>,
+    ) -> Result<Self, RobotError> {
+        let bad = |msg: String| RobotError::Urdf {
+            path: urdf_path.to_path_buf(),
+            msg,
+        };
+        let u = urdf_rs::read_from_string(text).map_err(|e| bad(e.to_string()))?;
+        let dir = urdf_path.parent().unwrap_or(Path::new("."));
+        let index: HashMap<&str, usize> = u
+            .links
+            .iter()
+            .enumerate()
+            .map(|(i, l)| (l.name.as_str(), i))
+            .collect();
+        if index.len() != u.links.len() {
+            return Err(bad("duplicate link names".into()));
+        }
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); u.links.len()];
+        let mut has_parent = vec![false; u.links.len()];
+        for (ji, j) in u.joints.iter().enumerate() {
+            let p = *index.get(j.parent.link.as_str()).ok_or_else(|| {
+                bad(format!(
+                    "joint `{}`: unknown parent link `{}`",
+                    j.name, j.parent.link
+                ))
+            })?;
+            let c = *index.get(j.child.link.as_str()).ok_or_else(|| {
+                bad(format!(
+                    "joint `{}`: unknown child link `{}`",
+                    j.name, j.child.link
+                ))
+            })?;
+            if has_parent[c] {
+                return Err(bad(format!(
+                    "link `{}` has two parent joints",
+                    j.child.link
+                )));
+            }
+            has_parent[c] = true;
+            children[p].push(ji);
+        }
+        let root_idx = match root {
+            Some(r) => *index
+                .get(r)
+                .ok_or_else(|| bad(format!("root link `{r}` is not in the URDF")))?,
+            None => {
+                let roots: Vec<usize> = (0..u.links.len()).filter(|&i| !has_parent[i]).collect();
+                match roots.as_slice() {
+                    [r] => *r,
+                    _ => {
+                        return Err(bad(format!(
+                            "expected one root link, found {}",
+                            roots.len()
+                        )))
+                    }
+                }
+            }
+        };
+
+        // Breadth-first from the root: new link indices, joints in topological order.
+        let mut new_index = vec![usize::MAX; u.links.len()];
+        let mut order = vec![root_idx];
+        new_index[root_idx] = 0;
+        let mut joints = Vec::new();
+        let mut k = 0;
+        while k < order.len() {
+            let l = order[k];
+            k += 1;
+            for &ji in &children[l] {
+                let j = &u.joints[ji];
+                let c = index[j.child.link.as_str()];
+                if new_index[c] != usize::MAX {
+                    return Err(bad(format!("joint `{}` closes a kinematic loop", j.name)));
+                }
+                new_index[c] = order.len();
+                order.push(c);
+                let kind = match j.joint_type {
+                    urdf_rs::JointType::Revolute => JointKind::Revolute,
+                    urdf_rs::JointType::Continuous => JointKind::Continuous,
+                    urdf_rs::JointType::Prismatic => JointKind::Prismatic,
+                    urdf_rs::JointType::Fixed => JointKind::Fixed,
+                    ref other => {
+                        return Err(bad(format!(
+                            "joint `{}`: type {other:?} is not supported",
+                            j.name
+                        )))
+                    }
+                };
+                let axis = Vector3::from(j.axis.xyz.0);
+                let axis = if kind == JointKind::Fixed {
+                    Vector3::x()
+                } else {
+                    axis.try_normalize(1e-12)
+                        .ok_or_else(|| bad(format!("joint `{}`: zero axis", j.name)))?
+                };
+                let (lower, upper) = if kind == JointKind::Continuous {
+                    (f64::NEG_INFINITY, f64::INFINITY)
+                } else {
+                    (j.limit.lower, j.limit.upper)
+                };
+                joints.push(Joint {
+                    name: j.name.clone(),
+                    kind,
+                    parent: new_index[l],
+                    child: new_index[c],
+                    origin: urdf_pose(j.origin.xyz.0, j.origin.rpy.0),
+                    axis,
+                    lower,
+                    upper,
+                    velocity: j.limit.velocity,
+                    mimic: j.mimic.as_ref().map(|m| Mimic {
+                        joint: m.joint.clone(),
+                        multiplier: m.multiplier.unwrap_or(1.0),
+                        offset: m.offset.unwrap_or(0.0),
+                    }),
+                });
+            }
+        }
+        let mut links = Vec::with_capacity(order.len());
+        for &l in &order {
+            let ul = &u.links[l];
+            let mut visuals = Vec::new();
+            for v in &ul.visual {
+                let shape = match &v.geometry {
+                    urdf_rs::Geometry::Mesh { filename, scale } => Shape::Mesh {
+                        path: resolve_mesh_path(filename, dir, packages)?,
+                        scale: scale
+                            .map(|s| Vector3::from(s.0))
+                            .unwrap_or(Vector3::repeat(1.0)),
+                    },
+                    urdf_rs::Geometry::Box { size } => Shape::Box {
+                        size: Vector3::from(size.0),
+                    },
+                    urdf_rs::Geometry::Cylinder { radius, length } => Shape::Cylinder {
+                        radius: *radius,
+                        length: *length,
+                    },
+                    urdf_rs::Geometry::Capsule { radius, length } => Shape::Cylinder {
+                        radius: *radius,
+                        length: *length + 2.0 * radius,
+                    },
+                    urdf_rs::Geometry::Sphere { radius } => Shape::Sphere { radius: *radius },
+                };
+                visuals.push(Visual {
+                    origin: urdf_pose(v.origin.xyz.0, v.origin.rpy.0),
+                    shape,
+                });
+            }
+            links.push(Link {
+                name: ul.name.clone(),
+                visuals,
+            });
+        }
+        let robot = Self {
+            name: u.name,
+            root: 0,
+            links,
+            joints,
+        };
+        for j in &robot.joints {
+            if let Some(m) = &j.mimic {
+                if robot.joint(&m.joint).is_none() {
+                    return Err(bad(format!(
+                        "joint `{}` mimics unknown joint `{}`",
+                        j.name, m.joint
+                    )));
+                }
+            }
+        }
+        Ok(robot)
+    }
+
+    pub fn from_urdf_file(
+        path: &Path,
+        root: Option<&str>,
+        packages: &HashMap<String, PathBuf>,
+    ) -> Result<Self, RobotError> {
+        let text = std::fs::read_to_string(path).map_err(|e| RobotError::Urdf {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?;
+        Self::from_urdf_str(&text, path, root, packages)
+    }
+
+    pub fn joint(&self, name: &str) -> Option<&Joint> {
+        self.joints.iter().find(|j| j.name == name)
+    }
+
+    pub fn link_index(&self, name: &str) -> Option<usize> {
+        self.links.iter().position(|l| l.name == name)
+    }
+
+    /// Names of the joints whose values the joint states must provide, in tree order (for a
+    /// serial arm: the chain order roboreg uses).
+    pub fn actuated_joints(&self) -> Vec<String> {
+        self.joints
+            .iter()
+            .filter(|j| j.is_actuated())
+            .map(|j| j.name.clone())
+            .collect()
+    }
+}

@@ -170,6 +170,9 @@ pub struct ObserveConfig {
     pub z_max: f64,
     /// Points kept per configuration, a seeded random subset (default 4000; 0 = all).
     pub max_points: usize,
+    /// Drop "flying" pixels whose depth differs from a 3x3 neighbour by more than this
+    /// (m; default 0 = keep them).
+    pub edge_threshold: f64,
 }
 
 impl Default for ObserveConfig {
@@ -181,6 +184,7 @@ impl Default for ObserveConfig {
             z_min: d.z_min,
             z_max: d.z_max,
             max_points: d.max_points.unwrap_or(0),
+            edge_threshold: d.edge_threshold.unwrap_or(0.0),
         }
     }
 }
@@ -193,6 +197,7 @@ impl ObserveConfig {
             z_min: self.z_min,
             z_max: self.z_max,
             max_points: (self.max_points > 0).then_some(self.max_points),
+            edge_threshold: (self.edge_threshold > 0.0).then_some(self.edge_threshold),
         }
     }
 }

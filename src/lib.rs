@@ -2,6 +2,7 @@
 //! point-to-plane ICP on se(3) over several robot configurations (Huber et al., "Hydra").
 
 pub mod config;
+pub mod crossval;
 pub mod model;
 pub mod observe;
 pub mod offline;

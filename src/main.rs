@@ -38,6 +38,24 @@ enum Command {
         #[arg(long)]
         output: Option<PathBuf>,
     },
+    /// Cross-validate on a recording: calibrate on random subsets, compare with the full set.
+    Crossval {
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long)]
+        recording: Option<PathBuf>,
+        /// Number of random subsets.
+        #[arg(long, default_value_t = 20)]
+        subsets: usize,
+        /// Configurations per subset.
+        #[arg(long, default_value_t = 3)]
+        size: usize,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// All numbers as JSON (written atomically).
+        #[arg(long)]
+        output: Option<PathBuf>,
+    },
 }
 
 fn main() -> ExitCode {
@@ -74,6 +92,26 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                 write_atomic(&out, result.to_json().as_bytes())
                     .map_err(|e| anyhow::anyhow!("cannot write result {}: {e}", out.display()))?;
                 println!("result written to {}", out.display());
+            }
+            Ok(())
+        }
+        Command::Crossval {
+            config,
+            recording,
+            subsets,
+            size,
+            seed,
+            output,
+        } => {
+            let cfg = Config::load(&config)?;
+            let seed = seed.unwrap_or(cfg.seed);
+            let report =
+                hydra::crossval::crossval(&cfg, recording.as_deref(), subsets, size, seed)?;
+            print!("{}", report.table());
+            if let Some(out) = output {
+                let json = serde_json::to_string_pretty(&report)?;
+                write_atomic(&out, json.as_bytes())
+                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
             }
             Ok(())
         }

@@ -171,8 +171,9 @@ pub fn run(cfg: &Config, opts: &OfflineOptions) -> Result<CalibrationResult, Hyd
     let configs = build_configs(cfg, &model, &caps, &rec.source, seed)?;
     lap("observe", &mut stages);
     let ts = Instant::now();
+    let refs: Vec<&ConfigData> = configs.iter().collect();
     let reg = register(
-        &configs,
+        &refs,
         &cfg.registration.params(),
         &mut Rng::stream(seed, STREAM_REGISTER),
     )?;

@@ -29,6 +29,9 @@ pub struct ObserveParams {
     pub z_max: f64,
     /// Keep at most this many points per configuration (seeded random subset).
     pub max_points: Option<usize>,
+    /// Drop pixels whose depth differs from a 3x3 neighbour by more than this (m): mixed
+    /// ("flying") pixels at depth edges. `None` keeps them.
+    pub edge_threshold: Option<f64>,
 }
 
 impl Default for ObserveParams {
@@ -39,6 +42,7 @@ impl Default for ObserveParams {
             z_min: 0.1,
             z_max: 4.0,
             max_points: Some(4000),
+            edge_threshold: None,
         }
     }
 }
@@ -95,6 +99,11 @@ pub fn observe(
         if !(z >= p.z_min && z <= p.z_max) {
             continue;
         }
+        if let Some(t) = p.edge_threshold {
+            if depth_edge(depth, i, z, t) {
+                continue;
+            }
+        }
         let (x, y) = k.ray((i % depth.width) as f64, (i / depth.width) as f64);
         points.push(Point3::new(x * z, y * z, z));
     }
@@ -111,4 +120,22 @@ pub fn observe(
         band_pixels,
         valid_points,
     })
+}
+
+/// Whether a 3x3 neighbour's depth (valid or not) differs from `z` by more than `t`.
+fn depth_edge(d: &DepthMap, i: usize, z: f64, t: f64) -> bool {
+    let (x, y) = ((i % d.width) as i64, (i / d.width) as i64);
+    for dy in -1..=1 {
+        for dx in -1..=1 {
+            let (xx, yy) = (x + dx, y + dy);
+            if xx < 0 || yy < 0 || xx >= d.width as i64 || yy >= d.height as i64 {
+                continue;
+            }
+            let zn = d.z[yy as usize * d.width + xx as usize] as f64;
+            if !((zn - z).abs() <= t) {
+                return true;
+            }
+        }
+    }
+    false
 }

@@ -122,11 +122,16 @@ pub struct ConfigReport {
 pub struct Registration {
     /// T_base_camera: camera (optical) coordinates to base coordinates.
     pub transform: Isometry3<f64>,
-    /// Covariance of (rotation, translation) perturbations in the base frame, clustered by
-    /// configuration and link (rad², m²).
+    /// Covariance of (rotation, translation) perturbations in the base frame (rad², m²): the
+    /// sum of `covariance_links` and `covariance_configurations`. This is what is reported.
     pub covariance: Matrix6<f64>,
+    /// Sandwich estimate with (configuration, link) clusters: residuals within one link of one
+    /// configuration are correlated, so the clusters, not the points, are independent.
+    pub covariance_links: Matrix6<f64>,
     /// (JᵀWJ)⁻¹σ², which treats every point as independent.
     pub covariance_independent: Matrix6<f64>,
+    /// From the spread of the single-configuration optima.
+    pub covariance_configurations: Matrix6<f64>,
     pub sigma: f64,
     pub inlier_fraction: f64,
     pub residual_rms: f64,
@@ -150,7 +155,7 @@ struct Match {
 
 /// Nearest model point of the same configuration for every (strided) observed point (eq. 1's C).
 fn correspondences(
-    configs: &[ConfigData],
+    configs: &[&ConfigData],
     theta: &Isometry3<f64>,
     dmax: f64,
     stride: &[usize],
@@ -197,7 +202,20 @@ fn build_linear_system(
     theta: &Isometry3<f64>,
     kappa: f64,
 ) -> (Matrix6<f64>, Vector6<f64>) {
-    let parts: Vec<(Matrix6<f64>, Vector6<f64>)> = matches
+    per_config_systems(matches, theta, kappa)
+        .into_iter()
+        .fold((Matrix6::zeros(), Vector6::zeros()), |(h, g), (h2, g2)| {
+            (h + h2, g + g2)
+        })
+}
+
+/// The normal equations of each configuration alone (summed in `build_linear_system`).
+fn per_config_systems(
+    matches: &[Vec<Match>],
+    theta: &Isometry3<f64>,
+    kappa: f64,
+) -> Vec<(Matrix6<f64>, Vector6<f64>)> {
+    matches
         .par_iter()
         .map(|ms| {
             let mut h = Matrix6::zeros();
@@ -211,12 +229,7 @@ fn build_linear_system(
             }
             (h, g)
         })
-        .collect();
-    parts
-        .into_iter()
-        .fold((Matrix6::zeros(), Vector6::zeros()), |(h, g), (h2, g2)| {
-            (h + h2, g + g2)
-        })
+        .collect()
 }
 
 fn all_residuals(matches: &[Vec<Match>], theta: &Isometry3<f64>) -> Vec<f64> {
@@ -246,7 +259,7 @@ struct Run {
     converged: bool,
 }
 
-fn strides(configs: &[ConfigData], max_points: Option<usize>) -> Vec<usize> {
+fn strides(configs: &[&ConfigData], max_points: Option<usize>) -> Vec<usize> {
     configs
         .iter()
         .map(|c| max_points.map_or(1, |m| c.observed.len().div_ceil(m.max(1)).max(1)))
@@ -255,7 +268,7 @@ fn strides(configs: &[ConfigData], max_points: Option<usize>) -> Vec<usize> {
 
 /// The ICP proper from one start.
 fn icp(
-    configs: &[ConfigData],
+    configs: &[&ConfigData],
     theta0: Isometry3<f64>,
     p: &RegisterParams,
     max_outer: usize,
@@ -298,7 +311,7 @@ fn icp(
 
 /// Truncated mean squared point-to-point distance: ranks hypotheses on a common scale.
 fn score(
-    configs: &[ConfigData],
+    configs: &[&ConfigData],
     theta: &Isometry3<f64>,
     p: &RegisterParams,
     stride: &[usize],
@@ -326,15 +339,15 @@ fn score(
 }
 
 /// Kabsch of the per-configuration centroids of observed and model points (paper Sec. II-D).
-pub fn centroid_init(configs: &[ConfigData]) -> Option<Isometry3<f64>> {
-    let obs: Vec<Point3<f64>> = configs.iter().map(ConfigData::observed_centroid).collect();
+pub fn centroid_init(configs: &[&ConfigData]) -> Option<Isometry3<f64>> {
+    let obs: Vec<Point3<f64>> = configs.iter().map(|c| c.observed_centroid()).collect();
     let model: Vec<Point3<f64>> = configs.iter().map(|c| centroid(&c.model_points)).collect();
     kabsch(&obs, &model)
 }
 
 /// The init and `n` seeded perturbations of it, rotated about the observed data's centroid.
 fn hypotheses(
-    configs: &[ConfigData],
+    configs: &[&ConfigData],
     init: Isometry3<f64>,
     p: &RegisterParams,
     rng: &mut Rng,
@@ -366,7 +379,7 @@ fn block_rotate(r: &Matrix3<f64>, cov: &Matrix6<f64>) -> Matrix6<f64> {
 
 /// Registers all configurations: Kabsch init, multi-start on a subsample, full ICP from the best.
 pub fn register(
-    configs: &[ConfigData],
+    configs: &[&ConfigData],
     p: &RegisterParams,
     rng: &mut Rng,
 ) -> Result<Registration, RegisterError> {
@@ -434,7 +447,27 @@ pub fn register(
         .values()
         .fold(Matrix6::zeros(), |acc, s| acc + s * s.transpose())
         * (g / (g - 1.0).max(1.0));
-    let covariance = block_rotate(&r, &(h_inv * meat * h_inv));
+
+    // Configuration-level systematic errors (joint offsets, depth bias, mask errors) move each
+    // configuration's own optimum; pool those single-configuration deviations (one Gauss-Newton
+    // step from the joint solution) into a per-configuration error covariance and propagate it.
+    let systems = per_config_systems(&matches, &theta, kappa);
+    let nconf = systems.len() as f64;
+    let mut sys = Matrix6::zeros();
+    for (hc, gc) in &systems {
+        let damp = 1e-6 * hc.trace().max(1e-12) / 6.0;
+        if let Some(ch) = (hc + Matrix6::identity() * damp).cholesky() {
+            let d = ch.solve(gc);
+            sys += d * d.transpose();
+        }
+    }
+    sys /= (nconf - 1.0).max(1.0);
+    let meat_sys = systems
+        .iter()
+        .fold(Matrix6::zeros(), |acc, (hc, _)| acc + hc * sys * hc);
+    let covariance_configurations = block_rotate(&r, &(h_inv * meat_sys * h_inv));
+    let covariance_links = block_rotate(&r, &(h_inv * meat * h_inv));
+    let covariance = covariance_links + covariance_configurations;
 
     let mut per_config = Vec::with_capacity(configs.len());
     let mut off = 0;
@@ -468,7 +501,9 @@ pub fn register(
     Ok(Registration {
         transform: theta,
         covariance,
+        covariance_links,
         covariance_independent,
+        covariance_configurations,
         sigma,
         inlier_fraction: inl as f64 / total.max(1) as f64,
         residual_rms: (wb2 / wsum.max(1e-300)).sqrt(),
@@ -479,4 +514,21 @@ pub fn register(
         chosen_hypothesis: chosen,
         condition_number,
     })
+}
+
+/// Full-resolution ICP from a given start (no multi-start).
+pub fn refine(
+    configs: &[&ConfigData],
+    start: Isometry3<f64>,
+    p: &RegisterParams,
+) -> Isometry3<f64> {
+    let full = strides(configs, None);
+    icp(configs, start, p, p.max_outer_iterations, &full)
+        .map(|r| r.theta)
+        .unwrap_or(start)
+}
+
+/// The hypothesis score on all points.
+pub fn score_all(configs: &[&ConfigData], theta: &Isometry3<f64>, p: &RegisterParams) -> f64 {
+    score(configs, theta, p, &strides(configs, None))
 }

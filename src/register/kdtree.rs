@@ -88,23 +88,41 @@ impl KdTree {
 
     /// Nearest point within `radius`: (original index, squared distance).
     pub fn nearest_within(&self, q: &Point3<f64>, radius: f64) -> Option<(usize, f64)> {
+        self.nearest_within_where(q, radius, |_| true)
+    }
+
+    /// Nearest point within `radius` among those whose original index passes `keep`.
+    pub fn nearest_within_where(
+        &self,
+        q: &Point3<f64>,
+        radius: f64,
+        keep: impl Fn(usize) -> bool,
+    ) -> Option<(usize, f64)> {
         if self.nodes.is_empty() {
             return None;
         }
         let q = [q.x, q.y, q.z];
         let mut best = (u32::MAX, radius * radius);
-        self.search(0, &q, &mut best);
+        self.search(0, &q, &mut best, &keep);
         (best.0 != u32::MAX).then(|| (best.0 as usize, best.1))
     }
 
-    fn search(&self, node: u32, q: &[f64; 3], best: &mut (u32, f64)) {
+    fn search(
+        &self,
+        node: u32,
+        q: &[f64; 3],
+        best: &mut (u32, f64),
+        keep: &impl Fn(usize) -> bool,
+    ) {
         match &self.nodes[node as usize] {
             Node::Leaf { start, end } => {
                 for k in *start as usize..*end as usize {
                     let p = &self.points[k];
                     let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
                     // Ties go to the lower original index, so results do not depend on layout.
-                    if d < best.1 || (d == best.1 && self.index[k] < best.0) {
+                    if (d < best.1 || (d == best.1 && self.index[k] < best.0))
+                        && keep(self.index[k] as usize)
+                    {
                         *best = (self.index[k], d);
                     }
                 }
@@ -121,9 +139,9 @@ impl KdTree {
                 } else {
                     (*right, *left)
                 };
-                self.search(near, q, best);
+                self.search(near, q, best, keep);
                 if diff * diff <= best.1 {
-                    self.search(far, q, best);
+                    self.search(far, q, best, keep);
                 }
             }
         }

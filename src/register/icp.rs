@@ -84,15 +84,15 @@ impl Default for RegisterParams {
             max_correspondence_distance: 0.1,
             max_outer_iterations: 60,
             max_inner_iterations: 3,
-            translation_tolerance: 1e-5,
-            rotation_tolerance: 1e-5,
+            translation_tolerance: 1e-4,
+            rotation_tolerance: 1e-4,
             huber_k: crate::register::robust::HUBER_K,
             sigma_floor: 1e-4,
             hypotheses: 8,
             hypothesis_angle_deg: 25.0,
             hypothesis_shift: 0.05,
-            coarse_points: 300,
-            coarse_iterations: 15,
+            coarse_points: 150,
+            coarse_iterations: 20,
             score_distance: 0.02,
         }
     }
@@ -159,24 +159,31 @@ fn correspondences(
     theta: &Isometry3<f64>,
     dmax: f64,
     stride: &[usize],
+    hints: &mut [Vec<u32>],
 ) -> Vec<Vec<Match>> {
     configs
         .par_iter()
+        .zip(hints.par_iter_mut())
         .enumerate()
-        .map(|(ci, c)| {
-            c.observed
-                .iter()
-                .step_by(stride[ci])
-                .filter_map(|o| {
-                    let (j, _) = c.tree.nearest_within(&(theta * o), dmax)?;
-                    Some(Match {
-                        o: *o,
-                        m: c.model_points[j],
-                        n: c.model_normals[j],
-                        cluster: (ci as u32) << 16 | c.model_link[j],
-                    })
-                })
-                .collect()
+        .map(|(ci, (c, hint))| {
+            if hint.len() != c.observed.len() {
+                *hint = vec![u32::MAX; c.observed.len()];
+            }
+            let mut out = Vec::with_capacity(c.observed.len() / stride[ci] + 1);
+            for (k, o) in c.observed.iter().enumerate().step_by(stride[ci]) {
+                let guess = (hint[k] != u32::MAX).then_some(hint[k] as usize);
+                let Some((j, _)) = c.tree.nearest_within_hint(&(theta * o), dmax, guess) else {
+                    continue;
+                };
+                hint[k] = j as u32;
+                out.push(Match {
+                    o: *o,
+                    m: c.model_points[j],
+                    n: c.model_normals[j],
+                    cluster: (ci as u32) << 16 | c.model_link[j],
+                });
+            }
+            out
         })
         .collect()
 }
@@ -257,6 +264,10 @@ struct Run {
     theta: Isometry3<f64>,
     iterations: usize,
     converged: bool,
+    /// Last matches per observed point, to warm-start the next search.
+    hints: Vec<Vec<u32>>,
+    /// Index into `known` of the estimate this run joined.
+    merged: Option<usize>,
 }
 
 fn strides(configs: &[&ConfigData], max_points: Option<usize>) -> Vec<usize> {
@@ -266,17 +277,49 @@ fn strides(configs: &[&ConfigData], max_points: Option<usize>) -> Vec<usize> {
         .collect()
 }
 
-/// The ICP proper from one start.
+/// Two estimates this close are in one basin: a hypothesis that reaches one found before stops.
+const MERGE_TRANSLATION: f64 = 0.005;
+const MERGE_ROTATION: f64 = 0.005;
+
+/// The ICP proper from one start. `tol_scale` loosens the stop test (for ranking starts);
+/// the run stops early, with `merged` set, once it comes close to one of `known`.
 fn icp(
     configs: &[&ConfigData],
     theta0: Isometry3<f64>,
     p: &RegisterParams,
     max_outer: usize,
     stride: &[usize],
+    tol_scale: f64,
+    known: &[Isometry3<f64>],
 ) -> Result<Run, RegisterError> {
     let mut theta = theta0;
+    let mut hints = vec![Vec::new(); configs.len()];
+    let loose = RegisterParams {
+        translation_tolerance: p.translation_tolerance * tol_scale,
+        rotation_tolerance: p.rotation_tolerance * tol_scale,
+        ..p.clone()
+    };
     for outer in 1..=max_outer {
-        let matches = correspondences(configs, &theta, p.max_correspondence_distance, stride);
+        if let Some(k) = known.iter().position(|t| {
+            let d = log_se3(&(t.inverse() * theta));
+            d.fixed_rows::<3>(0).norm() < MERGE_ROTATION
+                && d.fixed_rows::<3>(3).norm() < MERGE_TRANSLATION
+        }) {
+            return Ok(Run {
+                theta,
+                iterations: outer - 1,
+                converged: true,
+                hints,
+                merged: Some(k),
+            });
+        }
+        let matches = correspondences(
+            configs,
+            &theta,
+            p.max_correspondence_distance,
+            stride,
+            &mut hints,
+        );
         let n: usize = matches.iter().map(Vec::len).sum();
         if n < 6 {
             return Err(RegisterError::TooFewMatches(
@@ -294,11 +337,13 @@ fn icp(
                 break;
             }
         }
-        if small(&log_se3(&(before.inverse() * theta)), p) {
+        if small(&log_se3(&(before.inverse() * theta)), &loose) {
             return Ok(Run {
                 theta,
                 iterations: outer,
                 converged: true,
+                hints,
+                merged: None,
             });
         }
     }
@@ -306,6 +351,8 @@ fn icp(
         theta,
         iterations: max_outer,
         converged: false,
+        hints,
+        merged: None,
     })
 }
 
@@ -392,21 +439,37 @@ pub fn register(
     {
         return Err(RegisterError::EmptyConfiguration(i));
     }
+    let t_start = std::time::Instant::now();
     let init = centroid_init(configs).ok_or(RegisterError::Degenerate)?;
     let coarse = strides(configs, Some(p.coarse_points));
     let starts = hypotheses(configs, init, p, rng);
     let mut scores = Vec::with_capacity(starts.len());
     let mut best: Option<(f64, usize, Isometry3<f64>)> = None;
+    let mut known: Vec<Isometry3<f64>> = Vec::new();
+    let mut known_score: Vec<f64> = Vec::new();
     for (i, s) in starts.into_iter().enumerate() {
-        let theta = match icp(configs, s, p, p.coarse_iterations, &coarse) {
-            Ok(r) => r.theta,
+        let run = match icp(configs, s, p, p.coarse_iterations, &coarse, 10.0, &known) {
+            Ok(r) => r,
             Err(RegisterError::TooFewMatches(..)) => {
                 scores.push(f64::INFINITY);
                 continue;
             }
             Err(e) => return Err(e),
         };
+        if std::env::var("HYDRA_TRACE").is_ok() {
+            eprintln!(
+                "hyp {i}: {} it merged {:?} conv {}",
+                run.iterations, run.merged, run.converged
+            );
+        }
+        if let Some(k) = run.merged {
+            scores.push(known_score[k]);
+            continue;
+        }
+        let theta = run.theta;
         let sc = score(configs, &theta, p, &coarse);
+        known.push(theta);
+        known_score.push(sc);
         scores.push(sc);
         if best.as_ref().is_none_or(|b| sc < b.0) {
             best = Some((sc, i, theta));
@@ -417,11 +480,19 @@ pub fn register(
         p.max_correspondence_distance,
     ))?;
     let full = strides(configs, None);
-    let run = icp(configs, start, p, p.max_outer_iterations, &full)?;
+    let t_fine0 = std::time::Instant::now();
+    let mut run = icp(configs, start, p, p.max_outer_iterations, &full, 1.0, &[])?;
     let theta = run.theta;
 
     // Statistics at the solution, on fresh matches.
-    let matches = correspondences(configs, &theta, p.max_correspondence_distance, &full);
+    let t_stats0 = std::time::Instant::now();
+    let matches = correspondences(
+        configs,
+        &theta,
+        p.max_correspondence_distance,
+        &full,
+        &mut run.hints,
+    );
     let res = all_residuals(&matches, &theta);
     let sigma = mad_sigma(&res, p.sigma_floor);
     let kappa = p.huber_k * sigma;
@@ -498,6 +569,15 @@ pub fn register(
     let total: usize = configs.iter().map(|c| c.observed.len()).sum();
     let eig = h.symmetric_eigenvalues();
     let condition_number = eig.max() / eig.min().max(1e-300);
+    if std::env::var("HYDRA_TRACE").is_ok() {
+        eprintln!(
+            "coarse {:?} fine {:?} ({} it) stats {:?}",
+            t_fine0 - t_start,
+            t_stats0 - t_fine0,
+            run.iterations,
+            t_stats0.elapsed()
+        );
+    }
     Ok(Registration {
         transform: theta,
         covariance,
@@ -523,7 +603,7 @@ pub fn refine(
     p: &RegisterParams,
 ) -> Isometry3<f64> {
     let full = strides(configs, None);
-    icp(configs, start, p, p.max_outer_iterations, &full)
+    icp(configs, start, p, p.max_outer_iterations, &full, 1.0, &[])
         .map(|r| r.theta)
         .unwrap_or(start)
 }

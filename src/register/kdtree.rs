@@ -21,108 +21,71 @@ enum Node {
 
 #[derive(Clone, Debug)]
 pub struct KdTree {
+    /// Points in tree order, and the original index of each.
     points: Vec<[f64; 3]>,
     index: Vec<u32>,
+    /// Position in `points` of each original index.
+    slot: Vec<u32>,
     nodes: Vec<Node>,
 }
 
 impl KdTree {
     pub fn new(points: &[Point3<f64>]) -> Self {
-        let mut t = KdTree {
-            points: points.iter().map(|p| [p.x, p.y, p.z]).collect(),
-            index: (0..points.len() as u32).collect(),
-            nodes: Vec::new(),
-        };
+        let mut order: Vec<u32> = (0..points.len() as u32).collect();
+        let mut nodes = Vec::new();
         if !points.is_empty() {
-            t.build(0, points.len());
+            build(points, &mut order, 0, &mut nodes);
         }
-        t
-    }
-
-    fn build(&mut self, start: usize, end: usize) -> u32 {
-        let id = self.nodes.len() as u32;
-        if end - start <= LEAF {
-            self.nodes.push(Node::Leaf {
-                start: start as u32,
-                end: end as u32,
-            });
-            return id;
+        let mut slot = vec![0; points.len()];
+        for (k, &i) in order.iter().enumerate() {
+            slot[i as usize] = k as u32;
         }
-        let mut lo = [f64::INFINITY; 3];
-        let mut hi = [f64::NEG_INFINITY; 3];
-        for p in &self.points[start..end] {
-            for d in 0..3 {
-                lo[d] = lo[d].min(p[d]);
-                hi[d] = hi[d].max(p[d]);
-            }
+        KdTree {
+            points: order
+                .iter()
+                .map(|&i| points[i as usize].coords.into())
+                .collect(),
+            index: order,
+            slot,
+            nodes,
         }
-        let dim = (0..3)
-            .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])))
-            .unwrap_or(0);
-        let mid = (start + end) / 2;
-        // Keep points and their original indices together while partitioning.
-        let mut pairs: Vec<([f64; 3], u32)> = self.points[start..end]
-            .iter()
-            .copied()
-            .zip(self.index[start..end].iter().copied())
-            .collect();
-        pairs.select_nth_unstable_by(mid - start, |a, b| {
-            a.0[dim].total_cmp(&b.0[dim]).then(a.1.cmp(&b.1))
-        });
-        for (k, (p, i)) in pairs.into_iter().enumerate() {
-            self.points[start + k] = p;
-            self.index[start + k] = i;
-        }
-        let value = self.points[mid][dim];
-        self.nodes.push(Node::Leaf { start: 0, end: 0 }); // placeholder
-        let left = self.build(start, mid);
-        let right = self.build(mid, end);
-        self.nodes[id as usize] = Node::Split {
-            dim: dim as u8,
-            value,
-            left,
-            right,
-        };
-        id
     }
 
     /// Nearest point within `radius`: (original index, squared distance).
     pub fn nearest_within(&self, q: &Point3<f64>, radius: f64) -> Option<(usize, f64)> {
-        self.nearest_within_where(q, radius, |_| true)
+        self.nearest_within_hint(q, radius, None)
     }
 
-    /// Nearest point within `radius` among those whose original index passes `keep`.
-    pub fn nearest_within_where(
+    /// The same, starting from a guess (e.g. the previous iteration's match): the guess only
+    /// tightens the search bound, so the answer is exactly that of `nearest_within`.
+    pub fn nearest_within_hint(
         &self,
         q: &Point3<f64>,
         radius: f64,
-        keep: impl Fn(usize) -> bool,
+        hint: Option<usize>,
     ) -> Option<(usize, f64)> {
         if self.nodes.is_empty() {
             return None;
         }
         let q = [q.x, q.y, q.z];
         let mut best = (u32::MAX, radius * radius);
-        self.search(0, &q, &mut best, &keep);
-        (best.0 != u32::MAX).then(|| (best.0 as usize, best.1))
+        if let Some(&k) = hint.and_then(|h| self.slot.get(h)) {
+            let d = dist2(&self.points[k as usize], &q);
+            if d <= best.1 {
+                best = (self.index[k as usize], d);
+            }
+        }
+        self.search(0, &q, &mut best);
+        (best.0 != u32::MAX).then_some((best.0 as usize, best.1))
     }
 
-    fn search(
-        &self,
-        node: u32,
-        q: &[f64; 3],
-        best: &mut (u32, f64),
-        keep: &impl Fn(usize) -> bool,
-    ) {
+    fn search(&self, node: u32, q: &[f64; 3], best: &mut (u32, f64)) {
         match &self.nodes[node as usize] {
             Node::Leaf { start, end } => {
                 for k in *start as usize..*end as usize {
-                    let p = &self.points[k];
-                    let d = (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2);
+                    let d = dist2(&self.points[k], q);
                     // Ties go to the lower original index, so results do not depend on layout.
-                    if (d < best.1 || (d == best.1 && self.index[k] < best.0))
-                        && keep(self.index[k] as usize)
-                    {
+                    if d < best.1 || (d == best.1 && self.index[k] < best.0) {
                         *best = (self.index[k], d);
                     }
                 }
@@ -139,13 +102,62 @@ impl KdTree {
                 } else {
                     (*right, *left)
                 };
-                self.search(near, q, best, keep);
+                self.search(near, q, best);
                 if diff * diff <= best.1 {
-                    self.search(far, q, best, keep);
+                    self.search(far, q, best);
                 }
             }
         }
     }
+}
+
+#[inline]
+fn dist2(p: &[f64; 3], q: &[f64; 3]) -> f64 {
+    (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)
+}
+
+/// Splits `order` (indices into `points`; the slice starting at `offset` of the final order) at
+/// the median of its widest axis.
+fn build(points: &[Point3<f64>], order: &mut [u32], offset: usize, nodes: &mut Vec<Node>) -> u32 {
+    let id = nodes.len() as u32;
+    let n = order.len();
+    if n <= LEAF {
+        nodes.push(Node::Leaf {
+            start: offset as u32,
+            end: (offset + n) as u32,
+        });
+        return id;
+    }
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for &i in order.iter() {
+        let p = &points[i as usize];
+        for d in 0..3 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+    }
+    let dim = (0..3)
+        .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])))
+        .unwrap_or(0);
+    let mid = n / 2;
+    order.select_nth_unstable_by(mid, |&a, &b| {
+        points[a as usize][dim]
+            .total_cmp(&points[b as usize][dim])
+            .then(a.cmp(&b))
+    });
+    let value = points[order[mid] as usize][dim];
+    nodes.push(Node::Leaf { start: 0, end: 0 }); // replaced below
+    let (l, r) = order.split_at_mut(mid);
+    let left = build(points, l, offset, nodes);
+    let right = build(points, r, offset + mid, nodes);
+    nodes[id as usize] = Node::Split {
+        dim: dim as u8,
+        value,
+        left,
+        right,
+    };
+    id
 }
 
 #[cfg(test)]
@@ -169,6 +181,8 @@ mod tests {
                 .filter(|(_, d)| *d <= 0.05f64.powi(2))
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             assert_eq!(t.nearest_within(&q, 0.05), brute);
+            let hint = Some(r.below(pts.len()));
+            assert_eq!(t.nearest_within_hint(&q, 0.05, hint), brute);
         }
         assert!(KdTree::new(&[])
             .nearest_within(&Point3::origin(), 1.0)

@@ -168,7 +168,7 @@ pub struct ObserveConfig {
     /// Depth range kept (m; default 0.1 to 4.0).
     pub z_min: f64,
     pub z_max: f64,
-    /// Points kept per configuration, a seeded random subset (default 4000; 0 = all).
+    /// Points kept per configuration, a seeded random subset (default 1000; 0 = all).
     pub max_points: usize,
     /// Drop "flying" pixels whose depth differs from a 3x3 neighbour by more than this
     /// (m; default 0 = keep them).
@@ -207,6 +207,7 @@ impl ObserveConfig {
 #[serde(deny_unknown_fields, default)]
 pub struct RegistrationConfig {
     pub max_correspondence_distance: f64,
+    pub refine_correspondence_distance: f64,
     pub max_outer_iterations: usize,
     pub max_inner_iterations: usize,
     pub translation_tolerance: f64,
@@ -226,6 +227,7 @@ impl Default for RegistrationConfig {
         let d = RegisterParams::default();
         Self {
             max_correspondence_distance: d.max_correspondence_distance,
+            refine_correspondence_distance: d.refine_correspondence_distance,
             max_outer_iterations: d.max_outer_iterations,
             max_inner_iterations: d.max_inner_iterations,
             translation_tolerance: d.translation_tolerance,
@@ -246,6 +248,7 @@ impl RegistrationConfig {
     pub fn params(&self) -> RegisterParams {
         RegisterParams {
             max_correspondence_distance: self.max_correspondence_distance,
+            refine_correspondence_distance: self.refine_correspondence_distance,
             max_outer_iterations: self.max_outer_iterations,
             max_inner_iterations: self.max_inner_iterations,
             translation_tolerance: self.translation_tolerance,
@@ -290,6 +293,10 @@ impl Config {
             (
                 "registration.max_correspondence_distance",
                 r.max_correspondence_distance,
+            ),
+            (
+                "registration.refine_correspondence_distance",
+                r.refine_correspondence_distance,
             ),
             ("registration.huber_k", r.huber_k),
             ("registration.sigma_floor", r.sigma_floor),

@@ -41,7 +41,7 @@ impl Default for ObserveParams {
             erode: 10,
             z_min: 0.1,
             z_max: 4.0,
-            max_points: Some(4000),
+            max_points: Some(1000),
             edge_threshold: None,
         }
     }

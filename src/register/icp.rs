@@ -53,8 +53,10 @@ fn centroid(p: &[Point3<f64>]) -> Point3<f64> {
 
 #[derive(Clone, Debug)]
 pub struct RegisterParams {
-    /// Pairs farther apart than this are not matched (m; the reference uses 0.1).
+    /// Pairs farther apart than this are not matched (m; the reference uses 0.1) ...
     pub max_correspondence_distance: f64,
+    /// ... and in the final refinement, once the start is known to be close (m).
+    pub refine_correspondence_distance: f64,
     pub max_outer_iterations: usize,
     pub max_inner_iterations: usize,
     /// Stop when an increment moves less than this (m) ...
@@ -82,6 +84,7 @@ impl Default for RegisterParams {
     fn default() -> Self {
         Self {
             max_correspondence_distance: 0.1,
+            refine_correspondence_distance: 0.1,
             max_outer_iterations: 60,
             max_inner_iterations: 3,
             translation_tolerance: 1e-4,
@@ -91,7 +94,7 @@ impl Default for RegisterParams {
             hypotheses: 8,
             hypothesis_angle_deg: 25.0,
             hypothesis_shift: 0.05,
-            coarse_points: 150,
+            coarse_points: 80,
             coarse_iterations: 20,
             score_distance: 0.02,
         }
@@ -439,7 +442,6 @@ pub fn register(
     {
         return Err(RegisterError::EmptyConfiguration(i));
     }
-    let t_start = std::time::Instant::now();
     let init = centroid_init(configs).ok_or(RegisterError::Degenerate)?;
     let coarse = strides(configs, Some(p.coarse_points));
     let starts = hypotheses(configs, init, p, rng);
@@ -456,12 +458,6 @@ pub fn register(
             }
             Err(e) => return Err(e),
         };
-        if std::env::var("HYDRA_TRACE").is_ok() {
-            eprintln!(
-                "hyp {i}: {} it merged {:?} conv {}",
-                run.iterations, run.merged, run.converged
-            );
-        }
         if let Some(k) = run.merged {
             scores.push(known_score[k]);
             continue;
@@ -480,12 +476,14 @@ pub fn register(
         p.max_correspondence_distance,
     ))?;
     let full = strides(configs, None);
-    let t_fine0 = std::time::Instant::now();
+    let p = &RegisterParams {
+        max_correspondence_distance: p.refine_correspondence_distance,
+        ..p.clone()
+    };
     let mut run = icp(configs, start, p, p.max_outer_iterations, &full, 1.0, &[])?;
     let theta = run.theta;
 
     // Statistics at the solution, on fresh matches.
-    let t_stats0 = std::time::Instant::now();
     let matches = correspondences(
         configs,
         &theta,
@@ -569,15 +567,6 @@ pub fn register(
     let total: usize = configs.iter().map(|c| c.observed.len()).sum();
     let eig = h.symmetric_eigenvalues();
     let condition_number = eig.max() / eig.min().max(1e-300);
-    if std::env::var("HYDRA_TRACE").is_ok() {
-        eprintln!(
-            "coarse {:?} fine {:?} ({} it) stats {:?}",
-            t_fine0 - t_start,
-            t_stats0 - t_fine0,
-            run.iterations,
-            t_stats0.elapsed()
-        );
-    }
     Ok(Registration {
         transform: theta,
         covariance,
@@ -594,21 +583,4 @@ pub fn register(
         chosen_hypothesis: chosen,
         condition_number,
     })
-}
-
-/// Full-resolution ICP from a given start (no multi-start).
-pub fn refine(
-    configs: &[&ConfigData],
-    start: Isometry3<f64>,
-    p: &RegisterParams,
-) -> Isometry3<f64> {
-    let full = strides(configs, None);
-    icp(configs, start, p, p.max_outer_iterations, &full, 1.0, &[])
-        .map(|r| r.theta)
-        .unwrap_or(start)
-}
-
-/// The hypothesis score on all points.
-pub fn score_all(configs: &[&ConfigData], theta: &Isometry3<f64>, p: &RegisterParams) -> f64 {
-    score(configs, theta, p, &strides(configs, None))
 }

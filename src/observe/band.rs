@@ -117,6 +117,9 @@ mod tests {
             assert_eq!(dilate(&m, k).data, brute(&m, k, false), "dilate {k}");
         }
         let band = boundary_band(&m, 3, 10);
-        assert!(band.count() > 0 && band.count() < m.count() + 100);
+        let (d, e) = (brute(&m, 3, false), brute(&m, 10, true));
+        let want: Vec<bool> = d.iter().zip(&e).map(|(&a, &b)| a && !b).collect();
+        assert_eq!(band.data, want);
+        assert!(band.count() > 0);
     }
 }

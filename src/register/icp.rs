@@ -125,8 +125,9 @@ pub struct ConfigReport {
 pub struct Registration {
     /// T_base_camera: camera (optical) coordinates to base coordinates.
     pub transform: Isometry3<f64>,
-    /// Covariance of (rotation, translation) perturbations in the base frame (rad², m²): the
-    /// sum of `covariance_links` and `covariance_configurations`. This is what is reported.
+    /// Covariance of (rotation, translation) perturbations in the base frame (rad², m²): in
+    /// every direction the larger of `covariance_links` and `covariance_configurations`. This is
+    /// what is reported.
     pub covariance: Matrix6<f64>,
     /// Sandwich estimate with (configuration, link) clusters: residuals within one link of one
     /// configuration are correlated, so the clusters, not the points, are independent.
@@ -420,6 +421,21 @@ fn hypotheses(
     out
 }
 
+/// The larger of two covariances in every direction: with A = LLᵀ and L⁻¹BL⁻ᵀ = UΛUᵀ,
+/// L U max(1, Λ) Uᵀ Lᵀ. Falls back to A + B when A is not positive definite.
+fn psd_max(a: &Matrix6<f64>, b: &Matrix6<f64>) -> Matrix6<f64> {
+    let Some(ch) = a.cholesky() else { return a + b };
+    let l = ch.l();
+    let Some(li) = l.try_inverse() else {
+        return a + b;
+    };
+    let s = li * b * li.transpose();
+    let e = ((s + s.transpose()) * 0.5).symmetric_eigen();
+    let lam = e.eigenvalues.map(|v| v.max(1.0));
+    let m = e.eigenvectors * Matrix6::from_diagonal(&lam) * e.eigenvectors.transpose();
+    l * m * l.transpose()
+}
+
 fn block_rotate(r: &Matrix3<f64>, cov: &Matrix6<f64>) -> Matrix6<f64> {
     let mut b = Matrix6::zeros();
     b.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
@@ -536,7 +552,7 @@ pub fn register(
         .fold(Matrix6::zeros(), |acc, (hc, _)| acc + hc * sys * hc);
     let covariance_configurations = block_rotate(&r, &(h_inv * meat_sys * h_inv));
     let covariance_links = block_rotate(&r, &(h_inv * meat * h_inv));
-    let covariance = covariance_links + covariance_configurations;
+    let covariance = psd_max(&covariance_links, &covariance_configurations);
 
     let mut per_config = Vec::with_capacity(configs.len());
     let mut off = 0;
@@ -583,4 +599,60 @@ pub fn register(
         chosen_hypothesis: chosen,
         condition_number,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let theta = exp_se3(&Vector6::new(0.3, -0.7, 1.1, 0.4, -0.2, 1.3));
+        let m = Match {
+            o: Point3::new(0.2, -0.1, 1.4),
+            m: Point3::new(1.0, 0.5, 0.3),
+            n: Vector3::new(0.3, -0.5, 0.8).normalize(),
+            cluster: 0,
+        };
+        let a = jacobian_row(&m, &theta);
+        let b0 = residual(&m, &theta);
+        for k in 0..6 {
+            let mut d = Vector6::zeros();
+            let h = 1e-6;
+            d[k] = h;
+            let bp = residual(&m, &(theta * exp_se3(&d)));
+            d[k] = -h;
+            let bm = residual(&m, &(theta * exp_se3(&d)));
+            // b(δ) ≈ b - a δ (eq. 9): the derivative of the residual is -a.
+            let fd = (bp - bm) / (2.0 * h);
+            assert!(
+                (fd + a[k]).abs() < 1e-8,
+                "component {k}: fd {fd} vs -a {}",
+                -a[k]
+            );
+        }
+        assert!(b0.is_finite());
+    }
+
+    #[test]
+    fn huber_rows_are_weighted_by_sqrt_w() {
+        // One far outlier among inliers on a plane z = 0: with Huber weights its influence on
+        // the normal equations is κ·a, not the κ²/|b|·a that W-scaled rows (the reference) give.
+        let theta = Isometry3::identity();
+        let mk = |x: f64, y: f64, z: f64| Match {
+            o: Point3::new(x, y, z),
+            m: Point3::new(x, y, 0.0),
+            n: Vector3::z(),
+            cluster: 0,
+        };
+        let ms = vec![vec![
+            mk(0.0, 0.0, 0.001),
+            mk(1.0, 0.0, -0.001),
+            mk(0.0, 1.0, 0.5),
+        ]];
+        let kappa = 0.01;
+        let (_, g) = build_linear_system(&ms, &theta, kappa);
+        // g_z = Σ w b a_z with a_z = 1: inliers give -0.001 + 0.001, the outlier w·b = κ·sign(b).
+        assert!((g[5] - (-kappa)).abs() < 1e-12, "{}", g[5]);
+    }
 }

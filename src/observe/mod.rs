@@ -132,7 +132,8 @@ fn depth_edge(d: &DepthMap, i: usize, z: f64, t: f64) -> bool {
                 continue;
             }
             let zn = d.z[yy as usize * d.width + xx as usize] as f64;
-            if !((zn - z).abs() <= t) {
+            // An invalid (NaN) neighbour counts as an edge too.
+            if (zn - z).abs() > t || zn.is_nan() {
                 return true;
             }
         }

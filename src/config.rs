@@ -312,9 +312,13 @@ impl Config {
                 return Err(format!("`{k}` must be a positive number, is {v}"));
             }
         }
-        if r.max_outer_iterations == 0 || r.max_inner_iterations == 0 {
+        if r.max_outer_iterations == 0
+            || r.max_inner_iterations == 0
+            || r.coarse_iterations == 0
+            || r.coarse_points == 0
+        {
             return Err(
-                "`registration.max_outer_iterations` and `max_inner_iterations` must be at least 1"
+                "`registration.max_outer_iterations`, `max_inner_iterations`, `coarse_iterations` and `coarse_points` must be at least 1"
                     .into(),
             );
         }

@@ -15,7 +15,9 @@ use hydra::register::{register, ConfigData, RegisterParams};
 use hydra::report::CalibrationResult;
 use hydra::rng::Rng;
 use hydra::robot::Robot;
-use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
 
 const DEPTH: &str = "/camera/camera/aligned_depth_to_color/image_raw";
 const MASK: &str = "/camera/camera/color/robot_mask";
@@ -37,7 +39,10 @@ fn xarm_urdf() -> PathBuf {
     fixtures().join("example-robot-data/robots/xarm_description/urdf/xarm7.urdf")
 }
 fn packages() -> HashMap<String, PathBuf> {
-    HashMap::from([("example-robot-data".to_string(), fixtures().join("example-robot-data"))])
+    HashMap::from([(
+        "example-robot-data".to_string(),
+        fixtures().join("example-robot-data"),
+    )])
 }
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hydra-test-{}-{name}", std::process::id()));
@@ -49,8 +54,8 @@ fn tmp(name: &str) -> PathBuf {
 /// The authors' result on all 10 configurations (data README), T_base_optical.
 fn reference() -> Isometry3<f64> {
     let m = Matrix4::new(
-        0.056880, 0.025621, -0.998052, 1.230575, 0.997775, -0.036309, 0.055932, -0.232904, -0.034806, -0.999012, -0.027630,
-        0.352675, 0.0, 0.0, 0.0, 1.0,
+        0.056880, 0.025621, -0.998052, 1.230575, 0.997775, -0.036309, 0.055932, -0.232904,
+        -0.034806, -0.999012, -0.027630, 0.352675, 0.0, 0.0, 0.0, 1.0,
     );
     let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
     let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
@@ -60,11 +65,17 @@ fn reference() -> Isometry3<f64> {
 fn iso(r: &CalibrationResult) -> Isometry3<f64> {
     let [x, y, z] = r.translation_m;
     let [qx, qy, qz, qw] = r.quaternion_xyzw;
-    Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)))
+    Isometry3::from_parts(
+        Translation3::new(x, y, z),
+        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)),
+    )
 }
 
 fn difference(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
-    ((a.translation.vector - b.translation.vector).norm() * 1e3, a.rotation.angle_to(&b.rotation).to_degrees())
+    (
+        (a.translation.vector - b.translation.vector).norm() * 1e3,
+        a.rotation.angle_to(&b.rotation).to_degrees(),
+    )
 }
 
 /// The result with its timings zeroed, for bit-for-bit comparisons.
@@ -81,14 +92,25 @@ fn without_timings(mut r: CalibrationResult) -> String {
 fn all_ten_configurations_agree_with_the_authors_result() {
     let r = run(&config(), &OfflineOptions::default()).unwrap();
     let (dt, dr) = difference(&iso(&r), &reference());
-    assert!(dt < 10.0 && dr < 1.0, "{dt:.2} mm, {dr:.3} deg from the reference");
+    assert!(
+        dt < 10.0 && dr < 1.0,
+        "{dt:.2} mm, {dr:.3} deg from the reference"
+    );
     assert_eq!(r.parent_frame, "link_base");
     assert_eq!(r.child_frame, "camera_color_optical_frame");
     assert_eq!(r.configurations_used, (0..10).collect::<Vec<_>>());
     assert_eq!(r.metrics.configurations, 10);
-    assert!(r.metrics.inlier_fraction > 0.8, "{}", r.metrics.inlier_fraction);
+    assert!(
+        r.metrics.inlier_fraction > 0.8,
+        "{}",
+        r.metrics.inlier_fraction
+    );
     assert!(r.metrics.residual_rms_m > 0.0 && r.metrics.residual_rms_m < 0.01);
-    assert!(r.stddev_mm.iter().chain(&r.stddev_deg).all(|s| s.is_finite() && *s > 0.0));
+    assert!(r
+        .stddev_mm
+        .iter()
+        .chain(&r.stddev_deg)
+        .all(|s| s.is_finite() && *s > 0.0));
     // T_parent_child and translation/quaternion describe the same transform.
     let t = iso(&r).to_homogeneous();
     for (i, row) in r.t_parent_child.iter().enumerate() {
@@ -101,11 +123,23 @@ fn all_ten_configurations_agree_with_the_authors_result() {
 #[test]
 fn two_runs_are_bit_identical() {
     let cfg = config();
-    let opts = OfflineOptions { configurations: Some(vec![1, 4, 7, 8]), ..Default::default() };
+    let opts = OfflineOptions {
+        configurations: Some(vec![1, 4, 7, 8]),
+        ..Default::default()
+    };
     let a = without_timings(run(&cfg, &opts).unwrap());
     let b = without_timings(run(&cfg, &opts).unwrap());
     assert_eq!(a, b);
-    let c = without_timings(run(&cfg, &OfflineOptions { seed: Some(1), ..opts }).unwrap());
+    let c = without_timings(
+        run(
+            &cfg,
+            &OfflineOptions {
+                seed: Some(1),
+                ..opts
+            },
+        )
+        .unwrap(),
+    );
     assert_ne!(a, c, "the seed must matter");
 }
 
@@ -115,7 +149,14 @@ fn configuration_subsets_stay_near_the_full_estimate() {
     let cfg = config();
     let full = iso(&run(&cfg, &OfflineOptions::default()).unwrap());
     for sel in [vec![0, 4, 8], vec![1, 5, 9], vec![2, 3, 6, 7]] {
-        let r = run(&cfg, &OfflineOptions { configurations: Some(sel.clone()), ..Default::default() }).unwrap();
+        let r = run(
+            &cfg,
+            &OfflineOptions {
+                configurations: Some(sel.clone()),
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let (dt, dr) = difference(&iso(&r), &full);
         assert!(dt < 40.0 && dr < 2.0, "{sel:?}: {dt:.1} mm {dr:.2} deg");
         assert_eq!(r.configurations_used, sel);
@@ -128,14 +169,23 @@ fn configuration_subsets_stay_near_the_full_estimate() {
 fn roboreg_folder_holds_the_same_samples_as_the_bag() {
     let cfg = config();
     let robot = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages()).unwrap();
-    let bag = read_recording(&cfg, &cfg.resolve(cfg.recording.path.as_ref().unwrap()), &robot).unwrap();
+    let bag = read_recording(
+        &cfg,
+        &cfg.resolve(cfg.recording.path.as_ref().unwrap()),
+        &robot,
+    )
+    .unwrap();
     assert_eq!(bag.captures.len(), 10);
     let folder = read_recording(&cfg, &fixtures().join("xarm7_realsense_folder"), &robot).unwrap();
     assert_eq!(folder.captures.len(), 2); // samples 0 and 5 are bundled
     for (f, n) in folder.captures.iter().zip([0usize, 5]) {
         let b = &bag.captures[n];
-        let qf = robot.joint_values(&f.joints.name, &f.joints.position, "folder").unwrap();
-        let qb = robot.joint_values(&b.joints.name, &b.joints.position, "bag").unwrap();
+        let qf = robot
+            .joint_values(&f.joints.name, &f.joints.position, "folder")
+            .unwrap();
+        let qb = robot
+            .joint_values(&b.joints.name, &b.joints.position, "bag")
+            .unwrap();
         for (x, y) in qf.iter().zip(&qb) {
             assert!((x - y).abs() < 1e-6, "sample {n}: joint {x} vs {y}");
         }
@@ -160,20 +210,57 @@ fn roboreg_folder_holds_the_same_samples_as_the_bag() {
 fn write_folder(dir: &Path, picks: &[usize]) {
     let cfg = config();
     let robot = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages()).unwrap();
-    let rec = read_recording(&cfg, &cfg.resolve(cfg.recording.path.as_ref().unwrap()), &robot).unwrap();
-    std::fs::copy(fixtures().join("xarm7_realsense_folder/camera_info.yaml"), dir.join("camera_info.yaml")).unwrap();
+    let rec = read_recording(
+        &cfg,
+        &cfg.resolve(cfg.recording.path.as_ref().unwrap()),
+        &robot,
+    )
+    .unwrap();
+    std::fs::copy(
+        fixtures().join("xarm7_realsense_folder/camera_info.yaml"),
+        dir.join("camera_info.yaml"),
+    )
+    .unwrap();
     for (k, &i) in picks.iter().enumerate() {
         let c = &rec.captures[i];
         let d = depth_from_image(&c.depth, "d").unwrap();
-        let z: Vec<f32> = d.z.iter().map(|v| if v.is_finite() { *v } else { 0.0 }).collect();
-        let npy = Npy { shape: vec![d.height, d.width], data: NpyData::F32(z) };
+        let z: Vec<f32> =
+            d.z.iter()
+                .map(|v| if v.is_finite() { *v } else { 0.0 })
+                .collect();
+        let npy = Npy {
+            shape: vec![d.height, d.width],
+            data: NpyData::F32(z),
+        };
         std::fs::write(dir.join(format!("depth_{k}.npy")), npy.to_bytes()).unwrap();
-        let q = robot.joint_values(&c.joints.name, &c.joints.position, "j").unwrap();
-        let chain: Vec<f64> = robot.joints.iter().zip(&q).filter(|(j, _)| j.is_actuated()).map(|(_, v)| *v).collect();
-        std::fs::write(dir.join(format!("joint_state_{k}.npy")), Npy { shape: vec![chain.len()], data: NpyData::F64(chain) }.to_bytes())
+        let q = robot
+            .joint_values(&c.joints.name, &c.joints.position, "j")
             .unwrap();
+        let chain: Vec<f64> = robot
+            .joints
+            .iter()
+            .zip(&q)
+            .filter(|(j, _)| j.is_actuated())
+            .map(|(_, v)| *v)
+            .collect();
+        std::fs::write(
+            dir.join(format!("joint_state_{k}.npy")),
+            Npy {
+                shape: vec![chain.len()],
+                data: NpyData::F64(chain),
+            }
+            .to_bytes(),
+        )
+        .unwrap();
         let m = c.mask.as_ref().unwrap().decode("m").unwrap();
-        image::save_buffer(dir.join(format!("mask_sam2_img_{k}.png")), &m.data, m.width, m.height, image::ExtendedColorType::L8).unwrap();
+        image::save_buffer(
+            dir.join(format!("mask_sam2_img_{k}.png")),
+            &m.data,
+            m.width,
+            m.height,
+            image::ExtendedColorType::L8,
+        )
+        .unwrap();
     }
 }
 
@@ -185,8 +272,22 @@ fn roboreg_folder_calibrates_like_the_bag() {
     // number, and the folder numbers its samples 0..3).
     let mut cfg = config();
     cfg.observe.max_points = 0;
-    let from_folder = run(&cfg, &OfflineOptions { recording: Some(dir.clone()), ..Default::default() }).unwrap();
-    let from_bag = run(&cfg, &OfflineOptions { configurations: Some(vec![0, 3, 6, 9]), ..Default::default() }).unwrap();
+    let from_folder = run(
+        &cfg,
+        &OfflineOptions {
+            recording: Some(dir.clone()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let from_bag = run(
+        &cfg,
+        &OfflineOptions {
+            configurations: Some(vec![0, 3, 6, 9]),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let (dt, dr) = difference(&iso(&from_folder), &iso(&from_bag));
     assert!(dt < 1e-6 && dr < 1e-6, "{dt} mm {dr} deg");
     assert_eq!(from_folder.child_frame, "camera_color_optical_frame");
@@ -211,10 +312,16 @@ fn xarm_fk_by_hand(q: &[f64; 7]) -> Matrix4<f64> {
     let mut t = Matrix4::identity();
     for ((xyz, roll), qi) in joints.iter().zip(q) {
         let (s, c) = roll.sin_cos();
-        let trans = Matrix4::new(1.0, 0.0, 0.0, xyz[0], 0.0, 1.0, 0.0, xyz[1], 0.0, 0.0, 1.0, xyz[2], 0.0, 0.0, 0.0, 1.0);
-        let rx = Matrix4::new(1.0, 0.0, 0.0, 0.0, 0.0, c, -s, 0.0, 0.0, s, c, 0.0, 0.0, 0.0, 0.0, 1.0);
+        let trans = Matrix4::new(
+            1.0, 0.0, 0.0, xyz[0], 0.0, 1.0, 0.0, xyz[1], 0.0, 0.0, 1.0, xyz[2], 0.0, 0.0, 0.0, 1.0,
+        );
+        let rx = Matrix4::new(
+            1.0, 0.0, 0.0, 0.0, 0.0, c, -s, 0.0, 0.0, s, c, 0.0, 0.0, 0.0, 0.0, 1.0,
+        );
         let (sq, cq) = qi.sin_cos();
-        let rz = Matrix4::new(cq, -sq, 0.0, 0.0, sq, cq, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+        let rz = Matrix4::new(
+            cq, -sq, 0.0, 0.0, sq, cq, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+        );
         t = t * trans * rx * rz;
     }
     t
@@ -223,11 +330,20 @@ fn xarm_fk_by_hand(q: &[f64; 7]) -> Matrix4<f64> {
 #[test]
 fn xarm_forward_kinematics_matches_the_urdf_by_hand() {
     let robot = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages()).unwrap();
-    assert_eq!(robot.actuated_joints(), (1..=7).map(|i| format!("joint{i}")).collect::<Vec<_>>());
+    assert_eq!(
+        robot.actuated_joints(),
+        (1..=7).map(|i| format!("joint{i}")).collect::<Vec<_>>()
+    );
     let link7 = robot.link_index("link7").unwrap();
     let mut rng = Rng::new(9);
     for k in 0..20 {
-        let q: [f64; 7] = std::array::from_fn(|_| if k == 0 { 0.0 } else { (rng.uniform() - 0.5) * 4.0 });
+        let q: [f64; 7] = std::array::from_fn(|_| {
+            if k == 0 {
+                0.0
+            } else {
+                (rng.uniform() - 0.5) * 4.0
+            }
+        });
         // Joint states arrive in another order than the URDF: matched by name.
         let names: Vec<String> = (1..=7).rev().map(|i| format!("joint{i}")).collect();
         let pos: Vec<f64> = q.iter().rev().copied().collect();
@@ -247,8 +363,10 @@ fn collada_meshes_load_with_node_transforms_and_units() {
     // boxes agree only if node transforms and the unit scale are applied.
     let base = fixtures().join("example-robot-data/robots/panda_description/meshes");
     for link in ["link0", "link1", "link4", "link7", "hand", "finger"] {
-        let dae = hydra::robot::mesh::load_mesh_file(&base.join(format!("visual/{link}.dae"))).unwrap();
-        let stl = hydra::robot::mesh::load_mesh_file(&base.join(format!("collision/{link}.stl"))).unwrap();
+        let dae =
+            hydra::robot::mesh::load_mesh_file(&base.join(format!("visual/{link}.dae"))).unwrap();
+        let stl = hydra::robot::mesh::load_mesh_file(&base.join(format!("collision/{link}.stl")))
+            .unwrap();
         let bounds = |m: &hydra::robot::TriMesh| {
             let mut lo = Vector3::repeat(f64::INFINITY);
             let mut hi = Vector3::repeat(f64::NEG_INFINITY);
@@ -259,14 +377,20 @@ fn collada_meshes_load_with_node_transforms_and_units() {
             (lo, hi)
         };
         let (a, b) = (bounds(&dae), bounds(&stl));
-        assert!((a.0 - b.0).norm() < 0.02 && (a.1 - b.1).norm() < 0.02, "{link}: {a:?} vs {b:?}");
+        assert!(
+            (a.0 - b.0).norm() < 0.02 && (a.1 - b.1).norm() < 0.02,
+            "{link}: {a:?} vs {b:?}"
+        );
     }
 }
 
 #[test]
 fn urdf_primitives_mimic_and_relative_paths() {
     let dir = tmp("urdf");
-    let stl = std::fs::read(fixtures().join("example-robot-data/robots/xarm_description/meshes/xarm7/visual/link1.stl")).unwrap();
+    let stl = std::fs::read(
+        fixtures().join("example-robot-data/robots/xarm_description/meshes/xarm7/visual/link1.stl"),
+    )
+    .unwrap();
     std::fs::create_dir_all(dir.join("meshes")).unwrap();
     std::fs::write(dir.join("meshes/l1.stl"), stl).unwrap();
     let urdf = r#"<robot name="r">
@@ -284,7 +408,9 @@ fn urdf_primitives_mimic_and_relative_paths() {
     std::fs::write(&path, urdf).unwrap();
     let robot = Robot::from_urdf_file(&path, None, &HashMap::new()).unwrap();
     assert_eq!(robot.actuated_joints(), vec!["a", "b"]);
-    let q = robot.joint_values(&["b".into(), "a".into()], &[0.3, 0.5], "t").unwrap();
+    let q = robot
+        .joint_values(&["b".into(), "a".into()], &[0.3, 0.5], "t")
+        .unwrap();
     let poses = robot.link_poses(&q);
     let l2 = robot.link_index("l2").unwrap();
     let l3 = robot.link_index("l3").unwrap();
@@ -292,11 +418,18 @@ fn urdf_primitives_mimic_and_relative_paths() {
     let want = Point3::new(0.4 * 0.5f64.cos(), 0.4 * 0.5f64.sin(), 0.0);
     assert!((poses[l2] * Point3::origin() - want).norm() < 1e-12);
     let mimic = poses[l2].rotation.inverse() * poses[l3].rotation;
-    assert!((mimic.angle() - 1.1).abs() < 1e-12, "mimic angle {}", mimic.angle());
+    assert!(
+        (mimic.angle() - 1.1).abs() < 1e-12,
+        "mimic angle {}",
+        mimic.angle()
+    );
     let meshes = hydra::robot::link_meshes(&robot).unwrap();
     assert!((meshes[0].area() - 2.0 * (0.02 + 0.03 + 0.06)).abs() < 1e-12);
     let unscaled = hydra::robot::mesh::load_mesh_file(&dir.join("meshes/l1.stl")).unwrap();
-    assert!((meshes[1].area() / unscaled.area() - 4.0).abs() < 1e-9, "URDF scale applies");
+    assert!(
+        (meshes[1].area() / unscaled.area() - 4.0).abs() < 1e-9,
+        "URDF scale applies"
+    );
 }
 
 // ---------------------------------------------------------------- registration
@@ -314,17 +447,34 @@ fn synthetic_registration_with_outliers_recovers_the_transform() {
     let mut rng = Rng::new(2);
     let mut configs = Vec::new();
     for c in 0..5 {
-        let q: Vec<f64> = model.robot.joints.iter().map(|_| (rng.uniform() - 0.5) * 1.5 + if c == 0 { 0.0 } else { 0.2 }).collect();
+        let q: Vec<f64> = model
+            .robot
+            .joints
+            .iter()
+            .map(|_| (rng.uniform() - 0.5) * 1.5 + if c == 0 { 0.0 } else { 0.2 })
+            .collect();
         let (pts, nrm) = model.posed(&q);
         // Observed: other surface samples of the same robot (front-facing ones), in the camera frame.
-        let other = hydra::model::RobotModel { robot: model.robot.clone(), samples: hydra::robot::sample_surfaces(&hydra::robot::link_meshes(&model.robot).unwrap(), 4000, &mut rng) };
+        let other = hydra::model::RobotModel {
+            robot: model.robot.clone(),
+            samples: hydra::robot::sample_surfaces(
+                &hydra::robot::link_meshes(&model.robot).unwrap(),
+                4000,
+                &mut rng,
+            ),
+        };
         let (obs_base, obs_n) = other.posed(&q);
         let cam = truth.translation.vector;
         let mut observed: Vec<Point3<f64>> = obs_base
             .iter()
             .zip(&obs_n)
             .filter(|(p, n)| n.dot(&(cam - p.coords)) > 0.0) // faces the camera (either winding)
-            .chain(obs_base.iter().zip(&obs_n).filter(|(p, n)| n.dot(&(cam - p.coords)) <= 0.0))
+            .chain(
+                obs_base
+                    .iter()
+                    .zip(&obs_n)
+                    .filter(|(p, n)| n.dot(&(cam - p.coords)) <= 0.0),
+            )
             .map(|(p, _)| truth.inverse() * p)
             .take(1400)
             .collect();
@@ -332,12 +482,33 @@ fn synthetic_registration_with_outliers_recovers_the_transform() {
         let centre = observed.iter().fold(Vector3::zeros(), |s, p| s + p.coords) / inliers as f64;
         for _ in 0..inliers * 3 / 7 {
             // 30 % of all points: clutter within 0.3 m of the robot
-            observed.push(Point3::from(centre + Vector3::new(rng.uniform() - 0.5, rng.uniform() - 0.5, rng.uniform() - 0.5) * 0.6));
+            observed.push(Point3::from(
+                centre
+                    + Vector3::new(
+                        rng.uniform() - 0.5,
+                        rng.uniform() - 0.5,
+                        rng.uniform() - 0.5,
+                    ) * 0.6,
+            ));
         }
-        configs.push(ConfigData::new(observed, pts, nrm, model.samples.link.clone()));
+        configs.push(ConfigData::new(
+            observed,
+            pts,
+            nrm,
+            model.samples.link.clone(),
+        ));
     }
     let refs: Vec<&ConfigData> = configs.iter().collect();
-    let reg = register(&refs, &RegisterParams { translation_tolerance: 1e-7, rotation_tolerance: 1e-7, ..Default::default() }, &mut Rng::new(3)).unwrap();
+    let reg = register(
+        &refs,
+        &RegisterParams {
+            translation_tolerance: 1e-7,
+            rotation_tolerance: 1e-7,
+            ..Default::default()
+        },
+        &mut Rng::new(3),
+    )
+    .unwrap();
     let (dt, dr) = difference(&reg.transform, &truth);
     assert!(dt < 0.1 && dr < 0.01, "{dt:.4} mm {dr:.5} deg");
 }
@@ -350,7 +521,12 @@ fn bag_messages() -> Vec<(String, String, u64, Vec<u8>)> {
     let mut v = Vec::new();
     for (name, t) in &bag.topics {
         for m in &t.messages {
-            v.push((name.clone(), t.type_name.clone(), m.log_time, m.data.clone()));
+            v.push((
+                name.clone(),
+                t.type_name.clone(),
+                m.log_time,
+                m.data.clone(),
+            ));
         }
     }
     v.sort_by_key(|m| m.2);
@@ -358,7 +534,10 @@ fn bag_messages() -> Vec<(String, String, u64, Vec<u8>)> {
 }
 
 fn write_messages(path: &Path, msgs: &[(String, String, u64, Vec<u8>)]) {
-    let refs: Vec<(&str, &str, u64, Vec<u8>)> = msgs.iter().map(|(a, b, t, d)| (a.as_str(), b.as_str(), *t, d.clone())).collect();
+    let refs: Vec<(&str, &str, u64, Vec<u8>)> = msgs
+        .iter()
+        .map(|(a, b, t, d)| (a.as_str(), b.as_str(), *t, d.clone()))
+        .collect();
     write_bag(path, &refs).unwrap();
 }
 
@@ -370,18 +549,36 @@ fn offline_error(name: &str, edit: impl FnMut(&mut Vec<(String, String, u64, Vec
     edit(&mut msgs);
     let bag = dir.join("edited.mcap");
     write_messages(&bag, &msgs);
-    let out = hydra_cli(&["offline", "--config", config_path().to_str().unwrap(), "--recording", bag.to_str().unwrap()]);
+    let out = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--recording",
+        bag.to_str().unwrap(),
+    ]);
     assert!(!out.0, "{name}: expected failure, got success: {}", out.1);
     out.2
 }
 
 /// (success, stdout, stderr) of the hydra binary.
 fn hydra_cli(args: &[&str]) -> (bool, String, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_hydra")).args(args).output().unwrap();
-    (o.status.success(), String::from_utf8_lossy(&o.stdout).into_owned(), String::from_utf8_lossy(&o.stderr).into_owned())
+    let o = Command::new(env!("CARGO_BIN_EXE_hydra"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
 }
 
-fn edit_images(msgs: &mut [(String, String, u64, Vec<u8>)], topic: &str, which: impl Fn(usize) -> bool, f: impl Fn(&mut Image)) {
+fn edit_images(
+    msgs: &mut [(String, String, u64, Vec<u8>)],
+    topic: &str,
+    which: impl Fn(usize) -> bool,
+    f: impl Fn(&mut Image),
+) {
     for (k, m) in msgs.iter_mut().filter(|m| m.0 == topic).enumerate() {
         if which(k) {
             let mut img = Image::decode(&m.3).unwrap();
@@ -412,28 +609,50 @@ fn urdf_joint_absent_from_joint_states_is_named() {
 
 #[test]
 fn unsupported_depth_encoding_is_named() {
-    let e = offline_error("encoding", |m| edit_images(m, DEPTH, |_| true, |img| img.encoding = "bgr8".into()));
+    let e = offline_error("encoding", |m| {
+        edit_images(m, DEPTH, |_| true, |img| img.encoding = "bgr8".into())
+    });
     assert!(e.contains("unsupported depth encoding `bgr8`"), "{e}");
 }
 
 #[test]
 fn image_and_depth_of_different_sizes() {
     let e = offline_error("sizes", |m| {
-        edit_images(m, MASK, |k| k == 2, |img| {
-            // crop the mask to 640 columns
-            let (w, h) = (img.width as usize, img.height as usize);
-            img.data = (0..h).flat_map(|y| img.data[y * w..y * w + 640].to_vec()).collect();
-            img.width = 640;
-            img.step = 640;
-        })
+        edit_images(
+            m,
+            MASK,
+            |k| k == 2,
+            |img| {
+                // crop the mask to 640 columns
+                let (w, h) = (img.width as usize, img.height as usize);
+                img.data = (0..h)
+                    .flat_map(|y| img.data[y * w..y * w + 640].to_vec())
+                    .collect();
+                img.width = 640;
+                img.step = 640;
+            },
+        )
     });
-    assert!(e.contains("same size") && e.contains("configuration 2"), "{e}");
+    assert!(
+        e.contains("same size") && e.contains("configuration 2"),
+        "{e}"
+    );
 }
 
 #[test]
 fn empty_mask_is_named() {
-    let e = offline_error("empty-mask", |m| edit_images(m, MASK, |k| k == 4, |img| img.data.iter_mut().for_each(|v| *v = 0)));
-    assert!(e.contains("mask is empty") && e.contains("configuration 4"), "{e}");
+    let e = offline_error("empty-mask", |m| {
+        edit_images(
+            m,
+            MASK,
+            |k| k == 4,
+            |img| img.data.iter_mut().for_each(|v| *v = 0),
+        )
+    });
+    assert!(
+        e.contains("mask is empty") && e.contains("configuration 4"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -444,9 +663,21 @@ fn fewer_than_three_configurations() {
         msgs.retain(|m| m.2 < t0 + 13_000_000_000);
     });
     assert!(e.contains("fewer than 3 usable configurations"), "{e}");
-    let (ok, _, e) = hydra_cli(&["offline", "--config", config_path().to_str().unwrap(), "--configurations", "0,1"]);
+    let (ok, _, e) = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--configurations",
+        "0,1",
+    ]);
     assert!(!ok && e.contains("fewer than 3"), "{e}");
-    let (ok, _, e) = hydra_cli(&["offline", "--config", config_path().to_str().unwrap(), "--configurations", "0,1,12"]);
+    let (ok, _, e) = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--configurations",
+        "0,1,12",
+    ]);
     assert!(!ok && e.contains("configuration 12 does not exist"), "{e}");
 }
 
@@ -454,10 +685,20 @@ fn fewer_than_three_configurations() {
 fn truncated_and_garbage_mcap() {
     let dir = tmp("truncated");
     let bytes = std::fs::read(fixtures().join("xarm7_realsense.mcap")).unwrap();
-    for (name, data) in [("cut.mcap", &bytes[..bytes.len() / 2]), ("head.mcap", &bytes[..100]), ("garbage.mcap", &b"not an mcap file at all"[..])] {
+    for (name, data) in [
+        ("cut.mcap", &bytes[..bytes.len() / 2]),
+        ("head.mcap", &bytes[..100]),
+        ("garbage.mcap", &b"not an mcap file at all"[..]),
+    ] {
         let p = dir.join(name);
         std::fs::write(&p, data).unwrap();
-        let (ok, _, e) = hydra_cli(&["offline", "--config", config_path().to_str().unwrap(), "--recording", p.to_str().unwrap()]);
+        let (ok, _, e) = hydra_cli(&[
+            "offline",
+            "--config",
+            config_path().to_str().unwrap(),
+            "--recording",
+            p.to_str().unwrap(),
+        ]);
         assert!(!ok, "{name}");
         assert!(e.contains(name) && e.contains("MCAP"), "{name}: {e}");
         assert!(!e.contains("panicked"), "{e}");
@@ -467,7 +708,9 @@ fn truncated_and_garbage_mcap() {
 /// A copy of the config with `edit` applied to its text, absolute paths for the fixtures.
 fn edited_config(name: &str, edit: impl Fn(String) -> String) -> PathBuf {
     let dir = tmp(name);
-    let text = std::fs::read_to_string(config_path()).unwrap().replace("\"../tests/", &format!("\"{}/tests/", root().display()));
+    let text = std::fs::read_to_string(config_path())
+        .unwrap()
+        .replace("\"../tests/", &format!("\"{}/tests/", root().display()));
     let p = dir.join("config.toml");
     std::fs::write(&p, edit(text)).unwrap();
     p
@@ -477,17 +720,30 @@ fn edited_config(name: &str, edit: impl Fn(String) -> String) -> PathBuf {
 fn misspelt_config_key_is_named() {
     let p = edited_config("misspelt", |t| t.replace("max_points = ", "max_pionts = "));
     let (ok, _, e) = hydra_cli(&["offline", "--config", p.to_str().unwrap()]);
-    assert!(!ok && e.contains("max_pionts") && e.contains("config.toml"), "{e}");
-    let p = edited_config("bad-value", |t| t.replace("max_correspondence_distance = 0.1", "max_correspondence_distance = -1"));
+    assert!(
+        !ok && e.contains("max_pionts") && e.contains("config.toml"),
+        "{e}"
+    );
+    let p = edited_config("bad-value", |t| {
+        t.replace(
+            "max_correspondence_distance = 0.1",
+            "max_correspondence_distance = -1",
+        )
+    });
     let (ok, _, e) = hydra_cli(&["offline", "--config", p.to_str().unwrap()]);
     assert!(!ok && e.contains("max_correspondence_distance"), "{e}");
 }
 
 #[test]
 fn unknown_package_is_named() {
-    let p = edited_config("package", |t| t.replace("example-robot-data = ", "other-robot-data = "));
+    let p = edited_config("package", |t| {
+        t.replace("example-robot-data = ", "other-robot-data = ")
+    });
     let (ok, _, e) = hydra_cli(&["offline", "--config", p.to_str().unwrap()]);
-    assert!(!ok && e.contains("unknown package `example-robot-data`"), "{e}");
+    assert!(
+        !ok && e.contains("unknown package `example-robot-data`"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -504,23 +760,44 @@ fn missing_or_corrupt_mesh_is_named() {
     };
     copy(&src, &dir.join("erd"));
     let mesh = dir.join("erd/robots/xarm_description/meshes/xarm7/visual/link3.stl");
-    let cfg_text = std::fs::read_to_string(config_path()).unwrap().replace("\"../tests/", &format!("\"{}/tests/", root().display()));
+    let cfg_text = std::fs::read_to_string(config_path())
+        .unwrap()
+        .replace("\"../tests/", &format!("\"{}/tests/", root().display()));
     let cfg_text = cfg_text
-        .replace(&format!("{}/tests/fixtures/example-robot-data\"", root().display()), &format!("{}\"", dir.join("erd").display()))
-        .replace(&format!("{}/tests/fixtures/example-robot-data/robots", root().display()), &format!("{}/robots", dir.join("erd").display()));
+        .replace(
+            &format!("{}/tests/fixtures/example-robot-data\"", root().display()),
+            &format!("{}\"", dir.join("erd").display()),
+        )
+        .replace(
+            &format!(
+                "{}/tests/fixtures/example-robot-data/robots",
+                root().display()
+            ),
+            &format!("{}/robots", dir.join("erd").display()),
+        );
     let cfgp = dir.join("c.toml");
     std::fs::write(&cfgp, cfg_text).unwrap();
     std::fs::remove_file(&mesh).unwrap();
     let (ok, _, e) = hydra_cli(&["offline", "--config", cfgp.to_str().unwrap()]);
     assert!(!ok && e.contains("link3.stl"), "{e}");
-    std::fs::write(&mesh, b"solid broken\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n").unwrap();
+    std::fs::write(
+        &mesh,
+        b"solid broken\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n",
+    )
+    .unwrap();
     let (ok, _, e) = hydra_cli(&["offline", "--config", cfgp.to_str().unwrap()]);
-    assert!(!ok && e.contains("link3.stl") && !e.contains("panicked"), "{e}");
+    assert!(
+        !ok && e.contains("link3.stl") && !e.contains("panicked"),
+        "{e}"
+    );
     let mut binary = vec![0u8; 80];
     binary.extend_from_slice(&1000u32.to_le_bytes()); // claims 1000 triangles, has none
     std::fs::write(&mesh, binary).unwrap();
     let (ok, _, e) = hydra_cli(&["offline", "--config", cfgp.to_str().unwrap()]);
-    assert!(!ok && e.contains("link3.stl") && !e.contains("panicked"), "{e}");
+    assert!(
+        !ok && e.contains("link3.stl") && !e.contains("panicked"),
+        "{e}"
+    );
 }
 
 fn walk(d: &Path) -> Vec<PathBuf> {
@@ -540,20 +817,57 @@ fn walk(d: &Path) -> Vec<PathBuf> {
 fn result_is_written_atomically_and_kept_on_failure() {
     let dir = tmp("output");
     let out = dir.join("result.json");
-    let (ok, stdout, e) = hydra_cli(&["offline", "--config", config_path().to_str().unwrap(), "--configurations", "0,2,5,8", "--output", out.to_str().unwrap()]);
+    let (ok, stdout, e) = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--configurations",
+        "0,2,5,8",
+        "--output",
+        out.to_str().unwrap(),
+    ]);
     assert!(ok, "{e}");
-    assert!(stdout.contains("T_link_base_camera_color_optical_frame"), "{stdout}");
+    assert!(
+        stdout.contains("T_link_base_camera_color_optical_frame"),
+        "{stdout}"
+    );
     let text = std::fs::read_to_string(&out).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
-    for key in ["parent_frame", "child_frame", "T_parent_child", "translation_m", "quaternion_xyzw", "stddev_mm", "stddev_deg", "configurations_used", "metrics"] {
+    for key in [
+        "parent_frame",
+        "child_frame",
+        "T_parent_child",
+        "translation_m",
+        "quaternion_xyzw",
+        "stddev_mm",
+        "stddev_deg",
+        "configurations_used",
+        "metrics",
+    ] {
         assert!(v.get(key).is_some(), "result lacks {key}");
     }
-    for key in ["configurations", "points", "inlier_fraction", "residual_rms_m", "iterations", "solve_seconds", "total_seconds"] {
+    for key in [
+        "configurations",
+        "points",
+        "inlier_fraction",
+        "residual_rms_m",
+        "iterations",
+        "solve_seconds",
+        "total_seconds",
+    ] {
         assert!(v["metrics"].get(key).is_some(), "metrics lack {key}");
     }
     assert_eq!(v["configurations_used"], serde_json::json!([0, 2, 5, 8]));
     // A failing run leaves the earlier result as it was, and no temporary file behind.
-    let (ok, _, _) = hydra_cli(&["offline", "--config", config_path().to_str().unwrap(), "--configurations", "0,1", "--output", out.to_str().unwrap()]);
+    let (ok, _, _) = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--configurations",
+        "0,1",
+        "--output",
+        out.to_str().unwrap(),
+    ]);
     assert!(!ok);
     assert_eq!(std::fs::read_to_string(&out).unwrap(), text);
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);

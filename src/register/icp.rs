@@ -55,7 +55,8 @@ fn centroid(p: &[Point3<f64>]) -> Point3<f64> {
 pub struct RegisterParams {
     /// Pairs farther apart than this are not matched (m; the reference uses 0.1) ...
     pub max_correspondence_distance: f64,
-    /// ... and in the final refinement, once the start is known to be close (m).
+    /// ... and in the final refinement, which starts within a few mm of the optimum (m): far
+    /// outliers then no longer pull with Huber's constant influence, and the search is cheaper.
     pub refine_correspondence_distance: f64,
     pub max_outer_iterations: usize,
     pub max_inner_iterations: usize,
@@ -84,7 +85,7 @@ impl Default for RegisterParams {
     fn default() -> Self {
         Self {
             max_correspondence_distance: 0.1,
-            refine_correspondence_distance: 0.1,
+            refine_correspondence_distance: 0.03,
             max_outer_iterations: 60,
             max_inner_iterations: 3,
             translation_tolerance: 1e-4,
@@ -94,7 +95,7 @@ impl Default for RegisterParams {
             hypotheses: 8,
             hypothesis_angle_deg: 25.0,
             hypothesis_shift: 0.05,
-            coarse_points: 80,
+            coarse_points: 50,
             coarse_iterations: 20,
             score_distance: 0.02,
         }
@@ -268,8 +269,8 @@ struct Run {
     theta: Isometry3<f64>,
     iterations: usize,
     converged: bool,
-    /// Last matches per observed point, to warm-start the next search.
-    hints: Vec<Vec<u32>>,
+    /// The matches of the last iteration (the increment since is below the tolerance).
+    matches: Vec<Vec<Match>>,
     /// Index into `known` of the estimate this run joined.
     merged: Option<usize>,
 }
@@ -313,7 +314,7 @@ fn icp(
                 theta,
                 iterations: outer - 1,
                 converged: true,
-                hints,
+                matches: Vec::new(),
                 merged: Some(k),
             });
         }
@@ -341,21 +342,22 @@ fn icp(
                 break;
             }
         }
-        if small(&log_se3(&(before.inverse() * theta)), &loose) {
+        let converged = small(&log_se3(&(before.inverse() * theta)), &loose);
+        if converged || outer == max_outer {
             return Ok(Run {
                 theta,
                 iterations: outer,
-                converged: true,
-                hints,
+                converged,
+                matches,
                 merged: None,
             });
         }
     }
     Ok(Run {
         theta,
-        iterations: max_outer,
+        iterations: 0,
         converged: false,
-        hints,
+        matches: Vec::new(),
         merged: None,
     })
 }
@@ -449,6 +451,16 @@ pub fn register(
     p: &RegisterParams,
     rng: &mut Rng,
 ) -> Result<Registration, RegisterError> {
+    // Run on a pool thread: the many small parallel loops below then split work locally
+    // instead of each waking the pool from outside (which cost more than the work).
+    rayon::scope(|_| register_on_pool(configs, p, rng))
+}
+
+fn register_on_pool(
+    configs: &[&ConfigData],
+    p: &RegisterParams,
+    rng: &mut Rng,
+) -> Result<Registration, RegisterError> {
     if configs.len() < 3 {
         return Err(RegisterError::TooFewConfigurations(configs.len()));
     }
@@ -496,17 +508,11 @@ pub fn register(
         max_correspondence_distance: p.refine_correspondence_distance,
         ..p.clone()
     };
-    let mut run = icp(configs, start, p, p.max_outer_iterations, &full, 1.0, &[])?;
+    let run = icp(configs, start, p, p.max_outer_iterations, &full, 1.0, &[])?;
     let theta = run.theta;
 
-    // Statistics at the solution, on fresh matches.
-    let matches = correspondences(
-        configs,
-        &theta,
-        p.max_correspondence_distance,
-        &full,
-        &mut run.hints,
-    );
+    // Statistics at the solution, on the last matches.
+    let matches = run.matches;
     let res = all_residuals(&matches, &theta);
     let sigma = mad_sigma(&res, p.sigma_floor);
     let kappa = p.huber_k * sigma;

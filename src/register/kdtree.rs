@@ -3,7 +3,7 @@
 
 use nalgebra::Point3;
 
-const LEAF: usize = 12;
+const LEAF: usize = 24;
 
 #[derive(Clone, Debug)]
 enum Node {

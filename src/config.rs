@@ -24,6 +24,11 @@ pub struct Config {
     pub observe: ObserveConfig,
     #[serde(default)]
     pub registration: RegistrationConfig,
+    /// The simulated cell (`hydra sim`, `hydra bench`).
+    #[serde(default)]
+    pub sim: crate::sim::SimConfig,
+    #[serde(default)]
+    pub bench: crate::sim::bench::BenchConfig,
     /// Seed of every random choice (surface samples, sub-sampling, hypotheses).
     #[serde(default)]
     pub seed: u64,

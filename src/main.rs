@@ -38,6 +38,36 @@ enum Command {
         #[arg(long)]
         output: Option<PathBuf>,
     },
+    /// Simulate a session of the configured cell, calibrate from it and print the error against
+    /// the truth; `--output` also writes the session as a ROS 2 bag (truth in its metadata and a
+    /// sidecar `.truth.json`).
+    Sim {
+        #[arg(long)]
+        config: PathBuf,
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// Camera model instead of the config's: d435, zed or ideal.
+        #[arg(long)]
+        camera: Option<String>,
+        #[arg(long)]
+        seed: Option<u64>,
+    },
+    /// The paper's Monte Carlo protocol on simulated cells, against ground truth.
+    Bench {
+        #[arg(long)]
+        config: PathBuf,
+        /// One robot, one camera, one pose, six configurations: a quick check.
+        #[arg(long)]
+        small: bool,
+        #[arg(long)]
+        seed: Option<u64>,
+        /// All numbers as JSON (written atomically).
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// A PNG plot of success rate and error against N.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+    },
     /// Cross-validate on a recording: calibrate on random subsets, compare with the full set.
     Crossval {
         #[arg(long)]
@@ -92,6 +122,57 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                 write_atomic(&out, result.to_json().as_bytes())
                     .map_err(|e| anyhow::anyhow!("cannot write result {}: {e}", out.display()))?;
                 println!("result written to {}", out.display());
+            }
+            Ok(())
+        }
+        Command::Sim {
+            config,
+            output,
+            camera,
+            seed,
+        } => {
+            let cfg = Config::load(&config)?;
+            let seed = seed.unwrap_or(cfg.seed);
+            let out = hydra::sim::job::run_sim(&cfg, camera.as_deref(), output.as_deref(), seed)?;
+            print!("{}", out.result.summary());
+            println!(
+                "error against the simulated truth: {:.2} mm, {:.3} deg (rendering {:.0} ms)",
+                out.translation_error_mm,
+                out.rotation_error_deg,
+                out.render_seconds * 1e3
+            );
+            if let Some(p) = output {
+                println!(
+                    "session written to {} (truth in {})",
+                    p.display(),
+                    hydra::sim::record::sidecar_path(&p).display()
+                );
+            }
+            Ok(())
+        }
+        Command::Bench {
+            config,
+            small,
+            seed,
+            output,
+            plot,
+        } => {
+            let cfg = Config::load(&config)?;
+            let seed = seed.unwrap_or(cfg.seed);
+            let bench = if small {
+                cfg.bench.small()
+            } else {
+                cfg.bench.clone()
+            };
+            let report = hydra::sim::bench::run(&cfg, &bench, seed, |s| eprintln!("bench: {s}"))?;
+            print!("{}", report.table());
+            if let Some(out) = output {
+                let json = serde_json::to_string_pretty(&report)?;
+                write_atomic(&out, json.as_bytes())
+                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+            }
+            if let Some(p) = plot {
+                hydra::sim::plot::write(&p, &report)?;
             }
             Ok(())
         }

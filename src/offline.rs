@@ -149,36 +149,78 @@ pub fn build_configs(
         .collect()
 }
 
+/// Times stages of a job.
+pub struct Stages {
+    start: Instant,
+    last: Instant,
+    pub laps: Vec<(String, f64)>,
+}
+
+impl Default for Stages {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Stages {
+    pub fn new() -> Self {
+        let now = Instant::now();
+        Self {
+            start: now,
+            last: now,
+            laps: Vec::new(),
+        }
+    }
+    pub fn lap(&mut self, name: &str) -> f64 {
+        let now = Instant::now();
+        let dt = (now - self.last).as_secs_f64();
+        self.laps.push((name.to_string(), dt));
+        self.last = now;
+        dt
+    }
+    pub fn total(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+}
+
 /// The whole offline job, timed by stage.
 pub fn run(cfg: &Config, opts: &OfflineOptions) -> Result<CalibrationResult, HydraError> {
-    let t0 = Instant::now();
-    let mut stages = Vec::new();
-    let mut lap = {
-        let mut last = Instant::now();
-        move |name: &str, stages: &mut Vec<(String, f64)>| {
-            let now = Instant::now();
-            stages.push((name.to_string(), (now - last).as_secs_f64()));
-            last = now;
-        }
-    };
+    let mut stages = Stages::new();
     let seed = opts.seed.unwrap_or(cfg.seed);
     let model = load_robot(cfg, seed)?;
-    lap("robot", &mut stages);
+    stages.lap("robot");
     let path = recording_path(cfg, opts.recording.as_deref())?;
     let rec = read_recording(cfg, &path, &model.robot)?;
-    lap("recording", &mut stages);
-    let caps = select(&rec, opts.configurations.as_deref())?;
-    let configs = build_configs(cfg, &model, &caps, &rec.source, seed)?;
-    lap("observe", &mut stages);
-    let ts = Instant::now();
+    stages.lap("recording");
+    calibrate(
+        cfg,
+        &model,
+        &rec,
+        opts.configurations.as_deref(),
+        seed,
+        stages,
+    )
+}
+
+/// Calibrates from captures already read: observe, register, report.
+pub fn calibrate(
+    cfg: &Config,
+    model: &RobotModel,
+    rec: &Recording,
+    selection: Option<&[usize]>,
+    seed: u64,
+    mut stages: Stages,
+) -> Result<CalibrationResult, HydraError> {
+    let caps = select(rec, selection)?;
+    let configs = build_configs(cfg, model, &caps, &rec.source, seed)?;
+    stages.lap("observe");
     let refs: Vec<&ConfigData> = configs.iter().collect();
     let reg = register(
         &refs,
         &cfg.registration.params(),
         &mut Rng::stream(seed, STREAM_REGISTER),
     )?;
-    let solve = ts.elapsed().as_secs_f64();
-    lap("solve", &mut stages);
+    let solve = stages.lap("solve");
     let parent = model.robot.links[model.robot.root].name.clone();
     let child = caps[0].depth.header.frame_id.clone();
     let child = if child.is_empty() {
@@ -187,6 +229,7 @@ pub fn run(cfg: &Config, opts: &OfflineOptions) -> Result<CalibrationResult, Hyd
         child
     };
     let stamps: Vec<f64> = caps.iter().map(|c| c.stamp.nanos() as f64 * 1e-9).collect();
+    let total = stages.total();
     Ok(CalibrationResult::new(
         &reg,
         parent,
@@ -194,9 +237,9 @@ pub fn run(cfg: &Config, opts: &OfflineOptions) -> Result<CalibrationResult, Hyd
         caps.iter().map(|c| c.index).collect(),
         &stamps,
         solve,
-        t0.elapsed().as_secs_f64(),
-        stages,
-        path.display().to_string(),
+        total,
+        stages.laps,
+        rec.source.clone(),
         seed,
     ))
 }

@@ -872,3 +872,145 @@ fn result_is_written_atomically_and_kept_on_failure() {
     assert_eq!(std::fs::read_to_string(&out).unwrap(), text);
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
 }
+
+// ---------------------------------------------------------------- simulated cell
+
+fn sim_config() -> Config {
+    Config::load(&root().join("config/sim.toml")).unwrap()
+}
+
+fn sim_cell(camera: &str, seed: u64) -> hydra::sim::Cell {
+    let cfg = sim_config();
+    let robot = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages()).unwrap();
+    let meshes = hydra::robot::link_meshes(&robot).unwrap();
+    hydra::sim::Cell::new(robot, meshes, &cfg.sim, camera, &mut Rng::new(seed)).unwrap()
+}
+
+#[test]
+fn rendered_depth_agrees_with_a_parry3d_ray_cast() {
+    use parry3d::query::{Ray, RayCast};
+    let cell = sim_cell("ideal", 5);
+    let mut rng = Rng::new(6);
+    let mut checked = 0;
+    for _ in 0..3 {
+        let q = hydra::sim::cell::random_configuration(&cell.robot, 0.15, &mut rng);
+        let scene = cell.scene(&q);
+        let frame = cell.render(&q);
+        let to_cam = cell.t_base_camera.inverse();
+        let mut verts = Vec::new();
+        let mut idx = Vec::new();
+        for t in &scene.triangles {
+            let n = verts.len() as u32;
+            for v in t {
+                let c = to_cam * v;
+                verts.push(parry3d::math::Vector::new(
+                    c.x as f32, c.y as f32, c.z as f32,
+                ));
+            }
+            idx.push([n, n + 1, n + 2]);
+        }
+        let mesh = parry3d::shape::TriMesh::new(verts, idx).unwrap();
+        let k = &cell.camera;
+        let robot_pixels: Vec<usize> = (0..frame.object.len())
+            .filter(|&i| frame.object[i] == hydra::sim::scene::ROBOT)
+            .collect();
+        for s in 0..400 {
+            // Half on the robot, half anywhere.
+            let i = if s % 2 == 0 {
+                robot_pixels[rng.below(robot_pixels.len())]
+            } else {
+                rng.below(frame.depth.len())
+            };
+            let (u, v) = ((i % k.width) as f64, (i / k.width) as f64);
+            let dir = Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0);
+            let n = dir.norm();
+            let ray = Ray::new(
+                parry3d::math::Vector::ZERO,
+                parry3d::math::Vector::new(
+                    (dir.x / n) as f32,
+                    (dir.y / n) as f32,
+                    (dir.z / n) as f32,
+                ),
+            );
+            let hit = mesh.cast_local_ray(&ray, 100.0, true).map(|t| t as f64 / n);
+            match (hit, frame.depth[i]) {
+                (Some(z), d) if d.is_finite() => {
+                    assert!((z - d).abs() < 1e-4, "pixel ({u}, {v}): ray {z} render {d}");
+                    checked += 1;
+                }
+                (None, d) => assert!(d.is_nan(), "pixel ({u}, {v}): render {d}, ray missed"),
+                (Some(z), _) => panic!("pixel ({u}, {v}): ray hit at {z}, render empty"),
+            }
+        }
+    }
+    assert!(checked > 600, "{checked}");
+}
+
+#[test]
+fn optical_frame_looks_at_its_target() {
+    let eye = Point3::new(1.2, 0.3, 0.8);
+    let at = Point3::new(0.0, 0.0, 0.4);
+    let t = hydra::sim::cell::look_at(eye, at, 0.0);
+    let p = t.inverse() * at;
+    assert!(p.x.abs() < 1e-12 && p.y.abs() < 1e-12 && p.z > 0.0);
+    // Image "down" (+y) points down in the world.
+    let down = t.rotation * Vector3::y();
+    assert!(down.z < 0.0);
+}
+
+#[test]
+fn simulated_session_round_trips_through_a_bag() {
+    let dir = tmp("sim");
+    let bag = dir.join("sim.mcap");
+    let mut cfg = sim_config();
+    cfg.sim.configurations = 5;
+    let out = hydra::sim::job::run_sim(&cfg, None, Some(&bag), 3).unwrap();
+    assert!(
+        out.translation_error_mm < 2.0 && out.rotation_error_deg < 0.1,
+        "{} mm {} deg",
+        out.translation_error_mm,
+        out.rotation_error_deg
+    );
+    let truth: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(hydra::sim::record::sidecar_path(&bag)).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(truth["parent_frame"], "link_base");
+    let replay = run(
+        &cfg,
+        &OfflineOptions {
+            recording: Some(bag.clone()),
+            seed: Some(3),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        replay.configurations_used,
+        (0..5).collect::<Vec<_>>(),
+        "the dwells are found again"
+    );
+    let (dt, dr) = difference(&iso(&replay), &iso(&out.result));
+    assert!(
+        dt < 1e-6 && dr < 1e-6,
+        "bag replay differs from the in-memory session: {dt} mm {dr} deg"
+    );
+}
+
+#[test]
+fn small_benchmark_preset() {
+    let cfg = sim_config();
+    let report = hydra::sim::bench::run(&cfg, &cfg.bench.small(), 0, |_| {}).unwrap();
+    assert_eq!(report.runs.len(), 3);
+    for r in &report.runs {
+        assert!(r.success, "{r:?}");
+        assert!(r.task_error_mm.is_finite() && r.task_error_px.is_finite());
+    }
+    assert!(report
+        .table()
+        .contains("success = translation error <= 10 mm"));
+    let png = tmp("plot").join("bench.png");
+    hydra::sim::plot::write(&png, &report).unwrap();
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (1000, 420));
+}

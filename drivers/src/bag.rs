@@ -113,6 +113,115 @@ pub(crate) fn check_type(name: &str, t: &Topic, want: &str) -> Result<(), Error>
     Ok(())
 }
 
+/// ros2msg schema text (rosbag2's concatenated form) of the types Hydra writes.
+pub fn schema_text(type_name: &str) -> &'static str {
+    macro_rules! with_header {
+        ($body:expr) => {
+            concat!(
+                $body,
+                "\n================================================================================\n",
+                "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n",
+                "================================================================================\n",
+                "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+            )
+        };
+    }
+    match type_name {
+        "sensor_msgs/msg/JointState" => with_header!("std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort"),
+        "sensor_msgs/msg/Image" => with_header!("std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data"),
+        "sensor_msgs/msg/CompressedImage" => with_header!("std_msgs/Header header\nstring format\nuint8[] data"),
+        "sensor_msgs/msg/CameraInfo" => with_header!("std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n================================================================================\nMSG: sensor_msgs/RegionOfInterest\nuint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify"),
+        _ => "",
+    }
+}
+
+/// Writes a ROS 2 bag (MCAP, profile `ros2`, CDR, zstd chunks) through a temporary file that
+/// is renamed into place by `finish`, so an existing file is never left half-written.
+pub struct BagWriter {
+    writer: mcap::Writer<std::io::BufWriter<std::fs::File>>,
+    channels: BTreeMap<String, u16>,
+    seq: u32,
+    path: PathBuf,
+    tmp: PathBuf,
+}
+
+impl BagWriter {
+    pub fn create(path: &Path) -> Result<Self, Error> {
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "bag".into());
+        let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+        let f = std::fs::File::create(&tmp).map_err(|e| Error::file(&tmp, e))?;
+        let writer = mcap::WriteOptions::new()
+            .profile("ros2")
+            .compression(Some(mcap::Compression::Zstd))
+            .create(std::io::BufWriter::new(f))
+            .map_err(|e| Error::file(path, e))?;
+        Ok(Self {
+            writer,
+            channels: BTreeMap::new(),
+            seq: 0,
+            path: path.to_path_buf(),
+            tmp,
+        })
+    }
+
+    pub fn write(
+        &mut self,
+        topic: &str,
+        type_name: &str,
+        log_time_ns: u64,
+        data: &[u8],
+    ) -> Result<(), Error> {
+        let err = |e: mcap::McapError| Error::file(&self.path, e);
+        let id = match self.channels.get(topic) {
+            Some(&id) => id,
+            None => {
+                let schema = self
+                    .writer
+                    .add_schema(type_name, "ros2msg", schema_text(type_name).as_bytes())
+                    .map_err(err)?;
+                let md = BTreeMap::from([(
+                    "offered_qos_profiles".to_string(),
+                    "- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n  deadline:\n    sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false".to_string(),
+                )]);
+                let id = self
+                    .writer
+                    .add_channel(schema, topic, "cdr", &md)
+                    .map_err(err)?;
+                self.channels.insert(topic.to_string(), id);
+                id
+            }
+        };
+        self.seq += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: self.seq,
+            log_time: log_time_ns,
+            publish_time: log_time_ns,
+        };
+        let r = self.writer.write_to_known_channel(&header, data);
+        r.map_err(|e| Error::file(&self.path, e))
+    }
+
+    pub fn metadata(&mut self, name: &str, values: BTreeMap<String, String>) -> Result<(), Error> {
+        let r = self.writer.write_metadata(&mcap::records::Metadata {
+            name: name.to_string(),
+            metadata: values,
+        });
+        r.map_err(|e| Error::file(&self.path, e))
+    }
+
+    pub fn finish(mut self) -> Result<(), Error> {
+        self.writer
+            .finish()
+            .map_err(|e| Error::file(&self.path, e))?;
+        drop(self.writer);
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| Error::file(&self.path, e))
+    }
+}
+
 /// Writes a minimal ROS 2 MCAP (used by tests to build broken and synthetic recordings).
 pub fn write_bag(path: &Path, messages: &[(&str, &str, u64, Vec<u8>)]) -> Result<(), Error> {
     let err = |e: mcap::McapError| Error::file(path, e);

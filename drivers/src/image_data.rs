@@ -69,3 +69,33 @@ pub fn read_image_file(path: &std::path::Path) -> Result<Image, Error> {
         .map_err(|e| Error::file(path, format!("cannot decode image: {e}")))?;
     Ok(from_dynamic(Header::default(), img))
 }
+
+/// Encodes an `rgb8` or `mono8` image as JPEG (quality 0-100) or PNG.
+pub fn encode(img: &Image, format: &str, quality: u8) -> Result<Vec<u8>, Error> {
+    let color = match img.encoding.as_str() {
+        "rgb8" => image::ExtendedColorType::Rgb8,
+        "mono8" => image::ExtendedColorType::L8,
+        e => return Err(Error::Other(format!("cannot encode a `{e}` image"))),
+    };
+    let mut out = Vec::new();
+    let r = match format {
+        "jpeg" => image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality)
+            .encode(&img.data, img.width, img.height, color),
+        "png" => {
+            use image::ImageEncoder;
+            image::codecs::png::PngEncoder::new(&mut out)
+                .write_image(&img.data, img.width, img.height, color)
+        }
+        f => return Err(Error::Other(format!("unknown image format `{f}`"))),
+    };
+    r.map_err(|e| Error::Other(format!("cannot encode {format}: {e}")))?;
+    Ok(out)
+}
+
+/// Writes an `rgb8` image as a PNG file, atomically.
+pub fn write_png(path: &std::path::Path, img: &Image) -> Result<(), Error> {
+    let bytes = encode(img, "png", 0)?;
+    let tmp = path.with_extension("png.tmp");
+    std::fs::write(&tmp, bytes).map_err(|e| Error::file(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::file(path, e))
+}

@@ -1,0 +1,329 @@
+//! `hydra bench`: the paper's Monte Carlo cross-validation (Sec. III-A) on simulated cells,
+//! where the truth is known. Per robot, camera model and camera pose: a session of random
+//! configurations; calibrations on random subsets of N of them; errors against the truth, the
+//! quasi task-space error of the flange point re-projected into the held-out views, success
+//! (within 10 mm and 1 degree), and whether the reported stddev covers the error.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3};
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::model::RobotModel;
+use crate::offline::build_configs;
+use crate::register::{register, ConfigData};
+use crate::rng::Rng;
+use crate::robot::{link_meshes, Robot};
+use crate::sim::cell::Cell;
+use crate::HydraError;
+
+/// Success as in the paper's protocol, stated in the output.
+pub const SUCCESS_MM: f64 = 10.0;
+pub const SUCCESS_DEG: f64 = 1.0;
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BenchRobot {
+    pub name: String,
+    pub urdf: PathBuf,
+    #[serde(default)]
+    pub root_link: Option<String>,
+    /// The link whose origin is the task-space point (the paper's AprilTag on the flange).
+    pub flange_link: String,
+    #[serde(default)]
+    pub packages: BTreeMap<String, PathBuf>,
+}
+
+/// `[bench]`: what the benchmark covers (defaults: the paper's protocol).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BenchConfig {
+    pub robots: Vec<BenchRobot>,
+    pub cameras: Vec<String>,
+    pub poses: usize,
+    pub configurations: usize,
+    pub sizes: Vec<usize>,
+    pub subsets: usize,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            robots: Vec::new(),
+            cameras: vec!["d435".into(), "zed".into()],
+            poses: 3,
+            configurations: 15,
+            sizes: vec![3, 6, 9, 12],
+            subsets: 10,
+        }
+    }
+}
+
+impl BenchConfig {
+    /// A quick version for tests: one robot, one camera model, one pose, small images.
+    pub fn small(&self) -> Self {
+        Self {
+            robots: self.robots.iter().take(1).cloned().collect(),
+            cameras: vec!["d435".into()],
+            poses: 1,
+            configurations: 6,
+            sizes: vec![3],
+            subsets: 3,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Run {
+    pub robot: String,
+    pub camera: String,
+    pub pose: usize,
+    pub n: usize,
+    pub configurations: Vec<usize>,
+    pub translation_error_mm: f64,
+    pub rotation_error_deg: f64,
+    /// Mean over held-out views of the flange point's re-projection error (px) ...
+    pub task_error_px: f64,
+    /// ... and of the same at the flange's depth (mm).
+    pub task_error_mm: f64,
+    pub success: bool,
+    /// Every axis of the error within 3 reported stddev.
+    pub covered: bool,
+    pub solve_seconds: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub robot: String,
+    pub camera: String,
+    pub n: usize,
+    pub runs: usize,
+    pub success_rate: f64,
+    pub median_translation_mm: f64,
+    pub median_rotation_deg: f64,
+    pub median_task_mm: f64,
+    pub median_task_px: f64,
+    pub covered_rate: f64,
+    pub median_solve_ms: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub success_criterion: String,
+    pub runs: Vec<Run>,
+    pub summary: Vec<Summary>,
+    pub render_ms_per_frame: f64,
+    pub total_seconds: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+fn tag(s: &str) -> u64 {
+    s.bytes().fold(1469598103934665603u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(1099511628211)
+    })
+}
+
+fn project(
+    cam: &Isometry3<f64>,
+    p: &Point3<f64>,
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+) -> (f64, f64, f64) {
+    let q = cam.inverse() * p;
+    (fx * q.x / q.z + cx, fy * q.y / q.z + cy, q.z)
+}
+
+pub fn run(
+    cfg: &Config,
+    bench: &BenchConfig,
+    seed: u64,
+    mut progress: impl FnMut(&str),
+) -> Result<BenchReport, HydraError> {
+    let t0 = Instant::now();
+    if bench.robots.is_empty() {
+        return Err(HydraError::Input("[bench] lists no robots".into()));
+    }
+    let params = cfg.registration.params();
+    let mut runs = Vec::new();
+    let (mut render_s, mut frames) = (0.0, 0usize);
+    for br in &bench.robots {
+        let packages = br
+            .packages
+            .iter()
+            .map(|(k, v)| (k.clone(), cfg.resolve(v)))
+            .collect();
+        let robot =
+            Robot::from_urdf_file(&cfg.resolve(&br.urdf), br.root_link.as_deref(), &packages)?;
+        let flange = robot.link_index(&br.flange_link).ok_or_else(|| {
+            HydraError::Input(format!(
+                "bench robot `{}`: no link `{}`",
+                br.name, br.flange_link
+            ))
+        })?;
+        let meshes = link_meshes(&robot)?;
+        let model = RobotModel::load(
+            robot.clone(),
+            cfg.robot.mesh_points,
+            &mut Rng::stream(seed, 1),
+        )?;
+        for camera in &bench.cameras {
+            for pose in 0..bench.poses {
+                let mut rng = Rng::stream(
+                    seed,
+                    tag(&br.name) ^ tag(camera).rotate_left(17) ^ pose as u64,
+                );
+                let cell = Cell::new(robot.clone(), meshes.clone(), &cfg.sim, camera, &mut rng)
+                    .map_err(HydraError::Input)?;
+                let t = Instant::now();
+                let (rec, qs) = cell
+                    .session(bench.configurations, 1.7e9, &mut rng)
+                    .map_err(HydraError::Input)?;
+                render_s += t.elapsed().as_secs_f64();
+                frames += rec.captures.len();
+                let caps: Vec<&drivers::Capture> = rec.captures.iter().collect();
+                let configs = build_configs(cfg, &model, &caps, "simulated cell", seed)?;
+                let truth = cell.t_base_camera;
+                let k = &cell.camera;
+                for &n in &bench.sizes {
+                    if n > configs.len() {
+                        continue;
+                    }
+                    progress(&format!("{} {} pose {} N={}", br.name, camera, pose, n));
+                    for s in 0..bench.subsets {
+                        let subset = rng.subset(configs.len(), n);
+                        let refs: Vec<&ConfigData> = subset.iter().map(|&i| &configs[i]).collect();
+                        let ts = Instant::now();
+                        let reg = register(&refs, &params, &mut Rng::stream(seed, 2 + s as u64))?;
+                        let solve_seconds = ts.elapsed().as_secs_f64();
+                        let est = reg.transform;
+                        let dt = (est.translation.vector - truth.translation.vector) * 1e3;
+                        let dr = (est.rotation * truth.rotation.inverse()).scaled_axis();
+                        let sd = |i: usize| reg.covariance[(i, i)].max(0.0).sqrt();
+                        let covered = (0..3).all(|a| {
+                            dt[a].abs() <= 3.0 * sd(3 + a) * 1e3 && dr[a].abs() <= 3.0 * sd(a)
+                        });
+                        let (mut px, mut mm, mut held) = (0.0, 0.0, 0);
+                        for (i, q) in qs.iter().enumerate() {
+                            if subset.contains(&i) {
+                                continue;
+                            }
+                            let p_true = robot.link_poses(q)[flange] * Point3::origin();
+                            let reported = &rec.captures[i].joints;
+                            let qr = robot.joint_values(
+                                &reported.name,
+                                &reported.position,
+                                "simulation",
+                            )?;
+                            let p_model = robot.link_poses(&qr)[flange] * Point3::origin();
+                            let (ut, vt, z) = project(&truth, &p_true, k.fx, k.fy, k.cx, k.cy);
+                            let (ue, ve, _) = project(&est, &p_model, k.fx, k.fy, k.cx, k.cy);
+                            let e = (ut - ue).hypot(vt - ve);
+                            px += e;
+                            mm += e * z / k.fx * 1e3;
+                            held += 1;
+                        }
+                        let held = held.max(1) as f64;
+                        let (te, re) = (dt.norm(), dr.norm().to_degrees());
+                        runs.push(Run {
+                            robot: br.name.clone(),
+                            camera: camera.clone(),
+                            pose,
+                            n,
+                            configurations: subset,
+                            translation_error_mm: te,
+                            rotation_error_deg: re,
+                            task_error_px: px / held,
+                            task_error_mm: mm / held,
+                            success: te <= SUCCESS_MM && re <= SUCCESS_DEG,
+                            covered,
+                            solve_seconds,
+                        });
+                    }
+                }
+            }
+        }
+    }
+    let mut summary = Vec::new();
+    for br in &bench.robots {
+        for camera in &bench.cameras {
+            for &n in &bench.sizes {
+                let rs: Vec<&Run> = runs
+                    .iter()
+                    .filter(|r| r.robot == br.name && &r.camera == camera && r.n == n)
+                    .collect();
+                if rs.is_empty() {
+                    continue;
+                }
+                let f = |g: &dyn Fn(&Run) -> f64| median(rs.iter().map(|r| g(r)).collect());
+                let count = rs.len() as f64;
+                summary.push(Summary {
+                    robot: br.name.clone(),
+                    camera: camera.clone(),
+                    n,
+                    runs: rs.len(),
+                    success_rate: rs.iter().filter(|r| r.success).count() as f64 / count,
+                    median_translation_mm: f(&|r| r.translation_error_mm),
+                    median_rotation_deg: f(&|r| r.rotation_error_deg),
+                    median_task_mm: f(&|r| r.task_error_mm),
+                    median_task_px: f(&|r| r.task_error_px),
+                    covered_rate: rs.iter().filter(|r| r.covered).count() as f64 / count,
+                    median_solve_ms: f(&|r| r.solve_seconds * 1e3),
+                });
+            }
+        }
+    }
+    Ok(BenchReport {
+        success_criterion: format!(
+            "translation error <= {SUCCESS_MM} mm and rotation error <= {SUCCESS_DEG} deg"
+        ),
+        runs,
+        summary,
+        render_ms_per_frame: render_s * 1e3 / frames.max(1) as f64,
+        total_seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+impl BenchReport {
+    pub fn table(&self) -> String {
+        let mut s = format!("success = {}\n", self.success_criterion);
+        s += "robot      camera   N  runs  success   median dt mm  median dr deg  task mm  task px  within 3 sd  solve ms\n";
+        for r in &self.summary {
+            s += &format!(
+                "{:<10} {:<6} {:>3} {:>5}  {:>6.1} %  {:>12.2}  {:>13.3}  {:>7.2}  {:>7.2}  {:>9.0} %  {:>8.1}\n",
+                r.robot,
+                r.camera,
+                r.n,
+                r.runs,
+                r.success_rate * 100.0,
+                r.median_translation_mm,
+                r.median_rotation_deg,
+                r.median_task_mm,
+                r.median_task_px,
+                r.covered_rate * 100.0,
+                r.median_solve_ms
+            );
+        }
+        s += &format!(
+            "render {:.1} ms per frame (session generation), total {:.1} s\n",
+            self.render_ms_per_frame, self.total_seconds
+        );
+        s
+    }
+}

@@ -1,0 +1,455 @@
+//! The simulated cell: a robot, a camera at a known pose, clutter, and a sensor model. It turns
+//! joint values into the captures a real recording holds (depth, exact mask, colour, camera
+//! info, joint state), so every later stage runs on it unchanged.
+
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+
+use drivers::msg::{CameraInfo, Header, Image, JointState, Time};
+use drivers::{Capture, ImageData, Recording};
+
+use crate::rng::Rng;
+use crate::robot::{JointKind, Robot, TriMesh};
+use crate::sim::render::{render, Frame, Pinhole, Scene};
+use crate::sim::scene::{add_box, add_floor, add_robot, CLUTTER, OTHER_ROBOT, ROBOT};
+use crate::sim::sensor::{Sensor, Zed, D435};
+
+pub const OPTICAL_FRAME: &str = "camera_color_optical_frame";
+
+/// `[sim]`: the simulated cell.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// `d435`, `zed` or `ideal` (exact depth).
+    pub camera: String,
+    /// Image size and intrinsics; 0 = the camera's default (D435 1280x720, fx 908; ZED 960x540, fx 530).
+    pub width: usize,
+    pub height: usize,
+    pub fx: f64,
+    /// Camera distance from `target` (m), elevation above it and azimuth about the base z axis (deg).
+    pub distance: [f64; 2],
+    pub elevation_deg: [f64; 2],
+    pub azimuth_deg: [f64; 2],
+    pub target: [f64; 3],
+    /// Robot configurations per session.
+    pub configurations: usize,
+    /// Random joint values stay this far inside the limits (rad or m).
+    pub joint_margin: f64,
+    /// A configuration counts as seen when the robot covers this fraction of the image.
+    pub min_robot_fraction: f64,
+    pub floor: bool,
+    pub boxes: usize,
+    pub second_robot: bool,
+    /// Encoder noise on reported joint positions (rad, standard deviation).
+    pub encoder_noise: f64,
+    /// Constant offsets between reported and true joint positions (rad, in URDF joint order).
+    pub joint_offsets: Vec<f64>,
+    pub d435: D435,
+    pub zed: Zed,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            camera: "d435".into(),
+            width: 0,
+            height: 0,
+            fx: 0.0,
+            distance: [1.1, 1.5],
+            elevation_deg: [5.0, 35.0],
+            azimuth_deg: [-70.0, 70.0],
+            target: [0.0, 0.0, 0.35],
+            configurations: 10,
+            joint_margin: 0.15,
+            min_robot_fraction: 0.015,
+            floor: true,
+            boxes: 3,
+            second_robot: true,
+            encoder_noise: 0.0,
+            joint_offsets: Vec::new(),
+            d435: D435::default(),
+            zed: Zed::default(),
+        }
+    }
+}
+
+impl SimConfig {
+    pub fn pinhole(&self, camera: &str) -> Pinhole {
+        let (w, h, f) = match camera {
+            "zed" => (960, 540, 530.0),
+            _ => (1280, 720, 908.0),
+        };
+        let (w, h) = if self.width > 0 && self.height > 0 {
+            (self.width, self.height)
+        } else {
+            (w, h)
+        };
+        let f = if self.fx > 0.0 {
+            self.fx
+        } else {
+            f * w as f64 / if camera == "zed" { 960.0 } else { 1280.0 }
+        };
+        Pinhole {
+            width: w,
+            height: h,
+            fx: f,
+            fy: f,
+            cx: (w as f64 - 1.0) / 2.0,
+            cy: (h as f64 - 1.0) / 2.0,
+        }
+    }
+
+    pub fn sensor(&self, camera: &str) -> Result<Sensor, String> {
+        match camera {
+            "d435" => Ok(Sensor::D435(self.d435.clone())),
+            "zed" => Ok(Sensor::Zed(self.zed.clone())),
+            "ideal" => Ok(Sensor::Ideal),
+            other => Err(format!("unknown camera model `{other}` (d435, zed, ideal)")),
+        }
+    }
+}
+
+/// The optical-frame pose (z forward, x right, y down) of a camera at `eye` looking at `at`.
+pub fn look_at(eye: Point3<f64>, at: Point3<f64>, roll: f64) -> Isometry3<f64> {
+    let z = (at - eye).normalize();
+    let down = -Vector3::z();
+    let y = (down - z * down.dot(&z)).normalize();
+    let x = y.cross(&z);
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[x, y, z]));
+    let rot = UnitQuaternion::from_rotation_matrix(&r)
+        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), roll);
+    Isometry3::from_parts(Translation3::from(eye.coords), rot)
+}
+
+fn uniform(rng: &mut Rng, r: [f64; 2]) -> f64 {
+    r[0] + rng.uniform() * (r[1] - r[0])
+}
+
+/// Joint values for every joint of the tree: actuated joints uniform inside their limits less a
+/// margin (continuous and very wide joints within ±π), mimic joints derived.
+pub fn random_configuration(robot: &Robot, margin: f64, rng: &mut Rng) -> Vec<f64> {
+    let names = robot.actuated_joints();
+    let pos: Vec<f64> = robot
+        .joints
+        .iter()
+        .filter(|j| j.is_actuated())
+        .map(|j| {
+            let (lo, hi) = (
+                j.lower.max(-std::f64::consts::PI),
+                j.upper.min(std::f64::consts::PI),
+            );
+            let m = if j.kind == JointKind::Prismatic {
+                0.0
+            } else {
+                margin.min((hi - lo) / 4.0)
+            };
+            lo + m + rng.uniform() * (hi - lo - 2.0 * m).max(0.0)
+        })
+        .collect();
+    robot
+        .joint_values(&names, &pos, "simulation")
+        .expect("names come from the robot")
+}
+
+pub struct Cell {
+    pub robot: Robot,
+    pub meshes: Vec<TriMesh>,
+    pub camera: Pinhole,
+    pub sensor: Sensor,
+    /// Ground truth: camera optical frame in the robot base frame.
+    pub t_base_camera: Isometry3<f64>,
+    /// Everything but the robot.
+    pub background: Scene,
+    pub min_robot_fraction: f64,
+    pub encoder_noise: f64,
+    pub joint_offsets: Vec<f64>,
+    pub joint_margin: f64,
+}
+
+impl Cell {
+    /// A cell with the camera and clutter drawn from `rng`.
+    pub fn new(
+        robot: Robot,
+        meshes: Vec<TriMesh>,
+        sim: &SimConfig,
+        camera: &str,
+        rng: &mut Rng,
+    ) -> Result<Self, String> {
+        let sensor = sim.sensor(camera)?;
+        let target = Point3::from(sim.target);
+        let az = uniform(rng, sim.azimuth_deg).to_radians();
+        let el = uniform(rng, sim.elevation_deg).to_radians();
+        let d = uniform(rng, sim.distance);
+        let eye = target + Vector3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * d;
+        let aim = target + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.03;
+        let t_base_camera = look_at(eye, aim, rng.normal() * 0.05);
+        let mut background = Scene::default();
+        if sim.floor {
+            add_floor(&mut background, 0.0, 3.0, 0.25);
+        }
+        for _ in 0..sim.boxes {
+            // Beside the robot's reach, on the floor.
+            let a = rng.uniform() * std::f64::consts::TAU;
+            let r = 0.8 + rng.uniform() * 0.6;
+            let size = Vector3::new(
+                0.1 + rng.uniform() * 0.3,
+                0.1 + rng.uniform() * 0.3,
+                0.05 + rng.uniform() * 0.4,
+            );
+            let pose = Isometry3::from_parts(
+                Translation3::new(r * a.cos(), r * a.sin(), size.z / 2.0),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.uniform() * 3.0),
+            );
+            add_box(&mut background, &pose, &size, CLUTTER);
+        }
+        if sim.second_robot {
+            // Behind the robot as seen from the camera, as in the real fixture.
+            let back = -Vector3::new(az.cos(), az.sin(), 0.0) * 1.2
+                + Vector3::new(-az.sin(), az.cos(), 0.0) * 0.5;
+            let base = Isometry3::from_parts(
+                Translation3::from(back),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), az),
+            );
+            let q = random_configuration(&robot, sim.joint_margin, rng);
+            add_robot(&mut background, &robot, &meshes, &q, &base, OTHER_ROBOT);
+        }
+        let n_act = robot.actuated_joints().len();
+        if !sim.joint_offsets.is_empty() && sim.joint_offsets.len() != n_act {
+            return Err(format!(
+                "sim.joint_offsets has {} values, the robot has {n_act} actuated joints",
+                sim.joint_offsets.len()
+            ));
+        }
+        Ok(Self {
+            camera: sim.pinhole(camera),
+            robot,
+            meshes,
+            sensor,
+            t_base_camera,
+            background,
+            min_robot_fraction: sim.min_robot_fraction,
+            encoder_noise: sim.encoder_noise,
+            joint_offsets: sim.joint_offsets.clone(),
+            joint_margin: sim.joint_margin,
+        })
+    }
+
+    /// Everything in the cell with the robot at joint values `q` (all joints).
+    pub fn scene(&self, q: &[f64]) -> Scene {
+        let mut scene = self.background.clone();
+        add_robot(
+            &mut scene,
+            &self.robot,
+            &self.meshes,
+            q,
+            &Isometry3::identity(),
+            ROBOT,
+        );
+        scene
+    }
+
+    /// The exact frame at joint values `q`.
+    pub fn render(&self, q: &[f64]) -> Frame {
+        render(&self.scene(q), &self.t_base_camera, &self.camera)
+    }
+
+    /// Whether the robot at `q` stays above the floor.
+    pub fn above_floor(&self, q: &[f64]) -> bool {
+        let poses = self.robot.link_poses(q);
+        poses
+            .iter()
+            .zip(&self.meshes)
+            .skip(1)
+            .all(|(t, m)| m.vertices.iter().step_by(7).all(|v| (t * v).z > 0.005))
+    }
+
+    /// A capture at true joint values `q`, or `None` if the robot is too little in view.
+    pub fn capture(&self, q: &[f64], index: usize, stamp: Time, rng: &mut Rng) -> Option<Capture> {
+        let frame = self.render(q);
+        let (w, h) = (frame.width, frame.height);
+        let robot_px = frame.object.iter().filter(|&&o| o == ROBOT).count();
+        let border = (0..w * h)
+            .filter(|&i| {
+                frame.object[i] == ROBOT
+                    && (i % w == 0 || i % w == w - 1 || i / w == 0 || i / w == h - 1)
+            })
+            .count();
+        if (robot_px as f64) < self.min_robot_fraction * (w * h) as f64 || border > 20 {
+            return None;
+        }
+        let depth = self.sensor.measure(&frame.depth, w, h, rng);
+        let header = Header {
+            stamp,
+            frame_id: OPTICAL_FRAME.into(),
+        };
+        let depth_img = match self.sensor {
+            Sensor::Zed(_) => Image {
+                header: header.clone(),
+                height: h as u32,
+                width: w as u32,
+                encoding: "32FC1".into(),
+                is_bigendian: false,
+                step: 4 * w as u32,
+                data: depth
+                    .iter()
+                    .flat_map(|&z| (if z.is_finite() { z as f32 } else { f32::NAN }).to_le_bytes())
+                    .collect(),
+            },
+            _ => Image {
+                header: header.clone(),
+                height: h as u32,
+                width: w as u32,
+                encoding: "16UC1".into(),
+                is_bigendian: false,
+                step: 2 * w as u32,
+                data: depth
+                    .iter()
+                    .flat_map(|&z| {
+                        (if z.is_finite() && z > 0.0 {
+                            (z * 1000.0).round().min(65535.0) as u16
+                        } else {
+                            0
+                        })
+                        .to_le_bytes()
+                    })
+                    .collect(),
+            },
+        };
+        let mask = Image {
+            header: header.clone(),
+            height: h as u32,
+            width: w as u32,
+            encoding: "mono8".into(),
+            is_bigendian: false,
+            step: w as u32,
+            data: frame
+                .object
+                .iter()
+                .map(|&o| if o == ROBOT { 255 } else { 0 })
+                .collect(),
+        };
+        let color = Image {
+            header: header.clone(),
+            height: h as u32,
+            width: w as u32,
+            encoding: "rgb8".into(),
+            is_bigendian: false,
+            step: 3 * w as u32,
+            data: shade(&frame),
+        };
+        let k = &self.camera;
+        let camera_info = CameraInfo {
+            header: header.clone(),
+            height: h as u32,
+            width: w as u32,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [k.fx, 0.0, k.cx, 0.0, k.fy, k.cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [
+                k.fx, 0.0, k.cx, 0.0, 0.0, k.fy, k.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
+            ],
+            ..Default::default()
+        };
+        Some(Capture {
+            index,
+            stamp,
+            joints: self.joint_state(q, header, rng),
+            depth: depth_img,
+            camera_info,
+            color: Some(ImageData::Raw(color)),
+            mask: Some(ImageData::Raw(mask)),
+        })
+    }
+
+    /// What the encoders report at true joint values `q`: offsets and noise added.
+    pub fn joint_state(&self, q: &[f64], header: Header, rng: &mut Rng) -> JointState {
+        let mut position = Vec::new();
+        let mut name = Vec::new();
+        for (k, (j, v)) in self
+            .robot
+            .joints
+            .iter()
+            .zip(q)
+            .filter(|(j, _)| j.is_actuated())
+            .enumerate()
+        {
+            name.push(j.name.clone());
+            position.push(
+                v + self.joint_offsets.get(k).copied().unwrap_or(0.0)
+                    + rng.normal() * self.encoder_noise,
+            );
+        }
+        let n = name.len();
+        JointState {
+            header,
+            name,
+            position,
+            velocity: vec![0.0; n],
+            effort: vec![],
+        }
+    }
+
+    /// `n` configurations the camera sees well, drawn from `rng`, in time order.
+    pub fn session(
+        &self,
+        n: usize,
+        t0: f64,
+        rng: &mut Rng,
+    ) -> Result<(Recording, Vec<Vec<f64>>), String> {
+        let mut captures = Vec::new();
+        let mut qs = Vec::new();
+        let mut tries = 0;
+        while captures.len() < n {
+            tries += 1;
+            if tries > 200 * n.max(1) {
+                return Err(format!(
+                    "only {} of {n} random configurations were in view: move the camera",
+                    captures.len()
+                ));
+            }
+            let q = random_configuration(&self.robot, self.joint_margin, rng);
+            if !self.above_floor(&q) {
+                continue;
+            }
+            let stamp = Time::from_nanos(((t0 + 6.0 * captures.len() as f64 + 5.0) * 1e9) as i64);
+            if let Some(c) = self.capture(&q, captures.len(), stamp, rng) {
+                captures.push(c);
+                qs.push(q);
+            }
+        }
+        Ok((
+            Recording {
+                source: "simulated cell".into(),
+                captures,
+                skipped: Vec::new(),
+            },
+            qs,
+        ))
+    }
+}
+
+/// Shaded colour: objects lit by their facing, over a background gradient.
+fn shade(f: &Frame) -> Vec<u8> {
+    let mut out = Vec::with_capacity(f.width * f.height * 3);
+    for i in 0..f.width * f.height {
+        let base: [f32; 3] = match f.object[i] {
+            ROBOT => [0.92, 0.92, 0.95],
+            OTHER_ROBOT => [0.95, 0.6, 0.2],
+            CLUTTER => [0.3, 0.45, 0.7],
+            crate::sim::scene::FLOOR => [0.55, 0.5, 0.45],
+            _ => {
+                let t = (i / f.width) as f32 / f.height as f32;
+                out.extend([
+                    (200.0 - 60.0 * t) as u8,
+                    (205.0 - 60.0 * t) as u8,
+                    (215.0 - 50.0 * t) as u8,
+                ]);
+                continue;
+            }
+        };
+        let l = 0.25 + 0.75 * f.facing[i];
+        out.extend(base.map(|c| (c * l * 255.0).clamp(0.0, 255.0) as u8));
+    }
+    out
+}

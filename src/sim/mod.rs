@@ -1,0 +1,15 @@
+//! The simulated cell: rendered depth, exact masks and colour of a URDF robot seen by a
+//! virtual camera, with sensor models after the paper's cameras; the built-in default behind
+//! the README's main command and the ground truth behind the benchmark.
+
+pub mod bench;
+pub mod cell;
+pub mod job;
+pub mod plot;
+pub mod record;
+pub mod render;
+pub mod scene;
+pub mod sensor;
+
+pub use cell::{Cell, SimConfig};
+pub use render::{render, Frame, Pinhole, Scene};

@@ -225,6 +225,7 @@ pub struct RegistrationConfig {
     pub coarse_points: usize,
     pub coarse_iterations: usize,
     pub score_distance: f64,
+    pub escalate_below: f64,
 }
 
 impl Default for RegistrationConfig {
@@ -245,6 +246,7 @@ impl Default for RegistrationConfig {
             coarse_points: d.coarse_points,
             coarse_iterations: d.coarse_iterations,
             score_distance: d.score_distance,
+            escalate_below: d.escalate_below,
         }
     }
 }
@@ -266,6 +268,7 @@ impl RegistrationConfig {
             coarse_points: self.coarse_points,
             coarse_iterations: self.coarse_iterations,
             score_distance: self.score_distance,
+            escalate_below: self.escalate_below,
         }
     }
 }

@@ -54,6 +54,8 @@ pub struct CalibrationResult {
     pub sigma_m: f64,
     pub hypothesis_scores: Vec<f64>,
     pub chosen_hypothesis: usize,
+    /// Whether the local starts looked wrong and the 24 cube rotations were tried too.
+    pub wide_search: bool,
     pub condition_number: f64,
 }
 
@@ -130,6 +132,7 @@ impl CalibrationResult {
             sigma_m: reg.sigma,
             hypothesis_scores: reg.hypothesis_scores.clone(),
             chosen_hypothesis: reg.chosen_hypothesis,
+            wide_search: reg.wide_search,
             condition_number: reg.condition_number,
         }
     }

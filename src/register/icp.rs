@@ -79,6 +79,9 @@ pub struct RegisterParams {
     pub coarse_iterations: usize,
     /// Point-to-point distances are truncated here in the hypothesis score (m).
     pub score_distance: f64,
+    /// If, after the local starts, fewer than this fraction of the points lie within half
+    /// `score_distance` of the model, the 24 rotations of the cube are tried as well.
+    pub escalate_below: f64,
 }
 
 impl Default for RegisterParams {
@@ -98,6 +101,7 @@ impl Default for RegisterParams {
             coarse_points: 50,
             coarse_iterations: 20,
             score_distance: 0.02,
+            escalate_below: 0.5,
         }
     }
 }
@@ -143,6 +147,8 @@ pub struct Registration {
     pub iterations: usize,
     pub converged: bool,
     pub per_config: Vec<ConfigReport>,
+    /// Whether the wide search over cube rotations ran.
+    pub wide_search: bool,
     /// Score of each hypothesis tried (the Kabsch init first) and which one was kept.
     pub hypothesis_scores: Vec<f64>,
     pub chosen_hypothesis: usize,
@@ -368,27 +374,28 @@ fn score(
     theta: &Isometry3<f64>,
     p: &RegisterParams,
     stride: &[usize],
-) -> f64 {
+) -> (f64, f64) {
     let tau2 = p.score_distance * p.score_distance;
-    let (sum, n) = configs
+    let near2 = tau2 / 4.0;
+    let (sum, n, near) = configs
         .par_iter()
         .enumerate()
         .map(|(ci, c)| {
             c.observed
                 .iter()
                 .step_by(stride[ci])
-                .fold((0.0, 0usize), |(s, n), o| {
+                .fold((0.0, 0usize, 0usize), |(s, n, k), o| {
                     let d2 = c
                         .tree
                         .nearest_within(&(theta * o), p.score_distance)
                         .map_or(tau2, |(_, d)| d);
-                    (s + d2, n + 1)
+                    (s + d2, n + 1, k + (d2 <= near2) as usize)
                 })
         })
         .collect::<Vec<_>>()
         .into_iter()
-        .fold((0.0, 0), |(a, b), (c, d)| (a + c, b + d));
-    sum / n.max(1) as f64
+        .fold((0.0, 0, 0), |(a, b, k), (c, d, l)| (a + c, b + d, k + l));
+    (sum / n.max(1) as f64, near as f64 / n.max(1) as f64)
 }
 
 /// Kabsch of the per-configuration centroids of observed and model points (paper Sec. II-D).
@@ -419,6 +426,90 @@ fn hypotheses(
         let about = Isometry3::from_parts(Translation3::from(c + shift), rot)
             * Isometry3::from_parts(Translation3::from(-c), UnitQuaternion::identity());
         out.push(about * init);
+    }
+    out
+}
+
+struct Search {
+    scores: Vec<f64>,
+    /// (score, hypothesis index, estimate, fraction of points near the model).
+    best: Option<(f64, usize, Isometry3<f64>, f64)>,
+    known: Vec<Isometry3<f64>>,
+    known_score: Vec<f64>,
+}
+
+impl Search {
+    /// Runs the coarse ICP from each start (stopping early in known basins) and keeps the best.
+    fn try_starts(
+        &mut self,
+        configs: &[&ConfigData],
+        starts: Vec<Isometry3<f64>>,
+        p: &RegisterParams,
+        coarse: &[usize],
+    ) -> Result<(), RegisterError> {
+        for s in starts {
+            let i = self.scores.len();
+            let run = match icp(
+                configs,
+                s,
+                p,
+                p.coarse_iterations,
+                coarse,
+                10.0,
+                &self.known,
+            ) {
+                Ok(r) => r,
+                Err(RegisterError::TooFewMatches(..)) => {
+                    self.scores.push(f64::INFINITY);
+                    continue;
+                }
+                Err(e) => return Err(e),
+            };
+            if let Some(k) = run.merged {
+                self.scores.push(self.known_score[k]);
+                continue;
+            }
+            let (sc, near) = score(configs, &run.theta, p, coarse);
+            self.known.push(run.theta);
+            self.known_score.push(sc);
+            self.scores.push(sc);
+            if self.best.as_ref().is_none_or(|b| sc < b.0) {
+                self.best = Some((sc, i, run.theta, near));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The init turned by each of the 23 other rotations of the cube about the data's centroid.
+fn wide_hypotheses(configs: &[&ConfigData], init: Isometry3<f64>) -> Vec<Isometry3<f64>> {
+    let all: Vec<Point3<f64>> = configs
+        .iter()
+        .map(|c| init * c.observed_centroid())
+        .collect();
+    let c = centroid(&all).coords;
+    let mut out = Vec::new();
+    for perm in [
+        [0, 1, 2],
+        [0, 2, 1],
+        [1, 0, 2],
+        [1, 2, 0],
+        [2, 0, 1],
+        [2, 1, 0],
+    ] {
+        for signs in 0..8u32 {
+            let mut m = Matrix3::zeros();
+            for (row, &col) in perm.iter().enumerate() {
+                m[(row, col)] = if signs >> row & 1 == 1 { -1.0 } else { 1.0 };
+            }
+            if m.determinant() < 0.0 || m == Matrix3::identity() {
+                continue;
+            }
+            let rot = UnitQuaternion::from_matrix(&m);
+            let about = Isometry3::from_parts(Translation3::from(c), rot)
+                * Isometry3::from_parts(Translation3::from(-c), UnitQuaternion::identity());
+            out.push(about * init);
+        }
     }
     out
 }
@@ -472,34 +563,21 @@ fn register_on_pool(
     }
     let init = centroid_init(configs).ok_or(RegisterError::Degenerate)?;
     let coarse = strides(configs, Some(p.coarse_points));
-    let starts = hypotheses(configs, init, p, rng);
-    let mut scores = Vec::with_capacity(starts.len());
-    let mut best: Option<(f64, usize, Isometry3<f64>)> = None;
-    let mut known: Vec<Isometry3<f64>> = Vec::new();
-    let mut known_score: Vec<f64> = Vec::new();
-    for (i, s) in starts.into_iter().enumerate() {
-        let run = match icp(configs, s, p, p.coarse_iterations, &coarse, 10.0, &known) {
-            Ok(r) => r,
-            Err(RegisterError::TooFewMatches(..)) => {
-                scores.push(f64::INFINITY);
-                continue;
-            }
-            Err(e) => return Err(e),
-        };
-        if let Some(k) = run.merged {
-            scores.push(known_score[k]);
-            continue;
-        }
-        let theta = run.theta;
-        let sc = score(configs, &theta, p, &coarse);
-        known.push(theta);
-        known_score.push(sc);
-        scores.push(sc);
-        if best.as_ref().is_none_or(|b| sc < b.0) {
-            best = Some((sc, i, theta));
-        }
+    let mut search = Search {
+        scores: Vec::new(),
+        best: None,
+        known: Vec::new(),
+        known_score: Vec::new(),
+    };
+    search.try_starts(configs, hypotheses(configs, init, p, rng), p, &coarse)?;
+    // Few points near the model after the local starts: a wrong basin (e.g. a rotation about
+    // nearly collinear centroids the init cannot fix). Try the 24 rotations of the cube.
+    let wide_search = search.best.as_ref().is_none_or(|b| b.3 < p.escalate_below);
+    if wide_search {
+        search.try_starts(configs, wide_hypotheses(configs, init), p, &coarse)?;
     }
-    let (_, chosen, start) = best.ok_or(RegisterError::TooFewMatches(
+    let Search { scores, best, .. } = search;
+    let (_, chosen, start, _) = best.ok_or(RegisterError::TooFewMatches(
         0,
         p.max_correspondence_distance,
     ))?;
@@ -601,6 +679,7 @@ fn register_on_pool(
         iterations: run.iterations,
         converged: run.converged,
         per_config,
+        wide_search,
         hypothesis_scores: scores,
         chosen_hypothesis: chosen,
         condition_number,

@@ -1014,3 +1014,109 @@ fn small_benchmark_preset() {
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (1000, 420));
 }
+
+#[tokio::test(start_paused = true)]
+async fn simulated_robot_and_camera_behind_the_driver_traits() {
+    use drivers::{Camera, MoveOutcome, Robot as _, Tolerances};
+    use hydra::sim::devices::SimRobot;
+    use std::sync::Arc;
+    use std::time::Duration;
+
+    let cell = Arc::new(sim_cell("d435", 5));
+    let mut rng = Rng::new(12);
+    let q0 = hydra::sim::cell::random_configuration(&cell.robot, 0.15, &mut rng);
+    let robot = SimRobot::spawn(cell.clone(), &q0, 0.5, 1);
+    let names = robot.joint_names();
+    assert_eq!(names.len(), 7);
+
+    // Joint states at 100 Hz, and the peak speed during a move under half the URDF limits.
+    let mut rx = robot.joint_states();
+    let watcher = tokio::spawn(async move {
+        let (mut count, mut vmax) = (0usize, 0.0f64);
+        let until = tokio::time::Instant::now() + Duration::from_secs(3);
+        while tokio::time::Instant::now() < until && rx.changed().await.is_ok() {
+            count += 1;
+            vmax = rx
+                .borrow()
+                .velocity
+                .iter()
+                .fold(vmax, |m, v| m.max(v.abs()));
+        }
+        (count, vmax)
+    });
+    let goal_all = hydra::sim::cell::random_configuration(&cell.robot, 0.15, &mut rng);
+    let goal: Vec<f64> = cell
+        .robot
+        .joints
+        .iter()
+        .zip(&goal_all)
+        .filter(|(j, _)| j.is_actuated())
+        .map(|(_, v)| *v)
+        .collect();
+    let t = tokio::time::Instant::now();
+    let outcome = robot
+        .move_to(&goal, Duration::from_millis(100), &Tolerances::default())
+        .await
+        .unwrap();
+    assert_eq!(outcome, MoveOutcome::Reached);
+    let limit = cell
+        .robot
+        .joints
+        .iter()
+        .filter(|j| j.is_actuated())
+        .map(|j| j.velocity)
+        .fold(f64::INFINITY, f64::min);
+    let (count, vmax) = watcher.await.unwrap();
+    assert!(count >= 250, "{count} joint states in 3 s");
+    assert!(
+        vmax > 0.0 && vmax <= 0.5 * limit * 1.0001,
+        "peak {vmax} rad/s, limit {limit}"
+    );
+    assert!(t.elapsed() >= Duration::from_millis(100));
+    let now = robot.true_joint_values();
+    let reached: Vec<f64> = cell
+        .robot
+        .joints
+        .iter()
+        .zip(&now)
+        .filter(|(j, _)| j.is_actuated())
+        .map(|(_, v)| *v)
+        .collect();
+    for (a, b) in reached.iter().zip(&goal) {
+        assert!((a - b).abs() < 1e-9);
+    }
+
+    // Goals outside the limits are refused; `stop` aborts a move.
+    let mut bad = goal.clone();
+    bad[1] = 10.0;
+    assert!(robot
+        .move_to(&bad, Duration::from_secs(1), &Tolerances::default())
+        .await
+        .unwrap_err()
+        .to_string()
+        .contains("outside its limits"));
+    let back: Vec<f64> = cell
+        .robot
+        .joints
+        .iter()
+        .zip(&q0)
+        .filter(|(j, _)| j.is_actuated())
+        .map(|(_, v)| *v)
+        .collect();
+    let tol = Tolerances::default();
+    let (outcome, _) = tokio::join!(robot.move_to(&back, Duration::from_secs(5), &tol), async {
+        tokio::time::sleep(Duration::from_secs(1)).await;
+        robot.stop().await.unwrap()
+    });
+    assert_eq!(outcome.unwrap(), MoveOutcome::Aborted("stopped".into()));
+
+    // The camera renders the cell where the robot is.
+    let camera = robot.camera(30.0, 2);
+    let a = camera.next_frame().await.unwrap();
+    let b = camera.next_frame().await.unwrap();
+    assert!(b.stamp > a.stamp);
+    assert_eq!(a.frame_id, "camera_color_optical_frame");
+    assert_eq!((a.depth.width, a.depth.height), (1280, 720));
+    let d = depth_from_image(&a.depth, "sim").unwrap();
+    assert!(d.z.iter().filter(|z| z.is_finite()).count() > 100_000);
+}

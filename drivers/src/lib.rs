@@ -8,12 +8,14 @@ pub mod folder;
 pub mod image_data;
 pub mod msg;
 pub mod npy;
+pub mod traits;
 pub mod yaml;
 
 use std::path::{Path, PathBuf};
 
 pub use capture::{Capture, DwellParams, Recording, RecordingTopics};
 pub use image_data::ImageData;
+pub use traits::{Camera, MoveOutcome, RgbdFrame, Robot, Tolerances};
 
 /// Everything that can be wrong with outside input, each naming the file, topic or field.
 #[derive(Debug, thiserror::Error)]

@@ -277,6 +277,19 @@ impl Cell {
         if (robot_px as f64) < self.min_robot_fraction * (w * h) as f64 || border > 20 {
             return None;
         }
+        Some(self.measure(&frame, q, index, stamp, rng))
+    }
+
+    /// The measured capture of a rendered frame (sensor model, mask, colour, camera info).
+    pub fn measure(
+        &self,
+        frame: &Frame,
+        q: &[f64],
+        index: usize,
+        stamp: Time,
+        rng: &mut Rng,
+    ) -> Capture {
+        let (w, h) = (frame.width, frame.height);
         let depth = self.sensor.measure(&frame.depth, w, h, rng);
         let header = Header {
             stamp,
@@ -335,7 +348,7 @@ impl Cell {
             encoding: "rgb8".into(),
             is_bigendian: false,
             step: 3 * w as u32,
-            data: shade(&frame),
+            data: shade(frame),
         };
         let k = &self.camera;
         let camera_info = CameraInfo {
@@ -351,7 +364,7 @@ impl Cell {
             ],
             ..Default::default()
         };
-        Some(Capture {
+        Capture {
             index,
             stamp,
             joints: self.joint_state(q, header, rng),
@@ -359,7 +372,7 @@ impl Cell {
             camera_info,
             color: Some(ImageData::Raw(color)),
             mask: Some(ImageData::Raw(mask)),
-        })
+        }
     }
 
     /// What the encoders report at true joint values `q`: offsets and noise added.
@@ -398,8 +411,9 @@ impl Cell {
         rng: &mut Rng,
     ) -> Result<(Recording, Vec<Vec<f64>>), String> {
         let mut captures = Vec::new();
-        let mut qs = Vec::new();
+        let mut qs: Vec<Vec<f64>> = Vec::new();
         let mut tries = 0;
+        let mut clock = t0;
         while captures.len() < n {
             tries += 1;
             if tries > 200 * n.max(1) {
@@ -412,10 +426,14 @@ impl Cell {
             if !self.above_floor(&q) {
                 continue;
             }
-            let stamp = Time::from_nanos(((t0 + 6.0 * captures.len() as f64 + 5.0) * 1e9) as i64);
+            // A move from the previous configuration, then a dwell with the frame one second in.
+            let from = qs.last().unwrap_or(&q);
+            let t_frame = clock + move_seconds(&self.robot, from, &q) + 1.0;
+            let stamp = Time::from_nanos((t_frame * 1e9) as i64);
             if let Some(c) = self.capture(&q, captures.len(), stamp, rng) {
                 captures.push(c);
                 qs.push(q);
+                clock = t_frame + DWELL_SECONDS - 1.0;
             }
         }
         Ok((
@@ -427,6 +445,23 @@ impl Cell {
             qs,
         ))
     }
+}
+
+/// Simulated sessions move for at least this long between configurations (s) ...
+pub const MOVE_SECONDS: f64 = 4.0;
+/// ... and rest this long at each.
+pub const DWELL_SECONDS: f64 = 2.0;
+
+/// Duration of a cosine-profile move from `from` to `to` (all joints) at half the URDF velocity
+/// limits at most, and never shorter than `MOVE_SECONDS`.
+pub fn move_seconds(robot: &Robot, from: &[f64], to: &[f64]) -> f64 {
+    robot
+        .joints
+        .iter()
+        .zip(from.iter().zip(to))
+        .filter(|(j, _)| j.is_actuated() && j.velocity > 0.0)
+        .map(|(j, (a, b))| 0.5 * std::f64::consts::PI * (b - a).abs() / (0.5 * j.velocity))
+        .fold(MOVE_SECONDS, f64::max)
 }
 
 /// Shaded colour: objects lit by their facing, over a background gradient.

@@ -4,6 +4,7 @@
 
 pub mod bench;
 pub mod cell;
+pub mod devices;
 pub mod job;
 pub mod plot;
 pub mod record;

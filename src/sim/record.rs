@@ -13,11 +13,8 @@ use serde::Serialize;
 use crate::config::CameraConfig;
 use crate::report::{matrix_rows, write_atomic};
 use crate::rng::Rng;
-use crate::sim::cell::{Cell, OPTICAL_FRAME};
+use crate::sim::cell::{move_seconds, Cell, DWELL_SECONDS, OPTICAL_FRAME};
 use crate::HydraError;
-
-pub const MOVE_SECONDS: f64 = 4.0;
-pub const DWELL_SECONDS: f64 = 2.0;
 
 #[derive(Serialize)]
 pub struct Truth {
@@ -59,15 +56,16 @@ pub fn write_session(
     let mut prev = qs.first().cloned().unwrap_or_default();
     for (q, cap) in qs.iter().zip(&rec.captures) {
         // The frame is one second into the dwell that follows the move.
-        let start = cap.stamp.nanos() as f64 * 1e-9 - MOVE_SECONDS - 1.0;
-        let steps = ((MOVE_SECONDS + DWELL_SECONDS) * 100.0) as usize;
+        let move_s = move_seconds(&cell.robot, &prev, q);
+        let start = cap.stamp.nanos() as f64 * 1e-9 - move_s - 1.0;
+        let steps = ((move_s + DWELL_SECONDS) * 100.0).round() as usize;
         for k in 0..steps {
             let t = start + k as f64 * 0.01;
             // Cosine velocity profile over the move, then at rest.
-            let s = ((t - start) / MOVE_SECONDS).min(1.0);
+            let s = ((t - start) / move_s).min(1.0);
             let blend = 0.5 - 0.5 * (std::f64::consts::PI * s).cos();
             let rate = if s < 1.0 {
-                0.5 * std::f64::consts::PI * (std::f64::consts::PI * s).sin() / MOVE_SECONDS
+                0.5 * std::f64::consts::PI * (std::f64::consts::PI * s).sin() / move_s
             } else {
                 0.0
             };

@@ -1,0 +1,304 @@
+//! The simulated cell behind the driver traits: a robot that follows joint-space trajectories
+//! within its velocity limits and publishes joint states at 100 Hz (with encoder noise and
+//! optional constant offsets), and a camera that renders the cell at the robot's current state.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use drivers::msg::{Header, JointState, Time};
+use drivers::{Camera, Error, MoveOutcome, RgbdFrame, Robot, Tolerances};
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+use tokio::time::Instant;
+
+use crate::rng::Rng;
+use crate::sim::cell::{Cell, OPTICAL_FRAME};
+use crate::sim::job::T0;
+
+/// Joint states are published at this rate.
+pub const RATE_HZ: f64 = 100.0;
+
+struct Trajectory {
+    from: Vec<f64>,
+    to: Vec<f64>,
+    start: Instant,
+    duration: f64,
+}
+
+struct Motion {
+    /// True positions of the actuated joints.
+    q: Vec<f64>,
+    velocity: Vec<f64>,
+    trajectory: Option<Trajectory>,
+    /// Bumped by `stop`, so a waiting `move_to` knows it was stopped.
+    stops: u64,
+}
+
+struct Inner {
+    cell: Arc<Cell>,
+    names: Vec<String>,
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+    vmax: Vec<f64>,
+    /// Fraction of the URDF velocity limits used.
+    speed: f64,
+    motion: Mutex<Motion>,
+    rng: Mutex<Rng>,
+    tx: watch::Sender<JointState>,
+    start: Instant,
+}
+
+impl Inner {
+    fn stamp(&self, now: Instant) -> Time {
+        Time::from_nanos(((T0 + (now - self.start).as_secs_f64()) * 1e9) as i64)
+    }
+
+    /// Advances the trajectory to `now` and publishes what the encoders report.
+    fn tick(&self, now: Instant) {
+        let (q, v) = {
+            let mut m = self.motion.lock().expect("motion lock");
+            if let Some(t) = &m.trajectory {
+                let s = ((now - t.start).as_secs_f64() / t.duration).clamp(0.0, 1.0);
+                let pi = std::f64::consts::PI;
+                let blend = 0.5 - 0.5 * (pi * s).cos();
+                let rate = 0.5 * pi * (pi * s).sin() / t.duration;
+                let q: Vec<f64> = t
+                    .from
+                    .iter()
+                    .zip(&t.to)
+                    .map(|(a, b)| a + (b - a) * blend)
+                    .collect();
+                let v: Vec<f64> = t
+                    .from
+                    .iter()
+                    .zip(&t.to)
+                    .map(|(a, b)| (b - a) * rate)
+                    .collect();
+                m.q = q;
+                m.velocity = if s >= 1.0 { vec![0.0; v.len()] } else { v };
+                if s >= 1.0 {
+                    m.trajectory = None;
+                }
+            }
+            (m.q.clone(), m.velocity.clone())
+        };
+        let all = self
+            .cell
+            .robot
+            .joint_values(&self.names, &q, "simulated robot")
+            .expect("own names");
+        let mut rng = self.rng.lock().expect("rng lock");
+        let mut js = self.cell.joint_state(
+            &all,
+            Header {
+                stamp: self.stamp(now),
+                frame_id: String::new(),
+            },
+            &mut rng,
+        );
+        js.velocity = v;
+        self.tx.send_replace(js);
+    }
+}
+
+/// The simulated robot. Dropping it stops its joint-state task.
+pub struct SimRobot {
+    inner: Arc<Inner>,
+    task: JoinHandle<()>,
+}
+
+impl Drop for SimRobot {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+impl SimRobot {
+    /// Starts at joint values `q0` (all joints of the tree) on the current tokio runtime.
+    pub fn spawn(cell: Arc<Cell>, q0: &[f64], speed: f64, seed: u64) -> Self {
+        let robot = &cell.robot;
+        let act: Vec<&crate::robot::Joint> =
+            robot.joints.iter().filter(|j| j.is_actuated()).collect();
+        let names = act.iter().map(|j| j.name.clone()).collect();
+        let q: Vec<f64> = robot
+            .joints
+            .iter()
+            .zip(q0)
+            .filter(|(j, _)| j.is_actuated())
+            .map(|(_, v)| *v)
+            .collect();
+        let n = q.len();
+        let inner = Arc::new(Inner {
+            names,
+            lower: act.iter().map(|j| j.lower).collect(),
+            upper: act.iter().map(|j| j.upper).collect(),
+            vmax: act
+                .iter()
+                .map(|j| if j.velocity > 0.0 { j.velocity } else { 1.0 })
+                .collect(),
+            speed: speed.clamp(1e-3, 1.0),
+            motion: Mutex::new(Motion {
+                q,
+                velocity: vec![0.0; n],
+                trajectory: None,
+                stops: 0,
+            }),
+            rng: Mutex::new(Rng::new(seed)),
+            tx: watch::channel(JointState::default()).0,
+            start: Instant::now(),
+            cell: cell.clone(),
+        });
+        inner.tick(Instant::now());
+        let weak = Arc::downgrade(&inner);
+        let task = tokio::spawn(async move {
+            let mut every = tokio::time::interval(Duration::from_secs_f64(1.0 / RATE_HZ));
+            loop {
+                every.tick().await;
+                let Some(inner) = weak.upgrade() else { break };
+                inner.tick(Instant::now());
+            }
+        });
+        Self { inner, task }
+    }
+
+    /// True joint values of the whole tree (what the camera sees).
+    pub fn true_joint_values(&self) -> Vec<f64> {
+        let q = self.inner.motion.lock().expect("motion lock").q.clone();
+        self.inner
+            .cell
+            .robot
+            .joint_values(&self.inner.names, &q, "simulated robot")
+            .expect("own names")
+    }
+
+    /// A camera on the same cell and clock, rendering at this robot's state.
+    pub fn camera(&self, fps: f64, seed: u64) -> SimCamera {
+        SimCamera {
+            inner: self.inner.clone(),
+            period: Duration::from_secs_f64(1.0 / fps.max(0.1)),
+            rng: Mutex::new(Rng::new(seed)),
+        }
+    }
+}
+
+impl Robot for SimRobot {
+    fn joint_names(&self) -> Vec<String> {
+        self.inner.names.clone()
+    }
+
+    fn joint_states(&self) -> watch::Receiver<JointState> {
+        self.inner.tx.subscribe()
+    }
+
+    async fn move_to(
+        &self,
+        goal: &[f64],
+        duration: Duration,
+        tolerances: &Tolerances,
+    ) -> Result<MoveOutcome, Error> {
+        let inner = &self.inner;
+        if goal.len() != inner.names.len() {
+            return Err(Error::Other(format!(
+                "goal has {} values, the robot has {} joints",
+                goal.len(),
+                inner.names.len()
+            )));
+        }
+        for (k, &g) in goal.iter().enumerate() {
+            if !(g >= inner.lower[k] && g <= inner.upper[k]) {
+                return Err(Error::Other(format!(
+                    "goal {g} for joint `{}` is outside its limits [{}, {}]",
+                    inner.names[k], inner.lower[k], inner.upper[k]
+                )));
+            }
+        }
+        let (stops, total) = {
+            let mut m = inner.motion.lock().expect("motion lock");
+            // The cosine profile peaks at π/2 · Δq / T: keep that under the velocity limits.
+            let t_min = m
+                .q
+                .iter()
+                .zip(goal)
+                .zip(&inner.vmax)
+                .map(|((a, b), v)| 0.5 * std::f64::consts::PI * (b - a).abs() / (v * inner.speed))
+                .fold(0.0, f64::max);
+            let total = duration.as_secs_f64().max(t_min).max(1e-3);
+            m.trajectory = Some(Trajectory {
+                from: m.q.clone(),
+                to: goal.to_vec(),
+                start: Instant::now(),
+                duration: total,
+            });
+            (m.stops, total)
+        };
+        let deadline = Instant::now() + Duration::from_secs_f64(total + tolerances.goal_time);
+        loop {
+            tokio::time::sleep(Duration::from_secs_f64(1.0 / RATE_HZ)).await;
+            let m = inner.motion.lock().expect("motion lock");
+            if m.stops != stops {
+                return Ok(MoveOutcome::Aborted("stopped".into()));
+            }
+            if m.trajectory.is_none() {
+                let off =
+                    m.q.iter()
+                        .zip(goal)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max);
+                return Ok(if off <= tolerances.position {
+                    MoveOutcome::Reached
+                } else {
+                    MoveOutcome::Aborted(format!("ended {off} from the goal"))
+                });
+            }
+            if Instant::now() > deadline {
+                return Ok(MoveOutcome::TimedOut);
+            }
+        }
+    }
+
+    async fn stop(&self) -> Result<(), Error> {
+        let mut m = self.inner.motion.lock().expect("motion lock");
+        m.trajectory = None;
+        m.velocity.iter_mut().for_each(|v| *v = 0.0);
+        m.stops += 1;
+        Ok(())
+    }
+}
+
+/// The simulated camera: renders the cell at the robot's true state at each frame.
+pub struct SimCamera {
+    inner: Arc<Inner>,
+    period: Duration,
+    rng: Mutex<Rng>,
+}
+
+impl Camera for SimCamera {
+    async fn next_frame(&self) -> Result<RgbdFrame, Error> {
+        tokio::time::sleep(self.period).await;
+        let now = Instant::now();
+        let stamp = self.inner.stamp(now);
+        let q = {
+            let m = self.inner.motion.lock().expect("motion lock");
+            self.inner
+                .cell
+                .robot
+                .joint_values(&self.inner.names, &m.q, "simulated robot")
+                .expect("own names")
+        };
+        let seed = self.rng.lock().expect("rng lock").next_u64();
+        let cell = self.inner.cell.clone();
+        let capture = tokio::task::spawn_blocking(move || {
+            let frame = cell.render(&q);
+            cell.measure(&frame, &q, 0, stamp, &mut Rng::new(seed))
+        })
+        .await
+        .map_err(|e| Error::Other(format!("simulated camera: {e}")))?;
+        Ok(RgbdFrame {
+            stamp,
+            frame_id: OPTICAL_FRAME.into(),
+            depth: capture.depth,
+            color: capture.color,
+            camera_info: capture.camera_info,
+        })
+    }
+}

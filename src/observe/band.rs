@@ -71,6 +71,60 @@ pub fn boundary_band(m: &Mask, dilate_size: usize, erode_size: usize) -> Mask {
     }
 }
 
+/// The band of `m` computed only over the mask's bounding box grown by the windows (the same
+/// result as `boundary_band`, at a fraction of the cost for a robot that fills part of the
+/// image): (column, row) of the crop's corner and the band inside it.
+pub fn boundary_band_cropped(
+    m: &Mask,
+    dilate_size: usize,
+    erode_size: usize,
+) -> (usize, usize, Mask) {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for (i, &b) in m.data.iter().enumerate() {
+        if b {
+            let (x, y) = (i % m.width, i / m.width);
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+    }
+    if x0 == usize::MAX {
+        return (
+            0,
+            0,
+            Mask {
+                width: 0,
+                height: 0,
+                data: Vec::new(),
+            },
+        );
+    }
+    let grow = dilate_size.max(erode_size) + 1;
+    let (x0, y0) = (x0.saturating_sub(grow), y0.saturating_sub(grow));
+    let (x1, y1) = ((x1 + grow).min(m.width - 1), (y1 + grow).min(m.height - 1));
+    let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
+    let mut data = Vec::with_capacity(w * h);
+    for y in y0..=y1 {
+        data.extend_from_slice(&m.data[y * m.width + x0..=y * m.width + x1]);
+    }
+    // Outside the crop is background; erosion and dilation cannot reach across the margin, and
+    // where the crop meets the image border the windows are clipped as in `boundary_band`.
+    (
+        x0,
+        y0,
+        boundary_band(
+            &Mask {
+                width: w,
+                height: h,
+                data,
+            },
+            dilate_size,
+            erode_size,
+        ),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -117,6 +171,12 @@ mod tests {
             assert_eq!(dilate(&m, k).data, brute(&m, k, false), "dilate {k}");
         }
         let band = boundary_band(&m, 3, 10);
+        let (cx, cy, crop) = boundary_band_cropped(&m, 3, 10);
+        let mut uncropped = vec![false; w * h];
+        for (i, &b) in crop.data.iter().enumerate() {
+            uncropped[(cy + i / crop.width) * w + cx + i % crop.width] = b;
+        }
+        assert_eq!(uncropped, band.data, "crop changes the band");
         let (d, e) = (brute(&m, 3, false), brute(&m, 10, true));
         let want: Vec<bool> = d.iter().zip(&e).map(|(&a, &b)| a && !b).collect();
         assert_eq!(band.data, want);

@@ -87,13 +87,15 @@ pub fn observe(
     if mask_pixels == 0 {
         return Err(bad("the robot mask is empty".into()));
     }
-    let band = band::boundary_band(mask, p.dilate, p.erode);
+    let (cx, cy, band) = band::boundary_band_cropped(mask, p.dilate, p.erode);
     let mut points = Vec::new();
     let mut band_pixels = 0;
-    for (i, (&inb, &z)) in band.data.iter().zip(&depth.z).enumerate() {
+    for (j, &inb) in band.data.iter().enumerate() {
         if !inb {
             continue;
         }
+        let i = (cy + j / band.width) * depth.width + cx + j % band.width;
+        let z = depth.z[i];
         band_pixels += 1;
         let z = z as f64;
         if !(z >= p.z_min && z <= p.z_max) {

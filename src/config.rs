@@ -24,6 +24,9 @@ pub struct Config {
     pub observe: ObserveConfig,
     #[serde(default)]
     pub registration: RegistrationConfig,
+    /// Where the robot masks come from.
+    #[serde(default)]
+    pub segment: crate::segment::SegmentConfig,
     /// The simulated cell (`hydra sim`, `hydra bench`).
     #[serde(default)]
     pub sim: crate::sim::SimConfig,
@@ -334,6 +337,12 @@ impl Config {
             return Err(format!(
                 "`observe.z_min` .. `observe.z_max` ({} .. {}) is not a range",
                 self.observe.z_min, self.observe.z_max
+            ));
+        }
+        if !["topic", "motion", "auto"].contains(&self.segment.method.as_str()) {
+            return Err(format!(
+                "`segment.method` `{}` is not one of topic, motion, auto",
+                self.segment.method
             ));
         }
         if self.robot.mesh_points == 0 {

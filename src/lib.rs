@@ -10,6 +10,7 @@ pub mod register;
 pub mod report;
 pub mod rng;
 pub mod robot;
+pub mod segment;
 pub mod sim;
 
 use std::path::PathBuf;

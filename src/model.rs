@@ -9,13 +9,19 @@ use crate::robot::{link_meshes, sample_surfaces, Robot, RobotError, SurfaceSampl
 pub struct RobotModel {
     pub robot: Robot,
     pub samples: SurfaceSamples,
+    /// Link surfaces in link frames (for rendering the model).
+    pub meshes: Vec<crate::robot::TriMesh>,
 }
 
 impl RobotModel {
     pub fn load(robot: Robot, mesh_points: usize, rng: &mut Rng) -> Result<Self, RobotError> {
         let meshes = link_meshes(&robot)?;
         let samples = sample_surfaces(&meshes, mesh_points, rng);
-        Ok(Self { robot, samples })
+        Ok(Self {
+            robot,
+            samples,
+            meshes,
+        })
     }
 
     /// Samples and normals in the root frame at joint values `q` (all joints of the tree).

@@ -50,27 +50,36 @@ pub fn recording_path(cfg: &Config, opt: Option<&Path>) -> Result<PathBuf, Hydra
 /// Reads captures from a bag (`.mcap`) or a roboreg folder.
 pub fn read_recording(cfg: &Config, path: &Path, robot: &Robot) -> Result<Recording, HydraError> {
     let c = &cfg.camera;
+    let method = cfg.segment.method.as_str();
     if path.is_dir() {
+        let masks = method == "topic" || method == "auto";
         return Ok(drivers::folder::read_folder(
             path,
             &c.folder.patterns(),
             &robot.actuated_joints(),
-            true,
+            masks,
         )?);
     }
     let bag = Bag::open(path)?;
+    let mask = match method {
+        "topic" => {
+            if c.mask.is_none() {
+                return Err(HydraError::Input(
+                    "camera.mask is not set: segment.method `topic` needs a mask topic (or use `motion`)".into(),
+                ));
+            }
+            c.mask.clone()
+        }
+        "auto" => c.mask.clone().filter(|t| bag.topics.contains_key(t)),
+        _ => None,
+    };
     let topics = RecordingTopics {
         joint_states: c.joint_states.clone(),
         depth: c.depth.clone(),
         camera_info: c.camera_info.clone(),
         color: None, // not needed to calibrate from masks; decoding it would cost time
-        mask: c.mask.clone(),
+        mask,
     };
-    if c.mask.is_none() {
-        return Err(HydraError::Input(
-            "camera.mask is not set: offline calibration needs a mask topic".into(),
-        ));
-    }
     Ok(Recording::from_bag(&bag, &topics, &cfg.dwell.params())?)
 }
 
@@ -212,6 +221,14 @@ pub fn calibrate(
     mut stages: Stages,
 ) -> Result<CalibrationResult, HydraError> {
     let caps = select(rec, selection)?;
+    let segmented;
+    let caps = if caps.iter().all(|c| c.mask.is_some()) {
+        caps
+    } else {
+        segmented = crate::segment::pipeline::segment(cfg, model, rec, &caps, seed)?;
+        stages.lap("segment");
+        segmented.iter().collect()
+    };
     let configs = build_configs(cfg, model, &caps, &rec.source, seed)?;
     stages.lap("observe");
     let refs: Vec<&ConfigData> = configs.iter().collect();

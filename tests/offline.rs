@@ -457,11 +457,8 @@ fn synthetic_registration_with_outliers_recovers_the_transform() {
         // Observed: other surface samples of the same robot (front-facing ones), in the camera frame.
         let other = hydra::model::RobotModel {
             robot: model.robot.clone(),
-            samples: hydra::robot::sample_surfaces(
-                &hydra::robot::link_meshes(&model.robot).unwrap(),
-                4000,
-                &mut rng,
-            ),
+            samples: hydra::robot::sample_surfaces(&model.meshes, 4000, &mut rng),
+            meshes: model.meshes.clone(),
         };
         let (obs_base, obs_n) = other.posed(&q);
         let cam = truth.translation.vector;
@@ -1119,4 +1116,44 @@ async fn simulated_robot_and_camera_behind_the_driver_traits() {
     assert_eq!((a.depth.width, a.depth.height), (1280, 720));
     let d = depth_from_image(&a.depth, "sim").unwrap();
     assert!(d.z.iter().filter(|z| z.is_finite()).count() > 100_000);
+}
+
+#[test]
+fn motion_then_model_segmentation_on_the_simulated_cell() {
+    // The cell without its masks: motion across the session, a first estimate, then
+    // model-guided masks; compared with the exact masks and the truth.
+    let mut cfg = sim_config();
+    cfg.sim.configurations = 8;
+    cfg.segment.method = "motion".into();
+    let robot = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages()).unwrap();
+    let meshes = hydra::robot::link_meshes(&robot).unwrap();
+    let mut rng = Rng::new(21);
+    let cell = hydra::sim::Cell::new(robot, meshes, &cfg.sim, "d435", &mut rng).unwrap();
+    let (rec, _) = cell.session(8, 1.7e9, &mut rng).unwrap();
+    let truth_masks: Vec<hydra::observe::Mask> = rec
+        .captures
+        .iter()
+        .map(|c| mask_from_image(&c.mask.as_ref().unwrap().decode("m").unwrap(), "m").unwrap())
+        .collect();
+    let mut unmasked = rec.clone();
+    unmasked.captures.iter_mut().for_each(|c| c.mask = None);
+    let model = hydra::offline::load_robot(&cfg, 0).unwrap();
+    let caps: Vec<&drivers::Capture> = unmasked.captures.iter().collect();
+    let segmented = hydra::segment::pipeline::segment(&cfg, &model, &unmasked, &caps, 0).unwrap();
+    for (s, t) in segmented.iter().zip(&truth_masks) {
+        let m = mask_from_image(&s.mask.as_ref().unwrap().decode("m").unwrap(), "m").unwrap();
+        let iou = hydra::segment::motion::iou(&m, t);
+        assert!(iou >= 0.9, "configuration {}: IoU {iou:.3}", s.index);
+    }
+    let r = hydra::offline::calibrate(
+        &cfg,
+        &model,
+        &unmasked,
+        None,
+        0,
+        hydra::offline::Stages::new(),
+    )
+    .unwrap();
+    let (dt, dr) = difference(&iso(&r), &cell.t_base_camera);
+    assert!(dt < 2.0 && dr < 0.1, "{dt} mm {dr} deg");
 }

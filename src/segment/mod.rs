@@ -1,0 +1,58 @@
+//! Robot segmentation: masks from the recording's mask topic, or computed without any model
+//! weights: by motion across the session, then refined with the robot model once an estimate
+//! exists (DESIGN.md `segment/`).
+
+pub mod model;
+pub mod motion;
+pub mod pipeline;
+
+use serde::Deserialize;
+
+/// `[segment]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SegmentConfig {
+    /// `topic` (the recording's mask topic), `motion` (motion masks, a first estimate, then
+    /// `model_rounds` of model-guided masks), or `auto` (`topic` when the recording has the
+    /// mask topic, else `motion`).
+    pub method: String,
+    /// Motion: in front of the background by more than motion_threshold + motion_noise · z².
+    pub motion_threshold: f64,
+    pub motion_noise: f64,
+    /// Motion: opening size (px).
+    pub motion_open: usize,
+    /// Motion: regions below this fraction of the largest are dropped.
+    pub motion_min_region: f64,
+    /// Model-guided: measured depth within this of the rendered robot (m).
+    pub model_tolerance: f64,
+    /// Model-guided rounds (mask, register) after the motion estimate.
+    pub model_rounds: usize,
+}
+
+impl Default for SegmentConfig {
+    fn default() -> Self {
+        let m = motion::MotionParams::default();
+        Self {
+            method: "topic".into(),
+            motion_threshold: m.threshold,
+            motion_noise: m.noise,
+            motion_open: m.open,
+            motion_min_region: m.min_region,
+            model_tolerance: 0.02,
+            model_rounds: 2,
+        }
+    }
+}
+
+impl SegmentConfig {
+    pub fn motion_params(&self, z_max: f64) -> motion::MotionParams {
+        motion::MotionParams {
+            threshold: self.motion_threshold,
+            noise: self.motion_noise,
+            open: self.motion_open,
+            min_region: self.motion_min_region,
+            z_max,
+            ..Default::default()
+        }
+    }
+}

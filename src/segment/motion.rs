@@ -1,0 +1,205 @@
+//! Segmentation by motion, needing no model weights: across a session's configurations the
+//! camera and the scene stand still and only the robot moves, so the static background is,
+//! per pixel, the farthest depth seen (robustly), and whatever is clearly in front of it in a
+//! frame is something that moved there. Small regions are dropped.
+
+use crate::observe::band::{dilate, erode};
+use crate::observe::{DepthMap, Mask};
+
+/// How far in front of a background at depth `b` a pixel must be to count as moved: the fixed
+/// threshold plus a term growing like stereo depth noise (∝ z²).
+fn tolerance(p: &MotionParams, b: f64) -> f64 {
+    p.threshold + p.noise * b * b
+}
+
+/// Per pixel, the background depth: the farthest depth that at least a `support` fraction of
+/// the frames agree on (within the tolerance), the mean of those; NaN where none is.
+pub fn background(depths: &[&DepthMap], p: &MotionParams) -> Vec<f64> {
+    let n = depths.first().map_or(0, |d| d.z.len());
+    let need = ((p.support * depths.len() as f64).ceil() as usize).max(2);
+    let mut bg = vec![f64::NAN; n];
+    let mut v: Vec<f64> = Vec::with_capacity(depths.len());
+    for (i, b) in bg.iter_mut().enumerate() {
+        v.clear();
+        v.extend(
+            depths
+                .iter()
+                .map(|d| d.z[i] as f64)
+                .filter(|z| z.is_finite()),
+        );
+        if v.len() < need {
+            continue;
+        }
+        v.sort_by(|a, b| b.total_cmp(a));
+        for k in 0..=v.len() - need {
+            let tol = tolerance(p, v[k]);
+            let agree: Vec<f64> = v[k..]
+                .iter()
+                .copied()
+                .take_while(|&z| v[k] - z <= tol)
+                .collect();
+            if agree.len() >= need {
+                *b = agree.iter().sum::<f64>() / agree.len() as f64;
+                break;
+            }
+        }
+    }
+    bg
+}
+
+/// Labels 4-connected regions of `m`; returns the label image (0 = none) and region sizes.
+fn regions(m: &Mask) -> (Vec<u32>, Vec<usize>) {
+    let (w, h) = (m.width, m.height);
+    let mut label = vec![0u32; w * h];
+    let mut sizes = vec![0usize];
+    let mut stack = Vec::new();
+    for start in 0..w * h {
+        if !m.data[start] || label[start] != 0 {
+            continue;
+        }
+        let id = sizes.len() as u32;
+        sizes.push(0);
+        label[start] = id;
+        stack.push(start);
+        while let Some(i) = stack.pop() {
+            sizes[id as usize] += 1;
+            let (x, y) = (i % w, i / w);
+            let mut visit = |j: usize| {
+                if m.data[j] && label[j] == 0 {
+                    label[j] = id;
+                    stack.push(j);
+                }
+            };
+            if x > 0 {
+                visit(i - 1);
+            }
+            if x + 1 < w {
+                visit(i + 1);
+            }
+            if y > 0 {
+                visit(i - w);
+            }
+            if y + 1 < h {
+                visit(i + w);
+            }
+        }
+    }
+    (label, sizes)
+}
+
+/// Parameters of the motion segmentation.
+#[derive(Clone, Debug)]
+pub struct MotionParams {
+    /// In front of the background by more than `threshold + noise · z²` counts as moved (m, 1/m).
+    pub threshold: f64,
+    pub noise: f64,
+    /// Fraction of the frames that must agree on a background depth (a pixel the robot does not
+    /// cover most of the time; noisy regions never agree and are left out).
+    pub support: f64,
+    /// Moved pixels outside this depth range are ignored (m).
+    pub z_max: f64,
+    /// Opening (erode then dilate) of this size removes speckle (px).
+    pub open: usize,
+    /// Regions smaller than this fraction of the largest are dropped.
+    pub min_region: f64,
+}
+
+impl Default for MotionParams {
+    fn default() -> Self {
+        Self {
+            threshold: 0.03,
+            noise: 0.01,
+            support: 0.5,
+            z_max: 4.0,
+            open: 3,
+            min_region: 0.1,
+        }
+    }
+}
+
+/// One mask per frame: what is clearly in front of the static background.
+pub fn motion_masks(depths: &[&DepthMap], p: &MotionParams) -> Vec<Mask> {
+    let bg = background(depths, p);
+    depths
+        .iter()
+        .map(|d| {
+            let raw = Mask {
+                width: d.width,
+                height: d.height,
+                data: d
+                    .z
+                    .iter()
+                    .zip(&bg)
+                    .map(|(&z, &b)| {
+                        let z = z as f64;
+                        z.is_finite() && z <= p.z_max && b.is_finite() && b - z > tolerance(p, b)
+                    })
+                    .collect(),
+            };
+            let opened = dilate(&erode(&raw, p.open), p.open);
+            let (label, sizes) = regions(&opened);
+            let largest = sizes.iter().skip(1).copied().max().unwrap_or(0);
+            let keep: Vec<bool> = sizes
+                .iter()
+                .enumerate()
+                .map(|(k, &s)| k > 0 && s as f64 >= p.min_region * largest as f64)
+                .collect();
+            Mask {
+                width: d.width,
+                height: d.height,
+                data: label.iter().map(|&l| keep[l as usize]).collect(),
+            }
+        })
+        .collect()
+}
+
+/// Intersection over union of two masks of one size.
+pub fn iou(a: &Mask, b: &Mask) -> f64 {
+    let (mut inter, mut union) = (0usize, 0usize);
+    for (&x, &y) in a.data.iter().zip(&b.data) {
+        inter += (x && y) as usize;
+        union += (x || y) as usize;
+    }
+    inter as f64 / union.max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_moving_square_is_found_and_speckle_dropped() {
+        let (w, h) = (40, 30);
+        let frames: Vec<DepthMap> = (0..4)
+            .map(|k| {
+                let mut z = vec![2.0f32; w * h];
+                for y in 10..20 {
+                    for x in 5 + 8 * k..13 + 8 * k {
+                        z[y * w + x] = 1.0;
+                    }
+                }
+                z[3 * w + 35] = 1.5; // speckle
+                DepthMap {
+                    width: w,
+                    height: h,
+                    z,
+                }
+            })
+            .collect();
+        let refs: Vec<&DepthMap> = frames.iter().collect();
+        let masks = motion_masks(&refs, &MotionParams::default());
+        for (k, m) in masks.iter().enumerate() {
+            let truth = Mask {
+                width: w,
+                height: h,
+                data: (0..w * h)
+                    .map(|i| {
+                        (10..20).contains(&(i / w)) && (5 + 8 * k..13 + 8 * k).contains(&(i % w))
+                    })
+                    .collect(),
+            };
+            assert!(iou(m, &truth) > 0.95, "frame {k}: {}", iou(m, &truth));
+            assert!(!m.data[3 * w + 35]);
+        }
+    }
+}

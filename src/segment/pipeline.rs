@@ -1,0 +1,208 @@
+//! Masks for captures that have none: motion masks from all of the recording's frames, a
+//! first calibration from them, then rounds of model-guided masks and re-registration.
+
+use drivers::msg::{Header, Image};
+use drivers::{Capture, ImageData, Recording};
+use nalgebra::Isometry3;
+
+use crate::config::Config;
+use crate::model::RobotModel;
+use crate::observe::{depth_from_image, DepthMap, Intrinsics, Mask};
+use crate::offline::build_configs;
+use crate::register::{register, ConfigData};
+use crate::rng::Rng;
+use crate::segment::model::model_mask;
+use crate::segment::motion::motion_masks;
+use crate::HydraError;
+
+const STREAM_REGISTER: u64 = 2;
+
+fn mask_image(m: &Mask, header: &Header) -> ImageData {
+    ImageData::Raw(Image {
+        header: header.clone(),
+        height: m.height as u32,
+        width: m.width as u32,
+        encoding: "mono8".into(),
+        is_bigendian: false,
+        step: m.width as u32,
+        data: m.data.iter().map(|&b| if b { 255 } else { 0 }).collect(),
+    })
+}
+
+pub fn with_masks(caps: &[&Capture], masks: &[Mask]) -> Vec<Capture> {
+    caps.iter()
+        .zip(masks)
+        .map(|(c, m)| {
+            let mut c = (*c).clone();
+            c.mask = Some(mask_image(m, &c.depth.header));
+            c
+        })
+        .collect()
+}
+
+/// Links whose surface moves by more than `min_motion` (m) across the configurations: motion
+/// masks see only those, so the first estimate matches against only those.
+pub fn moving_links(
+    model: &RobotModel,
+    caps: &[&Capture],
+    min_motion: f64,
+) -> Result<Vec<bool>, HydraError> {
+    let nl = model.robot.links.len();
+    let mut centroids: Vec<Vec<nalgebra::Point3<f64>>> = vec![Vec::new(); nl];
+    for c in caps {
+        let q = model
+            .robot
+            .joint_values(&c.joints.name, &c.joints.position, "joint states")?;
+        let (pts, _) = model.posed(&q);
+        let mut sum = vec![(nalgebra::Vector3::zeros(), 0usize); nl];
+        for (p, &l) in pts.iter().zip(&model.samples.link) {
+            sum[l as usize].0 += p.coords;
+            sum[l as usize].1 += 1;
+        }
+        for (l, (s, n)) in sum.into_iter().enumerate() {
+            if n > 0 {
+                centroids[l].push(nalgebra::Point3::from(s / n as f64));
+            }
+        }
+    }
+    Ok(centroids
+        .iter()
+        .map(|cs| {
+            let n = cs.len().max(1) as f64;
+            let mean = cs
+                .iter()
+                .fold(nalgebra::Vector3::zeros(), |s, p| s + p.coords)
+                / n;
+            cs.iter().any(|p| (p.coords - mean).norm() > min_motion)
+        })
+        .collect())
+}
+
+pub fn estimate(
+    cfg: &Config,
+    model: &RobotModel,
+    caps: &[Capture],
+    source: &str,
+    seed: u64,
+    only: Option<&[bool]>,
+) -> Result<Isometry3<f64>, HydraError> {
+    let refs: Vec<&Capture> = caps.iter().collect();
+    let mut configs = build_configs(cfg, model, &refs, source, seed)?;
+    if let Some(keep) = only {
+        configs = configs
+            .into_iter()
+            .map(|c| {
+                let idx: Vec<usize> = (0..c.model_points.len())
+                    .filter(|&i| keep[c.model_link[i] as usize])
+                    .collect();
+                ConfigData::new(
+                    c.observed,
+                    idx.iter().map(|&i| c.model_points[i]).collect(),
+                    idx.iter().map(|&i| c.model_normals[i]).collect(),
+                    idx.iter().map(|&i| c.model_link[i]).collect(),
+                )
+            })
+            .collect();
+    }
+    let data: Vec<&ConfigData> = configs.iter().collect();
+    Ok(register(
+        &data,
+        &cfg.registration.params(),
+        &mut Rng::stream(seed, STREAM_REGISTER),
+    )?
+    .transform)
+}
+
+/// The selected captures `caps` of `rec`, with masks.
+pub fn segment(
+    cfg: &Config,
+    model: &RobotModel,
+    rec: &Recording,
+    caps: &[&Capture],
+    seed: u64,
+) -> Result<Vec<Capture>, HydraError> {
+    let s = &cfg.segment;
+    // The background comes from every frame of the session, not only the selected ones.
+    let all: Vec<DepthMap> = rec
+        .captures
+        .iter()
+        .map(|c| {
+            depth_from_image(
+                &c.depth,
+                &format!("{} configuration {}: depth", rec.source, c.index),
+            )
+        })
+        .collect::<Result<_, _>>()?;
+    if all.len() < 3 {
+        return Err(HydraError::Input(format!(
+            "motion segmentation needs at least 3 frames, {} has {}",
+            rec.source,
+            all.len()
+        )));
+    }
+    let refs: Vec<&DepthMap> = all.iter().collect();
+    let motion = motion_masks(&refs, &s.motion_params(cfg.observe.z_max));
+    let pick = |v: &[Mask]| -> Vec<Mask> {
+        caps.iter()
+            .map(|c| {
+                v[rec
+                    .captures
+                    .iter()
+                    .position(|r| r.index == c.index)
+                    .unwrap_or(0)]
+                .clone()
+            })
+            .collect()
+    };
+    let mut masks = pick(&motion);
+    for (c, m) in caps.iter().zip(&masks) {
+        if m.count() == 0 {
+            return Err(HydraError::Input(format!(
+                "{} configuration {}: nothing moved in front of the background",
+                rec.source, c.index
+            )));
+        }
+    }
+    let moving = moving_links(model, caps, 0.03)?;
+    let mut theta = estimate(
+        cfg,
+        model,
+        &with_masks(caps, &masks),
+        &rec.source,
+        seed,
+        Some(&moving),
+    )?;
+    for round in 0..s.model_rounds {
+        if round > 0 {
+            theta = estimate(
+                cfg,
+                model,
+                &with_masks(caps, &masks),
+                &rec.source,
+                seed,
+                None,
+            )?;
+        }
+        masks = caps
+            .iter()
+            .map(|c| {
+                let what = format!("{} configuration {}", rec.source, c.index);
+                let q = model
+                    .robot
+                    .joint_values(&c.joints.name, &c.joints.position, &what)?;
+                let k = Intrinsics::from_camera_info(&c.camera_info, &what)?;
+                let d = depth_from_image(&c.depth, &what)?;
+                Ok(model_mask(
+                    &model.robot,
+                    &model.meshes,
+                    &q,
+                    &theta,
+                    &k,
+                    &d,
+                    s.model_tolerance,
+                ))
+            })
+            .collect::<Result<_, HydraError>>()?;
+    }
+    Ok(with_masks(caps, &masks))
+}

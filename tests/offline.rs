@@ -1157,3 +1157,17 @@ fn motion_then_model_segmentation_on_the_simulated_cell() {
     let (dt, dr) = difference(&iso(&r), &cell.t_base_camera);
     assert!(dt < 2.0 && dr < 0.1, "{dt} mm {dr} deg");
 }
+
+#[test]
+fn motion_segmentation_on_the_real_recording_agrees_with_sam2_masks() {
+    let with_masks = run(&config(), &OfflineOptions::default()).unwrap();
+    let mut cfg = config();
+    cfg.segment.method = "motion".into();
+    let without = run(&cfg, &OfflineOptions::default()).unwrap();
+    let (dt, dr) = difference(&iso(&without), &iso(&with_masks));
+    assert!(
+        dt < 10.0 && dr < 1.0,
+        "{dt:.2} mm {dr:.3} deg from the SAM 2 calibration"
+    );
+    assert!(without.stage_seconds.iter().any(|(s, _)| s == "segment"));
+}

@@ -4,7 +4,9 @@
 //! frame is something that moved there. Small regions are dropped.
 
 use crate::observe::band::{dilate, erode};
-use crate::observe::{DepthMap, Mask};
+use nalgebra::Vector3;
+
+use crate::observe::{DepthMap, Intrinsics, Mask};
 
 /// How far in front of a background at depth `b` a pixel must be to count as moved: the fixed
 /// threshold plus a term growing like stereo depth noise (∝ z²).
@@ -48,7 +50,7 @@ pub fn background(depths: &[&DepthMap], p: &MotionParams) -> Vec<f64> {
 }
 
 /// Labels 4-connected regions of `m`; returns the label image (0 = none) and region sizes.
-fn regions(m: &Mask) -> (Vec<u32>, Vec<usize>) {
+pub fn regions(m: &Mask) -> (Vec<u32>, Vec<usize>) {
     let (w, h) = (m.width, m.height);
     let mut label = vec![0u32; w * h];
     let mut sizes = vec![0usize];
@@ -151,6 +153,69 @@ pub fn motion_masks(depths: &[&DepthMap], p: &MotionParams) -> Vec<Mask> {
             }
         })
         .collect()
+}
+
+/// Keeps, across all frames, the regions whose 3-D centroid (camera frame) lies within `reach`
+/// of the size-weighted median of all regions' centroids: the robot's moving parts stay near
+/// each other, clutter that the background estimate got wrong is usually farther away.
+pub fn keep_within_reach(masks: &mut [Mask], depths: &[&DepthMap], k: &[Intrinsics], reach: f64) {
+    struct Region {
+        frame: usize,
+        label: u32,
+        centroid: Vector3<f64>,
+        size: f64,
+    }
+    let mut labels = Vec::new();
+    let mut all = Vec::new();
+    for (f, ((m, d), k)) in masks.iter().zip(depths).zip(k).enumerate() {
+        let (label, sizes) = regions(m);
+        let mut sum = vec![(Vector3::zeros(), 0usize); sizes.len()];
+        for (i, &l) in label.iter().enumerate() {
+            let z = d.z[i] as f64;
+            if l > 0 && z.is_finite() {
+                let (x, y) = k.ray((i % d.width) as f64, (i / d.width) as f64);
+                sum[l as usize].0 += Vector3::new(x * z, y * z, z);
+                sum[l as usize].1 += 1;
+            }
+        }
+        for (l, (s, n)) in sum.into_iter().enumerate().skip(1) {
+            if n > 0 {
+                all.push(Region {
+                    frame: f,
+                    label: l as u32,
+                    centroid: s / n as f64,
+                    size: n as f64,
+                });
+            }
+        }
+        labels.push(label);
+    }
+    if all.is_empty() {
+        return;
+    }
+    let median = |axis: usize| {
+        let mut v: Vec<(f64, f64)> = all.iter().map(|r| (r.centroid[axis], r.size)).collect();
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let half = v.iter().map(|x| x.1).sum::<f64>() / 2.0;
+        let mut acc = 0.0;
+        v.iter()
+            .find(|x| {
+                acc += x.1;
+                acc >= half
+            })
+            .map_or(0.0, |x| x.0)
+    };
+    let c = Vector3::new(median(0), median(1), median(2));
+    for (f, m) in masks.iter_mut().enumerate() {
+        let keep: Vec<u32> = all
+            .iter()
+            .filter(|r| r.frame == f && (r.centroid - c).norm() <= reach)
+            .map(|r| r.label)
+            .collect();
+        for (px, &l) in m.data.iter_mut().zip(&labels[f]) {
+            *px = *px && keep.contains(&l);
+        }
+    }
 }
 
 /// Intersection over union of two masks of one size.

@@ -12,7 +12,7 @@ use crate::offline::build_configs;
 use crate::register::{register, ConfigData};
 use crate::rng::Rng;
 use crate::segment::model::model_mask;
-use crate::segment::motion::motion_masks;
+use crate::segment::motion::{keep_within_reach, motion_masks};
 use crate::HydraError;
 
 const STREAM_REGISTER: u64 = 2;
@@ -38,6 +38,19 @@ pub fn with_masks(caps: &[&Capture], masks: &[Mask]) -> Vec<Capture> {
             c
         })
         .collect()
+}
+
+/// The farthest the robot's surface gets from its root over the configurations (m).
+fn reach(model: &RobotModel, caps: &[&Capture]) -> Result<f64, HydraError> {
+    let mut r: f64 = 0.0;
+    for c in caps {
+        let q = model
+            .robot
+            .joint_values(&c.joints.name, &c.joints.position, "joint states")?;
+        let (pts, _) = model.posed(&q);
+        r = pts.iter().map(|p| p.coords.norm()).fold(r, f64::max);
+    }
+    Ok(r)
 }
 
 /// Links whose surface moves by more than `min_motion` (m) across the configurations: motion
@@ -141,7 +154,18 @@ pub fn segment(
         )));
     }
     let refs: Vec<&DepthMap> = all.iter().collect();
-    let motion = motion_masks(&refs, &s.motion_params(cfg.observe.z_max));
+    let mut motion = motion_masks(&refs, &s.motion_params(cfg.observe.z_max));
+    let intrinsics: Vec<Intrinsics> = rec
+        .captures
+        .iter()
+        .map(|c| {
+            Intrinsics::from_camera_info(
+                &c.camera_info,
+                &format!("{} configuration {}", rec.source, c.index),
+            )
+        })
+        .collect::<Result<_, _>>()?;
+    keep_within_reach(&mut motion, &refs, &intrinsics, reach(model, caps)?);
     let pick = |v: &[Mask]| -> Vec<Mask> {
         caps.iter()
             .map(|c| {

@@ -61,7 +61,7 @@ fn main() {
         }),
     );
     let configs = build_configs(&cfg, &model, &caps, "bench", 0).unwrap();
-    let params = cfg.registration.params();
+    let params = cfg.registration.clone();
     for n in [3usize, 6, 9, 10] {
         let refs: Vec<&ConfigData> = configs.iter().take(n).collect();
         let pts: usize = refs.iter().map(|c| c.observed.len()).sum();

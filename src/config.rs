@@ -23,7 +23,7 @@ pub struct Config {
     #[serde(default)]
     pub observe: ObserveConfig,
     #[serde(default)]
-    pub registration: RegistrationConfig,
+    pub registration: RegisterParams,
     /// Where the robot masks come from.
     #[serde(default)]
     pub segment: crate::segment::SegmentConfig,
@@ -206,72 +206,6 @@ impl ObserveConfig {
             z_max: self.z_max,
             max_points: (self.max_points > 0).then_some(self.max_points),
             edge_threshold: (self.edge_threshold > 0.0).then_some(self.edge_threshold),
-        }
-    }
-}
-
-/// See `RegisterParams` for the meaning and defaults of each field.
-#[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct RegistrationConfig {
-    pub max_correspondence_distance: f64,
-    pub refine_correspondence_distance: f64,
-    pub max_outer_iterations: usize,
-    pub max_inner_iterations: usize,
-    pub translation_tolerance: f64,
-    pub rotation_tolerance: f64,
-    pub huber_k: f64,
-    pub sigma_floor: f64,
-    pub hypotheses: usize,
-    pub hypothesis_angle_deg: f64,
-    pub hypothesis_shift: f64,
-    pub coarse_points: usize,
-    pub coarse_iterations: usize,
-    pub score_distance: f64,
-    pub escalate_below: f64,
-}
-
-impl Default for RegistrationConfig {
-    fn default() -> Self {
-        let d = RegisterParams::default();
-        Self {
-            max_correspondence_distance: d.max_correspondence_distance,
-            refine_correspondence_distance: d.refine_correspondence_distance,
-            max_outer_iterations: d.max_outer_iterations,
-            max_inner_iterations: d.max_inner_iterations,
-            translation_tolerance: d.translation_tolerance,
-            rotation_tolerance: d.rotation_tolerance,
-            huber_k: d.huber_k,
-            sigma_floor: d.sigma_floor,
-            hypotheses: d.hypotheses,
-            hypothesis_angle_deg: d.hypothesis_angle_deg,
-            hypothesis_shift: d.hypothesis_shift,
-            coarse_points: d.coarse_points,
-            coarse_iterations: d.coarse_iterations,
-            score_distance: d.score_distance,
-            escalate_below: d.escalate_below,
-        }
-    }
-}
-
-impl RegistrationConfig {
-    pub fn params(&self) -> RegisterParams {
-        RegisterParams {
-            max_correspondence_distance: self.max_correspondence_distance,
-            refine_correspondence_distance: self.refine_correspondence_distance,
-            max_outer_iterations: self.max_outer_iterations,
-            max_inner_iterations: self.max_inner_iterations,
-            translation_tolerance: self.translation_tolerance,
-            rotation_tolerance: self.rotation_tolerance,
-            huber_k: self.huber_k,
-            sigma_floor: self.sigma_floor,
-            hypotheses: self.hypotheses,
-            hypothesis_angle_deg: self.hypothesis_angle_deg,
-            hypothesis_shift: self.hypothesis_shift,
-            coarse_points: self.coarse_points,
-            coarse_iterations: self.coarse_iterations,
-            score_distance: self.score_distance,
-            escalate_below: self.escalate_below,
         }
     }
 }

@@ -98,7 +98,7 @@ pub fn crossval(
         )));
     }
     let configs = build_configs(cfg, &model, &caps, &rec.source, seed)?;
-    let params = cfg.registration.params();
+    let params = cfg.registration.clone();
     let all: Vec<&ConfigData> = configs.iter().collect();
     let full = register(&all, &params, &mut Rng::stream(seed, STREAM_REGISTER))?;
     let mut out = Vec::new();

@@ -234,7 +234,7 @@ pub fn calibrate(
     let refs: Vec<&ConfigData> = configs.iter().collect();
     let reg = register(
         &refs,
-        &cfg.registration.params(),
+        &cfg.registration,
         &mut Rng::stream(seed, STREAM_REGISTER),
     )?;
     let solve = stages.lap("solve");

@@ -51,7 +51,9 @@ fn centroid(p: &[Point3<f64>]) -> Point3<f64> {
     Point3::from(p.iter().fold(Vector3::zeros(), |s, q| s + q.coords) / p.len().max(1) as f64)
 }
 
-#[derive(Clone, Debug)]
+/// `[registration]` of the config; every field has the default below.
+#[derive(Clone, Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct RegisterParams {
     /// Pairs farther apart than this are not matched (m; the reference uses 0.1) ...
     pub max_correspondence_distance: f64,

@@ -120,7 +120,7 @@ pub fn estimate(
     let data: Vec<&ConfigData> = configs.iter().collect();
     Ok(register(
         &data,
-        &cfg.registration.params(),
+        &cfg.registration,
         &mut Rng::stream(seed, STREAM_REGISTER),
     )?
     .transform)

@@ -160,7 +160,7 @@ pub fn run(
     if bench.robots.is_empty() {
         return Err(HydraError::Input("[bench] lists no robots".into()));
     }
-    let params = cfg.registration.params();
+    let params = cfg.registration.clone();
     let mut runs = Vec::new();
     let (mut render_s, mut frames) = (0.0, 0usize);
     for br in &bench.robots {

@@ -131,6 +131,15 @@ pub fn schema_text(type_name: &str) -> &'static str {
         "sensor_msgs/msg/Image" => with_header!("std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data"),
         "sensor_msgs/msg/CompressedImage" => with_header!("std_msgs/Header header\nstring format\nuint8[] data"),
         "sensor_msgs/msg/CameraInfo" => with_header!("std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n================================================================================\nMSG: sensor_msgs/RegionOfInterest\nuint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify"),
+        "geometry_msgs/msg/TransformStamped" => with_header!(concat!(
+            "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+            "================================================================================\n",
+            "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n",
+            "================================================================================\n",
+            "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
+            "================================================================================\n",
+            "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"
+        )),
         _ => "",
     }
 }

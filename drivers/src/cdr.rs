@@ -92,6 +92,11 @@ impl<'a> CdrReader<'a> {
         Ok(f64::from_le_bytes(self.fixed(field)?))
     }
 
+    /// Length of a sequence whose elements take at least `min_elem` bytes each.
+    pub fn count(&mut self, field: &str, min_elem: usize) -> Result<usize, Error> {
+        self.len(field, min_elem)
+    }
+
     /// Sequence length, checked against what is left so a corrupt length cannot allocate wildly.
     fn len(&mut self, field: &str, elem: usize) -> Result<usize, Error> {
         let n = self.u32(field)? as usize;

@@ -223,6 +223,162 @@ impl RosMessage for CameraInfo {
     }
 }
 
+/// builtin_interfaces/Duration.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Duration {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Duration {
+    pub fn from_secs_f64(s: f64) -> Self {
+        let ns = (s * 1e9).round() as i64;
+        Self {
+            sec: ns.div_euclid(1_000_000_000) as i32,
+            nanosec: ns.rem_euclid(1_000_000_000) as u32,
+        }
+    }
+    pub fn as_secs_f64(&self) -> f64 {
+        self.sec as f64 + self.nanosec as f64 * 1e-9
+    }
+}
+
+/// geometry_msgs/TransformStamped: the pose of `child_frame_id` in `header.frame_id`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub translation: [f64; 3],
+    /// x, y, z, w.
+    pub rotation: [f64; 4],
+}
+
+impl TransformStamped {
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
+        Ok(Self {
+            header: Header::read(r)?,
+            child_frame_id: r.string("child_frame_id")?,
+            translation: r.f64_array("transform.translation")?,
+            rotation: r.f64_array("transform.rotation")?,
+        })
+    }
+    fn write(&self, w: &mut CdrWriter) {
+        self.header.write(w);
+        w.string(&self.child_frame_id);
+        w.f64_array(&self.translation);
+        w.f64_array(&self.rotation);
+    }
+}
+
+impl RosMessage for TransformStamped {
+    const TYPE_NAME: &'static str = "geometry_msgs/msg/TransformStamped";
+    fn decode(payload: &[u8]) -> Result<Self, Error> {
+        Self::read(&mut CdrReader::new(payload)?)
+    }
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.write(&mut w);
+        w.finish()
+    }
+}
+
+/// tf2_msgs/TFMessage (the `/tf` and `/tf_static` topics).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
+impl RosMessage for TfMessage {
+    const TYPE_NAME: &'static str = "tf2_msgs/msg/TFMessage";
+    fn decode(payload: &[u8]) -> Result<Self, Error> {
+        let mut r = CdrReader::new(payload)?;
+        let n = r.count("transforms", 4 + 4 + 4 + 4 + 56)?;
+        Ok(Self {
+            transforms: (0..n)
+                .map(|_| TransformStamped::read(&mut r))
+                .collect::<Result<_, _>>()?,
+        })
+    }
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        w.u32(self.transforms.len() as u32);
+        for t in &self.transforms {
+            t.write(&mut w);
+        }
+        w.finish()
+    }
+}
+
+/// trajectory_msgs/JointTrajectoryPoint.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointTrajectoryPoint {
+    pub positions: Vec<f64>,
+    pub velocities: Vec<f64>,
+    pub accelerations: Vec<f64>,
+    pub effort: Vec<f64>,
+    pub time_from_start: Duration,
+}
+
+/// trajectory_msgs/JointTrajectory.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct JointTrajectory {
+    pub header: Header,
+    pub joint_names: Vec<String>,
+    pub points: Vec<JointTrajectoryPoint>,
+}
+
+impl JointTrajectory {
+    pub(crate) fn read(r: &mut CdrReader) -> Result<Self, Error> {
+        let header = Header::read(r)?;
+        let joint_names = r.strings("joint_names")?;
+        let n = r.count("points", 4 * 4 + 8)?;
+        let points = (0..n)
+            .map(|_| {
+                Ok(JointTrajectoryPoint {
+                    positions: r.f64s("points.positions")?,
+                    velocities: r.f64s("points.velocities")?,
+                    accelerations: r.f64s("points.accelerations")?,
+                    effort: r.f64s("points.effort")?,
+                    time_from_start: Duration {
+                        sec: r.i32("points.time_from_start.sec")?,
+                        nanosec: r.u32("points.time_from_start.nanosec")?,
+                    },
+                })
+            })
+            .collect::<Result<_, Error>>()?;
+        Ok(Self {
+            header,
+            joint_names,
+            points,
+        })
+    }
+    pub(crate) fn write(&self, w: &mut CdrWriter) {
+        self.header.write(w);
+        w.strings(&self.joint_names);
+        w.u32(self.points.len() as u32);
+        for p in &self.points {
+            w.f64s(&p.positions);
+            w.f64s(&p.velocities);
+            w.f64s(&p.accelerations);
+            w.f64s(&p.effort);
+            w.i32(p.time_from_start.sec);
+            w.u32(p.time_from_start.nanosec);
+        }
+    }
+}
+
+impl RosMessage for JointTrajectory {
+    const TYPE_NAME: &'static str = "trajectory_msgs/msg/JointTrajectory";
+    fn decode(payload: &[u8]) -> Result<Self, Error> {
+        Self::read(&mut CdrReader::new(payload)?)
+    }
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.write(&mut w);
+        w.finish()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -306,6 +462,88 @@ mod tests {
             err.contains("position") || err.contains("velocity") || err.contains("effort"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn every_prefix_and_corruption_of_every_type_is_an_error_not_a_panic() {
+        let t = TransformStamped {
+            header: header(),
+            child_frame_id: "c".into(),
+            translation: [1.0; 3],
+            rotation: [0.0, 0.0, 0.0, 1.0],
+        };
+        let payloads: Vec<(&str, Vec<u8>)> = vec![
+            (
+                "js",
+                JointState {
+                    header: header(),
+                    name: vec!["a".into()],
+                    position: vec![1.0],
+                    ..Default::default()
+                }
+                .encode(),
+            ),
+            (
+                "img",
+                Image {
+                    header: header(),
+                    height: 1,
+                    width: 2,
+                    encoding: "mono8".into(),
+                    step: 2,
+                    data: vec![1, 2],
+                    ..Default::default()
+                }
+                .encode(),
+            ),
+            (
+                "tf",
+                TfMessage {
+                    transforms: vec![t.clone(), t],
+                }
+                .encode(),
+            ),
+            (
+                "jt",
+                JointTrajectory {
+                    header: header(),
+                    joint_names: vec!["a".into()],
+                    points: vec![JointTrajectoryPoint {
+                        positions: vec![1.0],
+                        ..Default::default()
+                    }],
+                }
+                .encode(),
+            ),
+        ];
+        let mut rng_state = 12345u64;
+        // The property is that nothing panics: decoding returns an error or a value.
+        for (_, p) in payloads {
+            for cut in 0..p.len() {
+                let q = &p[..cut];
+                let _ = (
+                    JointState::decode(q),
+                    Image::decode(q),
+                    TfMessage::decode(q),
+                    JointTrajectory::decode(q),
+                    CameraInfo::decode(q),
+                );
+            }
+            for _ in 0..200 {
+                let mut q = p.clone();
+                rng_state = rng_state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let i = 4 + (rng_state >> 33) as usize % (q.len() - 4);
+                q[i] = (rng_state >> 17) as u8;
+                let _ = (
+                    JointState::decode(&q),
+                    TfMessage::decode(&q),
+                    JointTrajectory::decode(&q),
+                    CameraInfo::decode(&q),
+                );
+            }
+        }
     }
 
     #[test]

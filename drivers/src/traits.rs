@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use tokio::sync::watch;
 
-use crate::msg::{CameraInfo, Image, JointState, Time};
+use crate::msg::{CameraInfo, Image, JointState, Time, TransformStamped};
 use crate::{Error, ImageData};
 
 /// One RGB-D frame: depth aligned to the colour image, with intrinsics and the optical frame.
@@ -65,4 +65,13 @@ pub trait Robot: Send + Sync {
     ) -> impl Future<Output = Result<MoveOutcome, Error>> + Send;
     /// Stops any motion now.
     fn stop(&self) -> impl Future<Output = Result<(), Error>> + Send;
+}
+
+/// Where calibration results go: static transforms (tf_static with transient-local behaviour
+/// for ROS 2 listeners).
+pub trait TransformSink: Send + Sync {
+    fn publish_static(
+        &self,
+        transforms: &[TransformStamped],
+    ) -> impl Future<Output = Result<(), Error>> + Send;
 }

@@ -46,11 +46,20 @@ impl Header {
     }
 }
 
-/// A message type with a CDR layout and a ROS 2 type name.
+/// A message type with a CDR layout and a ROS 2 type name: `read` and `write` give the field
+/// layout, `decode` and `encode` add the encapsulation header.
 pub trait RosMessage: Sized {
     const TYPE_NAME: &'static str;
-    fn decode(payload: &[u8]) -> Result<Self, Error>;
-    fn encode(&self) -> Vec<u8>;
+    fn read(r: &mut CdrReader) -> Result<Self, Error>;
+    fn write(&self, w: &mut CdrWriter);
+    fn decode(payload: &[u8]) -> Result<Self, Error> {
+        Self::read(&mut CdrReader::new(payload)?)
+    }
+    fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        self.write(&mut w);
+        w.finish()
+    }
 }
 
 /// sensor_msgs/JointState.
@@ -65,24 +74,21 @@ pub struct JointState {
 
 impl RosMessage for JointState {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/JointState";
-    fn decode(payload: &[u8]) -> Result<Self, Error> {
-        let mut r = CdrReader::new(payload)?;
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
         Ok(Self {
-            header: Header::read(&mut r)?,
+            header: Header::read(r)?,
             name: r.strings("name")?,
             position: r.f64s("position")?,
             velocity: r.f64s("velocity")?,
             effort: r.f64s("effort")?,
         })
     }
-    fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::new();
-        self.header.write(&mut w);
+    fn write(&self, w: &mut CdrWriter) {
+        self.header.write(w);
         w.strings(&self.name);
         w.f64s(&self.position);
         w.f64s(&self.velocity);
         w.f64s(&self.effort);
-        w.finish()
     }
 }
 
@@ -100,10 +106,9 @@ pub struct Image {
 
 impl RosMessage for Image {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/Image";
-    fn decode(payload: &[u8]) -> Result<Self, Error> {
-        let mut r = CdrReader::new(payload)?;
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
         Ok(Self {
-            header: Header::read(&mut r)?,
+            header: Header::read(r)?,
             height: r.u32("height")?,
             width: r.u32("width")?,
             encoding: r.string("encoding")?,
@@ -112,16 +117,14 @@ impl RosMessage for Image {
             data: r.bytes("data")?,
         })
     }
-    fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::new();
-        self.header.write(&mut w);
+    fn write(&self, w: &mut CdrWriter) {
+        self.header.write(w);
         w.u32(self.height);
         w.u32(self.width);
         w.string(&self.encoding);
         w.bool(self.is_bigendian);
         w.u32(self.step);
         w.bytes(&self.data);
-        w.finish()
     }
 }
 
@@ -135,20 +138,17 @@ pub struct CompressedImage {
 
 impl RosMessage for CompressedImage {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/CompressedImage";
-    fn decode(payload: &[u8]) -> Result<Self, Error> {
-        let mut r = CdrReader::new(payload)?;
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
         Ok(Self {
-            header: Header::read(&mut r)?,
+            header: Header::read(r)?,
             format: r.string("format")?,
             data: r.bytes("data")?,
         })
     }
-    fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::new();
-        self.header.write(&mut w);
+    fn write(&self, w: &mut CdrWriter) {
+        self.header.write(w);
         w.string(&self.format);
         w.bytes(&self.data);
-        w.finish()
     }
 }
 
@@ -180,10 +180,9 @@ pub struct CameraInfo {
 
 impl RosMessage for CameraInfo {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/CameraInfo";
-    fn decode(payload: &[u8]) -> Result<Self, Error> {
-        let mut r = CdrReader::new(payload)?;
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
         Ok(Self {
-            header: Header::read(&mut r)?,
+            header: Header::read(r)?,
             height: r.u32("height")?,
             width: r.u32("width")?,
             distortion_model: r.string("distortion_model")?,
@@ -202,9 +201,8 @@ impl RosMessage for CameraInfo {
             },
         })
     }
-    fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::new();
-        self.header.write(&mut w);
+    fn write(&self, w: &mut CdrWriter) {
+        self.header.write(w);
         w.u32(self.height);
         w.u32(self.width);
         w.string(&self.distortion_model);
@@ -219,7 +217,6 @@ impl RosMessage for CameraInfo {
         w.u32(self.roi.height);
         w.u32(self.roi.width);
         w.bool(self.roi.do_rectify);
-        w.finish()
     }
 }
 
@@ -253,7 +250,8 @@ pub struct TransformStamped {
     pub rotation: [f64; 4],
 }
 
-impl TransformStamped {
+impl RosMessage for TransformStamped {
+    const TYPE_NAME: &'static str = "geometry_msgs/msg/TransformStamped";
     fn read(r: &mut CdrReader) -> Result<Self, Error> {
         Ok(Self {
             header: Header::read(r)?,
@@ -270,18 +268,6 @@ impl TransformStamped {
     }
 }
 
-impl RosMessage for TransformStamped {
-    const TYPE_NAME: &'static str = "geometry_msgs/msg/TransformStamped";
-    fn decode(payload: &[u8]) -> Result<Self, Error> {
-        Self::read(&mut CdrReader::new(payload)?)
-    }
-    fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::new();
-        self.write(&mut w);
-        w.finish()
-    }
-}
-
 /// tf2_msgs/TFMessage (the `/tf` and `/tf_static` topics).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct TfMessage {
@@ -290,22 +276,19 @@ pub struct TfMessage {
 
 impl RosMessage for TfMessage {
     const TYPE_NAME: &'static str = "tf2_msgs/msg/TFMessage";
-    fn decode(payload: &[u8]) -> Result<Self, Error> {
-        let mut r = CdrReader::new(payload)?;
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
         let n = r.count("transforms", 4 + 4 + 4 + 4 + 56)?;
         Ok(Self {
             transforms: (0..n)
-                .map(|_| TransformStamped::read(&mut r))
+                .map(|_| TransformStamped::read(r))
                 .collect::<Result<_, _>>()?,
         })
     }
-    fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::new();
+    fn write(&self, w: &mut CdrWriter) {
         w.u32(self.transforms.len() as u32);
         for t in &self.transforms {
-            t.write(&mut w);
+            t.write(w);
         }
-        w.finish()
     }
 }
 
@@ -327,8 +310,9 @@ pub struct JointTrajectory {
     pub points: Vec<JointTrajectoryPoint>,
 }
 
-impl JointTrajectory {
-    pub(crate) fn read(r: &mut CdrReader) -> Result<Self, Error> {
+impl RosMessage for JointTrajectory {
+    const TYPE_NAME: &'static str = "trajectory_msgs/msg/JointTrajectory";
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
         let header = Header::read(r)?;
         let joint_names = r.strings("joint_names")?;
         let n = r.count("points", 4 * 4 + 8)?;
@@ -352,7 +336,7 @@ impl JointTrajectory {
             points,
         })
     }
-    pub(crate) fn write(&self, w: &mut CdrWriter) {
+    fn write(&self, w: &mut CdrWriter) {
         self.header.write(w);
         w.strings(&self.joint_names);
         w.u32(self.points.len() as u32);
@@ -364,18 +348,6 @@ impl JointTrajectory {
             w.i32(p.time_from_start.sec);
             w.u32(p.time_from_start.nanosec);
         }
-    }
-}
-
-impl RosMessage for JointTrajectory {
-    const TYPE_NAME: &'static str = "trajectory_msgs/msg/JointTrajectory";
-    fn decode(payload: &[u8]) -> Result<Self, Error> {
-        Self::read(&mut CdrReader::new(payload)?)
-    }
-    fn encode(&self) -> Vec<u8> {
-        let mut w = CdrWriter::new();
-        self.write(&mut w);
-        w.finish()
     }
 }
 

@@ -119,8 +119,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             )?;
             print!("{}", result.summary());
             if let Some(out) = output.or_else(|| cfg.output.as_ref().map(|p| cfg.resolve(p))) {
-                write_atomic(&out, result.to_json().as_bytes())
-                    .map_err(|e| anyhow::anyhow!("cannot write result {}: {e}", out.display()))?;
+                write_json(&out, &result)?;
                 println!("result written to {}", out.display());
             }
             Ok(())
@@ -167,9 +166,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
             let report = hydra::sim::bench::run(&cfg, &bench, seed, |s| eprintln!("bench: {s}"))?;
             print!("{}", report.table());
             if let Some(out) = output {
-                let json = serde_json::to_string_pretty(&report)?;
-                write_atomic(&out, json.as_bytes())
-                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+                write_json(&out, &report)?;
             }
             if let Some(p) = plot {
                 hydra::sim::plot::write(&p, &report)?;
@@ -190,11 +187,16 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                 hydra::crossval::crossval(&cfg, recording.as_deref(), subsets, size, seed)?;
             print!("{}", report.table());
             if let Some(out) = output {
-                let json = serde_json::to_string_pretty(&report)?;
-                write_atomic(&out, json.as_bytes())
-                    .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+                write_json(&out, &report)?;
             }
             Ok(())
         }
     }
+}
+
+/// Writes `value` as pretty JSON to `path`, atomically.
+fn write_json(path: &std::path::Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    let json = serde_json::to_string_pretty(value)?;
+    write_atomic(path, json.as_bytes())
+        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", path.display()))
 }

@@ -9,13 +9,14 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 
 use crate::config::Config;
-use crate::offline::{build_configs, load_robot, read_recording, recording_path, select};
+use crate::offline::{
+    build_configs, load_robot, read_recording, recording_path, select, STREAM_REGISTER,
+};
 use crate::register::{register, ConfigData, Registration};
 use crate::rng::Rng;
 use crate::HydraError;
 
 const STREAM_SUBSETS: u64 = 3;
-const STREAM_REGISTER: u64 = 2;
 
 #[derive(Clone, Debug, Serialize)]
 pub struct SubsetResult {

@@ -17,7 +17,9 @@ use crate::robot::Robot;
 use crate::HydraError;
 
 const STREAM_MESH: u64 = 1;
-const STREAM_REGISTER: u64 = 2;
+/// The random stream of the registration's hypotheses (shared by every caller of `register`
+/// on a recording, so they agree with `hydra offline`).
+pub const STREAM_REGISTER: u64 = 2;
 const STREAM_OBSERVE: u64 = 1000;
 
 #[derive(Clone, Debug, Default)]

@@ -137,6 +137,16 @@ impl CalibrationResult {
         }
     }
 
+    /// `T_parent_child` as an isometry.
+    pub fn transform(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.translation_m;
+        let [qx, qy, qz, qw] = self.quaternion_xyzw;
+        Isometry3::from_parts(
+            nalgebra::Translation3::new(x, y, z),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)),
+        )
+    }
+
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("plain data serialises")
     }

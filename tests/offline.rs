@@ -63,12 +63,7 @@ fn reference() -> Isometry3<f64> {
 }
 
 fn iso(r: &CalibrationResult) -> Isometry3<f64> {
-    let [x, y, z] = r.translation_m;
-    let [qx, qy, qz, qw] = r.quaternion_xyzw;
-    Isometry3::from_parts(
-        Translation3::new(x, y, z),
-        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)),
-    )
+    r.transform()
 }
 
 fn difference(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {

@@ -233,33 +233,9 @@ impl BagWriter {
 
 /// Writes a minimal ROS 2 MCAP (used by tests to build broken and synthetic recordings).
 pub fn write_bag(path: &Path, messages: &[(&str, &str, u64, Vec<u8>)]) -> Result<(), Error> {
-    let err = |e: mcap::McapError| Error::file(path, e);
-    let f = std::fs::File::create(path).map_err(|e| Error::file(path, e))?;
-    let mut w = mcap::WriteOptions::new()
-        .profile("ros2")
-        .create(std::io::BufWriter::new(f))
-        .map_err(err)?;
-    let mut channels: BTreeMap<String, u16> = BTreeMap::new();
-    for (seq, (topic, type_name, t, data)) in messages.iter().enumerate() {
-        let id = match channels.get(*topic) {
-            Some(&id) => id,
-            None => {
-                let schema = w.add_schema(type_name, "ros2msg", b"").map_err(err)?;
-                let id = w
-                    .add_channel(schema, topic, "cdr", &BTreeMap::new())
-                    .map_err(err)?;
-                channels.insert(topic.to_string(), id);
-                id
-            }
-        };
-        let header = mcap::records::MessageHeader {
-            channel_id: id,
-            sequence: seq as u32,
-            log_time: *t,
-            publish_time: *t,
-        };
-        w.write_to_known_channel(&header, data).map_err(err)?;
+    let mut w = BagWriter::create(path)?;
+    for (topic, type_name, t, data) in messages {
+        w.write(topic, type_name, *t, data)?;
     }
-    w.finish().map_err(err)?;
-    Ok(())
+    w.finish()
 }

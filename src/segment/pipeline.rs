@@ -8,14 +8,12 @@ use nalgebra::Isometry3;
 use crate::config::Config;
 use crate::model::RobotModel;
 use crate::observe::{depth_from_image, DepthMap, Intrinsics, Mask};
-use crate::offline::build_configs;
+use crate::offline::{build_configs, STREAM_REGISTER};
 use crate::register::{register, ConfigData};
 use crate::rng::Rng;
 use crate::segment::model::model_mask;
 use crate::segment::motion::{keep_within_reach, motion_masks};
 use crate::HydraError;
-
-const STREAM_REGISTER: u64 = 2;
 
 fn mask_image(m: &Mask, header: &Header) -> ImageData {
     ImageData::Raw(Image {
@@ -166,19 +164,17 @@ pub fn segment(
         })
         .collect::<Result<_, _>>()?;
     keep_within_reach(&mut motion, &refs, &intrinsics, reach(model, caps)?);
-    let pick = |v: &[Mask]| -> Vec<Mask> {
-        caps.iter()
-            .map(|c| {
-                v[rec
-                    .captures
-                    .iter()
-                    .position(|r| r.index == c.index)
-                    .unwrap_or(0)]
-                .clone()
-            })
-            .collect()
-    };
-    let mut masks = pick(&motion);
+    // Where each selected capture sits among all of them: its depth, intrinsics, motion mask.
+    let pos: Vec<usize> = caps
+        .iter()
+        .map(|c| {
+            rec.captures
+                .iter()
+                .position(|r| r.index == c.index)
+                .unwrap_or(0)
+        })
+        .collect();
+    let mut masks: Vec<Mask> = pos.iter().map(|&p| motion[p].clone()).collect();
     for (c, m) in caps.iter().zip(&masks) {
         if m.count() == 0 {
             return Err(HydraError::Input(format!(
@@ -187,6 +183,15 @@ pub fn segment(
             )));
         }
     }
+    let joints: Vec<Vec<f64>> = caps
+        .iter()
+        .map(|c| {
+            let what = format!("{} configuration {}", rec.source, c.index);
+            model
+                .robot
+                .joint_values(&c.joints.name, &c.joints.position, &what)
+        })
+        .collect::<Result<_, _>>()?;
     let moving = moving_links(model, caps, 0.03)?;
     let mut theta = estimate(
         cfg,
@@ -207,26 +212,21 @@ pub fn segment(
                 None,
             )?;
         }
-        masks = caps
+        masks = pos
             .iter()
-            .map(|c| {
-                let what = format!("{} configuration {}", rec.source, c.index);
-                let q = model
-                    .robot
-                    .joint_values(&c.joints.name, &c.joints.position, &what)?;
-                let k = Intrinsics::from_camera_info(&c.camera_info, &what)?;
-                let d = depth_from_image(&c.depth, &what)?;
-                Ok(model_mask(
+            .zip(&joints)
+            .map(|(&p, q)| {
+                model_mask(
                     &model.robot,
                     &model.meshes,
-                    &q,
+                    q,
                     &theta,
-                    &k,
-                    &d,
+                    &intrinsics[p],
+                    &all[p],
                     s.model_tolerance,
-                ))
+                )
             })
-            .collect::<Result<_, HydraError>>()?;
+            .collect();
     }
     Ok(with_masks(caps, &masks))
 }

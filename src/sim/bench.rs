@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::model::RobotModel;
-use crate::offline::build_configs;
+use crate::offline::{build_configs, STREAM_REGISTER};
 use crate::register::{register, ConfigData};
 use crate::rng::Rng;
 use crate::robot::{link_meshes, Robot};
@@ -210,7 +210,11 @@ pub fn run(
                         let subset = rng.subset(configs.len(), n);
                         let refs: Vec<&ConfigData> = subset.iter().map(|&i| &configs[i]).collect();
                         let ts = Instant::now();
-                        let reg = register(&refs, &params, &mut Rng::stream(seed, 2 + s as u64))?;
+                        let reg = register(
+                            &refs,
+                            &params,
+                            &mut Rng::stream(seed, STREAM_REGISTER + s as u64),
+                        )?;
                         let solve_seconds = ts.elapsed().as_secs_f64();
                         let est = reg.transform;
                         let dt = (est.translation.vector - truth.translation.vector) * 1e3;

@@ -49,7 +49,7 @@ pub fn run_sim(
         stages.lap("write bag");
     }
     let result = calibrate(cfg, &model, &rec, None, seed, stages)?;
-    let est = result_transform(&result);
+    let est = result.transform();
     let truth = cell.t_base_camera;
     Ok(SimOutcome {
         translation_error_mm: (est.translation.vector - truth.translation.vector).norm() * 1e3,
@@ -58,13 +58,4 @@ pub fn run_sim(
         truth,
         render_seconds,
     })
-}
-
-pub fn result_transform(r: &CalibrationResult) -> Isometry3<f64> {
-    let [x, y, z] = r.translation_m;
-    let [qx, qy, qz, qw] = r.quaternion_xyzw;
-    Isometry3::from_parts(
-        nalgebra::Translation3::new(x, y, z),
-        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)),
-    )
 }

@@ -32,6 +32,12 @@ pub struct Config {
     pub sim: crate::sim::SimConfig,
     #[serde(default)]
     pub bench: crate::sim::bench::BenchConfig,
+    /// How Hydra joins the cell's zenoh network.
+    #[serde(default)]
+    pub zenoh: drivers::ros_zenoh::ZenohSettings,
+    /// The live cell: action name, frames, time limits.
+    #[serde(default)]
+    pub cell: crate::cell::CellConfig,
     /// Seed of every random choice (surface samples, sub-sampling, hypotheses).
     #[serde(default)]
     pub seed: u64,
@@ -273,12 +279,26 @@ impl Config {
                 self.observe.z_min, self.observe.z_max
             ));
         }
-        if !["topic", "motion", "auto"].contains(&self.segment.method.as_str()) {
+        if !["topic", "motion", "model", "sam2", "auto"].contains(&self.segment.method.as_str()) {
             return Err(format!(
-                "`segment.method` `{}` is not one of topic, motion, auto",
+                "`segment.method` `{}` is not one of topic, motion, model, sam2, auto",
                 self.segment.method
             ));
         }
+        if self.segment.method == "sam2" && !self.segment.sam2.configured() {
+            return Err(
+                "`segment.method` `sam2` needs `segment.sam2.encoder` and `segment.sam2.decoder`"
+                    .into(),
+            );
+        }
+        if !["stretch", "pad"].contains(&self.segment.sam2.fit.as_str()) {
+            return Err(format!(
+                "`segment.sam2.fit` `{}` is not one of stretch, pad",
+                self.segment.sam2.fit
+            ));
+        }
+        self.zenoh.validate().map_err(|e| e.to_string())?;
+        self.cell.validate()?;
         if self.robot.mesh_points == 0 {
             return Err("`robot.mesh_points` must be at least 1".into());
         }

@@ -75,11 +75,14 @@ pub fn read_recording(cfg: &Config, path: &Path, robot: &Robot) -> Result<Record
         "auto" => c.mask.clone().filter(|t| bag.topics.contains_key(t)),
         _ => None,
     };
+    // Colour only where SAM 2 may segment: reading it otherwise costs time for nothing.
+    let sam2 =
+        method == "sam2" || (method == "auto" && mask.is_none() && cfg.segment.sam2.configured());
     let topics = RecordingTopics {
         joint_states: c.joint_states.clone(),
         depth: c.depth.clone(),
         camera_info: c.camera_info.clone(),
-        color: None, // not needed to calibrate from masks; decoding it would cost time
+        color: if sam2 { c.color.clone() } else { None },
         mask,
     };
     Ok(Recording::from_bag(&bag, &topics, &cfg.dwell.params())?)

@@ -1166,3 +1166,6 @@ fn motion_segmentation_on_the_real_recording_agrees_with_sam2_masks() {
     );
     assert!(without.stage_seconds.iter().any(|(s, _)| s == "segment"));
 }
+
+#[path = "it/sam2.rs"]
+mod sam2;

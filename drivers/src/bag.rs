@@ -140,6 +140,17 @@ pub fn schema_text(type_name: &str) -> &'static str {
             "================================================================================\n",
             "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"
         )),
+        "tf2_msgs/msg/TFMessage" => with_header!(concat!(
+            "geometry_msgs/TransformStamped[] transforms\n",
+            "================================================================================\n",
+            "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+            "================================================================================\n",
+            "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n",
+            "================================================================================\n",
+            "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
+            "================================================================================\n",
+            "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"
+        )),
         _ => "",
     }
 }
@@ -191,9 +202,12 @@ impl BagWriter {
                     .writer
                     .add_schema(type_name, "ros2msg", schema_text(type_name).as_bytes())
                     .map_err(err)?;
+                // rosbag2's durability: 1 transient local (tf_static: late joiners get it on
+                // replay), 2 volatile.
+                let durability = if topic.ends_with("tf_static") { 1 } else { 2 };
                 let md = BTreeMap::from([(
                     "offered_qos_profiles".to_string(),
-                    "- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n  deadline:\n    sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false".to_string(),
+                    format!("- history: 3\n  depth: 0\n  reliability: 1\n  durability: {durability}\n  deadline:\n    sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false"),
                 )]);
                 let id = self
                     .writer

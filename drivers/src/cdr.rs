@@ -82,6 +82,12 @@ impl<'a> CdrReader<'a> {
     pub fn bool(&mut self, field: &str) -> Result<bool, Error> {
         Ok(self.u8(field)? != 0)
     }
+    pub fn i8(&mut self, field: &str) -> Result<i8, Error> {
+        Ok(self.u8(field)? as i8)
+    }
+    pub fn u16(&mut self, field: &str) -> Result<u16, Error> {
+        Ok(u16::from_le_bytes(self.fixed(field)?))
+    }
     pub fn u32(&mut self, field: &str) -> Result<u32, Error> {
         Ok(u32::from_le_bytes(self.fixed(field)?))
     }
@@ -140,6 +146,23 @@ impl<'a> CdrReader<'a> {
         }
         Ok(out)
     }
+
+    pub fn u8_array<const N: usize>(&mut self, field: &str) -> Result<[u8; N], Error> {
+        let mut out = [0u8; N];
+        out.copy_from_slice(self.take(N, field)?);
+        Ok(out)
+    }
+
+    /// A sequence of structs, each read by `f`; `min_elem` bounds the count by what is left.
+    pub fn seq<T>(
+        &mut self,
+        field: &str,
+        min_elem: usize,
+        mut f: impl FnMut(&mut Self) -> Result<T, Error>,
+    ) -> Result<Vec<T>, Error> {
+        let n = self.len(field, min_elem.max(1))?;
+        (0..n).map(|_| f(self)).collect()
+    }
 }
 
 /// Writes little-endian CDR with the encapsulation header (for recordings and tests).
@@ -169,6 +192,16 @@ impl CdrWriter {
     }
     pub fn bool(&mut self, v: bool) {
         self.buf.push(v as u8);
+    }
+    pub fn i8(&mut self, v: i8) {
+        self.buf.push(v as u8);
+    }
+    pub fn u16(&mut self, v: u16) {
+        self.align(2);
+        self.buf.extend_from_slice(&v.to_le_bytes());
+    }
+    pub fn raw(&mut self, b: &[u8]) {
+        self.buf.extend_from_slice(b);
     }
     pub fn u32(&mut self, v: u32) {
         self.align(4);

@@ -1,6 +1,8 @@
-//! Hydra's outside world: ROS 2 messages and their CDR encoding, MCAP recordings, and the
-//! roboreg sample-folder layout. Knows messages, files and transports; never algorithms.
+//! Hydra's outside world: ROS 2 messages and their CDR encoding, MCAP recordings (read,
+//! record, replay), roboreg sample folders, ROS 2 over zenoh, and the RealSense camera
+//! (feature `realsense`). Knows messages, files, transports and devices; never algorithms.
 
+pub mod action;
 pub mod bag;
 pub mod capture;
 pub mod cdr;
@@ -8,6 +10,10 @@ pub mod folder;
 pub mod image_data;
 pub mod msg;
 pub mod npy;
+pub mod realsense;
+pub mod recorder;
+pub mod replay;
+pub mod ros_zenoh;
 pub mod traits;
 pub mod yaml;
 

@@ -20,6 +20,13 @@ impl Time {
     pub fn nanos(&self) -> i64 {
         self.sec as i64 * 1_000_000_000 + self.nanosec as i64
     }
+    /// The wall clock (ROS time without a simulated clock).
+    pub fn now() -> Self {
+        let d = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap_or_default();
+        Self::from_nanos(d.as_nanos() as i64)
+    }
 }
 
 /// std_msgs/Header.
@@ -30,7 +37,7 @@ pub struct Header {
 }
 
 impl Header {
-    fn read(r: &mut CdrReader) -> Result<Self, Error> {
+    pub(crate) fn read(r: &mut CdrReader) -> Result<Self, Error> {
         let sec = r.i32("header.stamp.sec")?;
         let nanosec = r.u32("header.stamp.nanosec")?;
         let frame_id = r.string("header.frame_id")?;
@@ -39,7 +46,7 @@ impl Header {
             frame_id,
         })
     }
-    fn write(&self, w: &mut CdrWriter) {
+    pub(crate) fn write(&self, w: &mut CdrWriter) {
         w.i32(self.stamp.sec);
         w.u32(self.stamp.nanosec);
         w.string(&self.frame_id);
@@ -315,21 +322,7 @@ impl RosMessage for JointTrajectory {
     fn read(r: &mut CdrReader) -> Result<Self, Error> {
         let header = Header::read(r)?;
         let joint_names = r.strings("joint_names")?;
-        let n = r.count("points", 4 * 4 + 8)?;
-        let points = (0..n)
-            .map(|_| {
-                Ok(JointTrajectoryPoint {
-                    positions: r.f64s("points.positions")?,
-                    velocities: r.f64s("points.velocities")?,
-                    accelerations: r.f64s("points.accelerations")?,
-                    effort: r.f64s("points.effort")?,
-                    time_from_start: Duration {
-                        sec: r.i32("points.time_from_start.sec")?,
-                        nanosec: r.u32("points.time_from_start.nanosec")?,
-                    },
-                })
-            })
-            .collect::<Result<_, Error>>()?;
+        let points = r.seq("points", 4 * 4 + 8, JointTrajectoryPoint::read)?;
         Ok(Self {
             header,
             joint_names,
@@ -341,13 +334,53 @@ impl RosMessage for JointTrajectory {
         w.strings(&self.joint_names);
         w.u32(self.points.len() as u32);
         for p in &self.points {
-            w.f64s(&p.positions);
-            w.f64s(&p.velocities);
-            w.f64s(&p.accelerations);
-            w.f64s(&p.effort);
-            w.i32(p.time_from_start.sec);
-            w.u32(p.time_from_start.nanosec);
+            p.write(w);
         }
+    }
+}
+
+impl JointTrajectoryPoint {
+    pub(crate) fn read(r: &mut CdrReader) -> Result<Self, Error> {
+        Ok(Self {
+            positions: r.f64s("points.positions")?,
+            velocities: r.f64s("points.velocities")?,
+            accelerations: r.f64s("points.accelerations")?,
+            effort: r.f64s("points.effort")?,
+            time_from_start: Duration::read(r, "points.time_from_start")?,
+        })
+    }
+    pub(crate) fn write(&self, w: &mut CdrWriter) {
+        w.f64s(&self.positions);
+        w.f64s(&self.velocities);
+        w.f64s(&self.accelerations);
+        w.f64s(&self.effort);
+        self.time_from_start.write(w);
+    }
+}
+
+impl Duration {
+    pub(crate) fn read(r: &mut CdrReader, field: &str) -> Result<Self, Error> {
+        Ok(Self {
+            sec: r.i32(field)?,
+            nanosec: r.u32(field)?,
+        })
+    }
+    pub(crate) fn write(&self, w: &mut CdrWriter) {
+        w.i32(self.sec);
+        w.u32(self.nanosec);
+    }
+}
+
+impl Time {
+    pub(crate) fn read(r: &mut CdrReader, field: &str) -> Result<Self, Error> {
+        Ok(Self {
+            sec: r.i32(field)?,
+            nanosec: r.u32(field)?,
+        })
+    }
+    pub(crate) fn write(&self, w: &mut CdrWriter) {
+        w.i32(self.sec);
+        w.u32(self.nanosec);
     }
 }
 

@@ -1,10 +1,11 @@
-//! Robot segmentation: masks from the recording's mask topic, or computed without any model
-//! weights: by motion across the session, then refined with the robot model once an estimate
-//! exists (DESIGN.md `segment/`).
+//! Robot segmentation: masks from the recording's mask topic, from SAM 2 over ONNX Runtime
+//! with automatic prompts, or computed without any model weights: by motion across the
+//! session, then refined with the robot model once an estimate exists (DESIGN.md `segment/`).
 
 pub mod model;
 pub mod motion;
 pub mod pipeline;
+pub mod sam2;
 
 use serde::Deserialize;
 
@@ -13,8 +14,10 @@ use serde::Deserialize;
 #[serde(deny_unknown_fields, default)]
 pub struct SegmentConfig {
     /// `topic` (the recording's mask topic), `motion` (motion masks, a first estimate, then
-    /// `model_rounds` of model-guided masks), or `auto` (`topic` when the recording has the
-    /// mask topic, else `motion`).
+    /// `model_rounds` of model-guided masks; `model` is the same), `sam2` (SAM 2 prompted
+    /// from the motion masks, then from the robot projected at each estimate), or `auto`
+    /// (`topic` when the recording has the mask topic, else `sam2` when it is configured and
+    /// loads, else `motion`).
     pub method: String,
     /// Motion: in front of the background by more than motion_threshold + motion_noise · z².
     pub motion_threshold: f64,
@@ -27,6 +30,8 @@ pub struct SegmentConfig {
     pub model_tolerance: f64,
     /// Model-guided rounds (mask, register) after the motion estimate.
     pub model_rounds: usize,
+    /// SAM 2 model files and ONNX Runtime.
+    pub sam2: sam2::Sam2Config,
 }
 
 impl Default for SegmentConfig {
@@ -40,6 +45,7 @@ impl Default for SegmentConfig {
             motion_min_region: m.min_region,
             model_tolerance: 0.02,
             model_rounds: 2,
+            sam2: sam2::Sam2Config::default(),
         }
     }
 }

@@ -11,8 +11,10 @@ use crate::observe::{depth_from_image, DepthMap, Intrinsics, Mask};
 use crate::offline::{build_configs, STREAM_REGISTER};
 use crate::register::{register, ConfigData};
 use crate::rng::Rng;
-use crate::segment::model::model_mask;
+use crate::segment::model::{link_ids, model_mask};
 use crate::segment::motion::{keep_within_reach, motion_masks};
+use crate::segment::sam2::prompts::{from_mask, from_projection, AutoPrompt};
+use crate::segment::sam2::{Rgb, Sam2};
 use crate::HydraError;
 
 fn mask_image(m: &Mask, header: &Header) -> ImageData {
@@ -192,6 +194,19 @@ pub fn segment(
                 .joint_values(&c.joints.name, &c.joints.position, &what)
         })
         .collect::<Result<_, _>>()?;
+    if use_sam2(cfg) {
+        return sam2_masks(
+            cfg,
+            model,
+            rec,
+            caps,
+            &masks,
+            &joints,
+            &intrinsics,
+            &pos,
+            seed,
+        );
+    }
     let moving = moving_links(model, caps, 0.03)?;
     let mut theta = estimate(
         cfg,
@@ -227,6 +242,133 @@ pub fn segment(
                 )
             })
             .collect();
+    }
+    Ok(with_masks(caps, &masks))
+}
+
+/// Whether SAM 2 segments: `sam2`, or `auto` with models configured that load (else `auto`
+/// falls back to motion with a warning).
+fn use_sam2(cfg: &Config) -> bool {
+    match cfg.segment.method.as_str() {
+        "sam2" => true,
+        "auto" if cfg.segment.sam2.configured() => {
+            match Sam2::load(&cfg.segment.sam2, |p| cfg.resolve(p)) {
+                Ok(_) => true,
+                Err(e) => {
+                    tracing::warn!("segment.method auto: {e}; segmenting by motion instead");
+                    false
+                }
+            }
+        }
+        _ => false,
+    }
+}
+
+/// Nearest-neighbour resampling of a mask to another size (colour and depth may differ).
+fn resample(m: &Mask, width: usize, height: usize) -> Mask {
+    if m.width == width && m.height == height {
+        return m.clone();
+    }
+    let mut data = vec![false; width * height];
+    for y in 0..height {
+        let sy = ((y as f64 + 0.5) * m.height as f64 / height as f64) as usize;
+        for x in 0..width {
+            let sx = ((x as f64 + 0.5) * m.width as f64 / width as f64) as usize;
+            data[y * width + x] = m.data[sy.min(m.height - 1) * m.width + sx.min(m.width - 1)];
+        }
+    }
+    Mask {
+        width,
+        height,
+        data,
+    }
+}
+
+/// SAM 2 masks: prompted from the motion masks first, then `model_rounds` (at least one) of
+/// prompts from the robot projected at the latest estimate, re-registering after each.
+#[allow(clippy::too_many_arguments)]
+fn sam2_masks(
+    cfg: &Config,
+    model: &RobotModel,
+    rec: &Recording,
+    caps: &[&Capture],
+    motion: &[Mask],
+    joints: &[Vec<f64>],
+    intrinsics: &[Intrinsics],
+    pos: &[usize],
+    seed: u64,
+) -> Result<Vec<Capture>, HydraError> {
+    let mut sam = Sam2::load(&cfg.segment.sam2, |p| cfg.resolve(p))
+        .map_err(|e| HydraError::Input(e.to_string()))?;
+    let auto = AutoPrompt::default();
+    let mut embeddings = Vec::with_capacity(caps.len());
+    for c in caps {
+        let what = format!("{} configuration {}: colour", rec.source, c.index);
+        let color = c.color.as_ref().ok_or_else(|| {
+            HydraError::Input(format!(
+                "{what}: segment.method sam2 needs colour images (camera.color)"
+            ))
+        })?;
+        let rgb = Rgb::from_image(&color.decode(&what)?, &what)
+            .map_err(|e| HydraError::Input(e.to_string()))?;
+        embeddings.push(
+            sam.embed(&rgb)
+                .map_err(|e| HydraError::Input(e.to_string()))?,
+        );
+    }
+    let run = |sam: &mut Sam2, prompts: Vec<Option<crate::segment::sam2::Prompt>>| {
+        caps.iter()
+            .zip(&embeddings)
+            .zip(prompts)
+            .map(|((c, e), p)| {
+                let p = p.ok_or_else(|| {
+                    HydraError::Input(format!(
+                        "{} configuration {}: no robot to prompt SAM 2 with",
+                        rec.source, c.index
+                    ))
+                })?;
+                let m = sam
+                    .segment(e, &p)
+                    .map_err(|x| HydraError::Input(format!("configuration {}: {x}", c.index)))?;
+                let m = Mask {
+                    width: m.width,
+                    height: m.height,
+                    data: m.data,
+                };
+                Ok(resample(
+                    &m,
+                    c.depth.width as usize,
+                    c.depth.height as usize,
+                ))
+            })
+            .collect::<Result<Vec<Mask>, HydraError>>()
+    };
+    let prompts = motion
+        .iter()
+        .zip(&embeddings)
+        .map(|(m, e)| from_mask(&resample(m, e.placement.width, e.placement.height), &auto))
+        .collect();
+    let mut masks = run(&mut sam, prompts)?;
+    for _ in 0..cfg.segment.model_rounds.max(1) {
+        let theta = estimate(
+            cfg,
+            model,
+            &with_masks(caps, &masks),
+            &rec.source,
+            seed,
+            None,
+        )?;
+        let prompts = embeddings
+            .iter()
+            .zip(joints)
+            .zip(pos)
+            .map(|((e, q), &p)| {
+                let (w, h) = (e.placement.width, e.placement.height);
+                let ids = link_ids(&model.robot, &model.meshes, q, &theta, &intrinsics[p], w, h);
+                from_projection(w, h, &ids, &auto)
+            })
+            .collect();
+        masks = run(&mut sam, prompts)?;
     }
     Ok(with_masks(caps, &masks))
 }

@@ -1,0 +1,338 @@
+//! A ROS 2 participant over zenoh: typed publish, subscribe, service call and service,
+//! in the configured key layout, with rmw_zenoh's attachment where that layout needs it.
+
+use std::future::Future;
+use std::sync::atomic::{AtomicI64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use zenoh::bytes::ZBytes;
+use zenoh::Session;
+
+use super::keys::{Attachment, Layout};
+use super::settings::ZenohSettings;
+use crate::msg::{RosMessage, Time};
+use crate::Error;
+
+pub(crate) fn zerr(what: &str, e: impl std::fmt::Display) -> Error {
+    Error::Other(format!("zenoh {what}: {e}"))
+}
+
+pub struct Node {
+    session: Session,
+    pub layout: Layout,
+    gid: [u8; 16],
+    seq: AtomicI64,
+    keep: Mutex<Vec<Box<dyn std::any::Any + Send + Sync>>>,
+}
+
+/// Undeclares what it holds when dropped.
+pub struct Handle(#[allow(dead_code)] Box<dyn std::any::Any + Send + Sync>);
+
+impl Handle {
+    pub fn new(x: impl std::any::Any + Send + Sync) -> Self {
+        Handle(Box::new(x))
+    }
+}
+
+impl Node {
+    /// Opens a zenoh session; in the rmw layout, also learns type hashes from the network's
+    /// liveliness tokens and announces this node.
+    pub async fn open(settings: &ZenohSettings, name: &str) -> Result<Arc<Self>, Error> {
+        let session = zenoh::open(settings.to_config()?)
+            .await
+            .map_err(|e| zerr("open", e))?;
+        let zid = session.zid().to_string();
+        let mut gid = [0u8; 16];
+        for (i, b) in zid.bytes().enumerate() {
+            gid[i % 16] ^= b.wrapping_add(i as u8);
+        }
+        let layout = Layout::new(
+            &settings.layout,
+            &settings.namespace,
+            settings.domain_id,
+            &settings.type_hashes,
+        );
+        let node = Arc::new(Self {
+            session,
+            layout,
+            gid,
+            seq: AtomicI64::new(0),
+            keep: Mutex::new(Vec::new()),
+        });
+        if node.layout.is_rmw() {
+            let d = settings.domain_id;
+            let weak = Arc::downgrade(&node);
+            let sub = node
+                .session
+                .liveliness()
+                .declare_subscriber(format!("@ros2_lv/{d}/**"))
+                .history(true)
+                .callback(move |s| {
+                    if let Some(n) = weak.upgrade() {
+                        if let Some((t, h)) = n.layout.learn(s.key_expr().as_str()) {
+                            tracing::debug!("learnt type hash {h} of {t}");
+                        }
+                    }
+                })
+                .await
+                .map_err(|e| zerr("liveliness subscriber", e))?;
+            let token = node
+                .session
+                .liveliness()
+                .declare_token(format!("@ros2_lv/{d}/{zid}/0/0/NN/%/%/{name}"))
+                .await
+                .map_err(|e| zerr("liveliness token", e))?;
+            let mut k = node.keep.lock().expect("keep lock");
+            k.push(Box::new(sub));
+            k.push(Box::new(token));
+        }
+        Ok(node)
+    }
+
+    pub fn session(&self) -> &Session {
+        &self.session
+    }
+
+    /// rmw layout: the attachment of the next put, get or reply.
+    fn attachment(&self) -> Option<ZBytes> {
+        if !self.layout.is_rmw() {
+            return None;
+        }
+        Some(ZBytes::from(
+            Attachment {
+                sequence: self.seq.fetch_add(1, Ordering::Relaxed) + 1,
+                timestamp_ns: Time::now().nanos(),
+                gid: self.gid,
+            }
+            .encode(),
+        ))
+    }
+
+    pub async fn publisher<T: RosMessage>(
+        self: &Arc<Self>,
+        topic: &str,
+    ) -> Result<Publisher<T>, Error> {
+        let key = self.layout.key(topic, T::TYPE_NAME)?;
+        // Block rather than drop under congestion: large images must arrive whole and in order.
+        let p = self
+            .session
+            .declare_publisher(key.clone())
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .await
+            .map_err(|e| zerr(&format!("publisher `{key}`"), e))?;
+        Ok(Publisher {
+            node: self.clone(),
+            inner: p,
+            key,
+            _t: std::marker::PhantomData,
+        })
+    }
+
+    /// Raw payloads on a topic (for the recorder): `f(key, CDR bytes)`.
+    pub async fn subscribe_raw(
+        &self,
+        topic: &str,
+        ros_type: &str,
+        f: impl Fn(&str, Vec<u8>) + Send + Sync + 'static,
+    ) -> Result<Handle, Error> {
+        let key = self.layout.pattern(topic, ros_type);
+        let s = self
+            .session
+            .declare_subscriber(key.clone())
+            .callback(move |s| f(s.key_expr().as_str(), s.payload().to_bytes().into_owned()))
+            .await
+            .map_err(|e| zerr(&format!("subscriber `{key}`"), e))?;
+        Ok(Handle(Box::new(s)))
+    }
+
+    /// Decoded messages on a topic; undecodable ones are logged and dropped.
+    pub async fn subscribe<T: RosMessage + 'static>(
+        &self,
+        topic: &str,
+        f: impl Fn(T) + Send + Sync + 'static,
+    ) -> Result<Handle, Error> {
+        let name = topic.to_string();
+        self.subscribe_raw(topic, T::TYPE_NAME, move |_, b| match T::decode(&b) {
+            Ok(m) => f(m),
+            Err(e) => tracing::warn!("dropped a message on `{name}`: {e}"),
+        })
+        .await
+    }
+
+    /// Calls a service (a zenoh get) and decodes the first reply.
+    pub async fn call<Req: RosMessage, Resp: RosMessage>(
+        &self,
+        service: &str,
+        srv_type: &str,
+        req: &Req,
+        timeout: Duration,
+    ) -> Result<Resp, Error> {
+        let key = self.layout.pattern(service, srv_type);
+        let mut get = self
+            .session
+            .get(key.clone())
+            .payload(req.encode())
+            .timeout(timeout);
+        if let Some(a) = self.attachment() {
+            get = get.attachment(a);
+        }
+        let replies = get.await.map_err(|e| zerr(&format!("call `{key}`"), e))?;
+        let reply = replies.recv_async().await.map_err(|_| {
+            Error::Other(format!(
+                "service `{service}`: no reply within {:.1} s (is the server up?)",
+                timeout.as_secs_f64()
+            ))
+        })?;
+        match reply.result() {
+            Ok(s) => Resp::decode(&s.payload().to_bytes())
+                .map_err(|e| Error::Other(format!("service `{service}` reply: {e}"))),
+            Err(e) => Err(Error::Other(format!(
+                "service `{service}` replied with an error: {}",
+                String::from_utf8_lossy(&e.payload().to_bytes())
+            ))),
+        }
+    }
+
+    /// A plain zenoh key (not a ROS name) answering every query with `f()` (status, truth).
+    pub async fn serve_key(
+        &self,
+        key: &str,
+        f: impl Fn() -> Vec<u8> + Send + Sync + 'static,
+    ) -> Result<Handle, Error> {
+        let k = key.to_string();
+        let q = self
+            .session
+            .declare_queryable(key)
+            .callback(move |q| {
+                use zenoh::Wait;
+                if let Err(e) = q.reply(k.clone(), f()).wait() {
+                    tracing::warn!("reply on `{k}`: {e}");
+                }
+            })
+            .await
+            .map_err(|e| zerr(&format!("queryable `{key}`"), e))?;
+        Ok(Handle(Box::new(q)))
+    }
+
+    /// Queries a plain zenoh key; the first reply's payload.
+    pub async fn get_key(&self, key: &str, timeout: Duration) -> Result<Vec<u8>, Error> {
+        let replies = self
+            .session
+            .get(key)
+            .timeout(timeout)
+            .await
+            .map_err(|e| zerr(&format!("get `{key}`"), e))?;
+        let r = replies.recv_async().await.map_err(|_| {
+            Error::Other(format!(
+                "no reply on `{key}` within {:.1} s",
+                timeout.as_secs_f64()
+            ))
+        })?;
+        match r.result() {
+            Ok(s) => Ok(s.payload().to_bytes().into_owned()),
+            Err(e) => Err(Error::Other(format!(
+                "`{key}` replied with an error: {}",
+                String::from_utf8_lossy(&e.payload().to_bytes())
+            ))),
+        }
+    }
+
+    /// Puts raw bytes on a plain zenoh key (status, triggers).
+    pub async fn put_key(&self, key: &str, bytes: Vec<u8>) -> Result<(), Error> {
+        self.session
+            .put(key, bytes)
+            .await
+            .map_err(|e| zerr(&format!("put `{key}`"), e))
+    }
+
+    /// Subscribes to a plain zenoh key.
+    pub async fn subscribe_key(
+        &self,
+        key: &str,
+        f: impl Fn(Vec<u8>) + Send + Sync + 'static,
+    ) -> Result<Handle, Error> {
+        let s = self
+            .session
+            .declare_subscriber(key)
+            .callback(move |s| f(s.payload().to_bytes().into_owned()))
+            .await
+            .map_err(|e| zerr(&format!("subscriber `{key}`"), e))?;
+        Ok(Handle(Box::new(s)))
+    }
+
+    /// Serves a service: each request is decoded and handled on the current tokio runtime.
+    pub async fn serve<Req, Resp, F, Fut>(
+        self: &Arc<Self>,
+        service: &str,
+        srv_type: &str,
+        handler: F,
+    ) -> Result<Handle, Error>
+    where
+        Req: RosMessage + Send + 'static,
+        Resp: RosMessage + Send + 'static,
+        F: Fn(Req) -> Fut + Send + Sync + 'static,
+        Fut: Future<Output = Result<Resp, Error>> + Send + 'static,
+    {
+        let key = self.layout.pattern(service, srv_type);
+        let rt = tokio::runtime::Handle::current();
+        let handler = Arc::new(handler);
+        let weak = Arc::downgrade(self);
+        let name = service.to_string();
+        let q = self
+            .session
+            .declare_queryable(key.clone())
+            .callback(move |query| {
+                let handler = handler.clone();
+                let weak = weak.clone();
+                let name = name.clone();
+                rt.spawn(async move {
+                    let bytes = query
+                        .payload()
+                        .map(|p| p.to_bytes().into_owned())
+                        .unwrap_or_default();
+                    let out = match Req::decode(&bytes) {
+                        Ok(req) => handler(req).await,
+                        Err(e) => Err(e),
+                    };
+                    let Some(node) = weak.upgrade() else { return };
+                    let r = match out {
+                        Ok(resp) => {
+                            let mut b = query.reply(query.key_expr().clone(), resp.encode());
+                            if let Some(a) = node.attachment() {
+                                b = b.attachment(a);
+                            }
+                            b.await
+                        }
+                        Err(e) => {
+                            tracing::warn!("service `{name}`: {e}");
+                            query.reply_err(e.to_string()).await
+                        }
+                    };
+                    if let Err(e) = r {
+                        tracing::warn!("service `{name}`: reply failed: {e}");
+                    }
+                });
+            })
+            .await
+            .map_err(|e| zerr(&format!("queryable `{key}`"), e))?;
+        Ok(Handle(Box::new(q)))
+    }
+}
+
+pub struct Publisher<T> {
+    node: Arc<Node>,
+    inner: zenoh::pubsub::Publisher<'static>,
+    key: String,
+    _t: std::marker::PhantomData<fn(T)>,
+}
+
+impl<T: RosMessage> Publisher<T> {
+    pub async fn put(&self, msg: &T) -> Result<(), Error> {
+        let mut p = self.inner.put(msg.encode());
+        if let Some(a) = self.node.attachment() {
+            p = p.attachment(a);
+        }
+        p.await.map_err(|e| zerr(&format!("put `{}`", self.key), e))
+    }
+}

@@ -1,0 +1,93 @@
+//! `[cell]`: the live robot cell as the drivers see it: the trajectory action, the camera's
+//! frames, and how long silence may last before a stream counts as stopped.
+
+use std::time::Duration;
+
+use drivers::ros_zenoh::{CameraTopics, RobotTopics};
+use serde::Deserialize;
+
+use crate::config::Config;
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CellConfig {
+    /// The FollowJointTrajectory action.
+    pub action: String,
+    /// The camera driver's mounting frame (realsense-ros: `camera_link`). When the driver
+    /// publishes camera_link -> optical on /tf_static, the result is published as
+    /// base -> camera_link; otherwise as base -> optical.
+    pub camera_link: String,
+    /// Joint states older than this are stale: motion stops (s).
+    pub stale_after: f64,
+    /// No camera frame for this long: the camera stopped (s).
+    pub frame_timeout: f64,
+    /// Each service call to the controller (s).
+    pub call_timeout: f64,
+    /// How long to listen for the driver's /tf_static (s).
+    pub tf_wait: f64,
+    /// `hydra sim-node` and the simulated cell of `hydra calibrate`: camera frame rate.
+    pub sim_fps: f64,
+}
+
+impl Default for CellConfig {
+    fn default() -> Self {
+        Self {
+            action: "/joint_trajectory_controller/follow_joint_trajectory".into(),
+            camera_link: "camera_link".into(),
+            stale_after: 0.5,
+            frame_timeout: 3.0,
+            call_timeout: 5.0,
+            tf_wait: 1.0,
+            sim_fps: 5.0,
+        }
+    }
+}
+
+impl CellConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        for (k, v) in [
+            ("stale_after", self.stale_after),
+            ("frame_timeout", self.frame_timeout),
+            ("call_timeout", self.call_timeout),
+            ("sim_fps", self.sim_fps),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!(
+                    "`cell.{k}` must be a positive number of seconds, not {v}"
+                ));
+            }
+        }
+        if !self.action.starts_with('/') {
+            return Err(format!(
+                "`cell.action` `{}` must be an absolute name",
+                self.action
+            ));
+        }
+        Ok(())
+    }
+
+    pub fn tf_wait(&self) -> Duration {
+        Duration::from_secs_f64(self.tf_wait.max(0.0))
+    }
+}
+
+/// The robot's topics for the drivers: joint states from `[camera]`, joints from the URDF.
+pub fn robot_topics(cfg: &Config, joints: Vec<String>) -> RobotTopics {
+    RobotTopics {
+        joint_states: cfg.camera.joint_states.clone(),
+        action: cfg.cell.action.clone(),
+        joints,
+        stale_after: cfg.cell.stale_after,
+        call_timeout: cfg.cell.call_timeout,
+    }
+}
+
+pub fn camera_topics(cfg: &Config) -> CameraTopics {
+    CameraTopics {
+        depth: cfg.camera.depth.clone(),
+        camera_info: cfg.camera.camera_info.clone(),
+        color: cfg.camera.color.clone(),
+        match_tolerance: cfg.dwell.match_tolerance,
+        timeout: cfg.cell.frame_timeout,
+    }
+}

@@ -1,6 +1,8 @@
 //! `cargo bench --bench offline`: time per stage of `hydra offline` on the bundled xArm
-//! recording, and the registration alone on 3, 6, 9 and 10 configurations. Prints a table of
-//! medians over repeated runs (release profile).
+//! recording, the registration alone on 3, 6, 9 and 10 configurations, segmentation (SAM 2
+//! frame handling with the stand-in models, motion + model masks), CDR decoding of a depth
+//! image and a frame's latency over loopback zenoh. Prints a table of medians over repeated
+//! runs (release profile). SAM 2 rows need tests/setup-onnxruntime.sh to have run.
 
 use std::path::Path;
 use std::time::Instant;
@@ -78,4 +80,125 @@ fn main() {
             run(&cfg, &OfflineOptions::default()).unwrap()
         }),
     );
+    segmentation(&cfg, &model, reps);
+    transport(&rec, reps);
+}
+
+fn segmentation(cfg: &Config, model: &hydra::model::RobotModel, reps: usize) {
+    use hydra::segment::sam2::{frame, prompts, Fit, Placement, Rgb, Sam2, Sam2Config};
+    let row = |name: &str, (med, min): (f64, f64)| println!("{name:<40} {med:>12.2} {min:>12.2}");
+    let img = Rgb {
+        width: 1280,
+        height: 720,
+        data: (0..1280 * 720 * 3).map(|i| (i % 251) as u8).collect(),
+    };
+    let p = Placement::new(1280, 720, 1024, Fit::Stretch);
+    row(
+        "SAM 2 pre-process 1280x720 -> 1024",
+        time(reps, || frame::preprocess(&img, &p)),
+    );
+    let logits: Vec<f32> = (0..256 * 256).map(|i| (i % 256) as f32 - 128.0).collect();
+    row(
+        "SAM 2 mask 256x256 -> 1280x720",
+        time(reps, || frame::mask_from_low_res(&logits, 256, &p)),
+    );
+    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/models");
+    let sc = Sam2Config {
+        encoder: Some(models.join("sam2_standin.encoder.onnx")),
+        decoder: Some(models.join("sam2_standin.decoder.onnx")),
+        ..Default::default()
+    };
+    match Sam2::load(&sc, |p| p.to_path_buf()) {
+        Ok(mut sam) => {
+            row(
+                "stand-in encoder incl. pre-process",
+                time(reps, || sam.embed(&img).unwrap()),
+            );
+            let e = sam.embed(&img).unwrap();
+            let pr = prompts::Prompt {
+                positive: vec![(640.0, 360.0)],
+                ..Default::default()
+            };
+            row(
+                "stand-in decoder incl. mask",
+                time(reps, || sam.segment(&e, &pr).unwrap()),
+            );
+        }
+        Err(e) => println!("SAM 2 rows skipped: {e}"),
+    }
+    let mut c = cfg.clone();
+    c.segment.method = "motion".into();
+    let path = recording_path(&c, None).unwrap();
+    let rec = read_recording(&c, &path, &model.robot).unwrap();
+    let caps = select(&rec, None).unwrap();
+    let n = caps.len() as f64;
+    let (med, min) = time(reps.min(3), || {
+        hydra::segment::pipeline::segment(&c, model, &rec, &caps, 0).unwrap()
+    });
+    row(
+        &format!("motion + model masks, per frame ({n} frames)"),
+        (med / n, min / n),
+    );
+}
+
+fn transport(rec: &drivers::Recording, reps: usize) {
+    use drivers::msg::{Image, RosMessage};
+    use drivers::ros_zenoh::{Node, ZenohSettings};
+    let row = |name: &str, (med, min): (f64, f64)| println!("{name:<40} {med:>12.2} {min:>12.2}");
+    let depth = &rec.captures[0].depth;
+    let bytes = depth.encode();
+    let (med, min) = time(reps * 10, || Image::decode(&bytes).unwrap());
+    row(
+        &format!(
+            "CDR decode {}x{} depth ({:.1} MB)",
+            depth.width,
+            depth.height,
+            bytes.len() as f64 / 1e6
+        ),
+        (med, min),
+    );
+    println!(
+        "{:<40} {:>12.0}",
+        "  = MB/s (median)",
+        bytes.len() as f64 / 1e6 / (med * 1e-3)
+    );
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(async {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let a = Node::open(&ZenohSettings::loopback(port, true), "bench_a")
+            .await
+            .unwrap();
+        let b = Node::open(&ZenohSettings::loopback(port, false), "bench_b")
+            .await
+            .unwrap();
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let _sub = b
+            .subscribe::<Image>("/bench/depth", move |m| {
+                let _ = tx.send((std::time::Instant::now(), m.data.len()));
+            })
+            .await
+            .unwrap();
+        let publisher = a.publisher::<Image>("/bench/depth").await.unwrap();
+        tokio::time::sleep(std::time::Duration::from_millis(500)).await;
+        let mut lat = Vec::new();
+        for _ in 0..reps.max(10) {
+            let t = std::time::Instant::now();
+            publisher.put(depth).await.unwrap();
+            let (arrived, _) = rx.recv().await.unwrap();
+            lat.push((arrived - t).as_secs_f64() * 1e3);
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+        let min = lat.iter().copied().fold(f64::INFINITY, f64::min);
+        row(
+            "depth frame over loopback zenoh (put->decoded)",
+            (median(lat), min),
+        );
+    });
 }

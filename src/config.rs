@@ -38,6 +38,15 @@ pub struct Config {
     /// The live cell: action name, frames, time limits.
     #[serde(default)]
     pub cell: crate::cell::CellConfig,
+    /// Pose planning: margins, obstacles, visibility.
+    #[serde(default)]
+    pub plan: crate::plan::PlanConfig,
+    /// `hydra calibrate`: motion, captures, gates, outputs.
+    #[serde(default)]
+    pub session: crate::session::SessionConfig,
+    /// `hydra daemon`: drift watch and recalibration.
+    #[serde(default)]
+    pub daemon: crate::daemon::DaemonConfig,
     /// Seed of every random choice (surface samples, sub-sampling, hypotheses).
     #[serde(default)]
     pub seed: u64,
@@ -299,6 +308,8 @@ impl Config {
         }
         self.zenoh.validate().map_err(|e| e.to_string())?;
         self.cell.validate()?;
+        self.session.validate()?;
+        self.daemon.validate()?;
         if self.robot.mesh_points == 0 {
             return Err("`robot.mesh_points` must be at least 1".into());
         }

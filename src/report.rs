@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use crate::register::Registration;
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
 pub struct Metrics {
     pub configurations: usize,
     pub points: usize,
@@ -20,7 +20,7 @@ pub struct Metrics {
     pub total_seconds: f64,
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
 pub struct ConfigurationReport {
     pub index: usize,
     pub stamp: f64,
@@ -30,7 +30,7 @@ pub struct ConfigurationReport {
     pub residual_rms_m: f64,
 }
 
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
 pub struct CalibrationResult {
     pub parent_frame: String,
     pub child_frame: String,

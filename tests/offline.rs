@@ -1169,3 +1169,6 @@ fn motion_segmentation_on_the_real_recording_agrees_with_sam2_masks() {
 
 #[path = "it/sam2.rs"]
 mod sam2;
+
+#[path = "it/zenoh.rs"]
+mod zenoh_loopback;

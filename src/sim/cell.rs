@@ -151,6 +151,7 @@ pub fn random_configuration(robot: &Robot, margin: f64, rng: &mut Rng) -> Vec<f6
         .expect("names come from the robot")
 }
 
+#[derive(Clone)]
 pub struct Cell {
     pub robot: Robot,
     pub meshes: Vec<TriMesh>,

@@ -2,7 +2,8 @@
 //! within its velocity limits and publishes joint states at 100 Hz (with encoder noise and
 //! optional constant offsets), and a camera that renders the cell at the robot's current state.
 
-use std::sync::{Arc, Mutex};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::Duration;
 
 use drivers::msg::{Header, JointState, Time};
@@ -34,8 +35,28 @@ struct Motion {
     stops: u64,
 }
 
+/// Faults to inject, for the tests of what a session does when the cell misbehaves.
+#[derive(Default)]
+pub struct Faults {
+    /// No joint states are published.
+    pub joint_states_stopped: AtomicBool,
+    /// Goals abort shortly after they start.
+    pub abort_goals: AtomicBool,
+    /// The camera sends nothing.
+    pub camera_stopped: AtomicBool,
+}
+
+impl Faults {
+    pub fn set(&self, f: &AtomicBool, on: bool) {
+        f.store(on, Ordering::SeqCst);
+    }
+}
+
 struct Inner {
     cell: Arc<Cell>,
+    /// What the camera renders: the cell, possibly edited (camera knocked, a person in view).
+    scene: RwLock<Arc<Cell>>,
+    faults: Faults,
     names: Vec<String>,
     lower: Vec<f64>,
     upper: Vec<f64>,
@@ -97,7 +118,9 @@ impl Inner {
             &mut rng,
         );
         js.velocity = v;
-        self.tx.send_replace(js);
+        if !self.faults.joint_states_stopped.load(Ordering::SeqCst) {
+            self.tx.send_replace(js);
+        }
     }
 }
 
@@ -146,6 +169,8 @@ impl SimRobot {
             rng: Mutex::new(Rng::new(seed)),
             tx: watch::channel(JointState::default()).0,
             start: Instant::now(),
+            scene: RwLock::new(cell.clone()),
+            faults: Faults::default(),
             cell: cell.clone(),
         });
         inner.tick(Instant::now());
@@ -169,6 +194,22 @@ impl SimRobot {
             .robot
             .joint_values(&self.inner.names, &q, "simulated robot")
             .expect("own names")
+    }
+
+    pub fn faults(&self) -> &Faults {
+        &self.inner.faults
+    }
+
+    /// Edits what the camera sees from now on (the robot's kinematics stay).
+    pub fn edit_scene(&self, f: impl FnOnce(&mut Cell)) {
+        let mut c = (**self.inner.scene.read().expect("scene lock")).clone();
+        f(&mut c);
+        *self.inner.scene.write().expect("scene lock") = Arc::new(c);
+    }
+
+    /// The camera's true pose now.
+    pub fn true_camera(&self) -> nalgebra::Isometry3<f64> {
+        self.inner.scene.read().expect("scene lock").t_base_camera
     }
 
     /// A camera on the same cell and clock, rendering at this robot's state.
@@ -232,7 +273,16 @@ impl Robot for SimRobot {
             (m.stops, total)
         };
         let deadline = Instant::now() + Duration::from_secs_f64(total + tolerances.goal_time);
+        let started = Instant::now();
         loop {
+            if inner.faults.abort_goals.load(Ordering::SeqCst)
+                && started.elapsed() > Duration::from_millis(300)
+            {
+                let mut m = inner.motion.lock().expect("motion lock");
+                m.trajectory = None;
+                m.velocity.iter_mut().for_each(|v| *v = 0.0);
+                return Ok(MoveOutcome::Aborted("simulated controller fault".into()));
+            }
             tokio::time::sleep(Duration::from_secs_f64(1.0 / RATE_HZ)).await;
             let m = inner.motion.lock().expect("motion lock");
             if m.stops != stops {
@@ -275,6 +325,9 @@ pub struct SimCamera {
 impl Camera for SimCamera {
     async fn next_frame(&self) -> Result<RgbdFrame, Error> {
         tokio::time::sleep(self.period).await;
+        while self.inner.faults.camera_stopped.load(Ordering::SeqCst) {
+            tokio::time::sleep(self.period).await;
+        }
         let now = Instant::now();
         let stamp = self.inner.stamp(now);
         let q = {
@@ -286,7 +339,7 @@ impl Camera for SimCamera {
                 .expect("own names")
         };
         let seed = self.rng.lock().expect("rng lock").next_u64();
-        let cell = self.inner.cell.clone();
+        let cell = self.inner.scene.read().expect("scene lock").clone();
         let capture = tokio::task::spawn_blocking(move || {
             let frame = cell.render(&q);
             cell.measure(&frame, &q, 0, stamp, &mut Rng::new(seed))

@@ -1,0 +1,274 @@
+//! The drift check: has the camera moved since the calibration? Points that should be seen
+//! (the robot's surface at the current joint state, or the static background of a reference
+//! frame) are registered to the live depth image by a few damped, Huber-weighted projective
+//! point-to-plane steps (eqs. 9-13 on projective matches); the statistic is how far that
+//! correction moves the matched points (RMS, mm). Points the live depth sees in front of
+//! them (a person walking through) are left out rather than matched.
+
+use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+
+use crate::observe::{DepthMap, Intrinsics};
+
+#[derive(Clone, Debug)]
+pub struct DriftParams {
+    /// Something this much in front of a point hides it (m).
+    pub occlusion: f64,
+    /// Matches farther than this along the normal are not used (m).
+    pub max_residual: f64,
+    pub iterations: usize,
+    /// Fewer matches than this: inconclusive.
+    pub min_matches: usize,
+}
+
+impl Default for DriftParams {
+    fn default() -> Self {
+        Self {
+            occlusion: 0.04,
+            max_residual: 0.03,
+            iterations: 4,
+            min_matches: 150,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Default, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct DriftCheck {
+    /// RMS displacement of the matched points by the correction (mm).
+    pub displacement_mm: f64,
+    pub matched: usize,
+    pub occluded: usize,
+    pub considered: usize,
+}
+
+impl DriftCheck {
+    pub fn conclusive(&self, p: &DriftParams) -> bool {
+        self.matched >= p.min_matches
+    }
+}
+
+/// Points (camera frame) with normals facing the camera, registered to `depth`.
+pub fn projective_icp(
+    points: &[(Point3<f64>, Vector3<f64>)],
+    depth: &DepthMap,
+    k: &Intrinsics,
+    p: &DriftParams,
+) -> DriftCheck {
+    let mut delta = Isometry3::identity();
+    let mut last = DriftCheck {
+        considered: points.len(),
+        ..Default::default()
+    };
+    for _ in 0..p.iterations.max(1) {
+        let mut rows: Vec<(Vector6<f64>, f64)> = Vec::with_capacity(points.len());
+        let mut occluded = 0;
+        for (o, n) in points {
+            let o = delta * o;
+            let n = delta.rotation * n;
+            if o.z < 0.1 {
+                continue;
+            }
+            let (u, v) = k.project(o.x, o.y, o.z);
+            let (ui, vi) = (u.round(), v.round());
+            if ui < 0.0 || vi < 0.0 || ui >= depth.width as f64 || vi >= depth.height as f64 {
+                continue;
+            }
+            let z = depth.z[vi as usize * depth.width + ui as usize] as f64;
+            if !z.is_finite() {
+                continue;
+            }
+            if z < o.z - p.occlusion {
+                occluded += 1;
+                continue;
+            }
+            let (x, y) = k.ray(ui, vi);
+            let m = Vector3::new(x * z, y * z, z);
+            let r = n.dot(&(m - o.coords));
+            if r.abs() > p.max_residual {
+                continue;
+            }
+            let c = o.coords.cross(&n);
+            rows.push((Vector6::new(c.x, c.y, c.z, n.x, n.y, n.z), r));
+        }
+        last.matched = rows.len();
+        last.occluded = occluded;
+        if rows.len() < 6 {
+            break;
+        }
+        // Huber weights from the MAD scale (eqs. 12-13).
+        let mut abs: Vec<f64> = rows.iter().map(|(_, r)| r.abs()).collect();
+        abs.sort_by(f64::total_cmp);
+        let sigma = (abs[abs.len() / 2] / 0.6745).max(1e-4);
+        let kappa = 1.345 * sigma;
+        let mut h = Matrix6::zeros();
+        let mut g = Vector6::zeros();
+        for (a, r) in &rows {
+            let w = if r.abs() <= kappa {
+                1.0
+            } else {
+                kappa / r.abs()
+            };
+            h += a * a.transpose() * w;
+            g += a * (r * w);
+        }
+        // Damped: a correction the data barely constrain stays small.
+        h += Matrix6::identity() * (h.trace() * 1e-4 + 1e-9);
+        let Some(x) = h.cholesky().map(|c| c.solve(&g)) else {
+            break;
+        };
+        let step = Isometry3::from_parts(
+            Translation3::new(x[3], x[4], x[5]),
+            UnitQuaternion::from_scaled_axis(Vector3::new(x[0], x[1], x[2])),
+        );
+        delta = step * delta;
+        if x.norm() < 1e-6 {
+            break;
+        }
+    }
+    // How far the correction moves the points that matched.
+    let mut sum = 0.0;
+    let mut n = 0usize;
+    for (o, _) in points.iter() {
+        if o.z < 0.1 {
+            continue;
+        }
+        sum += (delta * o - o).norm_squared();
+        n += 1;
+    }
+    last.displacement_mm = if n > 0 && last.matched >= 6 {
+        (sum / n as f64).sqrt() * 1e3
+    } else {
+        0.0
+    };
+    last
+}
+
+/// The robot's surface samples at joint values `q` (base frame) as camera-frame points with
+/// normals facing the camera.
+pub fn robot_points(
+    points: &[Point3<f64>],
+    normals: &[Vector3<f64>],
+    t_base_camera: &Isometry3<f64>,
+) -> Vec<(Point3<f64>, Vector3<f64>)> {
+    let inv = t_base_camera.inverse();
+    points
+        .iter()
+        .zip(normals)
+        .map(|(p, n)| (inv * p, inv.rotation * n))
+        .filter(|(o, n)| o.z > 0.1 && n.dot(&o.coords) < 0.0)
+        .collect()
+}
+
+/// Static background of a reference depth frame: every `step`-th pixel not in `exclude`, with
+/// a normal from its neighbours (facing the camera).
+pub fn background_points(
+    depth: &DepthMap,
+    k: &Intrinsics,
+    exclude: &[bool],
+    step: usize,
+) -> Vec<(Point3<f64>, Vector3<f64>)> {
+    let (w, h) = (depth.width, depth.height);
+    let s = step.max(2);
+    let at = |u: usize, v: usize| -> Option<Vector3<f64>> {
+        let z = depth.z[v * w + u] as f64;
+        if !z.is_finite() {
+            return None;
+        }
+        let (x, y) = k.ray(u as f64, v as f64);
+        Some(Vector3::new(x * z, y * z, z))
+    };
+    let mut out = Vec::new();
+    let d = s / 2;
+    for v in (d..h.saturating_sub(d)).step_by(s) {
+        for u in (d..w.saturating_sub(d)).step_by(s) {
+            if exclude.get(v * w + u).copied().unwrap_or(false) {
+                continue;
+            }
+            let (Some(p), Some(a), Some(b), Some(c), Some(e)) = (
+                at(u, v),
+                at(u + d, v),
+                at(u - d, v),
+                at(u, v + d),
+                at(u, v - d),
+            ) else {
+                continue;
+            };
+            // A depth jump is an edge, not a surface.
+            if (a - b).norm() > 0.1 * p.z || (c - e).norm() > 0.1 * p.z {
+                continue;
+            }
+            let mut n = (a - b).cross(&(c - e));
+            if n.norm() < 1e-12 {
+                continue;
+            }
+            n = n.normalize();
+            if n.dot(&p) > 0.0 {
+                n = -n;
+            }
+            out.push((Point3::from(p), n));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A plane-and-steps scene seen by a pinhole camera, and its points moved by `t`.
+    type Scene = (DepthMap, Intrinsics, Vec<(Point3<f64>, Vector3<f64>)>);
+
+    fn scene(t: &Isometry3<f64>) -> Scene {
+        let k = Intrinsics {
+            width: 320,
+            height: 240,
+            fx: 300.0,
+            fy: 300.0,
+            cx: 160.0,
+            cy: 120.0,
+            skew: 0.0,
+            distortion: None,
+        };
+        // Depth: a tilted floor-like surface with a box edge in it, z(u, v).
+        let surf = |x: f64, y: f64| {
+            1.5 + 0.3 * x - 0.2 * y
+                + if x > 0.1 { -0.2 } else { 0.0 }
+                + if y > 0.05 { 0.1 } else { 0.0 }
+        };
+        let mut z = vec![f32::NAN; 320 * 240];
+        for v in 0..240 {
+            for u in 0..320 {
+                let (x, y) = k.ray(u as f64, v as f64);
+                // Solve z = surf(x z, y z) by fixed point (the surface is gentle).
+                let mut d = 1.5;
+                for _ in 0..30 {
+                    d = surf(x * d, y * d);
+                }
+                z[v * 320 + u] = d as f32;
+            }
+        }
+        let map = DepthMap {
+            width: 320,
+            height: 240,
+            z,
+        };
+        let pts = background_points(&map, &k, &[], 6);
+        let moved = pts.iter().map(|(p, n)| (t * p, t.rotation * n)).collect();
+        (map, k, moved)
+    }
+
+    #[test]
+    fn a_moved_camera_is_measured_and_a_still_one_is_not() {
+        let p = DriftParams::default();
+        let (map, k, still) = scene(&Isometry3::identity());
+        let c = projective_icp(&still, &map, &k, &p);
+        assert!(c.conclusive(&p));
+        assert!(c.displacement_mm < 0.5, "{c:?}");
+        let t = Isometry3::from_parts(
+            Translation3::new(0.005, 0.0, 0.0),
+            UnitQuaternion::identity(),
+        );
+        let (map, k, moved) = scene(&t);
+        let c = projective_icp(&moved, &map, &k, &p);
+        assert!(c.displacement_mm > 3.0, "{c:?}");
+    }
+}

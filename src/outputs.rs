@@ -1,0 +1,177 @@
+//! What a calibration leaves on disk: the result (atomic; the previous one kept in
+//! `history/`), a rejected result beside it when the gates fail, overlay PNGs (the posed
+//! robot's outline at the result over each captured image) and a short report.
+
+use std::path::{Path, PathBuf};
+
+use drivers::msg::Image;
+use drivers::Capture;
+
+use crate::model::RobotModel;
+use crate::observe::Intrinsics;
+use crate::report::{write_atomic, CalibrationResult};
+use crate::segment::model::link_ids;
+use crate::HydraError;
+
+fn io(path: &Path, e: impl std::fmt::Display) -> HydraError {
+    HydraError::Input(format!("{}: {e}", path.display()))
+}
+
+pub fn result_path(dir: &Path) -> PathBuf {
+    dir.join("result.json")
+}
+
+/// The current result in `dir`, if there is a readable one.
+pub fn previous(dir: &Path) -> Option<CalibrationResult> {
+    let text = std::fs::read_to_string(result_path(dir)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// Writes the result atomically; the one it replaces moves to `history/` first.
+pub fn write_result(dir: &Path, r: &CalibrationResult, tag: &str) -> Result<PathBuf, HydraError> {
+    std::fs::create_dir_all(dir.join("history")).map_err(|e| io(dir, e))?;
+    let path = result_path(dir);
+    if path.exists() {
+        let old = dir.join("history").join(format!("result-{tag}.json"));
+        std::fs::copy(&path, &old).map_err(|e| io(&old, e))?;
+    }
+    write_atomic(&path, r.to_json().as_bytes()).map_err(|e| io(&path, e))?;
+    Ok(path)
+}
+
+/// A result that failed the gates, kept for a person to look at (result.json is untouched).
+pub fn write_rejected(
+    dir: &Path,
+    r: &CalibrationResult,
+    why: &[String],
+) -> Result<PathBuf, HydraError> {
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let path = dir.join("rejected.json");
+    let v = serde_json::json!({"rejected_because": why, "result": r});
+    write_atomic(
+        &path,
+        serde_json::to_string_pretty(&v).expect("json").as_bytes(),
+    )
+    .map_err(|e| io(&path, e))?;
+    Ok(path)
+}
+
+/// The capture's colour image (or its depth as grey) with the robot's outline at `result`
+/// drawn in green.
+pub fn overlay(
+    model: &RobotModel,
+    c: &Capture,
+    result: &CalibrationResult,
+) -> Result<Image, HydraError> {
+    let what = format!("configuration {}", c.index);
+    let base = match &c.color {
+        Some(col) => col.decode(&what)?,
+        None => depth_as_grey(&c.depth),
+    };
+    let rgb = crate::segment::sam2::Rgb::from_image(&base, &what)
+        .or_else(|_| crate::segment::sam2::Rgb::from_image(&grey_to_rgb(&base), &what))
+        .map_err(|e| HydraError::Input(e.to_string()))?;
+    let k = Intrinsics::from_camera_info(&c.camera_info, &what)?;
+    let q = model
+        .robot
+        .joint_values(&c.joints.name, &c.joints.position, &what)?;
+    let (w, h) = (rgb.width, rgb.height);
+    let ids = link_ids(
+        &model.robot,
+        &model.meshes,
+        &q,
+        &result.transform(),
+        &k,
+        w,
+        h,
+    );
+    let mut data = rgb.data;
+    for y in 0..h {
+        for x in 0..w {
+            let i = y * w + x;
+            let inside = ids[i] > 0;
+            let edge = inside
+                && [
+                    (x > 0, i.wrapping_sub(1)),
+                    (x + 1 < w, i + 1),
+                    (y > 0, i.wrapping_sub(w)),
+                    (y + 1 < h, i + w),
+                ]
+                .iter()
+                .any(|&(ok, j)| ok && ids[j] == 0);
+            if edge {
+                data[i * 3..i * 3 + 3].copy_from_slice(&[0, 255, 0]);
+            }
+        }
+    }
+    Ok(Image {
+        header: c.depth.header.clone(),
+        height: h as u32,
+        width: w as u32,
+        encoding: "rgb8".into(),
+        is_bigendian: false,
+        step: w as u32 * 3,
+        data,
+    })
+}
+
+fn grey_to_rgb(img: &Image) -> Image {
+    let mut o = img.clone();
+    if img.encoding == "mono8" {
+        o.encoding = "rgb8".into();
+        o.step = img.width * 3;
+        o.data = img.data.iter().flat_map(|&v| [v, v, v]).collect();
+    }
+    o
+}
+
+fn depth_as_grey(d: &Image) -> Image {
+    let depth = crate::observe::depth_from_image(d, "depth").ok();
+    let data = match depth {
+        Some(m) => {
+            m.z.iter()
+                .map(|z| {
+                    if z.is_finite() {
+                        (255.0 - (z * 60.0).min(255.0)) as u8
+                    } else {
+                        0
+                    }
+                })
+                .collect()
+        }
+        None => vec![0; (d.width * d.height) as usize],
+    };
+    Image {
+        header: d.header.clone(),
+        height: d.height,
+        width: d.width,
+        encoding: "mono8".into(),
+        is_bigendian: false,
+        step: d.width,
+        data,
+    }
+}
+
+/// Overlay PNGs `overlay_<index>.png` in `dir`.
+pub fn write_overlays(
+    dir: &Path,
+    model: &RobotModel,
+    caps: &[Capture],
+    r: &CalibrationResult,
+) -> Result<Vec<PathBuf>, HydraError> {
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    caps.iter()
+        .map(|c| {
+            let p = dir.join(format!("overlay_{}.png", c.index));
+            drivers::image_data::write_png(&p, &overlay(model, c, r)?)?;
+            Ok(p)
+        })
+        .collect()
+}
+
+/// A short Markdown report.
+pub fn write_report(dir: &Path, lines: &[String]) -> Result<PathBuf, HydraError> {
+    let p = dir.join("report.md");
+    write_atomic(&p, lines.join("\n").as_bytes()).map_err(|e| io(&p, e))?;
+    Ok(p)
+}

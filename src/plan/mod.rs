@@ -1,0 +1,330 @@
+//! The pose planner: random joint configurations inside the URDF limits less a margin,
+//! refused when the links collide with each other, the floor or a modelled box, or when the
+//! camera would see too little of the robot; every joint-space path checked at a fine step;
+//! the next pose chosen to add the most information to the calibration (D-optimal: the
+//! largest log det of the summed point-to-plane information), or, with no camera pose known
+//! yet, near the current pose and far from those already visited. Seeded.
+
+pub mod collision;
+pub mod view;
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+
+use crate::model::RobotModel;
+use crate::rng::Rng;
+use collision::{CollisionModel, EnvBox};
+use view::{log_det, seen, View};
+
+/// A coarse camera pose known before any calibration.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct Prior {
+    pub translation: [f64; 3],
+    /// Fixed-axis roll, pitch, yaw of the optical frame in the base frame (degrees).
+    pub rpy_deg: [f64; 3],
+}
+
+impl Prior {
+    pub fn transform(&self) -> Isometry3<f64> {
+        let [r, p, y] = self.rpy_deg.map(f64::to_radians);
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.translation)),
+            UnitQuaternion::from_euler_angles(r, p, y),
+        )
+    }
+}
+
+/// `[plan]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanConfig {
+    /// Stay this far inside every joint limit (rad or m).
+    pub joint_margin: f64,
+    /// Links closer than this count as colliding (m).
+    pub padding: f64,
+    /// Height of the floor in the base frame (m); links resting on it are exempt. None: no floor.
+    pub floor: Option<f64>,
+    /// Obstacles in the base frame.
+    pub boxes: Vec<EnvBox>,
+    /// At least this share of the robot's surface must be in view and unhidden.
+    pub min_visible: f64,
+    /// Paths are checked at this joint-space step (rad).
+    pub path_step: f64,
+    /// Candidates drawn per pose.
+    pub candidates: usize,
+    /// Before any estimate: poses within this of the start (rad per joint).
+    pub near: f64,
+    /// The camera pose before the first calibration, if known.
+    pub prior: Option<Prior>,
+    /// Surface samples used to judge a view (every k-th of the model's).
+    pub view_samples: usize,
+}
+
+impl Default for PlanConfig {
+    fn default() -> Self {
+        Self {
+            joint_margin: 0.15,
+            padding: 0.01,
+            floor: Some(0.0),
+            boxes: Vec::new(),
+            min_visible: 0.5,
+            path_step: 0.02,
+            candidates: 60,
+            near: 0.35,
+            prior: None,
+            view_samples: 1500,
+        }
+    }
+}
+
+/// Why a candidate was refused.
+#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Reject {
+    Limits(String),
+    Collision(collision::Hit),
+    Path(collision::Hit),
+    Unseen,
+}
+
+impl Reject {
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Reject::Limits(_) => "joint limits",
+            Reject::Collision(collision::Hit::SelfCollision(..)) => "self-collision",
+            Reject::Collision(collision::Hit::Floor(_)) => "floor",
+            Reject::Collision(collision::Hit::Box(..)) => "box",
+            Reject::Path(_) => "path",
+            Reject::Unseen => "poorly seen",
+        }
+    }
+}
+
+impl std::fmt::Display for Reject {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Reject::Limits(s) => write!(f, "{s}"),
+            Reject::Collision(h) => write!(f, "{h}"),
+            Reject::Path(h) => write!(f, "on the way: {h}"),
+            Reject::Unseen => write!(f, "the camera would see too little of the robot"),
+        }
+    }
+}
+
+/// Candidates checked and refused, by reason.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+pub struct Stats {
+    pub checked: usize,
+    pub rejected: BTreeMap<String, usize>,
+}
+
+impl Stats {
+    fn reject(&mut self, r: &Reject) {
+        *self.rejected.entry(r.reason().to_string()).or_default() += 1;
+    }
+}
+
+pub struct Planner<'a> {
+    pub model: &'a RobotModel,
+    pub cfg: PlanConfig,
+    collision: CollisionModel,
+    /// Indices of the actuated joints in the tree, with their limits.
+    act: Vec<usize>,
+    occluders: Vec<(parry3d::math::Pose, parry3d::shape::Cuboid)>,
+    stride: usize,
+}
+
+/// A picked pose with the information it adds.
+#[derive(Clone, Debug)]
+pub struct Pick {
+    pub q: Vec<f64>,
+    pub information: Matrix6<f64>,
+    pub visible: f64,
+}
+
+impl<'a> Planner<'a> {
+    pub fn new(model: &'a RobotModel, cfg: PlanConfig) -> Self {
+        let collision = CollisionModel::new(
+            &model.robot,
+            &model.meshes,
+            cfg.padding,
+            cfg.floor,
+            &cfg.boxes,
+        );
+        let act = (0..model.robot.joints.len())
+            .filter(|&i| model.robot.joints[i].is_actuated())
+            .collect();
+        let stride = (model.samples.points.len() / cfg.view_samples.max(1)).max(1);
+        Self {
+            occluders: view::boxes(&cfg.boxes),
+            collision,
+            act,
+            stride,
+            model,
+            cfg,
+        }
+    }
+
+    pub fn joint_names(&self) -> Vec<String> {
+        self.act
+            .iter()
+            .map(|&i| self.model.robot.joints[i].name.clone())
+            .collect()
+    }
+
+    fn full(&self, q: &[f64]) -> Vec<f64> {
+        let mut all = vec![0.0; self.model.robot.joints.len()];
+        for (&i, &v) in self.act.iter().zip(q) {
+            all[i] = v;
+        }
+        // Mimic joints follow their masters.
+        let names = self.joint_names();
+        self.model
+            .robot
+            .joint_values(&names, q, "plan")
+            .unwrap_or(all)
+    }
+
+    /// Limits and collisions of one configuration (actuated joints, in `joint_names` order).
+    pub fn check_pose(&self, q: &[f64]) -> Result<(), Reject> {
+        if q.len() != self.act.len() {
+            return Err(Reject::Limits(format!(
+                "{} values for {} joints",
+                q.len(),
+                self.act.len()
+            )));
+        }
+        for (&i, &v) in self.act.iter().zip(q) {
+            let j = &self.model.robot.joints[i];
+            let bounded = j.kind != crate::robot::JointKind::Continuous;
+            if !v.is_finite() || (bounded && (v < j.lower || v > j.upper)) {
+                return Err(Reject::Limits(format!(
+                    "joint `{}` at {v:.4} is outside its limits [{}, {}]",
+                    j.name, j.lower, j.upper
+                )));
+            }
+        }
+        let poses = self.model.robot.link_poses(&self.full(q));
+        match self.collision.check(&poses) {
+            Some(h) => Err(Reject::Collision(h)),
+            None => Ok(()),
+        }
+    }
+
+    /// Every configuration on the straight joint-space path, at `path_step`.
+    pub fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), Reject> {
+        let span = from
+            .iter()
+            .zip(to)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let steps = (span / self.cfg.path_step.max(1e-4)).ceil().max(1.0) as usize;
+        for s in 1..=steps {
+            let t = s as f64 / steps as f64;
+            let q: Vec<f64> = from.iter().zip(to).map(|(a, b)| a + (b - a) * t).collect();
+            match self.check_pose(&q) {
+                Ok(()) => {}
+                Err(Reject::Collision(h)) => return Err(Reject::Path(h)),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(())
+    }
+
+    /// What `view` would see of configuration `q`.
+    pub fn view(&self, q: &[f64], view: &View) -> view::Seen {
+        let (pts, nrm) = self.model.posed(&self.full(q));
+        let p: Vec<Point3<f64>> = pts.iter().step_by(self.stride).copied().collect();
+        let n: Vec<Vector3<f64>> = nrm.iter().step_by(self.stride).copied().collect();
+        seen(&p, &n, view, &self.occluders)
+    }
+
+    fn random(&self, rng: &mut Rng, around: Option<&[f64]>) -> Vec<f64> {
+        self.act
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| {
+                let j = &self.model.robot.joints[i];
+                let (lo, hi) = if j.kind == crate::robot::JointKind::Continuous {
+                    (-std::f64::consts::PI, std::f64::consts::PI)
+                } else {
+                    (
+                        j.lower + self.cfg.joint_margin,
+                        j.upper - self.cfg.joint_margin,
+                    )
+                };
+                let (lo, hi) = match around {
+                    Some(q) => (
+                        (q[k] - self.cfg.near).max(lo),
+                        (q[k] + self.cfg.near).min(hi),
+                    ),
+                    None => (lo, hi),
+                };
+                if hi <= lo {
+                    (lo + hi) / 2.0
+                } else {
+                    lo + (hi - lo) * rng.uniform()
+                }
+            })
+            .collect()
+    }
+
+    /// The next pose from `from`: every candidate passes limits, collisions, its path and, with
+    /// a camera pose, the visibility test; the best adds the most information to `info` (with a
+    /// view) or lies farthest from `visited` (without). None when no candidate passes.
+    pub fn next(
+        &self,
+        from: &[f64],
+        view: Option<&View>,
+        info: &Matrix6<f64>,
+        visited: &[Vec<f64>],
+        rng: &mut Rng,
+        stats: &mut Stats,
+    ) -> Option<Pick> {
+        let mut best: Option<(f64, Pick)> = None;
+        for _ in 0..self.cfg.candidates {
+            let q = self.random(rng, if view.is_none() { Some(from) } else { None });
+            stats.checked += 1;
+            if let Err(r) = self.check_pose(&q) {
+                stats.reject(&r);
+                continue;
+            }
+            let (score, information, visible) = match view {
+                Some(v) => {
+                    let s = self.view(&q, v);
+                    if s.fraction < self.cfg.min_visible {
+                        stats.reject(&Reject::Unseen);
+                        continue;
+                    }
+                    (log_det(&(info + s.information)), s.information, s.fraction)
+                }
+                None => {
+                    let d = visited
+                        .iter()
+                        .chain(std::iter::once(&from.to_vec()))
+                        .map(|p| p.iter().zip(&q).map(|(a, b)| (a - b).powi(2)).sum::<f64>())
+                        .fold(f64::INFINITY, f64::min);
+                    (d, Matrix6::zeros(), f64::NAN)
+                }
+            };
+            if best.as_ref().is_some_and(|(b, _)| *b >= score) {
+                continue;
+            }
+            if let Err(r) = self.check_path(from, &q) {
+                stats.reject(&r);
+                continue;
+            }
+            best = Some((
+                score,
+                Pick {
+                    q,
+                    information,
+                    visible,
+                },
+            ));
+        }
+        best.map(|(_, p)| p)
+    }
+}

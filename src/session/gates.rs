@@ -1,0 +1,76 @@
+//! Quality gates: nothing is published unless the result fits the data, is certain enough,
+//! and agrees with the previous calibration within what the config allows.
+
+use serde::{Deserialize, Serialize};
+
+use crate::report::CalibrationResult;
+
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Gates {
+    pub min_inlier_fraction: f64,
+    pub max_residual_rms_m: f64,
+    pub max_stddev_mm: f64,
+    pub max_stddev_deg: f64,
+    /// Largest change from the previous result (a moved camera is expected to change it;
+    /// beyond this the result is held back for a person to look at).
+    pub max_change_mm: f64,
+    pub max_change_deg: f64,
+}
+
+impl Default for Gates {
+    fn default() -> Self {
+        Self {
+            min_inlier_fraction: 0.6,
+            max_residual_rms_m: 0.01,
+            max_stddev_mm: 5.0,
+            max_stddev_deg: 0.5,
+            max_change_mm: 200.0,
+            max_change_deg: 20.0,
+        }
+    }
+}
+
+impl Gates {
+    /// The reasons the result fails, empty when it passes.
+    pub fn check(
+        &self,
+        r: &CalibrationResult,
+        previous: Option<&CalibrationResult>,
+    ) -> Vec<String> {
+        let mut why = Vec::new();
+        if r.metrics.inlier_fraction < self.min_inlier_fraction {
+            why.push(format!(
+                "inlier fraction {:.2} < {:.2}",
+                r.metrics.inlier_fraction, self.min_inlier_fraction
+            ));
+        }
+        if r.metrics.residual_rms_m > self.max_residual_rms_m {
+            why.push(format!(
+                "residual RMS {:.4} m > {:.4} m",
+                r.metrics.residual_rms_m, self.max_residual_rms_m
+            ));
+        }
+        let sm = r.stddev_mm.iter().copied().fold(0.0, f64::max);
+        let sd = r.stddev_deg.iter().copied().fold(0.0, f64::max);
+        // NaN stddevs fail too.
+        if sm.is_nan() || sd.is_nan() || sm > self.max_stddev_mm || sd > self.max_stddev_deg {
+            why.push(format!(
+                "stddev {sm:.2} mm / {sd:.3} deg above {} mm / {} deg",
+                self.max_stddev_mm, self.max_stddev_deg
+            ));
+        }
+        if let Some(p) = previous {
+            let (a, b) = (r.transform(), p.transform());
+            let dt = (a.translation.vector - b.translation.vector).norm() * 1e3;
+            let dr = a.rotation.angle_to(&b.rotation).to_degrees();
+            if dt > self.max_change_mm || dr > self.max_change_deg {
+                why.push(format!(
+                    "{dt:.1} mm / {dr:.2} deg from the previous calibration (limit {} mm / {} deg)",
+                    self.max_change_mm, self.max_change_deg
+                ));
+            }
+        }
+        why
+    }
+}

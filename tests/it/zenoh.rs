@@ -1,0 +1,388 @@
+//! The drivers over a real zenoh network on loopback (tcp/127.0.0.1, no multicast): the
+//! simulated cell served by `hydra sim-node` (in this process and in another), the robot and
+//! camera drivers against it, tf_static, replay and recording.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use super::*;
+use drivers::ros_zenoh::{read_static, Node, ZenohCamera, ZenohRobot, ZenohSettings};
+use drivers::{Camera, MoveOutcome, Robot as _, Tolerances};
+use hydra::cell::{camera_topics, robot_topics};
+
+pub(crate) fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+pub(crate) async fn client(port: u16) -> Arc<Node> {
+    let node = Node::open(&ZenohSettings::loopback(port, false), "hydra_test")
+        .await
+        .unwrap();
+    // Routes need a moment after the session connects.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    node
+}
+
+fn tol() -> Tolerances {
+    Tolerances {
+        position: 0.005,
+        goal_time: 1.0,
+    }
+}
+
+/// A goal `delta` rad from `q` on every joint, kept inside the limits.
+fn nearby(robot: &Robot, q: &[f64], delta: f64) -> Vec<f64> {
+    let act: Vec<_> = robot.joints.iter().filter(|j| j.is_actuated()).collect();
+    q.iter()
+        .zip(&act)
+        .map(|(v, j)| {
+            let g = v + delta;
+            if g < j.upper - 0.05 {
+                g
+            } else {
+                v - delta
+            }
+        })
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn robot_camera_and_tf_static_over_loopback_in_one_process() {
+    let cfg = sim_config();
+    let port = free_port();
+    let sim = hydra::simnode::start(&cfg, &ZenohSettings::loopback(port, true), 1)
+        .await
+        .unwrap();
+    let node = client(port).await;
+    let joints = sim.cell.robot.actuated_joints();
+    let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints.clone()))
+        .await
+        .unwrap();
+    let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
+    let q: Vec<f64> = joints
+        .iter()
+        .map(|n| js.position[js.name.iter().position(|m| m == n).unwrap()])
+        .collect();
+    // A goal is sent, accepted and completed; the arm is where it was sent.
+    let goal = nearby(&sim.cell.robot, &q, 0.1);
+    let out = robot
+        .move_to(&goal, Duration::from_secs(1), &tol())
+        .await
+        .unwrap();
+    assert_eq!(out, MoveOutcome::Reached);
+    let truth = sim.robot.true_joint_values();
+    let act = sim.cell.robot.joint_values(&joints, &goal, "goal").unwrap();
+    assert!(truth.iter().zip(&act).all(|(a, b)| (a - b).abs() < 0.005));
+    // One is aborted: outside the joint limits (the far end refuses it).
+    let mut bad = goal.clone();
+    bad[0] = 100.0;
+    match robot
+        .move_to(&bad, Duration::from_secs(1), &tol())
+        .await
+        .unwrap()
+    {
+        MoveOutcome::Aborted(why) => assert!(why.contains("limits"), "{why}"),
+        o => panic!("{o:?}"),
+    }
+    // One is cancelled mid-move: the arm stops.
+    let back = nearby(&sim.cell.robot, &goal, -0.6);
+    let stopper = {
+        let r = Arc::new(robot);
+        let r2 = r.clone();
+        let t = tokio::spawn(async move {
+            tokio::time::sleep(Duration::from_millis(800)).await;
+            r2.stop().await.unwrap();
+        });
+        let out = r
+            .move_to(&back, Duration::from_secs(4), &tol())
+            .await
+            .unwrap();
+        t.await.unwrap();
+        out
+    };
+    match stopper {
+        MoveOutcome::Aborted(why) => assert!(why.contains("cancel"), "{why}"),
+        o => panic!("{o:?}"),
+    }
+    let a = sim.robot.true_joint_values();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let b = sim.robot.true_joint_values();
+    assert_eq!(a, b, "the arm kept moving after the cancel");
+    // Frames flow, paired by stamp.
+    let cam = ZenohCamera::connect(node.clone(), camera_topics(&cfg))
+        .await
+        .unwrap();
+    let f = cam.next_frame().await.unwrap();
+    assert_eq!((f.depth.width, f.depth.height), (1280, 720));
+    assert_eq!(f.camera_info.header.stamp, f.stamp);
+    assert!(f.color.is_some());
+    // The driver's camera_link -> optical is on /tf_static for late joiners.
+    let statics = read_static(&node, Duration::from_secs(2)).await.unwrap();
+    assert!(
+        statics.iter().any(|t| t.header.frame_id == "camera_link"
+            && t.child_frame_id == "camera_color_optical_frame"),
+        "{statics:?}"
+    );
+    // Garbage on the joint-state key is dropped; states keep coming.
+    node.put_key("joint_states", vec![1, 2, 3]).await.unwrap();
+    let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints))
+        .await
+        .unwrap();
+    robot.wait_for_state(Duration::from_secs(5)).await.unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sim_node_in_another_process() {
+    let port = free_port();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hydra"))
+        .args([
+            "sim-node",
+            "--config",
+            root().join("config/sim.toml").to_str().unwrap(),
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+        ])
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let cfg = sim_config();
+    let result = async {
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let node = client(port).await;
+        let truth = node
+            .get_key(hydra::simnode::TRUTH_KEY, Duration::from_secs(10))
+            .await?;
+        let v: serde_json::Value = serde_json::from_slice(&truth).unwrap();
+        assert_eq!(v["child_frame"], "camera_color_optical_frame");
+        let joints = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages())
+            .unwrap()
+            .actuated_joints();
+        let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints)).await?;
+        robot.wait_for_state(Duration::from_secs(10)).await?;
+        let cam = ZenohCamera::connect(node.clone(), camera_topics(&cfg)).await?;
+        let f = cam.next_frame().await?;
+        Ok::<_, drivers::Error>(f.depth.width)
+    }
+    .await;
+    // SIGTERM: the node stops its robot and exits cleanly.
+    unsafe_kill_term(child.id());
+    let status = child.wait().unwrap();
+    assert_eq!(result.unwrap(), 1280);
+    assert!(status.success(), "{status:?}");
+}
+
+/// SIGTERM through the `kill` command (no libc dependency for one call).
+pub(crate) fn unsafe_kill_term(pid: u32) {
+    Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status()
+        .unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replayed_recording_arrives_exactly_and_the_recorder_writes_it_back() {
+    let port = free_port();
+    let player = Node::open(&ZenohSettings::loopback(port, true), "player")
+        .await
+        .unwrap();
+    let listener = client(port).await;
+    let bag = Bag::open(&fixtures().join("xarm7_realsense.mcap")).unwrap();
+    let topics: Vec<(String, String)> = bag
+        .topics
+        .iter()
+        .map(|(n, t)| (n.clone(), t.type_name.clone()))
+        .collect();
+    let dir = tmp("zenoh-record");
+    let out = dir.join("recorded.mcap");
+    let rec = drivers::recorder::Recorder::start(&listener, &topics, &out)
+        .await
+        .unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let n = drivers::replay::replay_bag(&player, &bag, None)
+        .await
+        .unwrap();
+    // Let the last messages land.
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    rec.finish().unwrap();
+    let again = Bag::open(&out).unwrap();
+    let mut total = 0;
+    for (name, t) in &bag.topics {
+        let r = again.topic(name).unwrap();
+        assert_eq!(r.type_name, t.type_name);
+        let a: Vec<&Vec<u8>> = t.messages.iter().map(|m| &m.data).collect();
+        let b: Vec<&Vec<u8>> = r.messages.iter().map(|m| &m.data).collect();
+        assert_eq!(a.len(), b.len(), "{name}: messages lost or duplicated");
+        assert!(a == b, "{name}: payloads differ");
+        total += b.len();
+    }
+    assert_eq!(total, n);
+    // And the recorded bag calibrates like the original.
+    let r0 = run(&config(), &OfflineOptions::default()).unwrap();
+    let r1 = run(
+        &config(),
+        &OfflineOptions {
+            recording: Some(out),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let (dt, dr) = difference(&iso(&r0), &iso(&r1));
+    assert!(dt < 1e-6 && dr < 1e-6, "{dt} mm {dr} deg");
+}
+
+/// Settings with a type hash for every type Hydra puts (tests: no ROS 2 entity announces them).
+fn rmw(port: u16, listen: bool) -> ZenohSettings {
+    let mut s = ZenohSettings::loopback(port, listen);
+    s.layout = "rmw".into();
+    s.domain_id = 7;
+    for t in [
+        "sensor_msgs/msg/JointState",
+        "sensor_msgs/msg/Image",
+        "sensor_msgs/msg/CompressedImage",
+        "sensor_msgs/msg/CameraInfo",
+        "tf2_msgs/msg/TFMessage",
+        "action_msgs/msg/GoalStatusArray",
+        "control_msgs/action/FollowJointTrajectory_FeedbackMessage",
+    ] {
+        s.type_hashes
+            .insert(t.into(), format!("RIHS01_{:064x}", t.len()));
+    }
+    s
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rmw_zenoh_layout_end_to_end() {
+    let cfg = sim_config();
+    let port = free_port();
+    let sim = hydra::simnode::start(&cfg, &rmw(port, true), 2)
+        .await
+        .unwrap();
+    let node = Node::open(&rmw(port, false), "hydra_test").await.unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let joints = sim.cell.robot.actuated_joints();
+    let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints.clone()))
+        .await
+        .unwrap();
+    let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
+    let q: Vec<f64> = joints
+        .iter()
+        .map(|n| js.position[js.name.iter().position(|m| m == n).unwrap()])
+        .collect();
+    let goal = nearby(&sim.cell.robot, &q, 0.05);
+    assert_eq!(
+        robot
+            .move_to(&goal, Duration::from_millis(500), &tol())
+            .await
+            .unwrap(),
+        MoveOutcome::Reached
+    );
+    let cam = ZenohCamera::connect(node.clone(), camera_topics(&cfg))
+        .await
+        .unwrap();
+    cam.next_frame().await.unwrap();
+    // Without a hash, putting is refused with a message naming the type.
+    let node2 = Node::open(
+        &{
+            let mut s = rmw(port, false);
+            s.type_hashes.clear();
+            s
+        },
+        "t2",
+    )
+    .await
+    .unwrap();
+    let e = match drivers::ros_zenoh::ZenohTfSink::new(&node2).await {
+        Ok(_) => panic!("no hash, yet a publisher"),
+        Err(e) => e.to_string(),
+    };
+    assert!(e.contains("TFMessage") && e.contains("type_hashes"), "{e}");
+}
+
+/// The recorder on a session driven over zenoh, then `hydra offline` on that bag: the
+/// simulated truth comes back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn offline_on_a_recorded_sim_node_session_finds_the_truth() {
+    let mut cfg = sim_config();
+    cfg.segment.method = "motion".into();
+    let port = free_port();
+    let sim = hydra::simnode::start(&cfg, &ZenohSettings::loopback(port, true), 3)
+        .await
+        .unwrap();
+    let node = client(port).await;
+    let joints = sim.cell.robot.actuated_joints();
+    let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints.clone()))
+        .await
+        .unwrap();
+    robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
+    let dir = tmp("zenoh-session");
+    let out = dir.join("session.mcap");
+    let c = &cfg.camera;
+    let topics = vec![
+        (
+            c.joint_states.clone(),
+            "sensor_msgs/msg/JointState".to_string(),
+        ),
+        (c.depth.clone(), "sensor_msgs/msg/Image".to_string()),
+        (
+            c.camera_info.clone(),
+            "sensor_msgs/msg/CameraInfo".to_string(),
+        ),
+    ];
+    let rec = drivers::recorder::Recorder::start(&node, &topics, &out)
+        .await
+        .unwrap();
+    let mut rng = Rng::new(11);
+    let mut visited = 0;
+    while visited < 6 {
+        let q = hydra::sim::cell::random_configuration(&sim.cell.robot, 0.2, &mut rng);
+        if !sim.cell.above_floor(&q)
+            || sim
+                .cell
+                .capture(&q, 0, Default::default(), &mut rng)
+                .is_none()
+        {
+            continue;
+        }
+        let goal: Vec<f64> = sim
+            .cell
+            .robot
+            .joints
+            .iter()
+            .zip(&q)
+            .filter(|(j, _)| j.is_actuated())
+            .map(|(_, v)| *v)
+            .collect();
+        // Long enough for the arm's velocity limits (as a planner would ask).
+        let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);
+        let out = robot
+            .move_to(&goal, Duration::from_secs_f64(t), &tol())
+            .await
+            .unwrap();
+        assert_eq!(out, MoveOutcome::Reached);
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        visited += 1;
+    }
+    rec.finish().unwrap();
+    let r = run(
+        &cfg,
+        &OfflineOptions {
+            recording: Some(out),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert!(
+        r.configurations_used.len() >= 5,
+        "{:?}",
+        r.configurations_used
+    );
+    let (dt, dr) = difference(&iso(&r), &sim.truth);
+    assert!(
+        dt < 2.0 && dr < 0.1,
+        "{dt:.2} mm {dr:.3} deg from the truth"
+    );
+}

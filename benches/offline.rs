@@ -82,6 +82,109 @@ fn main() {
     );
     segmentation(&cfg, &model, reps);
     transport(&rec, reps);
+    drift(reps);
+}
+
+/// The daemon's drift check on rendered D435 frames: its cost per frame, and over 20 random
+/// cells its detection rate for 5 mm and 0.5 deg knocks and its false alarms for a still
+/// camera and for a person standing between camera and robot (5 checks each, the daemon's
+/// 3-of-5 rule).
+fn drift(reps: usize) {
+    use drivers::RgbdFrame;
+    use hydra::daemon::drift::DriftParams;
+    use hydra::daemon::monitor::Monitor;
+    use hydra::daemon::Checker;
+    use hydra::sim::cell::{random_configuration, Cell};
+    use nalgebra::{Isometry3, Vector3};
+    let row = |name: &str, (med, min): (f64, f64)| println!("{name:<40} {med:>12.2} {min:>12.2}");
+    let cfg_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sim.toml");
+    let cfg = Config::load(&cfg_path).expect("sim config");
+    let model = load_robot(&cfg, 0).unwrap();
+    let frame_of = |cell: &Cell, q: &[f64], rng: &mut Rng| -> RgbdFrame {
+        let f = cell.render(q);
+        let c = cell.measure(&f, q, 0, Default::default(), rng);
+        RgbdFrame {
+            stamp: c.stamp,
+            frame_id: c.depth.header.frame_id.clone(),
+            depth: c.depth,
+            color: c.color,
+            camera_info: c.camera_info,
+        }
+    };
+    let mut counts = [0usize; 4];
+    let trials = 20;
+    let mut cost = Vec::new();
+    let names = ["5 mm knock", "0.5 deg knock", "still", "person in view"];
+    for t in 0..trials {
+        let mut rng = Rng::new(100 + t as u64);
+        let cell = Cell::new(
+            model.robot.clone(),
+            model.meshes.clone(),
+            &cfg.sim,
+            "d435",
+            &mut rng,
+        )
+        .unwrap();
+        let q = loop {
+            let q = random_configuration(&cell.robot, 0.2, &mut rng);
+            if cell.above_floor(&q) && cell.capture(&q, 0, Default::default(), &mut rng).is_some() {
+                break q;
+            }
+        };
+        let truth = cell.t_base_camera;
+        let mut checker = Checker::new(&model, 150);
+        checker
+            .set_reference(&model, &frame_of(&cell, &q, &mut rng), &q, &truth)
+            .unwrap();
+        for (k, scenario) in names.iter().enumerate() {
+            let mut c = cell.clone();
+            match k {
+                0 => c.t_base_camera = truth * Isometry3::translation(0.005, 0.0, 0.0),
+                1 => {
+                    c.t_base_camera = truth
+                        * Isometry3::new(
+                            Vector3::zeros(),
+                            Vector3::new(0.0, 0.5f64.to_radians(), 0.0),
+                        )
+                }
+                2 => {}
+                _ => {
+                    let eye = truth.translation.vector;
+                    let side = eye.cross(&Vector3::z()).normalize() * 0.15;
+                    let p = eye * 0.55 + side;
+                    hydra::sim::scene::add_box(
+                        &mut c.background,
+                        &Isometry3::translation(p.x, p.y, 0.85),
+                        &Vector3::new(0.35, 0.35, 1.7),
+                        hydra::sim::scene::CLUTTER,
+                    );
+                }
+            }
+            let mut m = Monitor::new(5, 3, cfg.daemon.threshold_mm);
+            m.background_threshold_mm = cfg.daemon.background_threshold_mm;
+            for _ in 0..5 {
+                let f = frame_of(&c, &q, &mut rng);
+                let t0 = Instant::now();
+                let (r, b) = checker.check(&model, &f, &q, &truth).unwrap();
+                cost.push(t0.elapsed().as_secs_f64() * 1e3);
+                m.update(Some(&r), b.as_ref(), &DriftParams::default());
+            }
+            if m.moved {
+                counts[k] += 1;
+            }
+            let _ = scenario;
+        }
+    }
+    let min = cost.iter().copied().fold(f64::INFINITY, f64::min);
+    let _ = reps;
+    row("drift check per 1280x720 frame", (median(cost), min));
+    for (n, c) in names.iter().zip(counts) {
+        println!(
+            "{:<40} {:>12}",
+            format!("  reported moved: {n}"),
+            format!("{c}/{trials}")
+        );
+    }
 }
 
 fn segmentation(cfg: &Config, model: &hydra::model::RobotModel, reps: usize) {

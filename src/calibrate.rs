@@ -130,6 +130,7 @@ pub async fn run(
         let sim = crate::simnode::start(cfg, &listen, seed).await?;
         let mut connect = listen.clone();
         connect.listen.clear();
+        connect.mode = "client".into();
         connect.connect = vec![format!("tcp/127.0.0.1:{port}")];
         progress(&format!("simulated cell serving on tcp/127.0.0.1:{port}"));
         (connect, Some(sim))

@@ -1172,3 +1172,6 @@ mod sam2;
 
 #[path = "it/zenoh.rs"]
 mod zenoh_loopback;
+
+#[path = "it/live.rs"]
+mod live;

@@ -18,6 +18,11 @@ pub struct DriftParams {
     pub iterations: usize,
     /// Fewer matches than this: inconclusive.
     pub min_matches: usize,
+    /// ... or fewer than this share of the points that should be seen (something stands in
+    /// front of them: a person, a tool).
+    pub min_matched_fraction: f64,
+    /// Depth noise sigma = a + b z^2 (m), to weight far points less (D435-like defaults).
+    pub noise: [f64; 2],
 }
 
 impl Default for DriftParams {
@@ -27,6 +32,8 @@ impl Default for DriftParams {
             max_residual: 0.03,
             iterations: 4,
             min_matches: 150,
+            min_matched_fraction: 0.5,
+            noise: [1e-3, 1.7e-3],
         }
     }
 }
@@ -43,6 +50,7 @@ pub struct DriftCheck {
 impl DriftCheck {
     pub fn conclusive(&self, p: &DriftParams) -> bool {
         self.matched >= p.min_matches
+            && self.matched as f64 >= p.min_matched_fraction * self.considered as f64
     }
 }
 
@@ -86,8 +94,11 @@ pub fn projective_icp(
             if r.abs() > p.max_residual {
                 continue;
             }
-            let c = o.coords.cross(&n);
-            rows.push((Vector6::new(c.x, c.y, c.z, n.x, n.y, n.z), r));
+            // Rows and residuals in units of the depth noise there.
+            let sigma = p.noise[0] + p.noise[1] * o.z * o.z;
+            let c = o.coords.cross(&n) / sigma;
+            let nn = n / sigma;
+            rows.push((Vector6::new(c.x, c.y, c.z, nn.x, nn.y, nn.z), r / sigma));
         }
         last.matched = rows.len();
         last.occluded = occluded;
@@ -97,7 +108,7 @@ pub fn projective_icp(
         // Huber weights from the MAD scale (eqs. 12-13).
         let mut abs: Vec<f64> = rows.iter().map(|(_, r)| r.abs()).collect();
         abs.sort_by(f64::total_cmp);
-        let sigma = (abs[abs.len() / 2] / 0.6745).max(1e-4);
+        let sigma = (abs[abs.len() / 2] / 0.6745).max(0.1);
         let kappa = 1.345 * sigma;
         let mut h = Matrix6::zeros();
         let mut g = Vector6::zeros();
@@ -183,6 +194,11 @@ pub fn background_points(
             if exclude.get(v * w + u).copied().unwrap_or(false) {
                 continue;
             }
+            // Far background is too noisy to tell a millimetre shift.
+            let z = depth.z[v * w + u];
+            if z.is_nan() || z > 3.0 {
+                continue;
+            }
             let (Some(p), Some(a), Some(b), Some(c), Some(e)) = (
                 at(u, v),
                 at(u + d, v),
@@ -264,7 +280,7 @@ mod tests {
         assert!(c.conclusive(&p));
         assert!(c.displacement_mm < 0.5, "{c:?}");
         let t = Isometry3::from_parts(
-            Translation3::new(0.005, 0.0, 0.0),
+            Translation3::new(0.003, 0.002, 0.004),
             UnitQuaternion::identity(),
         );
         let (map, k, moved) = scene(&t);

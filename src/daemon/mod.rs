@@ -46,8 +46,10 @@ pub struct DaemonConfig {
     /// A move is declared when `trigger` of the last `window` checks are flagged.
     pub window: usize,
     pub trigger: usize,
-    /// A check is flagged above this RMS displacement (mm).
+    /// A check is flagged above this RMS displacement of the robot's points (mm) ...
     pub threshold_mm: f64,
+    /// ... or, while the robot is hidden, of the static background's points (mm).
+    pub background_threshold_mm: f64,
     /// Matches a check needs to count.
     pub min_matches: usize,
     /// `immediately`, `when_idle` or `on_request`.
@@ -68,10 +70,11 @@ pub struct DaemonConfig {
 impl Default for DaemonConfig {
     fn default() -> Self {
         Self {
-            check_period: 1.0,
+            check_period: 0.5,
             window: 5,
             trigger: 3,
             threshold_mm: 1.5,
+            background_threshold_mm: 5.0,
             min_matches: 150,
             policy: "immediately".into(),
             idle_seconds: 10.0,
@@ -258,6 +261,7 @@ pub async fn connect_settings(
     let sim = crate::simnode::start(cfg, &listen, seed).await?;
     let mut c = listen;
     c.listen.clear();
+    c.mode = "client".into();
     c.connect = vec![format!("tcp/127.0.0.1:{port}")];
     Ok((c, Some(sim)))
 }
@@ -332,6 +336,7 @@ pub async fn run(
     } else {
         shared.set("uncalibrated", "no stored calibration");
     }
+    let written = Mutex::new(String::new());
     let write_state = |s: &Status| {
         let _ = write_atomic(
             &state_path,
@@ -339,8 +344,10 @@ pub async fn run(
                 .unwrap_or_default()
                 .as_bytes(),
         );
+        *written.lock().expect("state lock") = s.state.clone();
     };
     let mut monitor = Monitor::new(d.window, d.trigger, d.threshold_mm);
+    monitor.background_threshold_mm = d.background_threshold_mm;
     let mut checker = Checker::new(&model, d.min_matches);
     let mut pending = current.is_none()
         || restored
@@ -355,6 +362,7 @@ pub async fn run(
         skipped: Vec::new(),
     };
     let mut idle_since: Option<Instant> = None;
+    let mut wanted = false;
     systemd::notify("READY=1");
     let watchdog = systemd::watchdog_period();
     let period = Duration::from_secs_f64(d.check_period);
@@ -378,7 +386,7 @@ pub async fn run(
     loop {
         tokio::select! {
             _ = tokio::time::sleep(period) => {}
-            _ = stop_rx.wait_for(|v| *v) => break,
+            _ = crate::session::stopped(&mut stop_rx) => break,
         }
         // Every loop is well inside half the watchdog interval (check_period is seconds).
         if watchdog.is_some() {
@@ -484,9 +492,17 @@ pub async fn run(
                 }
             }
         }
-        let req = std::mem::take(&mut *requested.lock().expect("trigger lock"));
+        // A request counts until it is served (with motion forbidden, once enough rest
+        // poses are in).
+        if std::mem::take(&mut *requested.lock().expect("trigger lock")) {
+            pending = true;
+            wanted = true;
+            if shared.get().state != "collecting" {
+                shared.set("moved", "recalibration requested");
+            }
+        }
         let go = match d.policy.as_str() {
-            _ if req => true,
+            _ if wanted => true,
             "immediately" => pending,
             "when_idle" => {
                 pending && idle_since.is_some_and(|t| t.elapsed().as_secs_f64() >= d.idle_seconds)
@@ -539,6 +555,7 @@ pub async fn run(
                         shared.set("calibrated", "recalibrated and published");
                         current = Some(r);
                         pending = false;
+                        wanted = false;
                         monitor.reset();
                         checker.reference = None;
                         passive.captures.clear();
@@ -561,7 +578,7 @@ pub async fn run(
             }
         }
         let s = shared.get();
-        if s.state != before {
+        if s.state != *written.lock().expect("state lock") {
             write_state(&s);
         }
         publish_status(&s);

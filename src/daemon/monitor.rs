@@ -13,6 +13,8 @@ pub struct Monitor {
     window: usize,
     trigger: usize,
     threshold_mm: f64,
+    /// The background check is noisier (far, flat surfaces): its own threshold.
+    pub background_threshold_mm: f64,
     recent: VecDeque<bool>,
     pub moved: bool,
 }
@@ -30,6 +32,7 @@ impl Monitor {
             window: window.max(1),
             trigger: trigger.clamp(1, window.max(1)),
             threshold_mm,
+            background_threshold_mm: 3.0 * threshold_mm,
             recent: VecDeque::new(),
             moved: false,
         }
@@ -44,7 +47,9 @@ impl Monitor {
     ) -> Verdict {
         let flag = match (robot, background) {
             (Some(r), _) if r.conclusive(p) => Some(r.displacement_mm > self.threshold_mm),
-            (_, Some(b)) if b.conclusive(p) => Some(b.displacement_mm > self.threshold_mm),
+            (_, Some(b)) if b.conclusive(p) => {
+                Some(b.displacement_mm > self.background_threshold_mm)
+            }
             _ => None,
         };
         let Some(f) = flag else {
@@ -107,6 +112,7 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(m.update(Some(&hidden), Some(&c(9.0)), &p), Verdict::Moved);
+        assert_eq!(m.update(Some(&hidden), Some(&c(3.0)), &p), Verdict::Steady);
         assert_eq!(m.update(Some(&hidden), None, &p), Verdict::Inconclusive);
     }
 }

@@ -112,6 +112,11 @@ pub struct SessionOutcome {
     pub stopped_early: bool,
 }
 
+/// Completes once a stop is requested (the guard `wait_for` returns is not `Send`).
+pub async fn stopped(rx: &mut watch::Receiver<bool>) {
+    let _ = rx.wait_for(|v| *v).await;
+}
+
 /// Things that end a session early, each naming its cause.
 fn abort(msg: impl Into<String>) -> HydraError {
     HydraError::Input(format!("session aborted: {}", msg.into()))
@@ -212,7 +217,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let mut stop = self.stop.clone();
         let outcome = tokio::select! {
             o = self.robot.move_to(goal, duration, &tol) => o,
-            _ = stop.wait_for(|v| *v) => {
+            _ = stopped(&mut stop) => {
                 let _ = self.robot.stop().await;
                 return Err(abort("stop requested; the robot was stopped"));
             }
@@ -253,7 +258,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let mut stop = self.stop.clone();
         let f = tokio::select! {
             f = capture::capture(self.camera, s.frames, settled.header.stamp) => f.map_err(|e| abort(e.to_string()))?,
-            _ = stop.wait_for(|v| *v) => return Err(abort("stop requested")),
+            _ = stopped(&mut stop) => return Err(abort("stop requested")),
         };
         Ok((
             Capture {

@@ -386,3 +386,38 @@ async fn offline_on_a_recorded_sim_node_session_finds_the_truth() {
         "{dt:.2} mm {dr:.3} deg from the truth"
     );
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn plain_keys_route_between_two_peers_through_the_router() {
+    let port = free_port();
+    let router = Node::open(&ZenohSettings::loopback(port, true), "router")
+        .await
+        .unwrap();
+    let a = client(port).await;
+    let b = client(port).await;
+    for (name, from, to) in [
+        ("router->b", &router, &b),
+        ("a->router", &a, &router),
+        ("a->b", &a, &b),
+        ("b->b", &b, &b),
+    ] {
+        let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+        let _s = to
+            .subscribe_key("hydra/trigger", move |v| {
+                let _ = tx.send(v);
+            })
+            .await
+            .unwrap();
+        let mut got = None;
+        for _ in 0..20 {
+            from.put_key("hydra/trigger", b"now".to_vec())
+                .await
+                .unwrap();
+            if let Ok(Some(v)) = tokio::time::timeout(Duration::from_millis(250), rx.recv()).await {
+                got = Some(v);
+                break;
+            }
+        }
+        assert_eq!(got.as_deref(), Some(&b"now"[..]), "{name}");
+    }
+}

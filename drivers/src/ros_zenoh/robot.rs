@@ -278,6 +278,12 @@ impl Robot for ZenohRobot {
                         .fold(0.0, f64::max)
                 })
             };
+            if self.stale() {
+                return Ok(MoveOutcome::Aborted(format!(
+                    "joint states on `{}` went stale: arrival cannot be confirmed",
+                    self.topics.joint_states
+                )));
+            }
             match off {
                 Some(o) if o <= tolerances.position => return Ok(MoveOutcome::Reached),
                 _ if Instant::now() >= end => {

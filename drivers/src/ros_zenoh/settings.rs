@@ -19,6 +19,8 @@ pub struct ZenohSettings {
     pub listen: Vec<String>,
     /// UDP multicast scouting (off for loopback tests and routed deployments).
     pub multicast_scouting: bool,
+    /// Gossip scouting: peers learn of each other through the peers they are connected to.
+    pub gossip: bool,
     /// `bridge` (zenoh-bridge-ros2dds: key = topic without its leading slash, under
     /// `namespace`) or `rmw` (rmw_zenoh: `<domain>/<topic>/<dds type>/<type hash>`).
     pub layout: String,
@@ -44,6 +46,7 @@ impl Default for ZenohSettings {
             connect: Vec::new(),
             listen: Vec::new(),
             multicast_scouting: true,
+            gossip: true,
             layout: "bridge".into(),
             namespace: String::new(),
             domain_id: 0,
@@ -60,11 +63,13 @@ fn bad(key: &str, e: impl std::fmt::Display) -> Error {
 }
 
 impl ZenohSettings {
-    /// Loopback-only settings for tests and `hydra sim-node`: listen or connect on
-    /// 127.0.0.1:`port`, no multicast.
+    /// Loopback-only settings for tests and `hydra sim-node`: a router listening on
+    /// 127.0.0.1:`port` (it routes between everything connected to it, as zenohd or
+    /// rmw_zenohd does in a cell), or a client of it; no multicast.
     pub fn loopback(port: u16, listen: bool) -> Self {
         let ep = format!("tcp/127.0.0.1:{port}");
         Self {
+            mode: if listen { "router" } else { "client" }.into(),
             connect: if listen { vec![] } else { vec![ep.clone()] },
             listen: if listen { vec![ep] } else { vec![] },
             multicast_scouting: false,
@@ -116,9 +121,7 @@ impl ZenohSettings {
             "scouting/multicast/enabled",
             self.multicast_scouting.to_string(),
         )?;
-        if !self.multicast_scouting {
-            set("scouting/gossip/enabled", "false".into())?;
-        }
+        set("scouting/gossip/enabled", self.gossip.to_string())?;
         // The advanced publisher's cache (tf_static) needs timestamps.
         set(
             "timestamping/enabled",

@@ -1,0 +1,650 @@
+//! The live cell: the pose planner's checks, `hydra calibrate` end to end on the simulated
+//! cell over zenoh on loopback, faults mid-session, and the daemon's drift watch.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use super::zenoh_loopback::{free_port, unsafe_kill_term};
+use super::*;
+use drivers::ros_zenoh::{Node, ZenohSettings};
+use hydra::calibrate::{run as calibrate_cell, CalibrateOptions};
+use hydra::plan::collision::{EnvBox, Hit};
+use hydra::plan::{PlanConfig, Planner, Reject};
+
+fn live_config(dir: &Path) -> Config {
+    let mut cfg = sim_config();
+    cfg.session.output_dir = dir.to_path_buf();
+    cfg.session.max_poses = 5;
+    cfg.session.min_poses = 4;
+    cfg.session.speed = 0.5;
+    cfg
+}
+
+fn model() -> hydra::model::RobotModel {
+    hydra::offline::load_robot(&sim_config(), 0).unwrap()
+}
+
+fn act(robot: &Robot, full: &[f64]) -> Vec<f64> {
+    robot
+        .joints
+        .iter()
+        .zip(full)
+        .filter(|(j, _)| j.is_actuated())
+        .map(|(_, v)| *v)
+        .collect()
+}
+
+#[test]
+fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
+    let m = model();
+    let planner = Planner::new(&m, PlanConfig::default());
+    let n = planner.joint_names().len();
+    let zero = vec![0.0; n];
+    planner.check_pose(&zero).unwrap();
+    let mut bad = zero.clone();
+    bad[1] = 50.0;
+    assert!(matches!(planner.check_pose(&bad), Err(Reject::Limits(_))));
+    // Folding the elbow fully back drives the forearm into the upper arm or the base.
+    let mut rng = Rng::new(4);
+    let mut reasons = std::collections::BTreeSet::new();
+    let mut path_caught = false;
+    let mut prev: Option<Vec<f64>> = None;
+    for _ in 0..300 {
+        let q = act(
+            &m.robot,
+            &hydra::sim::cell::random_configuration(&m.robot, 0.0, &mut rng),
+        );
+        match planner.check_pose(&q) {
+            Ok(()) => {
+                if let Some(p) = prev.as_ref().filter(|_| !path_caught) {
+                    if planner.check_path(p, &q).is_err() {
+                        path_caught = true;
+                    }
+                }
+                prev = Some(q);
+            }
+            Err(r) => {
+                reasons.insert(r.reason());
+            }
+        }
+    }
+    assert!(reasons.contains("self-collision"), "{reasons:?}");
+    assert!(reasons.contains("floor"), "{reasons:?}");
+    assert!(
+        path_caught,
+        "no safe pair with an unsafe path between them in 300 draws"
+    );
+    // A box where the arm stands.
+    let cfg = PlanConfig {
+        boxes: vec![EnvBox {
+            center: [0.0, 0.0, 0.5],
+            size: [0.2, 0.2, 0.2],
+        }],
+        ..Default::default()
+    };
+    let boxed = Planner::new(&m, cfg);
+    assert!(matches!(
+        boxed.check_pose(&zero),
+        Err(Reject::Collision(Hit::Box(_, 0)))
+    ));
+    // A wall between the camera and the robot: nothing is seen, so nothing is picked.
+    let cell = sim_cell("d435", 2);
+    let eye = cell.t_base_camera.translation.vector;
+    let c = eye * 0.65;
+    let cfg = PlanConfig {
+        boxes: vec![EnvBox {
+            center: [c.x, c.y, c.z],
+            size: [0.8, 0.8, 0.8],
+        }],
+        ..Default::default()
+    };
+    let walled = Planner::new(&m, cfg);
+    let view = hydra::plan::view::View {
+        t_base_camera: cell.t_base_camera,
+        width: cell.camera.width,
+        height: cell.camera.height,
+        fx: cell.camera.fx,
+        fy: cell.camera.fy,
+        cx: cell.camera.cx,
+        cy: cell.camera.cy,
+    };
+    let mut stats = hydra::plan::Stats::default();
+    let pick = walled.next(
+        &zero,
+        Some(&view),
+        &nalgebra::Matrix6::zeros(),
+        &[],
+        &mut Rng::new(1),
+        &mut stats,
+    );
+    assert!(pick.is_none(), "picked a pose the camera cannot see");
+    assert!(
+        stats.rejected.get("poorly seen").copied().unwrap_or(0) > 0,
+        "{stats:?}"
+    );
+    // Unwalled, the same view picks a pose, and it is seen.
+    let mut stats = hydra::plan::Stats::default();
+    let pick = planner
+        .next(
+            &zero,
+            Some(&view),
+            &nalgebra::Matrix6::zeros(),
+            &[],
+            &mut Rng::new(1),
+            &mut stats,
+        )
+        .expect("a visible pose");
+    assert!(pick.visible >= 0.5);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn calibrate_from_a_cold_start_on_the_simulated_cell() {
+    let dir = tmp("calibrate-cold");
+    let cfg = live_config(&dir);
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let out = calibrate_cell(
+        &cfg,
+        &CalibrateOptions {
+            yes: true,
+            ..Default::default()
+        },
+        rx,
+        |_| false,
+        |m| eprintln!("calibrate: {m}"),
+    )
+    .await
+    .unwrap();
+    let t = out.truth.unwrap();
+    let (dt, dr) = difference(&out.result.transform(), &t);
+    eprintln!(
+        "cold start: {dt:.3} mm {dr:.4} deg; {} poses; planner {:?}; {:.1} s wall, {:.1} s travel",
+        out.session.recording.captures.len(),
+        out.session.stats,
+        out.session.wall_seconds,
+        out.session.travel_seconds
+    );
+    assert!(dt < 2.0 && dr < 0.1, "{dt} mm {dr} deg");
+    assert!(
+        out.rejected_because.is_empty(),
+        "{:?}",
+        out.rejected_because
+    );
+    // Every pose that was sent passes the planner's checks.
+    let m = model();
+    let planner = Planner::new(&m, cfg.plan.clone());
+    for q in &out.session.sent {
+        planner.check_pose(q).unwrap();
+    }
+    assert!(out.session.stats.checked > 0);
+    // The outputs: result, overlays, report, the session bag (which re-reads).
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    assert_eq!(result["parent_frame"], "link_base");
+    assert!(dir.join("report.md").exists());
+    assert!(dir.join("overlay_0.png").exists());
+    let bag = Bag::open(out.bag.as_ref().unwrap()).unwrap();
+    assert!(bag.topics["/joint_states"].messages.len() > 100);
+    assert!(bag.topics.contains_key("/tf_static"));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_motion_unless_enabled_and_confirmed() {
+    let dir = tmp("calibrate-refuse");
+    let mut cfg = live_config(&dir);
+    cfg.session.motion_enabled = false;
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let e = calibrate_cell(
+        &cfg,
+        &CalibrateOptions {
+            yes: true,
+            ..Default::default()
+        },
+        rx.clone(),
+        |_| true,
+        |_| {},
+    )
+    .await
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("motion is disabled"), "{e}");
+    cfg.session.motion_enabled = true;
+    let e = calibrate_cell(
+        &cfg,
+        &CalibrateOptions::default(),
+        rx,
+        |plan| {
+            assert!(plan.contains("start pose"));
+            false
+        },
+        |_| {},
+    )
+    .await
+    .err()
+    .unwrap()
+    .to_string();
+    assert!(e.contains("not confirmed"), "{e}");
+    assert!(!dir.join("result.json").exists());
+}
+
+/// A sim node on loopback and a config whose cell is that network.
+async fn served(seed: u64, dir: &Path) -> (hydra::simnode::SimNode, Config) {
+    let mut cfg = live_config(dir);
+    let port = free_port();
+    let sim = hydra::simnode::start(&cfg, &ZenohSettings::loopback(port, true), seed)
+        .await
+        .unwrap();
+    cfg.session.cell = "zenoh".into();
+    cfg.zenoh = ZenohSettings::loopback(port, false);
+    (sim, cfg)
+}
+
+async fn fault(
+    name: &str,
+    inject: impl FnOnce(Arc<hydra::sim::devices::SimRobot>) + Send + 'static,
+    expect: &str,
+) {
+    let dir = tmp(name);
+    std::fs::write(dir.join("result.json"), b"{\"previous\": true}").unwrap();
+    let (sim, cfg) = served(5, &dir).await;
+    let robot = sim.robot.clone();
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let t = tokio::spawn(async move {
+        tokio::time::sleep(Duration::from_millis(2500)).await;
+        inject(robot);
+    });
+    let e = calibrate_cell(
+        &cfg,
+        &CalibrateOptions {
+            yes: true,
+            ..Default::default()
+        },
+        rx,
+        |_| false,
+        |_| {},
+    )
+    .await
+    .err()
+    .expect("the session should fail")
+    .to_string();
+    t.await.unwrap();
+    assert!(e.contains(expect), "{name}: {e}");
+    // The arm is at rest and the previous result is untouched.
+    let a = sim.robot.true_joint_values();
+    tokio::time::sleep(Duration::from_millis(400)).await;
+    assert_eq!(
+        a,
+        sim.robot.true_joint_values(),
+        "{name}: the arm still moves"
+    );
+    assert_eq!(
+        std::fs::read(dir.join("result.json")).unwrap(),
+        b"{\"previous\": true}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn faults_stop_the_robot_and_keep_the_previous_result() {
+    fault(
+        "fault-abort",
+        |r| r.faults().set(&r.faults().abort_goals, true),
+        "aborted",
+    )
+    .await;
+    fault(
+        "fault-joints",
+        |r| r.faults().set(&r.faults().joint_states_stopped, true),
+        "stale",
+    )
+    .await;
+    fault(
+        "fault-camera",
+        |r| r.faults().set(&r.faults().camera_stopped, true),
+        "camera stopped",
+    )
+    .await;
+}
+
+#[test]
+fn sigterm_mid_session_stops_and_keeps_the_previous_result() {
+    let dir = tmp("calibrate-sigterm");
+    std::fs::write(dir.join("result.json"), b"{\"previous\": true}").unwrap();
+    let text = std::fs::read_to_string(root().join("config/sim.toml"))
+        .unwrap()
+        .replace("\"../tests/", &format!("\"{}/tests/", root().display()))
+        .replace(
+            "output_dir = \"../target/hydra-sim\"",
+            &format!("output_dir = \"{}\"", dir.display()),
+        );
+    assert!(text.contains(&dir.display().to_string()));
+    let cfg = dir.join("sim.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_hydra"))
+        .args(["calibrate", "--config", cfg.to_str().unwrap(), "--yes"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(8));
+    unsafe_kill_term(child.id());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("stop requested"), "{err}");
+    assert_eq!(
+        std::fs::read(dir.join("result.json")).unwrap(),
+        b"{\"previous\": true}"
+    );
+}
+
+// ---------------------------------------------------------------- daemon
+
+use hydra::daemon::Status;
+use std::sync::Mutex;
+use tokio::time::Instant;
+
+/// A stored calibration equal to the truth (the daemon starts calibrated).
+fn store_truth(dir: &Path, t: &Isometry3<f64>) {
+    let mut r = run(&config(), &OfflineOptions::default()).unwrap();
+    let m = t.to_homogeneous();
+    for i in 0..4 {
+        for j in 0..4 {
+            r.t_parent_child[i][j] = m[(i, j)];
+        }
+    }
+    r.translation_m = [t.translation.x, t.translation.y, t.translation.z];
+    let q = t.rotation.quaternion();
+    r.quaternion_xyzw = [q.i, q.j, q.k, q.w];
+    r.parent_frame = "link_base".into();
+    r.child_frame = "camera_color_optical_frame".into();
+    std::fs::write(dir.join("result.json"), r.to_json()).unwrap();
+}
+
+type Log = Arc<Mutex<Vec<(Instant, Status)>>>;
+
+fn spawn_daemon(
+    cfg: &Config,
+) -> (
+    tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
+    tokio::sync::watch::Sender<bool>,
+    Log,
+) {
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    let log: Log = Arc::new(Mutex::new(Vec::new()));
+    let l = log.clone();
+    let cfg = cfg.clone();
+    let h = tokio::spawn(async move {
+        let settings = cfg.zenoh.clone();
+        hydra::daemon::run(&cfg, &settings, 0, rx, move |s| {
+            l.lock().unwrap().push((Instant::now(), s.clone()))
+        })
+        .await
+    });
+    (h, tx, log)
+}
+
+async fn wait_for(log: &Log, what: &str, limit: Duration, f: impl Fn(&Status) -> bool) -> Instant {
+    let end = Instant::now() + limit;
+    loop {
+        if let Some((t, _)) = log.lock().unwrap().iter().find(|(_, s)| f(s)) {
+            return *t;
+        }
+        assert!(
+            Instant::now() < end,
+            "waited {limit:?} for {what}: {:?}",
+            log.lock().unwrap().last()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn knocked(t: &Isometry3<f64>, dx: f64, deg: f64) -> Isometry3<f64> {
+    t * Isometry3::new(
+        Vector3::new(dx, 0.0, 0.0),
+        Vector3::new(0.0, deg.to_radians(), 0.0),
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn daemon_detects_a_knocked_camera_and_recalibrates() {
+    let dir = tmp("daemon-knock");
+    let (sim, cfg) = served(7, &dir).await;
+    store_truth(&dir, &sim.truth);
+    let (h, tx, log) = spawn_daemon(&cfg);
+    // Still camera: several conclusive checks, no detection.
+    wait_for(&log, "five checks", Duration::from_secs(60), |s| {
+        s.last_robot_check.is_some()
+    })
+    .await;
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    assert!(
+        log.lock().unwrap().iter().all(|(_, s)| s.detections == 0),
+        "false alarm on a still camera"
+    );
+    let knock = Instant::now();
+    sim.robot
+        .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.005, 0.0));
+    let seen = wait_for(&log, "the knock", Duration::from_secs(30), |s| {
+        s.detections >= 1
+    })
+    .await;
+    let latency = (seen - knock).as_secs_f64();
+    eprintln!("5 mm knock detected after {latency:.2} s");
+    assert!(latency <= 5.0, "{latency} s");
+    let done = wait_for(&log, "the recalibration", Duration::from_secs(240), |s| {
+        s.recalibrations >= 1
+    })
+    .await;
+    eprintln!(
+        "recalibrated {:.1} s after detection",
+        (done - seen).as_secs_f64()
+    );
+    let r: hydra::report::CalibrationResult =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    let (dt, dr) = difference(&r.transform(), &sim.robot.true_camera());
+    eprintln!("after the knock: {dt:.3} mm {dr:.4} deg from the new truth");
+    assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
+    assert!(dir.join("history").read_dir().unwrap().count() >= 1);
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+    let state: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("daemon-state.json")).unwrap())
+            .unwrap();
+    let states: Vec<String> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(_, s)| format!("{}: {}", s.state, s.message))
+        .collect();
+    assert_eq!(state["state"], "stopping", "{states:#?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn daemon_is_not_fooled_by_a_person_walking_through() {
+    let dir = tmp("daemon-person");
+    let (sim, mut cfg) = served(8, &dir).await;
+    cfg.daemon.policy = "on_request".into();
+    store_truth(&dir, &sim.truth);
+    let (h, tx, log) = spawn_daemon(&cfg);
+    wait_for(&log, "a first check", Duration::from_secs(60), |s| {
+        s.last_robot_check.is_some()
+    })
+    .await;
+    // A person-sized box walking across between the camera and the robot for 12 s.
+    let eye = sim.truth.translation.vector;
+    let side = eye.cross(&Vector3::z()).normalize();
+    for k in 0..24 {
+        let s = -0.8 + 1.6 * k as f64 / 23.0;
+        let c = eye * 0.55 + side * s;
+        sim.robot.edit_scene(|cell| {
+            let mut bg = cell.background.clone();
+            hydra::sim::scene::add_box(
+                &mut bg,
+                &Isometry3::translation(c.x, c.y, 0.85),
+                &Vector3::new(0.35, 0.35, 1.7),
+                hydra::sim::scene::CLUTTER,
+            );
+            cell.background = bg;
+        });
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        // Only one person: take this step's box out again before the next.
+        sim.robot.edit_scene(|cell| {
+            let n = cell.background.triangles.len() - 12;
+            cell.background.triangles.truncate(n);
+            cell.background.object.truncate(n);
+        });
+    }
+    let l = log.lock().unwrap().clone();
+    let checks = l
+        .iter()
+        .filter(|(_, s)| s.last_robot_check.is_some())
+        .count();
+    assert!(checks >= 8, "{checks} checks");
+    let seen: Vec<String> = l
+        .iter()
+        .filter_map(|(_, s)| {
+            let r = s.last_robot_check.as_ref()?;
+            let b = s.last_background_check.as_ref();
+            Some(format!(
+                "robot {:.2} mm ({}/{} matched, {} hidden) bg {:.2}",
+                r.displacement_mm,
+                r.matched,
+                r.considered,
+                r.occluded,
+                b.map(|b| b.displacement_mm).unwrap_or(f64::NAN)
+            ))
+        })
+        .collect();
+    eprintln!("person walking through: {seen:#?}");
+    assert!(
+        l.iter().all(|(_, s)| s.detections == 0),
+        "the person was taken for a move: {seen:#?}"
+    );
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request() {
+    let dir = tmp("daemon-passive");
+    let (sim, mut cfg) = served(9, &dir).await;
+    cfg.session.motion_enabled = false;
+    cfg.daemon.policy = "on_request".into();
+    cfg.daemon.passive_poses = 5;
+    store_truth(&dir, &sim.truth);
+    sim.robot
+        .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.01, 0.5));
+    let (h, tx, log) = spawn_daemon(&cfg);
+    wait_for(&log, "a first check", Duration::from_secs(60), |s| {
+        s.last_robot_check.is_some()
+    })
+    .await;
+    // Someone asks for a recalibration; the robot goes about its own work meanwhile.
+    let node = Node::open(&cfg.zenoh, "trigger").await.unwrap();
+    // A put before zenoh has routed the new session can be lost: ask until the daemon heard.
+    let (n2, key, l2) = (node.clone(), cfg.daemon.trigger_key.clone(), log.clone());
+    let asker = tokio::spawn(async move {
+        while !l2
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|(_, s)| s.recalibrations >= 1)
+        {
+            n2.put_key(&key, b"now".to_vec()).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        }
+    });
+    let joints = sim.cell.robot.actuated_joints();
+    let robot = drivers::ros_zenoh::ZenohRobot::connect(
+        node.clone(),
+        hydra::cell::robot_topics(&cfg, joints),
+    )
+    .await
+    .unwrap();
+    robot.wait_for_state(Duration::from_secs(5)).await.unwrap();
+    let mut rng = Rng::new(19);
+    let mut rests = 0;
+    while rests < 6
+        && log
+            .lock()
+            .unwrap()
+            .iter()
+            .all(|(_, s)| s.recalibrations == 0)
+    {
+        let q = hydra::sim::cell::random_configuration(&sim.cell.robot, 0.2, &mut rng);
+        if !sim.cell.above_floor(&q)
+            || sim
+                .cell
+                .capture(&q, 0, Default::default(), &mut rng)
+                .is_none()
+        {
+            continue;
+        }
+        let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);
+        let goal = act(&sim.cell.robot, &q);
+        let out = drivers::Robot::move_to(
+            &robot,
+            &goal,
+            Duration::from_secs_f64(t),
+            &drivers::Tolerances::default(),
+        )
+        .await
+        .unwrap();
+        assert_eq!(out, drivers::MoveOutcome::Reached);
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        rests += 1;
+    }
+    wait_for(
+        &log,
+        "the passive recalibration",
+        Duration::from_secs(120),
+        |s| s.recalibrations >= 1,
+    )
+    .await;
+    asker.await.unwrap();
+    let r: hydra::report::CalibrationResult =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    let (dt, dr) = difference(&r.transform(), &sim.robot.true_camera());
+    eprintln!(
+        "passive, on request: {dt:.3} mm {dr:.4} deg from the new truth ({} rest poses)",
+        r.configurations_used.len()
+    );
+    assert!(dt < 3.0 && dr < 0.2, "{dt} mm {dr} deg");
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn daemon_reports_a_silent_camera_and_recovers() {
+    let dir = tmp("daemon-camera");
+    let (sim, mut cfg) = served(10, &dir).await;
+    cfg.daemon.policy = "on_request".into();
+    store_truth(&dir, &sim.truth);
+    let (h, tx, log) = spawn_daemon(&cfg);
+    wait_for(&log, "a first check", Duration::from_secs(60), |s| {
+        s.last_robot_check.is_some()
+    })
+    .await;
+    let f = sim.robot.faults();
+    f.set(&f.camera_stopped, true);
+    wait_for(&log, "the camera error", Duration::from_secs(20), |s| {
+        s.state == "error" && s.message.contains("camera")
+    })
+    .await;
+    let n = log.lock().unwrap().len();
+    f.set(&f.camera_stopped, false);
+    let end = Instant::now() + Duration::from_secs(20);
+    loop {
+        let back = log.lock().unwrap()[n..]
+            .iter()
+            .any(|(_, s)| s.state == "calibrated");
+        if back {
+            break;
+        }
+        assert!(Instant::now() < end, "the daemon did not recover");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    assert!(log.lock().unwrap().iter().all(|(_, s)| s.detections == 0));
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}

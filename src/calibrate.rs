@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use drivers::msg::{RosMessage, TfMessage, Time};
 use drivers::recorder::Recorder;
-use drivers::ros_zenoh::{read_static, Node, ZenohCamera, ZenohRobot, ZenohSettings, ZenohTfSink};
+use drivers::ros_zenoh::{read_static, Node, ZenohCamera, ZenohRobot, ZenohTfSink};
 use drivers::TransformSink;
 use nalgebra::Isometry3;
 use tokio::sync::watch;
@@ -72,14 +72,6 @@ pub fn recorded_topics(cfg: &Config) -> Vec<(String, String)> {
     t
 }
 
-/// Free loopback port for the in-process simulated cell.
-fn free_port() -> Result<u16, HydraError> {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .map_err(|e| HydraError::Input(format!("no free loopback port: {e}")))
-}
-
 /// The plan as shown to the user before anything moves.
 fn plan_text(cfg: &Config, planner: &Planner, start: &[f64]) -> String {
     let s = &cfg.session;
@@ -122,21 +114,10 @@ pub async fn run(
         .unwrap_or_else(|| cfg.resolve(&cfg.session.output_dir));
     let model = load_robot(cfg, seed)?;
     let planner = Planner::new(&model, cfg.plan.clone());
-    let (settings, sim) = if cfg.session.cell == "sim" {
-        let port = free_port()?;
-        let mut listen = ZenohSettings::loopback(port, true);
-        listen.layout = cfg.zenoh.layout.clone();
-        listen.type_hashes = cfg.zenoh.type_hashes.clone();
-        let sim = crate::simnode::start(cfg, &listen, seed).await?;
-        let mut connect = listen.clone();
-        connect.listen.clear();
-        connect.mode = "client".into();
-        connect.connect = vec![format!("tcp/127.0.0.1:{port}")];
-        progress(&format!("simulated cell serving on tcp/127.0.0.1:{port}"));
-        (connect, Some(sim))
-    } else {
-        (cfg.zenoh.clone(), None)
-    };
+    let (settings, sim) = crate::simnode::cell_settings(cfg, seed).await?;
+    if sim.is_some() {
+        progress(&format!("simulated cell serving on {:?}", settings.connect));
+    }
     let node = Node::open(&settings, "hydra_calibrate")
         .await
         .map_err(drv)?;

@@ -280,7 +280,7 @@ fn execute(cli: Cli) -> anyhow::Result<()> {
                     hydra::signals::terminated().await;
                     let _ = tx.send(true);
                 });
-                let (settings, _sim) = hydra::daemon::connect_settings(&cfg, seed).await?;
+                let (settings, _sim) = hydra::simnode::cell_settings(&cfg, seed).await?;
                 let mut last = String::new();
                 hydra::daemon::run(&cfg, &settings, seed, rx, |s| {
                     if s.state != last {

@@ -47,6 +47,30 @@ pub fn truth_json(t: &Isometry3<f64>, base: &str) -> String {
         .to_string()
 }
 
+/// How a command reaches its cell: the configured zenoh network, or, with
+/// `session.cell = "sim"`, the simulated cell served in this process on a free loopback port
+/// (returned too; it runs while held) and reached as a zenoh client, like a real cell.
+pub async fn cell_settings(
+    cfg: &Config,
+    seed: u64,
+) -> Result<(ZenohSettings, Option<SimNode>), HydraError> {
+    if cfg.session.cell != "sim" {
+        return Ok((cfg.zenoh.clone(), None));
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .map_err(|e| HydraError::Input(format!("no free loopback port: {e}")))?;
+    let mut listen = ZenohSettings::loopback(port, true);
+    listen.layout = cfg.zenoh.layout.clone();
+    listen.type_hashes = cfg.zenoh.type_hashes.clone();
+    let sim = start(cfg, &listen, seed).await?;
+    let mut client = ZenohSettings::loopback(port, false);
+    client.layout = listen.layout.clone();
+    client.type_hashes = listen.type_hashes.clone();
+    Ok((client, Some(sim)))
+}
+
 /// Starts serving a cell drawn from `seed`; runs until dropped.
 pub async fn start(
     cfg: &Config,

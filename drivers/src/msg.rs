@@ -79,6 +79,19 @@ pub struct JointState {
     pub effort: Vec<f64>,
 }
 
+impl JointState {
+    /// Positions of `names`, matched by name; None when one is missing.
+    pub fn positions_of(&self, names: &[String]) -> Option<Vec<f64>> {
+        names
+            .iter()
+            .map(|n| {
+                let i = self.name.iter().position(|m| m == n)?;
+                self.position.get(i).copied()
+            })
+            .collect()
+    }
+}
+
 impl RosMessage for JointState {
     const TYPE_NAME: &'static str = "sensor_msgs/msg/JointState";
     fn read(r: &mut CdrReader) -> Result<Self, Error> {
@@ -358,31 +371,25 @@ impl JointTrajectoryPoint {
     }
 }
 
-impl Duration {
-    pub(crate) fn read(r: &mut CdrReader, field: &str) -> Result<Self, Error> {
-        Ok(Self {
-            sec: r.i32(field)?,
-            nanosec: r.u32(field)?,
-        })
-    }
-    pub(crate) fn write(&self, w: &mut CdrWriter) {
-        w.i32(self.sec);
-        w.u32(self.nanosec);
-    }
+/// builtin_interfaces Time and Duration share one layout: int32 sec, uint32 nanosec.
+macro_rules! sec_nanosec {
+    ($t:ty) => {
+        impl $t {
+            pub(crate) fn read(r: &mut CdrReader, field: &str) -> Result<Self, Error> {
+                Ok(Self {
+                    sec: r.i32(field)?,
+                    nanosec: r.u32(field)?,
+                })
+            }
+            pub(crate) fn write(&self, w: &mut CdrWriter) {
+                w.i32(self.sec);
+                w.u32(self.nanosec);
+            }
+        }
+    };
 }
-
-impl Time {
-    pub(crate) fn read(r: &mut CdrReader, field: &str) -> Result<Self, Error> {
-        Ok(Self {
-            sec: r.i32(field)?,
-            nanosec: r.u32(field)?,
-        })
-    }
-    pub(crate) fn write(&self, w: &mut CdrWriter) {
-        w.i32(self.sec);
-        w.u32(self.nanosec);
-    }
-}
+sec_nanosec!(Duration);
+sec_nanosec!(Time);
 
 #[cfg(test)]
 mod tests {

@@ -132,15 +132,7 @@ fn drv(e: drivers::Error) -> HydraError {
 }
 
 fn positions(names: &[String], js: &JointState) -> Option<Vec<f64>> {
-    names
-        .iter()
-        .map(|n| {
-            js.name
-                .iter()
-                .position(|m| m == n)
-                .and_then(|i| js.position.get(i).copied())
-        })
-        .collect()
+    js.positions_of(names)
 }
 
 fn at_rest(js: &JointState, v: f64) -> bool {
@@ -240,30 +232,6 @@ fn set_result(s: &Shared, path: PathBuf, r: &CalibrationResult) {
     st.translation_m = Some(r.translation_m);
     st.quaternion_xyzw = Some(r.quaternion_xyzw);
     st.stddev_mm = Some(r.stddev_mm);
-}
-
-/// The daemon's connection to the cell: zenoh settings, with the simulated cell served in
-/// this process when `session.cell = "sim"`.
-pub async fn connect_settings(
-    cfg: &Config,
-    seed: u64,
-) -> Result<(ZenohSettings, Option<crate::simnode::SimNode>), HydraError> {
-    if cfg.session.cell != "sim" {
-        return Ok((cfg.zenoh.clone(), None));
-    }
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .map(|a| a.port())
-        .map_err(|e| HydraError::Input(format!("no free loopback port: {e}")))?;
-    let mut listen = ZenohSettings::loopback(port, true);
-    listen.layout = cfg.zenoh.layout.clone();
-    listen.type_hashes = cfg.zenoh.type_hashes.clone();
-    let sim = crate::simnode::start(cfg, &listen, seed).await?;
-    let mut c = listen;
-    c.listen.clear();
-    c.mode = "client".into();
-    c.connect = vec![format!("tcp/127.0.0.1:{port}")];
-    Ok((c, Some(sim)))
 }
 
 /// Runs until `stop` turns true. `on_status` sees every status published.

@@ -123,16 +123,12 @@ fn abort(msg: impl Into<String>) -> HydraError {
 }
 
 fn positions(names: &[String], js: &drivers::msg::JointState) -> Result<Vec<f64>, HydraError> {
-    names
-        .iter()
-        .map(|n| {
+    js.positions_of(names).ok_or_else(|| {
+        abort(format!(
+            "the joint states lack some of {names:?} (they have {:?})",
             js.name
-                .iter()
-                .position(|m| m == n)
-                .and_then(|i| js.position.get(i).copied())
-                .ok_or_else(|| abort(format!("joint `{n}` is missing from the joint states")))
-        })
-        .collect()
+        ))
+    })
 }
 
 /// Duration of a move at `speed` times the URDF velocity limits (cosine profile peak), 1 s at least.

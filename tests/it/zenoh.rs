@@ -381,6 +381,10 @@ async fn offline_on_a_recorded_sim_node_session_finds_the_truth() {
         r.configurations_used
     );
     let (dt, dr) = difference(&iso(&r), &sim.truth);
+    eprintln!(
+        "offline on the recorded sim-node session: {dt:.3} mm {dr:.4} deg from the truth, {} configurations",
+        r.configurations_used.len()
+    );
     assert!(
         dt < 2.0 && dr < 0.1,
         "{dt:.2} mm {dr:.3} deg from the truth"
@@ -420,4 +424,39 @@ async fn plain_keys_route_between_two_peers_through_the_router() {
         }
         assert_eq!(got.as_deref(), Some(&b"now"[..]), "{name}");
     }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replay_drivers_yield_the_recorded_frames_and_joint_states() {
+    use drivers::msg::{Image, JointState};
+    use drivers::replay::{ReplayCamera, ReplayRobot};
+    let bag = Bag::open(&fixtures().join("xarm7_realsense.mcap")).unwrap();
+    let c = &config().camera;
+    let cam = ReplayCamera::new(&bag, &c.depth, &c.camera_info, c.color.as_deref(), None).unwrap();
+    let depths = bag.decode::<Image>(&c.depth).unwrap();
+    assert_eq!(cam.len(), depths.len());
+    for (_, d) in &depths {
+        let f = cam.next_frame().await.unwrap();
+        assert_eq!(f.depth, *d);
+        assert_eq!(f.camera_info.header.stamp, d.header.stamp);
+    }
+    let e = cam.next_frame().await.unwrap_err().to_string();
+    assert!(e.contains("recording ended"), "{e}");
+    // Joint states at 20x the recorded speed: the last one arrives, in order.
+    let states = bag.decode::<JointState>(&c.joint_states).unwrap();
+    let robot = ReplayRobot::new(&bag, &c.joint_states, Some(20.0)).unwrap();
+    let mut rx = drivers::Robot::joint_states(&robot);
+    let last = states.last().unwrap().1.clone();
+    tokio::time::timeout(Duration::from_secs(30), rx.wait_for(|js| *js == last))
+        .await
+        .unwrap()
+        .unwrap();
+    let e = drivers::Robot::move_to(
+        &robot,
+        &[0.0],
+        Duration::from_secs(1),
+        &Tolerances::default(),
+    )
+    .await;
+    assert!(e.unwrap_err().to_string().contains("cannot move"));
 }

@@ -101,14 +101,7 @@ impl ZenohRobot {
 
     /// The configured joints' positions in a joint state (matched by name).
     fn positions(&self, js: &JointState) -> Option<Vec<f64>> {
-        self.topics
-            .joints
-            .iter()
-            .map(|n| {
-                let i = js.name.iter().position(|m| m == n)?;
-                js.position.get(i).copied()
-            })
-            .collect()
+        js.positions_of(&self.topics.joints)
     }
 
     fn stale(&self) -> bool {

@@ -299,16 +299,9 @@ async fn execute<R: Robot + 'static>(
         loop {
             every.tick().await;
             let js = rx.borrow().clone();
-            let actual: Vec<f64> = names
-                .iter()
-                .map(|n| {
-                    js.name
-                        .iter()
-                        .position(|m| m == n)
-                        .and_then(|i| js.position.get(i).copied())
-                        .unwrap_or(f64::NAN)
-                })
-                .collect();
+            let actual = js
+                .positions_of(&names)
+                .unwrap_or_else(|| vec![f64::NAN; names.len()]);
             let msg = FeedbackMessage {
                 goal_id: id,
                 feedback: FjtFeedback {

@@ -2,7 +2,8 @@
 # Compiles and links the `realsense` feature on a machine without Intel's librealsense2
 # packages (Debian 12 has none): PyPI's pyrealsense2 wheel links librealsense statically into
 # its Python extension and exports the rs2_* symbols, so that extension stands in for
-# librealsense2.so here. Real users install librealsense2-dev instead. Not part of the tests.
+# librealsense2.so here (it needs libusb-1.0-0 from apt at run time). Real users install
+# librealsense2-dev instead. Not part of the tests; the probe reports "no camera" without one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DEST="$PWD/target/realsense-shim"
@@ -22,6 +23,9 @@ with zipfile.ZipFile(whl) as z:
 PY
     EXT="$(ls "$DEST"/pyrealsense2/pyrealsense2*.so | head -1)"
     ln -sf "$EXT" "$DEST/librealsense2.so"
+    # The linker records the extension's SONAME; the loader must find it under that name.
+    SONAME="$(readelf -d "$EXT" | sed -n 's/.*Library soname: \[\(.*\)\].*/\1/p')"
+    if [ -n "$SONAME" ]; then ln -sf "$EXT" "$DEST/$SONAME"; fi
     cp -n "$DEST"/pyrealsense2/*.so* "$DEST"/ 2>/dev/null || true
     rm -rf "$TMP"
 fi
@@ -37,5 +41,6 @@ Cflags:
 PC
 export PKG_CONFIG_PATH="$DEST"
 export RUSTFLAGS="${RUSTFLAGS:-} -C link-arg=-Wl,--no-as-needed,-lpython3.11,--as-needed -C link-arg=-Wl,-rpath,$DEST:$PYLIB"
-cargo build -p drivers --features realsense "$@"
-echo "drivers with the realsense feature built and linked against $DEST/librealsense2.so"
+cargo build -p drivers --features realsense --example realsense_probe "$@"
+echo "drivers with the realsense feature built and linked against $DEST/librealsense2.so; probe:"
+LD_LIBRARY_PATH="$DEST:$PYLIB" ./target/debug/examples/realsense_probe

@@ -143,14 +143,26 @@ impl RealSenseCamera {
             )
             .map_err(rs)?;
         let mut pipeline = pipeline.start(Some(config)).map_err(rs)?;
-        let mut align = Align::new(Rs2StreamKind::Color, 1).map_err(rs)?;
         let (tx, rx) = watch::channel(None);
         let stop = Arc::new(Mutex::new(false));
         let st = stop.clone();
         let frame_id = s.frame_id.clone();
+        // librealsense's processing blocks are not Send: the aligner lives on the capture
+        // thread, which reports whether it could make one before the first frame.
+        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         std::thread::Builder::new()
             .name("realsense".into())
             .spawn(move || {
+                let mut align = match Align::new(Rs2StreamKind::Color, 1) {
+                    Ok(a) => {
+                        let _ = ready_tx.send(Ok(()));
+                        a
+                    }
+                    Err(e) => {
+                        let _ = ready_tx.send(Err(rs(e)));
+                        return;
+                    }
+                };
                 while !*st.lock().expect("stop lock") {
                     let f = grab(&mut pipeline, &mut align, &frame_id).map_err(|e| e.to_string());
                     if tx.send(Some(f)).is_err() {
@@ -160,6 +172,9 @@ impl RealSenseCamera {
                 pipeline.stop();
             })
             .map_err(rs)?;
+        ready_rx
+            .recv()
+            .map_err(|_| rs("the capture thread ended before it started"))??;
         Ok(Self {
             rx,
             timeout: Duration::from_secs_f64(s.timeout),

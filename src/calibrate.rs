@@ -129,17 +129,12 @@ pub async fn run(
         .wait_for_state(Duration::from_secs(10))
         .await
         .map_err(drv)?;
-    let start: Vec<f64> = planner
-        .joint_names()
-        .iter()
-        .map(|n| {
-            js.position[js
-                .name
-                .iter()
-                .position(|m| m == n)
-                .expect("checked by wait_for_state")]
-        })
-        .collect();
+    let start = js.positions_of(&planner.joint_names()).ok_or_else(|| {
+        HydraError::Input(format!(
+            "the joint states lack some of {:?}",
+            planner.joint_names()
+        ))
+    })?;
     let camera = ZenohCamera::connect(node.clone(), camera_topics(cfg))
         .await
         .map_err(drv)?;

@@ -231,13 +231,7 @@ fn write_folder(dir: &Path, picks: &[usize]) {
         let q = robot
             .joint_values(&c.joints.name, &c.joints.position, "j")
             .unwrap();
-        let chain: Vec<f64> = robot
-            .joints
-            .iter()
-            .zip(&q)
-            .filter(|(j, _)| j.is_actuated())
-            .map(|(_, v)| *v)
-            .collect();
+        let chain = robot.actuated_values(&q);
         std::fs::write(
             dir.join(format!("joint_state_{k}.npy")),
             Npy {
@@ -1037,14 +1031,7 @@ async fn simulated_robot_and_camera_behind_the_driver_traits() {
         (count, vmax)
     });
     let goal_all = hydra::sim::cell::random_configuration(&cell.robot, 0.15, &mut rng);
-    let goal: Vec<f64> = cell
-        .robot
-        .joints
-        .iter()
-        .zip(&goal_all)
-        .filter(|(j, _)| j.is_actuated())
-        .map(|(_, v)| *v)
-        .collect();
+    let goal = cell.robot.actuated_values(&goal_all);
     let t = tokio::time::Instant::now();
     let outcome = robot
         .move_to(&goal, Duration::from_millis(100), &Tolerances::default())
@@ -1066,14 +1053,7 @@ async fn simulated_robot_and_camera_behind_the_driver_traits() {
     );
     assert!(t.elapsed() >= Duration::from_millis(100));
     let now = robot.true_joint_values();
-    let reached: Vec<f64> = cell
-        .robot
-        .joints
-        .iter()
-        .zip(&now)
-        .filter(|(j, _)| j.is_actuated())
-        .map(|(_, v)| *v)
-        .collect();
+    let reached = cell.robot.actuated_values(&now);
     for (a, b) in reached.iter().zip(&goal) {
         assert!((a - b).abs() < 1e-9);
     }
@@ -1087,14 +1067,7 @@ async fn simulated_robot_and_camera_behind_the_driver_traits() {
         .unwrap_err()
         .to_string()
         .contains("outside its limits"));
-    let back: Vec<f64> = cell
-        .robot
-        .joints
-        .iter()
-        .zip(&q0)
-        .filter(|(j, _)| j.is_actuated())
-        .map(|(_, v)| *v)
-        .collect();
+    let back = cell.robot.actuated_values(&q0);
     let tol = Tolerances::default();
     let (outcome, _) = tokio::join!(robot.move_to(&back, Duration::from_secs(5), &tol), async {
         tokio::time::sleep(Duration::from_secs(1)).await;

@@ -28,6 +28,18 @@ pub struct EnvBox {
     pub size: [f64; 3],
 }
 
+impl EnvBox {
+    /// The box as a parry3d shape at its pose.
+    pub fn shape(&self) -> (Pose, Cuboid) {
+        let [x, y, z] = self.center.map(|v| v as f32);
+        let [sx, sy, sz] = self.size.map(|v| v as f32 / 2.0);
+        (
+            Pose::translation(x, y, z),
+            Cuboid::new(Vector::new(sx, sy, sz)),
+        )
+    }
+}
+
 /// Why a configuration is refused.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Hit {
@@ -90,23 +102,7 @@ impl CollisionModel {
             names,
             padding: padding as f32,
             floor: None,
-            boxes: boxes
-                .iter()
-                .map(|b| {
-                    (
-                        Pose::translation(
-                            b.center[0] as f32,
-                            b.center[1] as f32,
-                            b.center[2] as f32,
-                        ),
-                        Cuboid::new(Vector::new(
-                            b.size[0] as f32 / 2.0,
-                            b.size[1] as f32 / 2.0,
-                            b.size[2] as f32 / 2.0,
-                        )),
-                    )
-                })
-                .collect(),
+            boxes: boxes.iter().map(EnvBox::shape).collect(),
         };
         let n = robot.links.len();
         let joined = |a: usize, b: usize| {

@@ -158,7 +158,7 @@ impl<'a> Planner<'a> {
             .collect();
         let stride = (model.samples.points.len() / cfg.view_samples.max(1)).max(1);
         Self {
-            occluders: view::boxes(&cfg.boxes),
+            occluders: cfg.boxes.iter().map(EnvBox::shape).collect(),
             collision,
             act,
             stride,

@@ -8,8 +8,6 @@ use parry3d::math::{Pose, Vector};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::Cuboid;
 
-use super::collision::EnvBox;
-
 /// A camera: its pose in the robot base frame and a pinhole model.
 #[derive(Clone, Debug)]
 pub struct View {
@@ -28,21 +26,6 @@ pub struct Seen {
     /// Visible samples / all samples.
     pub fraction: f64,
     pub information: Matrix6<f64>,
-}
-
-pub fn boxes(env: &[EnvBox]) -> Vec<(Pose, Cuboid)> {
-    env.iter()
-        .map(|b| {
-            (
-                Pose::translation(b.center[0] as f32, b.center[1] as f32, b.center[2] as f32),
-                Cuboid::new(Vector::new(
-                    b.size[0] as f32 / 2.0,
-                    b.size[1] as f32 / 2.0,
-                    b.size[2] as f32 / 2.0,
-                )),
-            )
-        })
-        .collect()
 }
 
 /// Samples `points` / `normals` in the base frame, seen from `view` past `occluders`.

@@ -325,4 +325,15 @@ impl Robot {
             .map(|j| j.name.clone())
             .collect()
     }
+
+    /// The values of the actuated joints (`actuated_joints` order) out of values for every
+    /// joint of the tree (`joint_values`, `link_poses`).
+    pub fn actuated_values(&self, q: &[f64]) -> Vec<f64> {
+        self.joints
+            .iter()
+            .zip(q)
+            .filter(|(j, _)| j.is_actuated())
+            .map(|(_, v)| *v)
+            .collect()
+    }
 }

@@ -143,13 +143,7 @@ impl SimRobot {
         let act: Vec<&crate::robot::Joint> =
             robot.joints.iter().filter(|j| j.is_actuated()).collect();
         let names = act.iter().map(|j| j.name.clone()).collect();
-        let q: Vec<f64> = robot
-            .joints
-            .iter()
-            .zip(q0)
-            .filter(|(j, _)| j.is_actuated())
-            .map(|(_, v)| *v)
-            .collect();
+        let q = robot.actuated_values(q0);
         let n = q.len();
         let inner = Arc::new(Inner {
             names,

@@ -24,16 +24,6 @@ fn model() -> hydra::model::RobotModel {
     hydra::offline::load_robot(&sim_config(), 0).unwrap()
 }
 
-fn act(robot: &Robot, full: &[f64]) -> Vec<f64> {
-    robot
-        .joints
-        .iter()
-        .zip(full)
-        .filter(|(j, _)| j.is_actuated())
-        .map(|(_, v)| *v)
-        .collect()
-}
-
 #[test]
 fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
     let m = model();
@@ -50,10 +40,11 @@ fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
     let mut path_caught = false;
     let mut prev: Option<Vec<f64>> = None;
     for _ in 0..300 {
-        let q = act(
-            &m.robot,
-            &hydra::sim::cell::random_configuration(&m.robot, 0.0, &mut rng),
-        );
+        let q = m
+            .robot
+            .actuated_values(&hydra::sim::cell::random_configuration(
+                &m.robot, 0.0, &mut rng,
+            ));
         match planner.check_pose(&q) {
             Ok(()) => {
                 if let Some(p) = prev.as_ref().filter(|_| !path_caught) {
@@ -581,7 +572,7 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
             continue;
         }
         let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);
-        let goal = act(&sim.cell.robot, &q);
+        let goal = sim.cell.robot.actuated_values(&q);
         let out = drivers::Robot::move_to(
             &robot,
             &goal,

@@ -63,10 +63,7 @@ async fn robot_camera_and_tf_static_over_loopback_in_one_process() {
         .await
         .unwrap();
     let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
-    let q: Vec<f64> = joints
-        .iter()
-        .map(|n| js.position[js.name.iter().position(|m| m == n).unwrap()])
-        .collect();
+    let q = js.positions_of(&joints).unwrap();
     // A goal is sent, accepted and completed; the arm is where it was sent.
     let goal = nearby(&sim.cell.robot, &q, 0.1);
     let out = robot
@@ -268,10 +265,7 @@ async fn rmw_zenoh_layout_end_to_end() {
         .await
         .unwrap();
     let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
-    let q: Vec<f64> = joints
-        .iter()
-        .map(|n| js.position[js.name.iter().position(|m| m == n).unwrap()])
-        .collect();
+    let q = js.positions_of(&joints).unwrap();
     let goal = nearby(&sim.cell.robot, &q, 0.05);
     assert_eq!(
         robot
@@ -347,15 +341,7 @@ async fn offline_on_a_recorded_sim_node_session_finds_the_truth() {
         {
             continue;
         }
-        let goal: Vec<f64> = sim
-            .cell
-            .robot
-            .joints
-            .iter()
-            .zip(&q)
-            .filter(|(j, _)| j.is_actuated())
-            .map(|(_, v)| *v)
-            .collect();
+        let goal = sim.cell.robot.actuated_values(&q);
         // Long enough for the arm's velocity limits (as a planner would ask).
         let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);
         let out = robot

@@ -194,8 +194,9 @@ pub fn segment(
                 .joint_values(&c.joints.name, &c.joints.position, &what)
         })
         .collect::<Result<_, _>>()?;
-    if use_sam2(cfg) {
+    if let Some(sam) = sam2_segmenter(cfg)? {
         return sam2_masks(
+            sam,
             cfg,
             model,
             rec,
@@ -246,21 +247,22 @@ pub fn segment(
     Ok(with_masks(caps, &masks))
 }
 
-/// Whether SAM 2 segments: `sam2`, or `auto` with models configured that load (else `auto`
-/// falls back to motion with a warning).
-fn use_sam2(cfg: &Config) -> bool {
+/// SAM 2, loaded once, when it segments: `sam2` (failing to load is an error), or `auto`
+/// with models configured that load (else `auto` falls back to motion with a warning).
+fn sam2_segmenter(cfg: &Config) -> Result<Option<Sam2>, HydraError> {
+    let load = || Sam2::load(&cfg.segment.sam2, |p| cfg.resolve(p));
     match cfg.segment.method.as_str() {
-        "sam2" => true,
-        "auto" if cfg.segment.sam2.configured() => {
-            match Sam2::load(&cfg.segment.sam2, |p| cfg.resolve(p)) {
-                Ok(_) => true,
-                Err(e) => {
-                    tracing::warn!("segment.method auto: {e}; segmenting by motion instead");
-                    false
-                }
+        "sam2" => load()
+            .map(Some)
+            .map_err(|e| HydraError::Input(e.to_string())),
+        "auto" if cfg.segment.sam2.configured() => match load() {
+            Ok(s) => Ok(Some(s)),
+            Err(e) => {
+                tracing::warn!("segment.method auto: {e}; segmenting by motion instead");
+                Ok(None)
             }
-        }
-        _ => false,
+        },
+        _ => Ok(None),
     }
 }
 
@@ -288,6 +290,7 @@ fn resample(m: &Mask, width: usize, height: usize) -> Mask {
 /// prompts from the robot projected at the latest estimate, re-registering after each.
 #[allow(clippy::too_many_arguments)]
 fn sam2_masks(
+    mut sam: Sam2,
     cfg: &Config,
     model: &RobotModel,
     rec: &Recording,
@@ -298,8 +301,6 @@ fn sam2_masks(
     pos: &[usize],
     seed: u64,
 ) -> Result<Vec<Capture>, HydraError> {
-    let mut sam = Sam2::load(&cfg.segment.sam2, |p| cfg.resolve(p))
-        .map_err(|e| HydraError::Input(e.to_string()))?;
     let auto = AutoPrompt::default();
     let mut embeddings = Vec::with_capacity(caps.len());
     for c in caps {

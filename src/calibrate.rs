@@ -161,12 +161,13 @@ pub async fn run(
     } else {
         None
     };
+    let previous = outputs::previous(&dir);
     let prior = cfg
         .plan
         .prior
         .as_ref()
         .map(|p| p.transform())
-        .or_else(|| outputs::previous(&dir).map(|r| r.transform()));
+        .or_else(|| previous.as_ref().map(|r| r.transform()));
     let session = Session {
         cfg,
         model: &model,
@@ -178,7 +179,6 @@ pub async fn run(
         seed,
     };
     let outcome = session.run(&mut progress).await;
-    let previous = outputs::previous(&dir);
     let outcome = match outcome {
         Ok(o) => o,
         Err(e) => {

@@ -131,10 +131,6 @@ fn drv(e: drivers::Error) -> HydraError {
     HydraError::Driver(e)
 }
 
-fn positions(names: &[String], js: &JointState) -> Option<Vec<f64>> {
-    js.positions_of(names)
-}
-
 fn at_rest(js: &JointState, v: f64) -> bool {
     js.velocity.is_empty() || js.velocity.iter().all(|x| x.abs() <= v)
 }
@@ -403,7 +399,8 @@ pub async fn run(
                 "camera frames again",
             );
         }
-        let q = positions(&names, &js)
+        let q = js
+            .positions_of(&names)
             .and_then(|p| model.robot.joint_values(&names, &p, "joint states").ok());
         if let (Some(r), Some(q), true) = (&current, &q, resting) {
             let t = r.transform();
@@ -427,9 +424,10 @@ pub async fn run(
         }
         // Passive collection while motion is forbidden.
         if pending && !cfg.session.motion_enabled && resting {
-            if let Some(p) = positions(&names, &js) {
+            if let Some(p) = js.positions_of(&names) {
                 let far = passive.captures.iter().all(|c| {
-                    positions(&names, &c.joints)
+                    c.joints
+                        .positions_of(&names)
                         .map(|o| {
                             o.iter()
                                 .zip(&p)
@@ -561,17 +559,10 @@ pub async fn run(
     let _ = node
         .put_key(&d.status_key, serde_json::to_vec(&s).unwrap_or_default())
         .await;
-    if !["moved", "recalibrating", "collecting"].contains(&before_state(&state_path).as_str()) {
+    // A stop during a pending recalibration keeps it pending in the state file.
+    let last = written.lock().expect("state lock").clone();
+    if !["moved", "recalibrating", "collecting"].contains(&last.as_str()) {
         write_state(&s);
     }
     Ok(())
-}
-
-/// The state last written, so a stop during a pending recalibration keeps it pending.
-fn before_state(path: &std::path::Path) -> String {
-    std::fs::read_to_string(path)
-        .ok()
-        .and_then(|t| serde_json::from_str::<Status>(&t).ok())
-        .map(|s| s.state)
-        .unwrap_or_default()
 }

@@ -126,30 +126,31 @@ pub fn schema_text(type_name: &str) -> &'static str {
             )
         };
     }
+    // TransformStamped's definition, with the types it uses; TFMessage embeds it.
+    macro_rules! transform_stamped {
+        () => {
+            concat!(
+                "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+                "================================================================================\n",
+                "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n",
+                "================================================================================\n",
+                "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
+                "================================================================================\n",
+                "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"
+            )
+        };
+    }
     match type_name {
         "sensor_msgs/msg/JointState" => with_header!("std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort"),
         "sensor_msgs/msg/Image" => with_header!("std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data"),
         "sensor_msgs/msg/CompressedImage" => with_header!("std_msgs/Header header\nstring format\nuint8[] data"),
         "sensor_msgs/msg/CameraInfo" => with_header!("std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n================================================================================\nMSG: sensor_msgs/RegionOfInterest\nuint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify"),
-        "geometry_msgs/msg/TransformStamped" => with_header!(concat!(
-            "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
-            "================================================================================\n",
-            "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n",
-            "================================================================================\n",
-            "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
-            "================================================================================\n",
-            "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"
-        )),
+        "geometry_msgs/msg/TransformStamped" => with_header!(transform_stamped!()),
         "tf2_msgs/msg/TFMessage" => with_header!(concat!(
             "geometry_msgs/TransformStamped[] transforms\n",
             "================================================================================\n",
-            "MSG: geometry_msgs/TransformStamped\nstd_msgs/Header header\nstring child_frame_id\nTransform transform\n",
-            "================================================================================\n",
-            "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n",
-            "================================================================================\n",
-            "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
-            "================================================================================\n",
-            "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"
+            "MSG: geometry_msgs/TransformStamped\n",
+            transform_stamped!()
         )),
         _ => "",
     }

@@ -94,7 +94,7 @@ fn drift(reps: usize) {
     use hydra::daemon::drift::DriftParams;
     use hydra::daemon::monitor::Monitor;
     use hydra::daemon::Checker;
-    use hydra::sim::cell::{random_configuration, Cell};
+    use hydra::sim::cell::Cell;
     use nalgebra::{Isometry3, Vector3};
     let row = |name: &str, (med, min): (f64, f64)| println!("{name:<40} {med:>12.2} {min:>12.2}");
     let cfg_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sim.toml");
@@ -125,12 +125,7 @@ fn drift(reps: usize) {
             &mut rng,
         )
         .unwrap();
-        let q = loop {
-            let q = random_configuration(&cell.robot, 0.2, &mut rng);
-            if cell.above_floor(&q) && cell.capture(&q, 0, Default::default(), &mut rng).is_some() {
-                break q;
-            }
-        };
+        let q = cell.seen_configuration(0.2, &mut rng);
         let truth = cell.t_base_camera;
         let mut checker = Checker::new(&model, 150);
         checker

@@ -267,6 +267,14 @@ impl Cell {
     /// A capture at true joint values `q`, or `None` if the robot is too little in view.
     pub fn capture(&self, q: &[f64], index: usize, stamp: Time, rng: &mut Rng) -> Option<Capture> {
         let frame = self.render(q);
+        if !self.in_view(&frame) {
+            return None;
+        }
+        Some(self.measure(&frame, q, index, stamp, rng))
+    }
+
+    /// Whether a rendered frame shows enough of the robot, not cut by the image border.
+    fn in_view(&self, frame: &Frame) -> bool {
         let (w, h) = (frame.width, frame.height);
         let robot_px = frame.object.iter().filter(|&&o| o == ROBOT).count();
         let border = (0..w * h)
@@ -275,10 +283,18 @@ impl Cell {
                     && (i % w == 0 || i % w == w - 1 || i / w == 0 || i / w == h - 1)
             })
             .count();
-        if (robot_px as f64) < self.min_robot_fraction * (w * h) as f64 || border > 20 {
-            return None;
+        (robot_px as f64) >= self.min_robot_fraction * (w * h) as f64 && border <= 20
+    }
+
+    /// A random configuration (limits less `margin`) above the floor that the camera sees
+    /// well, as `capture` would accept it.
+    pub fn seen_configuration(&self, margin: f64, rng: &mut Rng) -> Vec<f64> {
+        loop {
+            let q = random_configuration(&self.robot, margin, rng);
+            if self.above_floor(&q) && self.in_view(&self.render(&q)) {
+                return q;
+            }
         }
-        Some(self.measure(&frame, q, index, stamp, rng))
     }
 
     /// The measured capture of a rendered frame (sensor model, mask, colour, camera info).

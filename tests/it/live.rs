@@ -389,6 +389,41 @@ async fn wait_for(log: &Log, what: &str, limit: Duration, f: impl Fn(&Status) ->
     }
 }
 
+/// A served sim cell with its truth stored as the calibration and a daemon watching it, after
+/// its first check; `setup` edits the config (and the cell) before the daemon starts.
+struct Watched {
+    sim: hydra::simnode::SimNode,
+    cfg: Config,
+    dir: PathBuf,
+    h: tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
+    tx: tokio::sync::watch::Sender<bool>,
+    log: Log,
+}
+
+async fn watched(
+    name: &str,
+    seed: u64,
+    setup: impl FnOnce(&mut Config, &hydra::simnode::SimNode),
+) -> Watched {
+    let dir = tmp(name);
+    let (sim, mut cfg) = served(seed, &dir).await;
+    setup(&mut cfg, &sim);
+    store_truth(&dir, &sim.truth);
+    let (h, tx, log) = spawn_daemon(&cfg);
+    wait_for(&log, "a first check", Duration::from_secs(60), |s| {
+        s.last_robot_check.is_some()
+    })
+    .await;
+    Watched {
+        sim,
+        cfg,
+        dir,
+        h,
+        tx,
+        log,
+    }
+}
+
 fn knocked(t: &Isometry3<f64>, dx: f64, deg: f64) -> Isometry3<f64> {
     t * Isometry3::new(
         Vector3::new(dx, 0.0, 0.0),
@@ -398,15 +433,15 @@ fn knocked(t: &Isometry3<f64>, dx: f64, deg: f64) -> Isometry3<f64> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daemon_detects_a_knocked_camera_and_recalibrates() {
-    let dir = tmp("daemon-knock");
-    let (sim, cfg) = served(7, &dir).await;
-    store_truth(&dir, &sim.truth);
-    let (h, tx, log) = spawn_daemon(&cfg);
+    let Watched {
+        sim,
+        dir,
+        h,
+        tx,
+        log,
+        ..
+    } = watched("daemon-knock", 7, |_, _| {}).await;
     // Still camera: several conclusive checks, no detection.
-    wait_for(&log, "five checks", Duration::from_secs(60), |s| {
-        s.last_robot_check.is_some()
-    })
-    .await;
     tokio::time::sleep(Duration::from_secs(5)).await;
     assert!(
         log.lock().unwrap().iter().all(|(_, s)| s.detections == 0),
@@ -452,13 +487,10 @@ async fn daemon_detects_a_knocked_camera_and_recalibrates() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daemon_is_not_fooled_by_a_person_walking_through() {
-    let dir = tmp("daemon-person");
-    let (sim, mut cfg) = served(8, &dir).await;
-    cfg.daemon.policy = "on_request".into();
-    store_truth(&dir, &sim.truth);
-    let (h, tx, log) = spawn_daemon(&cfg);
-    wait_for(&log, "a first check", Duration::from_secs(60), |s| {
-        s.last_robot_check.is_some()
+    let Watched {
+        sim, h, tx, log, ..
+    } = watched("daemon-person", 8, |cfg, _| {
+        cfg.daemon.policy = "on_request".into()
     })
     .await;
     // A person-sized box walking across between the camera and the robot for 12 s.
@@ -517,17 +549,19 @@ async fn daemon_is_not_fooled_by_a_person_walking_through() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request() {
-    let dir = tmp("daemon-passive");
-    let (sim, mut cfg) = served(9, &dir).await;
-    cfg.session.motion_enabled = false;
-    cfg.daemon.policy = "on_request".into();
-    cfg.daemon.passive_poses = 5;
-    store_truth(&dir, &sim.truth);
-    sim.robot
-        .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.01, 0.5));
-    let (h, tx, log) = spawn_daemon(&cfg);
-    wait_for(&log, "a first check", Duration::from_secs(60), |s| {
-        s.last_robot_check.is_some()
+    let Watched {
+        sim,
+        cfg,
+        dir,
+        h,
+        tx,
+        log,
+    } = watched("daemon-passive", 9, |cfg, sim| {
+        cfg.session.motion_enabled = false;
+        cfg.daemon.policy = "on_request".into();
+        cfg.daemon.passive_poses = 5;
+        sim.robot
+            .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.01, 0.5));
     })
     .await;
     // Someone asks for a recalibration; the robot goes about its own work meanwhile.
@@ -562,15 +596,7 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
             .iter()
             .all(|(_, s)| s.recalibrations == 0)
     {
-        let q = hydra::sim::cell::random_configuration(&sim.cell.robot, 0.2, &mut rng);
-        if !sim.cell.above_floor(&q)
-            || sim
-                .cell
-                .capture(&q, 0, Default::default(), &mut rng)
-                .is_none()
-        {
-            continue;
-        }
+        let q = sim.cell.seen_configuration(0.2, &mut rng);
         let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);
         let goal = sim.cell.robot.actuated_values(&q);
         let out = drivers::Robot::move_to(
@@ -607,13 +633,10 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daemon_reports_a_silent_camera_and_recovers() {
-    let dir = tmp("daemon-camera");
-    let (sim, mut cfg) = served(10, &dir).await;
-    cfg.daemon.policy = "on_request".into();
-    store_truth(&dir, &sim.truth);
-    let (h, tx, log) = spawn_daemon(&cfg);
-    wait_for(&log, "a first check", Duration::from_secs(60), |s| {
-        s.last_robot_check.is_some()
+    let Watched {
+        sim, h, tx, log, ..
+    } = watched("daemon-camera", 10, |cfg, _| {
+        cfg.daemon.policy = "on_request".into()
     })
     .await;
     let f = sim.robot.faults();

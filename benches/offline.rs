@@ -7,11 +7,14 @@
 use std::path::Path;
 use std::time::Instant;
 
+use hydra::commands::offline::calibrate;
+use hydra::commands::pipeline;
 use hydra::config::Config;
-use hydra::offline::{
-    build_configs, load_robot, read_recording, recording_path, run, select, OfflineOptions,
+use hydra::pipeline::{
+    decode_all, joint_values, load_robot, masked_configurations, read_recording, recording_path,
+    select, Inputs,
 };
-use hydra::register::{register, ConfigData};
+use hydra::register::{register, Configuration};
 use hydra::rng::Rng;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -44,28 +47,30 @@ fn main() {
     println!("{:<40} {:>12} {:>12}", "stage", "median ms", "min ms");
     let row = |name: &str, (med, min): (f64, f64)| println!("{name:<40} {med:>12.2} {min:>12.2}");
 
+    let s = pipeline(&cfg);
     row(
         "load robot (URDF, meshes, 20k samples)",
-        time(reps, || load_robot(&cfg, 0).unwrap()),
+        time(reps, || load_robot(&cfg.robot, 0).unwrap()),
     );
-    let model = load_robot(&cfg, 0).unwrap();
-    let path = recording_path(&cfg, None).unwrap();
+    let model = load_robot(&cfg.robot, 0).unwrap();
+    let path = recording_path(&cfg.recording, None).unwrap();
     row(
         "read recording (MCAP, CDR, dwells)",
-        time(reps, || read_recording(&cfg, &path, &model.robot).unwrap()),
+        time(reps, || read_recording(&s, &path, &model.robot).unwrap()),
     );
-    let rec = read_recording(&cfg, &path, &model.robot).unwrap();
+    let rec = read_recording(&s, &path, &model.robot).unwrap();
     let caps = select(&rec, None).unwrap();
+    let observe = |caps: &[&drivers::Capture]| {
+        masked_configurations(&model, caps, &cfg.observe, "joints", "bench", 0).unwrap()
+    };
     row(
         "observe + pose model (10 configurations)",
-        time(reps, || {
-            build_configs(&cfg, &model, &caps, "bench", 0).unwrap()
-        }),
+        time(reps, || observe(&caps)),
     );
-    let configs = build_configs(&cfg, &model, &caps, "bench", 0).unwrap();
+    let configs = observe(&caps);
     let params = cfg.registration.clone();
     for n in [3usize, 6, 9, 10] {
-        let refs: Vec<&ConfigData> = configs.iter().take(n).collect();
+        let refs: Vec<&Configuration> = configs.iter().take(n).collect();
         let pts: usize = refs.iter().map(|c| c.observed.len()).sum();
         row(
             &format!("solve, {n} configurations ({pts} points)"),
@@ -76,9 +81,7 @@ fn main() {
     }
     row(
         "whole hydra offline (10 configurations)",
-        time(reps.min(5), || {
-            run(&cfg, &OfflineOptions::default()).unwrap()
-        }),
+        time(reps.min(5), || calibrate(&cfg, None, None).unwrap()),
     );
     segmentation(&cfg, &model, reps);
     transport(&rec, reps);
@@ -99,7 +102,7 @@ fn drift(reps: usize) {
     let row = |name: &str, (med, min): (f64, f64)| println!("{name:<40} {med:>12.2} {min:>12.2}");
     let cfg_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sim.toml");
     let cfg = Config::load(&cfg_path).expect("sim config");
-    let model = load_robot(&cfg, 0).unwrap();
+    let model = load_robot(&cfg.robot, 0).unwrap();
     let frame_of = |cell: &Cell, q: &[f64], rng: &mut Rng| -> RgbdFrame {
         let f = cell.render(q);
         let c = cell.measure(&f, q, 0, Default::default(), rng);
@@ -121,7 +124,7 @@ fn drift(reps: usize) {
             model.robot.clone(),
             model.meshes.clone(),
             &cfg.sim,
-            "d435",
+            hydra::sim::sensor::CameraModel::D435,
             &mut rng,
         )
         .unwrap();
@@ -182,7 +185,7 @@ fn drift(reps: usize) {
     }
 }
 
-fn segmentation(cfg: &Config, model: &hydra::model::RobotModel, reps: usize) {
+fn segmentation(cfg: &Config, model: &hydra::robot::RobotModel, reps: usize) {
     use hydra::segment::sam2::{frame, prompts, Fit, Placement, Rgb, Sam2, Sam2Config};
     let row = |name: &str, (med, min): (f64, f64)| println!("{name:<40} {med:>12.2} {min:>12.2}");
     let img = Rgb {
@@ -206,7 +209,7 @@ fn segmentation(cfg: &Config, model: &hydra::model::RobotModel, reps: usize) {
         decoder: Some(models.join("sam2_standin.decoder.onnx")),
         ..Default::default()
     };
-    match Sam2::load(&sc, |p| p.to_path_buf()) {
+    match Sam2::load(&sc) {
         Ok(mut sam) => {
             row(
                 "stand-in encoder incl. pre-process",
@@ -225,13 +228,24 @@ fn segmentation(cfg: &Config, model: &hydra::model::RobotModel, reps: usize) {
         Err(e) => println!("SAM 2 rows skipped: {e}"),
     }
     let mut c = cfg.clone();
-    c.segment.method = "motion".into();
-    let path = recording_path(&c, None).unwrap();
-    let rec = read_recording(&c, &path, &model.robot).unwrap();
+    c.segment.method = hydra::segment::SegmentMethod::Motion;
+    let s = pipeline(&c);
+    let path = recording_path(&c.recording, None).unwrap();
+    let rec = read_recording(&s, &path, &model.robot).unwrap();
     let caps = select(&rec, None).unwrap();
     let n = caps.len() as f64;
+    let joints = joint_values(model, &caps, "joints", "bench").unwrap();
+    let selected: Vec<usize> = (0..caps.len()).collect();
     let (med, min) = time(reps.min(3), || {
-        hydra::segment::pipeline::segment(&c, model, &rec, &caps, 0).unwrap()
+        // Decoding included, as the pipeline does it once per capture.
+        let frames = decode_all(&caps, &rec.source).unwrap();
+        let inputs = Inputs {
+            source: &rec.source,
+            captures: &caps,
+            frames: &frames,
+            selected: &selected,
+        };
+        hydra::pipeline::masks::masks(&s, model, &inputs, &joints, 0).unwrap()
     });
     row(
         &format!("motion + model masks, per frame ({n} frames)"),

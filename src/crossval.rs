@@ -8,15 +8,13 @@ use std::time::Instant;
 use nalgebra::Isometry3;
 use serde::Serialize;
 
-use crate::config::Config;
-use crate::offline::{
-    build_configs, load_robot, read_recording, recording_path, select, STREAM_REGISTER,
+use crate::config::input::RobotConfig;
+use crate::error::HydraError;
+use crate::pipeline::{
+    load_robot, masked_configurations, read_recording, select, InputError, Settings,
 };
-use crate::register::{register, ConfigData, Registration};
-use crate::rng::Rng;
-use crate::HydraError;
-
-const STREAM_SUBSETS: u64 = 3;
+use crate::register::{register, Configuration, Registration};
+use crate::rng::{stream, Rng};
 
 #[derive(Clone, Debug, Serialize)]
 pub struct SubsetResult {
@@ -81,37 +79,47 @@ fn random_subsets(n: usize, size: usize, count: usize, rng: &mut Rng) -> Vec<Vec
     out
 }
 
+/// Cross-validates on the recording at `path` with `subsets` random subsets of `size`
+/// configurations.
 pub fn crossval(
-    cfg: &Config,
-    recording: Option<&Path>,
+    robot: &RobotConfig,
+    settings: &Settings,
+    path: &Path,
     subsets: usize,
     size: usize,
     seed: u64,
 ) -> Result<CrossvalReport, HydraError> {
-    let model = load_robot(cfg, seed)?;
-    let path = recording_path(cfg, recording)?;
-    let rec = read_recording(cfg, &path, &model.robot)?;
+    let model = load_robot(robot, seed)?;
+    let rec = read_recording(settings, path, &model.robot)?;
     let caps = select(&rec, None)?;
     if size < 3 || size > caps.len() {
-        return Err(HydraError::Input(format!(
-            "subset size {size} must be between 3 and {}",
-            caps.len()
-        )));
+        return Err(InputError::SubsetSize {
+            size,
+            count: caps.len(),
+        }
+        .into());
     }
-    let configs = build_configs(cfg, &model, &caps, &rec.source, seed)?;
-    let params = cfg.registration.clone();
-    let all: Vec<&ConfigData> = configs.iter().collect();
-    let full = register(&all, &params, &mut Rng::stream(seed, STREAM_REGISTER))?;
+    let configs = masked_configurations(
+        &model,
+        &caps,
+        settings.observe,
+        &settings.camera.joint_states,
+        &rec.source,
+        seed,
+    )?;
+    let params = settings.registration;
+    let all: Vec<&Configuration> = configs.iter().collect();
+    let full = register(&all, params, &mut Rng::stream(seed, stream::REGISTER))?;
     let mut out = Vec::new();
     for s in random_subsets(
         caps.len(),
         size,
         subsets,
-        &mut Rng::stream(seed, STREAM_SUBSETS),
+        &mut Rng::stream(seed, stream::SUBSETS),
     ) {
-        let refs: Vec<&ConfigData> = s.iter().map(|&i| &configs[i]).collect();
+        let refs: Vec<&Configuration> = s.iter().map(|&i| &configs[i]).collect();
         let t = Instant::now();
-        let reg = register(&refs, &params, &mut Rng::stream(seed, STREAM_REGISTER))?;
+        let reg = register(&refs, params, &mut Rng::stream(seed, stream::REGISTER))?;
         let solve_seconds = t.elapsed().as_secs_f64();
         let (te, re) = errors(&full.transform, &reg.transform);
         let (stddev_mm, stddev_deg) = std3(&reg);

@@ -1,18 +1,24 @@
 //! Hydra: marker-free eye-to-hand calibration of an RGB-D camera against a robot arm, by robust
 //! point-to-plane ICP on se(3) over several robot configurations (Huber et al., "Hydra").
+//!
+//! Layers, each importing only those below it: `rng`, `camera`, `robot`, `render`; `observe`,
+//! `register`, `segment`, `plan`; `pipeline`; `session`, `daemon`, `cell`, `sim`; `commands`.
+//! `config` gathers the sections the stages own; only the commands see all of it.
 
-pub mod calibrate;
+pub mod camera;
 pub mod cell;
+pub mod commands;
 pub mod config;
 pub mod crossval;
 pub mod daemon;
-pub mod model;
+pub mod error;
 pub mod observe;
-pub mod offline;
 pub mod outputs;
+pub mod pipeline;
 pub mod plan;
 pub mod publish;
 pub mod register;
+pub mod render;
 pub mod report;
 pub mod rng;
 pub mod robot;
@@ -20,23 +26,5 @@ pub mod segment;
 pub mod session;
 pub mod signals;
 pub mod sim;
-pub mod simnode;
 
-use std::path::PathBuf;
-
-/// Everything that can stop a calibration, each naming the file, topic or field at fault.
-#[derive(Debug, thiserror::Error)]
-pub enum HydraError {
-    #[error("config {}: {msg}", path.display())]
-    Config { path: PathBuf, msg: String },
-    #[error(transparent)]
-    Driver(#[from] drivers::Error),
-    #[error(transparent)]
-    Robot(#[from] robot::RobotError),
-    #[error(transparent)]
-    Observe(#[from] observe::ObserveError),
-    #[error(transparent)]
-    Register(#[from] register::RegisterError),
-    #[error("{0}")]
-    Input(String),
-}
+pub use error::HydraError;

@@ -7,14 +7,16 @@ use std::path::{Path, PathBuf};
 use drivers::msg::Image;
 use drivers::Capture;
 
-use crate::model::RobotModel;
-use crate::observe::Intrinsics;
+use crate::camera::Intrinsics;
+use crate::error::HydraError;
 use crate::report::{write_atomic, CalibrationResult};
-use crate::segment::model::link_ids;
-use crate::HydraError;
+use crate::robot::RobotModel;
+use crate::segment::model_masks::link_ids;
+use crate::segment::sam2::Rgb;
+use crate::segment::SegmentError;
 
-fn io(path: &Path, e: impl std::fmt::Display) -> HydraError {
-    HydraError::Input(format!("{}: {e}", path.display()))
+fn io(path: &Path, e: std::io::Error) -> HydraError {
+    HydraError::io(path, e)
 }
 
 pub fn result_path(dir: &Path) -> PathBuf {
@@ -68,9 +70,9 @@ pub fn overlay(
         Some(col) => col.decode(&what)?,
         None => depth_as_grey(&c.depth),
     };
-    let rgb = crate::segment::sam2::Rgb::from_image(&base, &what)
-        .or_else(|_| crate::segment::sam2::Rgb::from_image(&grey_to_rgb(&base), &what))
-        .map_err(|e| HydraError::Input(e.to_string()))?;
+    let rgb = Rgb::from_image(&base, &what)
+        .or_else(|_| Rgb::from_image(&grey_to_rgb(&base), &what))
+        .map_err(SegmentError::from)?;
     let k = Intrinsics::from_camera_info(&c.camera_info, &what)?;
     let q = model
         .robot

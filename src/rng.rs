@@ -2,6 +2,24 @@
 //! Hydra comes from one of these, so a seed fixes the result bit for bit across platforms and
 //! dependency upgrades.
 
+/// The random streams of a seed (`Rng::stream(seed, tag)`), one per sub-task, so that a
+/// choice in one never shifts the draws of another.
+pub mod stream {
+    /// Surface samples of the robot's meshes.
+    pub const MESH: u64 = 1;
+    /// The registration's hypotheses (every caller of `register` on a recording uses it, so
+    /// they agree with `hydra offline`).
+    pub const REGISTER: u64 = 2;
+    /// `hydra crossval`'s random subsets.
+    pub const SUBSETS: u64 = 3;
+    /// The simulated cell: camera pose, clutter, the sim node's start pose.
+    pub const CELL: u64 = 7;
+    /// The live session's pose candidates.
+    pub const PLAN: u64 = 31;
+    /// One configuration's sub-sample of observed points: this plus the configuration's index.
+    pub const OBSERVE: u64 = 1000;
+}
+
 #[derive(Clone, Debug)]
 pub struct Rng {
     s: [u64; 4],

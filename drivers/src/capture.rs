@@ -16,8 +16,10 @@ pub struct RecordingTopics {
     pub mask: Option<String>,
 }
 
-/// When the robot counts as at rest, and how camera messages are paired.
-#[derive(Clone, Debug)]
+/// When the robot counts as at rest, and how camera messages are paired (`[dwell]` of the
+/// config).
+#[derive(Clone, Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct DwellParams {
     /// Every joint's |velocity| at most this (rad/s or m/s).
     pub max_velocity: f64,

@@ -12,8 +12,10 @@ use crate::npy::{Npy, NpyData};
 use crate::yaml::read_camera_info;
 use crate::Error;
 
-/// File-name patterns: `{}` stands for the sample number, `*` for any text.
-#[derive(Clone, Debug)]
+/// File-name patterns: `{}` stands for the sample number, `*` for any text (`[camera.folder]`
+/// of the config).
+#[derive(Clone, Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct FolderPatterns {
     pub color: Vec<String>,
     pub depth: Vec<String>,

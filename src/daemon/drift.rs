@@ -1,13 +1,17 @@
 //! The drift check: has the camera moved since the calibration? Points that should be seen
 //! (the robot's surface at the current joint state, or the static background of a reference
 //! frame) are registered to the live depth image by a few damped, Huber-weighted projective
-//! point-to-plane steps (eqs. 9-13 on projective matches); the statistic is how far that
-//! correction moves the matched points (RMS, mm). Points the live depth sees in front of
-//! them (a person walking through) are left out rather than matched.
+//! point-to-plane steps (eqs. 8-13 on projective matches, through the core's functions); the
+//! statistic is how far that correction moves the points (RMS, mm). Points the live depth
+//! sees in front of them (a person walking through) are left out rather than matched.
 
-use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Point3, Vector3, Vector6};
 
-use crate::observe::{DepthMap, Intrinsics};
+use crate::camera::Intrinsics;
+use crate::observe::DepthMap;
+use crate::register::objective::{jacobian_row, residual, NormalEquations};
+use crate::register::robust::{huber_weight, mad_sigma, HUBER_K};
+use crate::register::se3::exp_se3;
 
 #[derive(Clone, Debug)]
 pub struct DriftParams {
@@ -54,24 +58,29 @@ impl DriftCheck {
     }
 }
 
-/// Points (camera frame) with normals facing the camera, registered to `depth`.
+/// Points (camera frame) with normals facing the camera, registered to `depth`: the core's
+/// point-to-plane objective (eq. 10) with the measured points as the observed side, the given
+/// points as the model, and projective matches. Θ maps the live camera's coordinates into the
+/// calibrated camera's: the identity while the camera has not moved.
 pub fn projective_icp(
     points: &[(Point3<f64>, Vector3<f64>)],
     depth: &DepthMap,
     k: &Intrinsics,
     p: &DriftParams,
 ) -> DriftCheck {
-    let mut delta = Isometry3::identity();
+    let mut theta = Isometry3::identity();
     let mut last = DriftCheck {
         considered: points.len(),
         ..Default::default()
     };
     for _ in 0..p.iterations.max(1) {
-        let mut rows: Vec<(Vector6<f64>, f64)> = Vec::with_capacity(points.len());
+        let live = theta.inverse();
+        // (Jacobian row, residual, depth noise there).
+        let mut rows: Vec<(Vector6<f64>, f64, f64)> = Vec::with_capacity(points.len());
         let mut occluded = 0;
-        for (o, n) in points {
-            let o = delta * o;
-            let n = delta.rotation * n;
+        for (q, n) in points {
+            // Where the point should be seen by the live camera.
+            let o = live * q;
             if o.z < 0.1 {
                 continue;
             }
@@ -89,60 +98,45 @@ pub fn projective_icp(
                 continue;
             }
             let (x, y) = k.ray(ui, vi);
-            let m = Vector3::new(x * z, y * z, z);
-            let r = n.dot(&(m - o.coords));
-            if r.abs() > p.max_residual {
+            let m = Point3::new(x * z, y * z, z);
+            let b = residual(&theta, &m, q, n);
+            if b.abs() > p.max_residual {
                 continue;
             }
-            // Rows and residuals in units of the depth noise there.
             let sigma = p.noise[0] + p.noise[1] * o.z * o.z;
-            let c = o.coords.cross(&n) / sigma;
-            let nn = n / sigma;
-            rows.push((Vector6::new(c.x, c.y, c.z, nn.x, nn.y, nn.z), r / sigma));
+            rows.push((jacobian_row(&theta.rotation, &m, n), b, sigma));
         }
         last.matched = rows.len();
         last.occluded = occluded;
         if rows.len() < 6 {
             break;
         }
-        // Huber weights from the MAD scale (eqs. 12-13).
-        let mut abs: Vec<f64> = rows.iter().map(|(_, r)| r.abs()).collect();
-        abs.sort_by(f64::total_cmp);
-        let sigma = (abs[abs.len() / 2] / 0.6745).max(0.1);
-        let kappa = 1.345 * sigma;
-        let mut h = Matrix6::zeros();
-        let mut g = Vector6::zeros();
-        for (a, r) in &rows {
-            let w = if r.abs() <= kappa {
-                1.0
-            } else {
-                kappa / r.abs()
-            };
-            h += a * a.transpose() * w;
-            g += a * (r * w);
+        // Huber weights (eq. 12) on residuals in units of the depth noise, the scale from
+        // their MAD (eq. 13); the noise also weights each row.
+        let scaled: Vec<f64> = rows.iter().map(|(_, b, s)| b / s).collect();
+        let kappa = HUBER_K * mad_sigma(&scaled, 0.1);
+        let mut ne = NormalEquations::default();
+        for ((a, b, s), bs) in rows.iter().zip(&scaled) {
+            ne.add(a, *b, huber_weight(*bs, kappa) / (s * s));
         }
         // Damped: a correction the data barely constrain stays small.
-        h += Matrix6::identity() * (h.trace() * 1e-4 + 1e-9);
-        let Some(x) = h.cholesky().map(|c| c.solve(&g)) else {
+        let Some(step) = ne.solve_damped(ne.h.trace() * 1e-4 + 1e-9) else {
             break;
         };
-        let step = Isometry3::from_parts(
-            Translation3::new(x[3], x[4], x[5]),
-            UnitQuaternion::from_scaled_axis(Vector3::new(x[0], x[1], x[2])),
-        );
-        delta = step * delta;
-        if x.norm() < 1e-6 {
+        theta *= exp_se3(&step);
+        if step.norm() < 1e-6 {
             break;
         }
     }
-    // How far the correction moves the points that matched.
+    // How far the correction moves the points.
+    let live = theta.inverse();
     let mut sum = 0.0;
     let mut n = 0usize;
-    for (o, _) in points.iter() {
-        if o.z < 0.1 {
+    for (q, _) in points.iter() {
+        if q.z < 0.1 {
             continue;
         }
-        sum += (delta * o - o).norm_squared();
+        sum += (live * q - q).norm_squared();
         n += 1;
     }
     last.displacement_mm = if n > 0 && last.matched >= 6 {
@@ -229,6 +223,7 @@ pub fn background_points(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
 
     /// A plane-and-steps scene seen by a pinhole camera, and its points moved by `t`.
     type Scene = (DepthMap, Intrinsics, Vec<(Point3<f64>, Vector3<f64>)>);

@@ -3,7 +3,7 @@
 
 use drivers::msg::Image;
 
-use crate::observe::ObserveError;
+use crate::observe::error::ObserveError;
 
 /// Depth in metres, row-major; NaN where invalid.
 #[derive(Clone, Debug)]

@@ -13,8 +13,8 @@ use std::collections::BTreeMap;
 use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 
-use crate::model::RobotModel;
 use crate::rng::Rng;
+use crate::robot::RobotModel;
 use collision::{CollisionModel, EnvBox};
 use view::{log_det, seen, View};
 

@@ -1,23 +1,21 @@
 //! How well the camera would see the robot in a configuration: the share of the robot's
 //! surface samples inside the image and not hidden behind a modelled box, and the
-//! point-to-plane information those samples would add to the calibration (eqs. 9-10: the
-//! rows of J for a point o with normal n are [ (o x R^T n)^T, (R^T n)^T ]).
+//! point-to-plane information those samples would add to the calibration (the summed JᵀJ of
+//! the core's Jacobian rows, eqs. 8-10).
 
-use nalgebra::{Isometry3, Matrix6, Point3, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix6, Point3, Vector3};
 use parry3d::math::{Pose, Vector};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::Cuboid;
 
-/// A camera: its pose in the robot base frame and a pinhole model.
+use crate::camera::Intrinsics;
+use crate::register::objective::{jacobian_row, NormalEquations};
+
+/// A camera: its pose in the robot base frame and its intrinsics.
 #[derive(Clone, Debug)]
 pub struct View {
     pub t_base_camera: Isometry3<f64>,
-    pub width: usize,
-    pub height: usize,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
+    pub camera: Intrinsics,
 }
 
 /// What the camera sees of a configuration.
@@ -36,18 +34,17 @@ pub fn seen(
     occluders: &[(Pose, Cuboid)],
 ) -> Seen {
     let inv = view.t_base_camera.inverse();
-    let r_t = inv.rotation;
     let eye = view.t_base_camera.translation.vector;
-    let mut info = Matrix6::zeros();
+    let k = &view.camera;
+    let mut info = NormalEquations::default();
     let mut visible = 0usize;
     for (p, n) in points.iter().zip(normals) {
         let o = inv * p;
         if o.z < 0.1 {
             continue;
         }
-        let u = view.fx * o.x / o.z + view.cx;
-        let v = view.fy * o.y / o.z + view.cy;
-        if !(u >= 0.0 && v >= 0.0 && u < view.width as f64 && v < view.height as f64) {
+        let (u, v) = k.project(o.x, o.y, o.z);
+        if !(u >= 0.0 && v >= 0.0 && u < k.width as f64 && v < k.height as f64) {
             continue;
         }
         let d = p.coords - eye;
@@ -67,20 +64,11 @@ pub fn seen(
         if n.dot(&(-d)) <= 0.0 {
             continue;
         }
-        let nc = r_t * n;
-        let a = Vector6::new(
-            o.y * nc.z - o.z * nc.y,
-            o.z * nc.x - o.x * nc.z,
-            o.x * nc.y - o.y * nc.x,
-            nc.x,
-            nc.y,
-            nc.z,
-        );
-        info += a * a.transpose();
+        info.add(&jacobian_row(&view.t_base_camera.rotation, &o, n), 0.0, 1.0);
     }
     Seen {
         fraction: visible as f64 / points.len().max(1) as f64,
-        information: info,
+        information: info.h,
     }
 }
 

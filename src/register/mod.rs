@@ -1,10 +1,26 @@
 //! The Hydra registration core: robust point-to-plane ICP on se(3) over several robot
-//! configurations at once (paper Sec. II-B), with init, multi-start and covariance.
+//! configurations at once (paper Sec. II-B), with init, multi-start and covariance. One
+//! equation, one function: the residual and Jacobian rows (`objective`), Huber and MAD
+//! (`robust`), the SE(3) exponential (`se3`).
 
+pub mod configuration;
+pub mod covariance;
+pub mod error;
+pub mod estimate;
 pub mod icp;
 pub mod kabsch;
 pub mod kdtree;
+pub mod matching;
+pub mod multistart;
+pub mod objective;
+pub mod params;
+pub mod result;
 pub mod robust;
 pub mod se3;
 
-pub use icp::{register, ConfigData, ConfigReport, RegisterError, RegisterParams, Registration};
+pub use configuration::Configuration;
+pub use error::RegisterError;
+pub use estimate::register;
+pub use objective::NormalEquations;
+pub use params::RegisterParams;
+pub use result::{ConfigurationFit, Registration};

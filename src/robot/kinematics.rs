@@ -2,8 +2,8 @@
 
 use nalgebra::{Isometry3, Translation3, Unit, UnitQuaternion};
 
-use crate::robot::model::{JointKind, Robot};
-use crate::robot::RobotError;
+use crate::robot::error::RobotError;
+use crate::robot::urdf::{JointKind, Robot};
 
 impl Robot {
     /// Joint values for every joint of the tree (fixed joints 0, mimic joints derived) from a

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
-use crate::robot::model::{Robot, Shape};
-use crate::robot::RobotError;
+use crate::robot::error::RobotError;
+use crate::robot::urdf::{Robot, Shape};
 
 /// Triangles in one frame.
 #[derive(Clone, Debug, Default)]

@@ -1,34 +1,15 @@
-//! The robot model: URDF tree, forward kinematics, link meshes and surface samples.
+//! The robot: URDF tree, forward kinematics, link meshes, surface samples, and the model
+//! posed per configuration.
 
+pub mod error;
 pub mod kinematics;
 pub mod mesh;
-pub mod model;
+pub mod posed;
 pub mod sample;
+pub mod urdf;
 
-use std::path::PathBuf;
-
+pub use error::RobotError;
 pub use mesh::{link_meshes, TriMesh};
-pub use model::{Joint, JointKind, Link, Robot};
+pub use posed::RobotModel;
 pub use sample::{sample_surfaces, SurfaceSamples};
-
-#[derive(Debug, thiserror::Error)]
-pub enum RobotError {
-    #[error("URDF {}: {msg}", path.display())]
-    Urdf { path: PathBuf, msg: String },
-    #[error("mesh {}: {msg}", path.display())]
-    Mesh { path: PathBuf, msg: String },
-    #[error("mesh `{filename}`: unknown package `{package}` (the config's [robot.packages] has: {known:?})")]
-    UnknownPackage {
-        package: String,
-        filename: String,
-        known: Vec<String>,
-    },
-    #[error("URDF joint `{joint}` is absent from {origin} (it has: {have:?})")]
-    MissingJoint {
-        joint: String,
-        origin: String,
-        have: Vec<String>,
-    },
-    #[error("joint state from {origin}: {msg}")]
-    JointState { origin: String, msg: String },
-}
+pub use urdf::{Joint, JointKind, Link, Robot};

@@ -1,64 +1,13 @@
-//! Robot segmentation: masks from the recording's mask topic, from SAM 2 over ONNX Runtime
-//! with automatic prompts, or computed without any model weights: by motion across the
-//! session, then refined with the robot model once an estimate exists (DESIGN.md `segment/`).
+//! Robot segmentation: masks from SAM 2 over ONNX Runtime with automatic prompts, or computed
+//! without any model weights: by motion across the session, then from the robot model once an
+//! estimate exists (DESIGN.md `segment/`). Turns captures into typed masks; the loop that
+//! alternates masks and registration is the pipeline's.
 
-pub mod model;
+pub mod error;
+pub mod model_masks;
 pub mod motion;
-pub mod pipeline;
 pub mod sam2;
+pub mod settings;
 
-use serde::Deserialize;
-
-/// `[segment]`.
-#[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SegmentConfig {
-    /// `topic` (the recording's mask topic), `motion` (motion masks, a first estimate, then
-    /// `model_rounds` of model-guided masks; `model` is the same), `sam2` (SAM 2 prompted
-    /// from the motion masks, then from the robot projected at each estimate), or `auto`
-    /// (`topic` when the recording has the mask topic, else `sam2` when it is configured and
-    /// loads, else `motion`).
-    pub method: String,
-    /// Motion: in front of the background by more than motion_threshold + motion_noise · z².
-    pub motion_threshold: f64,
-    pub motion_noise: f64,
-    /// Motion: opening size (px).
-    pub motion_open: usize,
-    /// Motion: regions below this fraction of the largest are dropped.
-    pub motion_min_region: f64,
-    /// Model-guided: measured depth within this of the rendered robot (m).
-    pub model_tolerance: f64,
-    /// Model-guided rounds (mask, register) after the motion estimate.
-    pub model_rounds: usize,
-    /// SAM 2 model files and ONNX Runtime.
-    pub sam2: sam2::Sam2Config,
-}
-
-impl Default for SegmentConfig {
-    fn default() -> Self {
-        let m = motion::MotionParams::default();
-        Self {
-            method: "topic".into(),
-            motion_threshold: m.threshold,
-            motion_noise: m.noise,
-            motion_open: m.open,
-            motion_min_region: m.min_region,
-            model_tolerance: 0.02,
-            model_rounds: 2,
-            sam2: sam2::Sam2Config::default(),
-        }
-    }
-}
-
-impl SegmentConfig {
-    pub fn motion_params(&self, z_max: f64) -> motion::MotionParams {
-        motion::MotionParams {
-            threshold: self.motion_threshold,
-            noise: self.motion_noise,
-            open: self.motion_open,
-            min_region: self.motion_min_region,
-            z_max,
-            ..Default::default()
-        }
-    }
-}
+pub use error::SegmentError;
+pub use settings::{SegmentConfig, SegmentMethod};

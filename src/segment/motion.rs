@@ -6,7 +6,8 @@
 use crate::observe::band::{dilate, erode};
 use nalgebra::Vector3;
 
-use crate::observe::{DepthMap, Intrinsics, Mask};
+use crate::camera::Intrinsics;
+use crate::observe::{DepthMap, Mask};
 
 /// How far in front of a background at depth `b` a pixel must be to count as moved: the fixed
 /// threshold plus a term growing like stereo depth noise (∝ z²).

@@ -1,11 +1,15 @@
 //! Waiting until the arm has settled, and capturing a frame from after that: the per-pixel
-//! median of several depth frames (less noise, no single-frame drop-outs).
+//! median of several depth frames (less noise, no single-frame drop-outs), each frame decoded
+//! once by `observe`'s decoder.
 
 use std::time::Duration;
 
 use drivers::msg::{Image, JointState, Time};
-use drivers::{Camera, Error, RgbdFrame, Robot};
+use drivers::{Camera, RgbdFrame, Robot};
 use tokio::time::Instant;
+
+use crate::observe::{depth_from_image, DepthMap};
+use crate::session::abort::Abort;
 
 /// The joint state once every |velocity| has stayed below `max_velocity` for `hold`, and its
 /// stamp; an error when that takes longer than `timeout` or the states stop coming.
@@ -15,7 +19,7 @@ pub async fn settle<R: Robot>(
     hold: Duration,
     stale_after: Duration,
     timeout: Duration,
-) -> Result<JointState, Error> {
+) -> Result<JointState, Abort> {
     let mut rx = robot.joint_states();
     let end = Instant::now() + timeout;
     let mut since: Option<Instant> = None;
@@ -41,7 +45,7 @@ pub async fn settle<R: Robot>(
             _ => {}
         }
         if now >= end {
-            return Err(Error::Other(format!(
+            return Err(Abort::NotSettled(format!(
                 "the arm did not settle (|v| <= {max_velocity} for {:.1} s) within {:.0} s",
                 hold.as_secs_f64(),
                 timeout.as_secs_f64()
@@ -50,12 +54,12 @@ pub async fn settle<R: Robot>(
         match tokio::time::timeout(stale_after, rx.changed()).await {
             Ok(Ok(())) => {}
             Ok(Err(_)) => {
-                return Err(Error::Other(
+                return Err(Abort::StaleJointStates(
                     "the robot driver closed its joint states".into(),
                 ))
             }
             Err(_) => {
-                return Err(Error::Other(format!(
+                return Err(Abort::StaleJointStates(format!(
                     "joint states went stale: none for {:.1} s",
                     stale_after.as_secs_f64()
                 )))
@@ -64,17 +68,26 @@ pub async fn settle<R: Robot>(
     }
 }
 
-/// `n` frames stamped after `after`; the first one with the depth replaced by the per-pixel
-/// median of all (invalid pixels left out; invalid where most are invalid).
-pub async fn capture<C: Camera>(camera: &C, n: usize, after: Time) -> Result<RgbdFrame, Error> {
+/// `n` frames stamped after `after`: the first one with its depth replaced by the per-pixel
+/// median of all (invalid pixels left out; invalid where most are invalid), and that median
+/// depth as decoded.
+pub async fn capture<C: Camera>(
+    camera: &C,
+    n: usize,
+    after: Time,
+) -> Result<(RgbdFrame, DepthMap), Abort> {
     let mut frames: Vec<RgbdFrame> = Vec::with_capacity(n);
+    let mut depths: Vec<DepthMap> = Vec::with_capacity(n);
     let mut skipped = 0;
     while frames.len() < n.max(1) {
-        let f = camera.next_frame().await?;
+        let f = camera
+            .next_frame()
+            .await
+            .map_err(|e| Abort::Camera(e.to_string()))?;
         if f.stamp <= after {
             skipped += 1;
             if skipped > 100 {
-                return Err(Error::Other(
+                return Err(Abort::Camera(
                     "the camera's stamps never passed the settle time (clock mismatch?)".into(),
                 ));
             }
@@ -83,94 +96,74 @@ pub async fn capture<C: Camera>(camera: &C, n: usize, after: Time) -> Result<Rgb
         if let Some(first) = frames.first() {
             let (a, b) = (&first.depth, &f.depth);
             if (a.width, a.height, &a.encoding) != (b.width, b.height, &b.encoding) {
-                return Err(Error::Other("depth frames changed size or encoding".into()));
+                return Err(Abort::Camera(
+                    "depth frames changed size or encoding".into(),
+                ));
             }
         }
+        let d =
+            depth_from_image(&f.depth, "camera frame").map_err(|e| Abort::Camera(e.to_string()))?;
+        depths.push(d);
         frames.push(f);
     }
-    let depth = median_depth(&frames.iter().map(|f| &f.depth).collect::<Vec<_>>())?;
     let mut out = frames.swap_remove(0);
-    out.depth = depth;
-    Ok(out)
+    if depths.len() == 1 {
+        return Ok((out, depths.swap_remove(0)));
+    }
+    let median = median_depth(&depths);
+    out.depth = encode_like(&median, &out.depth);
+    Ok((out, median))
 }
 
-fn median_depth(d: &[&Image]) -> Result<Image, Error> {
-    let first = d[0];
-    if d.len() == 1 {
-        return Ok(first.clone());
-    }
-    let bpp = match first.encoding.as_str() {
-        "16UC1" | "mono16" => 2,
-        "32FC1" => 4,
-        e => {
-            return Err(Error::Other(format!(
-                "depth encoding `{e}` cannot be averaged"
-            )))
-        }
-    };
-    let (w, h, step) = (
-        first.width as usize,
-        first.height as usize,
-        first.step as usize,
-    );
-    for i in d {
-        if i.data.len() < step * h || i.step as usize != step || step < w * bpp {
-            return Err(Error::Other(
-                "depth frame data does not match its size".into(),
-            ));
-        }
-    }
-    let mut out = first.clone();
+/// Per pixel, the median of the valid depths, invalid (NaN) where at most half are valid.
+fn median_depth(d: &[DepthMap]) -> DepthMap {
+    let first = &d[0];
+    let mut z = Vec::with_capacity(first.z.len());
     let mut vals: Vec<f32> = Vec::with_capacity(d.len());
-    for y in 0..h {
-        for x in 0..w {
-            let o = y * step + x * bpp;
-            vals.clear();
-            for i in d {
-                let b = &i.data[o..o + bpp];
-                let v = if bpp == 2 {
-                    let v = if i.is_bigendian {
-                        u16::from_be_bytes([b[0], b[1]])
-                    } else {
-                        u16::from_le_bytes([b[0], b[1]])
-                    };
-                    v as f32
-                } else {
-                    let a = [b[0], b[1], b[2], b[3]];
-                    if i.is_bigendian {
-                        f32::from_be_bytes(a)
-                    } else {
-                        f32::from_le_bytes(a)
-                    }
-                };
-                if v.is_finite() && v > 0.0 {
-                    vals.push(v);
-                }
-            }
-            let m = if vals.len() * 2 <= d.len() {
-                0.0
+    for i in 0..first.z.len() {
+        vals.clear();
+        vals.extend(d.iter().map(|m| m.z[i]).filter(|v| v.is_finite()));
+        z.push(if vals.len() * 2 <= d.len() {
+            f32::NAN
+        } else {
+            vals.sort_by(f32::total_cmp);
+            vals[vals.len() / 2]
+        });
+    }
+    DepthMap {
+        width: first.width,
+        height: first.height,
+        z,
+    }
+}
+
+/// `d` as an image in the encoding of `like` (16UC1 / mono16 in mm, 0 invalid; 32FC1 in m,
+/// NaN invalid), rows packed.
+fn encode_like(d: &DepthMap, like: &Image) -> Image {
+    let be = like.is_bigendian;
+    let mm = like.encoding != "32FC1";
+    let mut data = Vec::with_capacity(d.z.len() * if mm { 2 } else { 4 });
+    for &z in &d.z {
+        if mm {
+            let v = if z.is_finite() {
+                (z * 1000.0).round() as u16
             } else {
-                vals.sort_by(f32::total_cmp);
-                vals[vals.len() / 2]
+                0
             };
-            let dst = &mut out.data[o..o + bpp];
-            if bpp == 2 {
-                let v = m.round() as u16;
-                dst.copy_from_slice(&if out.is_bigendian {
-                    v.to_be_bytes()
-                } else {
-                    v.to_le_bytes()
-                });
-            } else {
-                dst.copy_from_slice(&if out.is_bigendian {
-                    m.to_be_bytes()
-                } else {
-                    m.to_le_bytes()
-                });
-            }
+            data.extend_from_slice(&if be { v.to_be_bytes() } else { v.to_le_bytes() });
+        } else {
+            data.extend_from_slice(&if be { z.to_be_bytes() } else { z.to_le_bytes() });
         }
     }
-    Ok(out)
+    Image {
+        header: like.header.clone(),
+        height: d.height as u32,
+        width: d.width as u32,
+        encoding: like.encoding.clone(),
+        is_bigendian: be,
+        step: (d.width * if mm { 2 } else { 4 }) as u32,
+        data,
+    }
 }
 
 #[cfg(test)]
@@ -190,15 +183,20 @@ mod tests {
 
     #[test]
     fn median_ignores_dropouts_and_outliers() {
-        let a = img(&[1000, 0, 500]);
-        let b = img(&[1002, 0, 0]);
-        let c = img(&[5000, 7, 0]);
-        let m = median_depth(&[&a, &b, &c]).unwrap();
-        let v: Vec<u16> = m
+        let maps: Vec<DepthMap> = [img(&[1000, 0, 500]), img(&[1002, 0, 0]), img(&[5000, 7, 0])]
+            .iter()
+            .map(|i| depth_from_image(i, "test").unwrap())
+            .collect();
+        let m = median_depth(&maps);
+        let e = encode_like(&m, &img(&[0, 0, 0]));
+        let v: Vec<u16> = e
             .data
             .chunks(2)
             .map(|c| u16::from_le_bytes([c[0], c[1]]))
             .collect();
         assert_eq!(v, vec![1002, 0, 0]);
+        // Encoding back and decoding again gives the median as computed.
+        let back = depth_from_image(&e, "test").unwrap();
+        assert_eq!(format!("{:?}", back.z), format!("{:?}", m.z));
     }
 }

@@ -5,100 +5,29 @@
 //! that aborts or runs late, joint states that go stale, a silent camera, a stop request)
 //! stops the robot and ends the session with the cause.
 
+pub mod abort;
 pub mod capture;
 pub mod gates;
+pub mod settings;
 
 use std::time::Duration;
 
 use drivers::{Camera, Capture, MoveOutcome, Recording, Robot, Tolerances};
 use nalgebra::{Isometry3, Matrix6};
-use serde::Deserialize;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-use crate::config::Config;
-use crate::model::RobotModel;
-use crate::offline::{calibrate, Stages};
+pub use abort::{Abort, SessionAbort};
+pub use settings::SessionConfig;
+
+use crate::camera::Intrinsics;
+use crate::error::HydraError;
+use crate::pipeline::{calibrate, DecodedFrame, Inputs, Settings, Stages};
 use crate::plan::view::View;
 use crate::plan::{Planner, Stats};
 use crate::report::CalibrationResult;
-use crate::rng::Rng;
-use crate::HydraError;
-
-/// `[session]`.
-#[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SessionConfig {
-    /// Nothing moves unless this is true (and the user confirms, or `--yes`).
-    pub motion_enabled: bool,
-    /// `zenoh` (the configured network) or `sim` (the simulated cell served on loopback).
-    pub cell: String,
-    /// Fraction of the URDF velocity limits.
-    pub speed: f64,
-    /// At rest: every |velocity| below this (rad/s) ...
-    pub settle_velocity: f64,
-    /// ... for this long (s).
-    pub settle_time: f64,
-    /// Depth frames per capture (per-pixel median).
-    pub frames: usize,
-    /// Poses to visit at most, and at least before stopping early.
-    pub max_poses: usize,
-    pub min_poses: usize,
-    /// Stop early once every stddev is below these.
-    pub stddev_goal_mm: f64,
-    pub stddev_goal_deg: f64,
-    /// |position - goal| allowed at the end of a move (rad), extra time allowed (s).
-    pub position_tolerance: f64,
-    pub goal_time_tolerance: f64,
-    /// Go back to the start pose at the end.
-    pub return_to_start: bool,
-    /// Folder of result.json, history/, the session bag, overlays and the report.
-    pub output_dir: std::path::PathBuf,
-    /// Record the session as a ROS 2 bag.
-    pub record: bool,
-    pub gates: gates::Gates,
-}
-
-impl Default for SessionConfig {
-    fn default() -> Self {
-        Self {
-            motion_enabled: false,
-            cell: "zenoh".into(),
-            speed: 0.3,
-            settle_velocity: 0.005,
-            settle_time: 0.5,
-            frames: 3,
-            max_poses: 10,
-            min_poses: 5,
-            stddev_goal_mm: 1.0,
-            stddev_goal_deg: 0.05,
-            position_tolerance: 0.005,
-            goal_time_tolerance: 2.0,
-            return_to_start: true,
-            output_dir: "calibration".into(),
-            record: true,
-            gates: gates::Gates::default(),
-        }
-    }
-}
-
-impl SessionConfig {
-    pub fn validate(&self) -> Result<(), String> {
-        if !["zenoh", "sim"].contains(&self.cell.as_str()) {
-            return Err(format!(
-                "`session.cell` `{}` is not zenoh or sim",
-                self.cell
-            ));
-        }
-        if !(self.speed > 0.0 && self.speed <= 1.0) {
-            return Err(format!("`session.speed` {} is not in (0, 1]", self.speed));
-        }
-        if self.max_poses < 3 || self.min_poses > self.max_poses || self.frames == 0 {
-            return Err("`session.max_poses` must be >= 3 and >= min_poses; `frames` >= 1".into());
-        }
-        Ok(())
-    }
-}
+use crate::rng::{stream, Rng};
+use crate::robot::RobotModel;
 
 /// What a session did.
 pub struct SessionOutcome {
@@ -117,14 +46,9 @@ pub async fn stopped(rx: &mut watch::Receiver<bool>) {
     let _ = rx.wait_for(|v| *v).await;
 }
 
-/// Things that end a session early, each naming its cause.
-fn abort(msg: impl Into<String>) -> HydraError {
-    HydraError::Input(format!("session aborted: {}", msg.into()))
-}
-
-fn positions(names: &[String], js: &drivers::msg::JointState) -> Result<Vec<f64>, HydraError> {
+fn positions(names: &[String], js: &drivers::msg::JointState) -> Result<Vec<f64>, Abort> {
     js.positions_of(names).ok_or_else(|| {
-        abort(format!(
+        Abort::JointsMissing(format!(
             "the joint states lack some of {names:?} (they have {:?})",
             js.name
         ))
@@ -155,22 +79,12 @@ pub fn move_duration(
     Duration::from_secs_f64(t)
 }
 
-/// Camera model for planning from the stream's camera info.
-pub fn view_of(frame: &drivers::RgbdFrame, t: Isometry3<f64>) -> View {
-    let k = frame.camera_info.k;
-    View {
-        t_base_camera: t,
-        width: frame.camera_info.width as usize,
-        height: frame.camera_info.height as usize,
-        fx: k[0],
-        fy: k[4],
-        cx: k[2],
-        cy: k[5],
-    }
-}
-
 pub struct Session<'a, R, C> {
-    pub cfg: &'a Config,
+    pub settings: &'a SessionConfig,
+    /// Joint states older than this are stale (`[cell] stale_after`, s).
+    pub stale_after: f64,
+    /// How captures become a calibration.
+    pub pipeline: Settings<'a>,
     pub model: &'a RobotModel,
     pub planner: &'a Planner<'a>,
     pub robot: &'a R,
@@ -179,6 +93,31 @@ pub struct Session<'a, R, C> {
     pub stop: watch::Receiver<bool>,
     pub prior: Option<Isometry3<f64>>,
     pub seed: u64,
+}
+
+/// The captures so far, each decoded once.
+struct Captured {
+    rec: Recording,
+    frames: Vec<DecodedFrame>,
+}
+
+impl Captured {
+    fn calibrate(
+        &self,
+        s: &Settings,
+        model: &RobotModel,
+        seed: u64,
+    ) -> Result<CalibrationResult, HydraError> {
+        let caps: Vec<&Capture> = self.rec.captures.iter().collect();
+        let selected: Vec<usize> = (0..caps.len()).collect();
+        let inputs = Inputs {
+            source: &self.rec.source,
+            captures: &caps,
+            frames: &self.frames,
+            selected: &selected,
+        };
+        calibrate(s, model, &inputs, seed, Stages::new())
+    }
 }
 
 impl<R: Robot, C: Camera> Session<'_, R, C> {
@@ -193,16 +132,16 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         names: &[String],
         goal: &[f64],
         stats: &mut Stats,
-    ) -> Result<f64, HydraError> {
-        let s = &self.cfg.session;
+    ) -> Result<f64, SessionAbort> {
+        let s = self.settings;
         let js = self.robot.joint_states().borrow().clone();
         let from = positions(names, &js)?;
         self.planner
             .check_pose(goal)
-            .map_err(|r| abort(format!("refusing to send a pose: {r}")))?;
+            .map_err(|r| Abort::Refused(r.to_string()))?;
         if let Err(r) = self.planner.check_path(&from, goal) {
             *stats.rejected.entry("path (at send)".into()).or_default() += 1;
-            return Err(abort(format!("refusing to send a pose: {r}")));
+            return Err(Abort::Refused(r.to_string()).into());
         }
         let duration = move_duration(self.model, names, &from, goal, s.speed);
         let tol = Tolerances {
@@ -215,47 +154,37 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             o = self.robot.move_to(goal, duration, &tol) => o,
             _ = stopped(&mut stop) => {
                 let _ = self.robot.stop().await;
-                return Err(abort("stop requested; the robot was stopped"));
+                return Err(Abort::StopRequested.stopped());
             }
         };
-        match outcome {
-            Ok(MoveOutcome::Reached) => Ok(start.elapsed().as_secs_f64()),
-            Ok(MoveOutcome::Aborted(why)) => {
-                let _ = self.robot.stop().await;
-                Err(abort(format!(
-                    "the move was aborted: {why}; the robot was stopped"
-                )))
-            }
-            Ok(MoveOutcome::TimedOut) => {
-                let _ = self.robot.stop().await;
-                Err(abort("the move timed out; the robot was stopped"))
-            }
-            Err(e) => {
-                let _ = self.robot.stop().await;
-                Err(abort(format!("{e}; the robot was stopped")))
-            }
-        }
+        let cause = match outcome {
+            Ok(MoveOutcome::Reached) => return Ok(start.elapsed().as_secs_f64()),
+            Ok(MoveOutcome::Aborted(why)) => Abort::MoveAborted(why),
+            Ok(MoveOutcome::TimedOut) => Abort::MoveTimedOut,
+            Err(e) => Abort::MoveFailed(e.to_string()),
+        };
+        let _ = self.robot.stop().await;
+        Err(cause.stopped())
     }
 
-    async fn capture_here(
-        &self,
-        index: usize,
-    ) -> Result<(Capture, drivers::RgbdFrame), HydraError> {
-        let s = &self.cfg.session;
+    async fn capture_here(&self, index: usize) -> Result<(Capture, DecodedFrame), SessionAbort> {
+        let s = self.settings;
         let settled = capture::settle(
             self.robot,
             s.settle_velocity,
             Duration::from_secs_f64(s.settle_time),
-            Duration::from_secs_f64(self.cfg.cell.stale_after),
+            Duration::from_secs_f64(self.stale_after),
             Duration::from_secs(20),
         )
-        .await
-        .map_err(|e| abort(e.to_string()))?;
+        .await?;
         let mut stop = self.stop.clone();
-        let f = tokio::select! {
-            f = capture::capture(self.camera, s.frames, settled.header.stamp) => f.map_err(|e| abort(e.to_string()))?,
-            _ = stopped(&mut stop) => return Err(abort("stop requested")),
+        let (f, depth) = tokio::select! {
+            f = capture::capture(self.camera, s.frames, settled.header.stamp) => f?,
+            _ = stopped(&mut stop) => return Err(Abort::StopRequested.into()),
         };
+        let what = format!("live session configuration {index}");
+        let intrinsics = Intrinsics::from_camera_info(&f.camera_info, &what)
+            .map_err(|e| Abort::Camera(e.to_string()))?;
         Ok((
             Capture {
                 index,
@@ -266,26 +195,33 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 color: f.color.clone(),
                 mask: None,
             },
-            f,
+            DecodedFrame {
+                depth,
+                intrinsics,
+                mask: None,
+            },
         ))
     }
 
     /// Runs the session. The robot ends at its start pose unless a fault stopped it.
     pub async fn run(&self, mut progress: impl FnMut(&str)) -> Result<SessionOutcome, HydraError> {
         let wall = Instant::now();
-        let s = &self.cfg.session;
+        let s = self.settings;
         let names = self.planner.joint_names();
-        let mut rng = Rng::stream(self.seed, 31);
+        let mut rng = Rng::stream(self.seed, stream::PLAN);
         let mut stats = Stats::default();
         let js = self.robot.joint_states().borrow().clone();
-        let start = positions(&names, &js)?;
+        let start = positions(&names, &js).map_err(SessionAbort::from)?;
         if let Err(r) = self.planner.check_pose(&start) {
-            return Err(abort(format!("the start pose is already unsafe: {r}")));
+            return Err(SessionAbort::from(Abort::UnsafeStart(r.to_string())).into());
         }
-        let mut rec = Recording {
-            source: "live session".into(),
-            captures: Vec::new(),
-            skipped: Vec::new(),
+        let mut got = Captured {
+            rec: Recording {
+                source: "live session".into(),
+                captures: Vec::new(),
+                skipped: Vec::new(),
+            },
+            frames: Vec::new(),
         };
         let mut visited = vec![start.clone()];
         let mut sent = Vec::new();
@@ -293,21 +229,28 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let mut estimate: Option<CalibrationResult> = None;
         let mut stopped_early = false;
         // The configuration the robot is already in counts.
-        let (c, frame) = self.capture_here(0).await?;
-        rec.captures.push(c);
+        let (c, d) = self.capture_here(0).await?;
+        // The camera as planning sees it.
+        let camera = d.intrinsics.clone();
+        got.rec.captures.push(c);
+        got.frames.push(d);
         progress("captured the start pose");
         let mut info = Matrix6::zeros();
-        while rec.captures.len() < s.max_poses {
+        while got.rec.captures.len() < s.max_poses {
             if self.stop_requested() {
                 let _ = self.robot.stop().await;
-                return Err(abort("stop requested"));
+                return Err(SessionAbort::from(Abort::StopRequested).into());
             }
-            let here = positions(&names, &self.robot.joint_states().borrow().clone())?;
+            let here = positions(&names, &self.robot.joint_states().borrow().clone())
+                .map_err(SessionAbort::from)?;
             let view = estimate
                 .as_ref()
                 .map(|e| e.transform())
                 .or(self.prior)
-                .map(|t| view_of(&frame, t));
+                .map(|t| View {
+                    t_base_camera: t,
+                    camera: camera.clone(),
+                });
             if let Some(v) = &view {
                 info = visited
                     .iter()
@@ -318,37 +261,36 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 self.planner
                     .next(&here, view.as_ref(), &info, &visited, &mut rng, &mut stats)
             else {
-                if rec.captures.len() >= 3 {
+                if got.rec.captures.len() >= 3 {
                     progress("no further safe pose found");
                     break;
                 }
-                return Err(abort(format!(
-                    "no safe, visible pose found ({} candidates checked: {:?})",
+                return Err(SessionAbort::from(Abort::NoSafePose(format!(
+                    "{} candidates checked: {:?}",
                     stats.checked, stats.rejected
-                )));
+                )))
+                .into());
             };
             travel += self.safe_move(&names, &pick.q, &mut stats).await?;
             sent.push(pick.q.clone());
             visited.push(pick.q.clone());
-            let (c, _) = self.capture_here(rec.captures.len()).await?;
-            rec.captures.push(c);
-            progress(&format!("captured pose {}", rec.captures.len()));
-            if rec.captures.len() >= 3 {
-                let r = calibrate(self.cfg, self.model, &rec, None, self.seed, Stages::new());
-                match r {
+            let (c, d) = self.capture_here(got.rec.captures.len()).await?;
+            got.rec.captures.push(c);
+            got.frames.push(d);
+            let n = got.rec.captures.len();
+            progress(&format!("captured pose {n}"));
+            if n >= 3 {
+                match got.calibrate(&self.pipeline, self.model, self.seed) {
                     Ok(r) => {
                         let goal = r.stddev_mm.iter().all(|v| *v <= s.stddev_goal_mm)
                             && r.stddev_deg.iter().all(|v| *v <= s.stddev_goal_deg);
                         progress(&format!(
-                            "estimate from {}: stddev {:.2}/{:.2}/{:.2} mm",
-                            rec.captures.len(),
-                            r.stddev_mm[0],
-                            r.stddev_mm[1],
-                            r.stddev_mm[2]
+                            "estimate from {n}: stddev {:.2}/{:.2}/{:.2} mm",
+                            r.stddev_mm[0], r.stddev_mm[1], r.stddev_mm[2]
                         ));
                         estimate = Some(r);
-                        if goal && rec.captures.len() >= s.min_poses {
-                            stopped_early = rec.captures.len() < s.max_poses;
+                        if goal && n >= s.min_poses {
+                            stopped_early = n < s.max_poses;
                             break;
                         }
                     }
@@ -361,12 +303,12 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             progress("back at the start pose");
         }
         let result = match estimate {
-            Some(r) if r.configurations_used.len() == rec.captures.len() => r,
-            _ => calibrate(self.cfg, self.model, &rec, None, self.seed, Stages::new())?,
+            Some(r) if r.configurations_used.len() == got.rec.captures.len() => r,
+            _ => got.calibrate(&self.pipeline, self.model, self.seed)?,
         };
         Ok(SessionOutcome {
             result,
-            recording: rec,
+            recording: got.rec,
             sent,
             stats,
             travel_seconds: travel,

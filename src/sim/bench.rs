@@ -4,82 +4,28 @@
 //! quasi task-space error of the flange point re-projected into the held-out views, success
 //! (within 10 mm and 1 degree), and whether the reported stddev covers the error.
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
 use std::time::Instant;
 
 use nalgebra::{Isometry3, Point3};
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
-use crate::config::Config;
-use crate::model::RobotModel;
-use crate::offline::{build_configs, STREAM_REGISTER};
-use crate::register::{register, ConfigData};
-use crate::rng::Rng;
-use crate::robot::{link_meshes, Robot};
-use crate::sim::cell::Cell;
-use crate::HydraError;
+use crate::error::HydraError;
+use crate::pipeline::{masked_configurations, Settings};
+use crate::register::{register, Configuration};
+use crate::rng::{stream, Rng};
+use crate::robot::{link_meshes, Robot, RobotModel};
+use crate::sim::cell::{Cell, SimConfig};
+use crate::sim::protocol::BenchConfig;
+use crate::sim::sensor::CameraModel;
 
 /// Success as in the paper's protocol, stated in the output.
 pub const SUCCESS_MM: f64 = 10.0;
 pub const SUCCESS_DEG: f64 = 1.0;
 
-#[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BenchRobot {
-    pub name: String,
-    pub urdf: PathBuf,
-    #[serde(default)]
-    pub root_link: Option<String>,
-    /// The link whose origin is the task-space point (the paper's AprilTag on the flange).
-    pub flange_link: String,
-    #[serde(default)]
-    pub packages: BTreeMap<String, PathBuf>,
-}
-
-/// `[bench]`: what the benchmark covers (defaults: the paper's protocol).
-#[derive(Clone, Debug, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct BenchConfig {
-    pub robots: Vec<BenchRobot>,
-    pub cameras: Vec<String>,
-    pub poses: usize,
-    pub configurations: usize,
-    pub sizes: Vec<usize>,
-    pub subsets: usize,
-}
-
-impl Default for BenchConfig {
-    fn default() -> Self {
-        Self {
-            robots: Vec::new(),
-            cameras: vec!["d435".into(), "zed".into()],
-            poses: 3,
-            configurations: 15,
-            sizes: vec![3, 6, 9, 12],
-            subsets: 10,
-        }
-    }
-}
-
-impl BenchConfig {
-    /// A quick version for tests: one robot, one camera model, one pose, small images.
-    pub fn small(&self) -> Self {
-        Self {
-            robots: self.robots.iter().take(1).cloned().collect(),
-            cameras: vec!["d435".into()],
-            poses: 1,
-            configurations: 6,
-            sizes: vec![3],
-            subsets: 3,
-        }
-    }
-}
-
 #[derive(Clone, Debug, Serialize)]
 pub struct Run {
     pub robot: String,
-    pub camera: String,
+    pub camera: CameraModel,
     pub pose: usize,
     pub n: usize,
     pub configurations: Vec<usize>,
@@ -98,7 +44,7 @@ pub struct Run {
 #[derive(Clone, Debug, Serialize)]
 pub struct Summary {
     pub robot: String,
-    pub camera: String,
+    pub camera: CameraModel,
     pub n: usize,
     pub runs: usize,
     pub success_rate: f64,
@@ -150,29 +96,37 @@ fn project(
     (fx * q.x / q.z + cx, fy * q.y / q.z + cy, q.z)
 }
 
+/// What the benchmark's cells are made of besides its robots: the sensor models of `[sim]`,
+/// the robots' surface samples, and how captures become a calibration.
+#[derive(Clone, Copy)]
+pub struct BenchSections<'a> {
+    pub sim: &'a SimConfig,
+    pub mesh_points: usize,
+    pub pipeline: Settings<'a>,
+}
+
 pub fn run(
-    cfg: &Config,
+    c: &BenchSections,
     bench: &BenchConfig,
     seed: u64,
     mut progress: impl FnMut(&str),
 ) -> Result<BenchReport, HydraError> {
     let t0 = Instant::now();
     if bench.robots.is_empty() {
-        return Err(HydraError::Input("[bench] lists no robots".into()));
+        return Err(HydraError::Sim("[bench] lists no robots".into()));
     }
-    let params = cfg.registration.clone();
+    let params = c.pipeline.registration;
     let mut runs = Vec::new();
     let (mut render_s, mut frames) = (0.0, 0usize);
     for br in &bench.robots {
         let packages = br
             .packages
             .iter()
-            .map(|(k, v)| (k.clone(), cfg.resolve(v)))
+            .map(|(k, v)| (k.clone(), v.clone()))
             .collect();
-        let robot =
-            Robot::from_urdf_file(&cfg.resolve(&br.urdf), br.root_link.as_deref(), &packages)?;
+        let robot = Robot::from_urdf_file(&br.urdf, br.root_link.as_deref(), &packages)?;
         let flange = robot.link_index(&br.flange_link).ok_or_else(|| {
-            HydraError::Input(format!(
+            HydraError::Sim(format!(
                 "bench robot `{}`: no link `{}`",
                 br.name, br.flange_link
             ))
@@ -180,25 +134,32 @@ pub fn run(
         let meshes = link_meshes(&robot)?;
         let model = RobotModel::load(
             robot.clone(),
-            cfg.robot.mesh_points,
-            &mut Rng::stream(seed, 1),
+            c.mesh_points,
+            &mut Rng::stream(seed, stream::MESH),
         )?;
-        for camera in &bench.cameras {
+        for &camera in &bench.cameras {
             for pose in 0..bench.poses {
                 let mut rng = Rng::stream(
                     seed,
-                    tag(&br.name) ^ tag(camera).rotate_left(17) ^ pose as u64,
+                    tag(&br.name) ^ tag(camera.name()).rotate_left(17) ^ pose as u64,
                 );
-                let cell = Cell::new(robot.clone(), meshes.clone(), &cfg.sim, camera, &mut rng)
-                    .map_err(HydraError::Input)?;
+                let cell = Cell::new(robot.clone(), meshes.clone(), c.sim, camera, &mut rng)
+                    .map_err(HydraError::Sim)?;
                 let t = Instant::now();
                 let (rec, qs) = cell
                     .session(bench.configurations, 1.7e9, &mut rng)
-                    .map_err(HydraError::Input)?;
+                    .map_err(HydraError::Sim)?;
                 render_s += t.elapsed().as_secs_f64();
                 frames += rec.captures.len();
                 let caps: Vec<&drivers::Capture> = rec.captures.iter().collect();
-                let configs = build_configs(cfg, &model, &caps, "simulated cell", seed)?;
+                let configs = masked_configurations(
+                    &model,
+                    &caps,
+                    c.pipeline.observe,
+                    &c.pipeline.camera.joint_states,
+                    "simulated cell",
+                    seed,
+                )?;
                 let truth = cell.t_base_camera;
                 let k = &cell.camera;
                 for &n in &bench.sizes {
@@ -208,12 +169,13 @@ pub fn run(
                     progress(&format!("{} {} pose {} N={}", br.name, camera, pose, n));
                     for s in 0..bench.subsets {
                         let subset = rng.subset(configs.len(), n);
-                        let refs: Vec<&ConfigData> = subset.iter().map(|&i| &configs[i]).collect();
+                        let refs: Vec<&Configuration> =
+                            subset.iter().map(|&i| &configs[i]).collect();
                         let ts = Instant::now();
                         let reg = register(
                             &refs,
-                            &params,
-                            &mut Rng::stream(seed, STREAM_REGISTER + s as u64),
+                            params,
+                            &mut Rng::stream(seed, stream::REGISTER + s as u64),
                         )?;
                         let solve_seconds = ts.elapsed().as_secs_f64();
                         let est = reg.transform;
@@ -247,7 +209,7 @@ pub fn run(
                         let (te, re) = (dt.norm(), dr.norm().to_degrees());
                         runs.push(Run {
                             robot: br.name.clone(),
-                            camera: camera.clone(),
+                            camera,
                             pose,
                             n,
                             configurations: subset,
@@ -266,11 +228,11 @@ pub fn run(
     }
     let mut summary = Vec::new();
     for br in &bench.robots {
-        for camera in &bench.cameras {
+        for &camera in &bench.cameras {
             for &n in &bench.sizes {
                 let rs: Vec<&Run> = runs
                     .iter()
-                    .filter(|r| r.robot == br.name && &r.camera == camera && r.n == n)
+                    .filter(|r| r.robot == br.name && r.camera == camera && r.n == n)
                     .collect();
                 if rs.is_empty() {
                     continue;
@@ -279,7 +241,7 @@ pub fn run(
                 let count = rs.len() as f64;
                 summary.push(Summary {
                     robot: br.name.clone(),
-                    camera: camera.clone(),
+                    camera,
                     n,
                     runs: rs.len(),
                     success_rate: rs.iter().filter(|r| r.success).count() as f64 / count,

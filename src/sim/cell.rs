@@ -8,20 +8,23 @@ use serde::Deserialize;
 use drivers::msg::{CameraInfo, Header, Image, JointState, Time};
 use drivers::{Capture, ImageData, Recording};
 
+use crate::camera::Intrinsics;
+use crate::render::{render, Frame, Scene};
 use crate::rng::Rng;
 use crate::robot::{JointKind, Robot, TriMesh};
-use crate::sim::render::{render, Frame, Pinhole, Scene};
 use crate::sim::scene::{add_box, add_floor, add_robot, CLUTTER, OTHER_ROBOT, ROBOT};
-use crate::sim::sensor::{Sensor, Zed, D435};
+use crate::sim::sensor::{CameraModel, Sensor, Zed, D435};
 
 pub const OPTICAL_FRAME: &str = "camera_color_optical_frame";
+/// Session clock start (s since the epoch), like a real recording.
+pub const T0: f64 = 1.7e9;
 
 /// `[sim]`: the simulated cell.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SimConfig {
     /// `d435`, `zed` or `ideal` (exact depth).
-    pub camera: String,
+    pub camera: CameraModel,
     /// Image size and intrinsics; 0 = the camera's default (D435 1280x720, fx 908; ZED 960x540, fx 530).
     pub width: usize,
     pub height: usize,
@@ -51,7 +54,7 @@ pub struct SimConfig {
 impl Default for SimConfig {
     fn default() -> Self {
         Self {
-            camera: "d435".into(),
+            camera: CameraModel::D435,
             width: 0,
             height: 0,
             fx: 0.0,
@@ -74,10 +77,12 @@ impl Default for SimConfig {
 }
 
 impl SimConfig {
-    pub fn pinhole(&self, camera: &str) -> Pinhole {
-        let (w, h, f) = match camera {
-            "zed" => (960, 540, 530.0),
-            _ => (1280, 720, 908.0),
+    pub fn intrinsics(&self, camera: CameraModel) -> Intrinsics {
+        let zed = camera == CameraModel::Zed;
+        let (w, h, f) = if zed {
+            (960, 540, 530.0)
+        } else {
+            (1280, 720, 908.0)
         };
         let (w, h) = if self.width > 0 && self.height > 0 {
             (self.width, self.height)
@@ -87,24 +92,16 @@ impl SimConfig {
         let f = if self.fx > 0.0 {
             self.fx
         } else {
-            f * w as f64 / if camera == "zed" { 960.0 } else { 1280.0 }
+            f * w as f64 / if zed { 960.0 } else { 1280.0 }
         };
-        Pinhole {
-            width: w,
-            height: h,
-            fx: f,
-            fy: f,
-            cx: (w as f64 - 1.0) / 2.0,
-            cy: (h as f64 - 1.0) / 2.0,
-        }
+        Intrinsics::pinhole(w, h, f, f, (w as f64 - 1.0) / 2.0, (h as f64 - 1.0) / 2.0)
     }
 
-    pub fn sensor(&self, camera: &str) -> Result<Sensor, String> {
+    pub fn sensor(&self, camera: CameraModel) -> Sensor {
         match camera {
-            "d435" => Ok(Sensor::D435(self.d435.clone())),
-            "zed" => Ok(Sensor::Zed(self.zed.clone())),
-            "ideal" => Ok(Sensor::Ideal),
-            other => Err(format!("unknown camera model `{other}` (d435, zed, ideal)")),
+            CameraModel::D435 => Sensor::D435(self.d435.clone()),
+            CameraModel::Zed => Sensor::Zed(self.zed.clone()),
+            CameraModel::Ideal => Sensor::Ideal,
         }
     }
 }
@@ -155,7 +152,7 @@ pub fn random_configuration(robot: &Robot, margin: f64, rng: &mut Rng) -> Vec<f6
 pub struct Cell {
     pub robot: Robot,
     pub meshes: Vec<TriMesh>,
-    pub camera: Pinhole,
+    pub camera: Intrinsics,
     pub sensor: Sensor,
     /// Ground truth: camera optical frame in the robot base frame.
     pub t_base_camera: Isometry3<f64>,
@@ -173,10 +170,10 @@ impl Cell {
         robot: Robot,
         meshes: Vec<TriMesh>,
         sim: &SimConfig,
-        camera: &str,
+        camera: CameraModel,
         rng: &mut Rng,
     ) -> Result<Self, String> {
-        let sensor = sim.sensor(camera)?;
+        let sensor = sim.sensor(camera);
         let target = Point3::from(sim.target);
         let az = uniform(rng, sim.azimuth_deg).to_radians();
         let el = uniform(rng, sim.elevation_deg).to_radians();
@@ -222,7 +219,7 @@ impl Cell {
             ));
         }
         Ok(Self {
-            camera: sim.pinhole(camera),
+            camera: sim.intrinsics(camera),
             robot,
             meshes,
             sensor,

@@ -13,8 +13,7 @@ use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use crate::rng::Rng;
-use crate::sim::cell::{Cell, OPTICAL_FRAME};
-use crate::sim::job::T0;
+use crate::sim::cell::{Cell, OPTICAL_FRAME, T0};
 
 /// Joint states are published at this rate.
 pub const RATE_HZ: f64 = 100.0;

@@ -5,18 +5,14 @@ use std::path::Path;
 
 use nalgebra::Isometry3;
 
-use crate::config::Config;
-use crate::offline::{calibrate, load_robot, Stages};
+use crate::config::input::RobotConfig;
+use crate::error::HydraError;
+use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
 use crate::report::CalibrationResult;
-use crate::rng::Rng;
-use crate::robot::link_meshes;
-use crate::sim::cell::Cell;
+use crate::rng::{stream, Rng};
+use crate::sim::cell::{Cell, SimConfig, T0};
 use crate::sim::record::write_session;
-use crate::HydraError;
-
-const STREAM_CELL: u64 = 7;
-/// Session clock start (s since the epoch), like a real recording.
-pub const T0: f64 = 1.7e9;
+use crate::sim::sensor::CameraModel;
 
 pub struct SimOutcome {
     pub result: CalibrationResult,
@@ -26,29 +22,37 @@ pub struct SimOutcome {
     pub render_seconds: f64,
 }
 
+/// A simulated session of `camera` in the cell of `sim`, written to `output` when given,
+/// calibrated through the pipeline.
 pub fn run_sim(
-    cfg: &Config,
-    camera: Option<&str>,
+    robot: &RobotConfig,
+    sim: &SimConfig,
+    pipeline: &Settings,
+    camera: CameraModel,
     output: Option<&Path>,
     seed: u64,
 ) -> Result<SimOutcome, HydraError> {
     let mut stages = Stages::new();
-    let camera = camera.unwrap_or(&cfg.sim.camera);
-    let model = load_robot(cfg, seed)?;
-    let meshes = link_meshes(&model.robot)?;
+    let model = load_robot(robot, seed)?;
     stages.lap("robot");
-    let mut rng = Rng::stream(seed, STREAM_CELL);
-    let cell = Cell::new(model.robot.clone(), meshes, &cfg.sim, camera, &mut rng)
-        .map_err(HydraError::Input)?;
+    let mut rng = Rng::stream(seed, stream::CELL);
+    let cell = Cell::new(
+        model.robot.clone(),
+        model.meshes.clone(),
+        sim,
+        camera,
+        &mut rng,
+    )
+    .map_err(HydraError::Sim)?;
     let (rec, qs) = cell
-        .session(cfg.sim.configurations, T0, &mut rng)
-        .map_err(HydraError::Input)?;
+        .session(sim.configurations, T0, &mut rng)
+        .map_err(HydraError::Sim)?;
     let render_seconds = stages.lap("simulate");
     if let Some(path) = output {
-        write_session(path, &cell, camera, &qs, &rec, &cfg.camera, &mut rng)?;
+        write_session(path, &cell, camera, &qs, &rec, pipeline.camera, &mut rng)?;
         stages.lap("write bag");
     }
-    let result = calibrate(cfg, &model, &rec, None, seed, stages)?;
+    let result = calibrate_recording(pipeline, &model, &rec, None, seed, stages)?;
     let est = result.transform();
     let truth = cell.t_base_camera;
     Ok(SimOutcome {

@@ -7,10 +7,9 @@ pub mod cell;
 pub mod devices;
 pub mod job;
 pub mod plot;
+pub mod protocol;
 pub mod record;
-pub mod render;
 pub mod scene;
 pub mod sensor;
 
 pub use cell::{Cell, SimConfig};
-pub use render::{render, Frame, Pinhole, Scene};

@@ -5,8 +5,8 @@ use std::path::Path;
 
 use drivers::msg::Image;
 
+use crate::error::HydraError;
 use crate::sim::bench::BenchReport;
-use crate::HydraError;
 
 const W: usize = 1000;
 const H: usize = 420;

@@ -10,11 +10,12 @@ use drivers::msg::{CompressedImage, Header, RosMessage, Time};
 use drivers::{ImageData, Recording};
 use serde::Serialize;
 
-use crate::config::CameraConfig;
+use crate::config::input::CameraConfig;
+use crate::error::HydraError;
 use crate::report::{matrix_rows, write_atomic};
 use crate::rng::Rng;
 use crate::sim::cell::{move_seconds, Cell, DWELL_SECONDS, OPTICAL_FRAME};
-use crate::HydraError;
+use crate::sim::sensor::CameraModel;
 
 #[derive(Serialize)]
 pub struct Truth {
@@ -22,16 +23,16 @@ pub struct Truth {
     pub child_frame: String,
     #[serde(rename = "T_parent_child")]
     pub t_parent_child: [[f64; 4]; 4],
-    pub camera: String,
+    pub camera: CameraModel,
     pub configurations: usize,
 }
 
-pub fn truth(cell: &Cell, camera: &str, n: usize) -> Truth {
+pub fn truth(cell: &Cell, camera: CameraModel, n: usize) -> Truth {
     Truth {
         parent_frame: cell.robot.links[cell.robot.root].name.clone(),
         child_frame: OPTICAL_FRAME.into(),
         t_parent_child: matrix_rows(&cell.t_base_camera),
-        camera: camera.into(),
+        camera,
         configurations: n,
     }
 }
@@ -45,7 +46,7 @@ pub fn sidecar_path(bag: &Path) -> PathBuf {
 pub fn write_session(
     path: &Path,
     cell: &Cell,
-    camera: &str,
+    camera: CameraModel,
     qs: &[Vec<f64>],
     rec: &Recording,
     topics: &CameraConfig,
@@ -139,13 +140,12 @@ pub fn write_session(
                 .collect::<Vec<_>>()
                 .join(" "),
         ),
-        ("camera".to_string(), camera.to_string()),
+        ("camera".to_string(), camera.name().to_string()),
     ]);
     w.metadata("hydra_ground_truth", md)?;
     w.finish()?;
     let json = serde_json::to_string_pretty(&t).expect("plain data");
     let side = sidecar_path(path);
-    write_atomic(&side, json.as_bytes())
-        .map_err(|e| HydraError::Input(format!("cannot write {}: {e}", side.display())))?;
+    write_atomic(&side, json.as_bytes()).map_err(|e| HydraError::io(&side, e))?;
     Ok(())
 }

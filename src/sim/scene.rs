@@ -3,8 +3,8 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 
+use crate::render::Scene;
 use crate::robot::{Robot, TriMesh};
-use crate::sim::render::Scene;
 
 /// Object ids in rendered frames.
 pub const ROBOT: u16 = 1;

@@ -7,9 +7,46 @@
 //! pixels wide. ZED 2i (Stereolabs: NEURAL depth is smooth and of lower effective resolution):
 //! depth computed at half resolution, smoothed and upsampled, smaller z² noise, float metres.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::rng::Rng;
+
+/// The simulated camera: `d435`, `zed` or `ideal` (exact depth).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraModel {
+    D435,
+    Zed,
+    Ideal,
+}
+
+impl CameraModel {
+    pub fn name(self) -> &'static str {
+        match self {
+            CameraModel::D435 => "d435",
+            CameraModel::Zed => "zed",
+            CameraModel::Ideal => "ideal",
+        }
+    }
+}
+
+impl std::fmt::Display for CameraModel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.name())
+    }
+}
+
+impl std::str::FromStr for CameraModel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "d435" => Ok(CameraModel::D435),
+            "zed" => Ok(CameraModel::Zed),
+            "ideal" => Ok(CameraModel::Ideal),
+            other => Err(format!("unknown camera model `{other}` (d435, zed, ideal)")),
+        }
+    }
+}
 
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]

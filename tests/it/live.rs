@@ -4,10 +4,13 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::zenoh_loopback::{free_port, unsafe_kill_term};
-use super::*;
+use super::util::*;
+use super::zenoh::{free_port, unsafe_kill_term};
+use drivers::bag::Bag;
 use drivers::ros_zenoh::{Node, ZenohSettings};
-use hydra::calibrate::{run as calibrate_cell, CalibrateOptions};
+use hydra::commands::calibrate::{calibrate_cell, CalibrateOptions};
+use hydra::commands::{sim_cell as served_cell, topics};
+use hydra::daemon::{DaemonState, Policy};
 use hydra::plan::collision::{EnvBox, Hit};
 use hydra::plan::{PlanConfig, Planner, Reject};
 
@@ -20,8 +23,8 @@ fn live_config(dir: &Path) -> Config {
     cfg
 }
 
-fn model() -> hydra::model::RobotModel {
-    hydra::offline::load_robot(&sim_config(), 0).unwrap()
+fn model() -> hydra::robot::RobotModel {
+    hydra::pipeline::load_robot(&sim_config().robot, 0).unwrap()
 }
 
 #[test]
@@ -92,12 +95,7 @@ fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
     let walled = Planner::new(&m, cfg);
     let view = hydra::plan::view::View {
         t_base_camera: cell.t_base_camera,
-        width: cell.camera.width,
-        height: cell.camera.height,
-        fx: cell.camera.fx,
-        fy: cell.camera.fy,
-        cx: cell.camera.cx,
-        cy: cell.camera.cy,
+        camera: cell.camera.clone(),
     };
     let mut stats = hydra::plan::Stats::default();
     let pick = walled.next(
@@ -219,13 +217,17 @@ async fn no_motion_unless_enabled_and_confirmed() {
 }
 
 /// A sim node on loopback and a config whose cell is that network.
-async fn served(seed: u64, dir: &Path) -> (hydra::simnode::SimNode, Config) {
+async fn served(seed: u64, dir: &Path) -> (hydra::cell::SimNode, Config) {
     let mut cfg = live_config(dir);
     let port = free_port();
-    let sim = hydra::simnode::start(&cfg, &ZenohSettings::loopback(port, true), seed)
-        .await
-        .unwrap();
-    cfg.session.cell = "zenoh".into();
+    let sim = hydra::cell::sim_node::start(
+        &served_cell(&cfg),
+        &ZenohSettings::loopback(port, true),
+        seed,
+    )
+    .await
+    .unwrap();
+    cfg.session.cell = hydra::cell::CellKind::Zenoh;
     cfg.zenoh = ZenohSettings::loopback(port, false);
     (sim, cfg)
 }
@@ -366,7 +368,8 @@ fn spawn_daemon(
     let cfg = cfg.clone();
     let h = tokio::spawn(async move {
         let settings = cfg.zenoh.clone();
-        hydra::daemon::run(&cfg, &settings, 0, rx, move |s| {
+        let sections = hydra::commands::daemon::sections(&cfg);
+        hydra::daemon::run(&sections, &settings, 0, rx, move |s| {
             l.lock().unwrap().push((Instant::now(), s.clone()))
         })
         .await
@@ -392,7 +395,7 @@ async fn wait_for(log: &Log, what: &str, limit: Duration, f: impl Fn(&Status) ->
 /// A served sim cell with its truth stored as the calibration and a daemon watching it, after
 /// its first check; `setup` edits the config (and the cell) before the daemon starts.
 struct Watched {
-    sim: hydra::simnode::SimNode,
+    sim: hydra::cell::SimNode,
     cfg: Config,
     dir: PathBuf,
     h: tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
@@ -403,7 +406,7 @@ struct Watched {
 async fn watched(
     name: &str,
     seed: u64,
-    setup: impl FnOnce(&mut Config, &hydra::simnode::SimNode),
+    setup: impl FnOnce(&mut Config, &hydra::cell::SimNode),
 ) -> Watched {
     let dir = tmp(name);
     let (sim, mut cfg) = served(seed, &dir).await;
@@ -490,7 +493,7 @@ async fn daemon_is_not_fooled_by_a_person_walking_through() {
     let Watched {
         sim, h, tx, log, ..
     } = watched("daemon-person", 8, |cfg, _| {
-        cfg.daemon.policy = "on_request".into()
+        cfg.daemon.policy = Policy::OnRequest
     })
     .await;
     // A person-sized box walking across between the camera and the robot for 12 s.
@@ -558,7 +561,7 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
         log,
     } = watched("daemon-passive", 9, |cfg, sim| {
         cfg.session.motion_enabled = false;
-        cfg.daemon.policy = "on_request".into();
+        cfg.daemon.policy = Policy::OnRequest;
         cfg.daemon.passive_poses = 5;
         sim.robot
             .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.01, 0.5));
@@ -580,12 +583,9 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
         }
     });
     let joints = sim.cell.robot.actuated_joints();
-    let robot = drivers::ros_zenoh::ZenohRobot::connect(
-        node.clone(),
-        hydra::cell::robot_topics(&cfg, joints),
-    )
-    .await
-    .unwrap();
+    let robot = drivers::ros_zenoh::ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints))
+        .await
+        .unwrap();
     robot.wait_for_state(Duration::from_secs(5)).await.unwrap();
     let mut rng = Rng::new(19);
     let mut rests = 0;
@@ -636,13 +636,13 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
     let Watched {
         sim, h, tx, log, ..
     } = watched("daemon-camera", 10, |cfg, _| {
-        cfg.daemon.policy = "on_request".into()
+        cfg.daemon.policy = Policy::OnRequest
     })
     .await;
     let f = sim.robot.faults();
     f.set(&f.camera_stopped, true);
     wait_for(&log, "the camera error", Duration::from_secs(20), |s| {
-        s.state == "error" && s.message.contains("camera")
+        s.state == DaemonState::Error && s.message.contains("camera")
     })
     .await;
     let n = log.lock().unwrap().len();
@@ -651,7 +651,7 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
     loop {
         let back = log.lock().unwrap()[n..]
             .iter()
-            .any(|(_, s)| s.state == "calibrated");
+            .any(|(_, s)| s.state == DaemonState::Calibrated);
         if back {
             break;
         }

@@ -1,9 +1,11 @@
 //! SAM 2 over ONNX Runtime, verified by numbers on stand-in models with the real exports'
 //! signatures (tests/models/make_sam2_test_models.py: block-mean encoder, disc decoder).
 
-use super::*;
+use super::util::*;
+use drivers::msg::Image;
+use hydra::pipeline::read_recording;
 use hydra::segment::sam2::prompts::{from_mask, from_projection, AutoPrompt};
-use hydra::segment::sam2::{Prompt, Rgb, Sam2, Sam2Config};
+use hydra::segment::sam2::{Fit, Prompt, Rgb, Sam2, Sam2Config};
 
 fn models() -> PathBuf {
     root().join("tests/models")
@@ -13,13 +15,16 @@ fn sam_config(decoder: &str, fit: &str) -> Sam2Config {
     Sam2Config {
         encoder: Some(models().join("sam2_standin.encoder.onnx")),
         decoder: Some(models().join(decoder)),
-        fit: fit.into(),
+        fit: match fit {
+            "pad" => Fit::Pad,
+            _ => Fit::Stretch,
+        },
         ..Default::default()
     }
 }
 
 fn load(decoder: &str, fit: &str) -> Sam2 {
-    Sam2::load(&sam_config(decoder, fit), |p| p.to_path_buf()).unwrap()
+    Sam2::load(&sam_config(decoder, fit)).unwrap()
 }
 
 /// Left half red, right half blue.
@@ -143,7 +148,7 @@ fn prompts_masks_and_the_best_mask_by_predicted_iou() {
 
 #[test]
 fn broken_sam2_inputs_are_errors_naming_the_problem() {
-    let load_err = |c: Sam2Config| match Sam2::load(&c, |p| p.to_path_buf()) {
+    let load_err = |c: Sam2Config| match Sam2::load(&c) {
         Ok(_) => panic!("loaded"),
         Err(e) => e.to_string(),
     };
@@ -164,9 +169,11 @@ fn broken_sam2_inputs_are_errors_naming_the_problem() {
     let mut c = sam_config("sam2_standin.decoder.onnx", "stretch");
     c.decoder = Some(d.join("bad.onnx"));
     assert!(load_err(c).contains("bad.onnx"));
-    let mut c = sam_config("sam2_standin.decoder.onnx", "stretch");
-    c.fit = "crop".into();
-    assert!(load_err(c).contains("crop"));
+    let p = edited_config("sam2-fit", |t| {
+        format!("{t}\n[segment.sam2]\nfit = \"crop\"\n")
+    });
+    let e = Config::load(&p).unwrap_err().to_string();
+    assert!(e.contains("crop") && e.contains("fit"), "{e}");
     // An empty prompt and a colour image that is not colour.
     let mut sam = load("sam2_standin.decoder.onnx", "stretch");
     let e = sam.embed(&halves(64, 48)).unwrap();
@@ -212,24 +219,29 @@ fn sam2_pipeline_on_the_real_recording_without_its_mask_topic() {
     // masks, then from the robot projected at the estimate. The stand-in decoder draws a
     // disc of 120 model pixels about the positives' mean, so each mask must be that disc.
     let mut cfg = config();
-    cfg.segment.method = "sam2".into();
+    cfg.segment.method = hydra::segment::SegmentMethod::Sam2;
     cfg.segment.sam2 = sam_config("sam2_standin.decoder.onnx", "stretch");
     cfg.segment.model_rounds = 1;
-    let model = hydra::offline::load_robot(&cfg, 0).unwrap();
-    let rec = read_recording(
-        &cfg,
-        &cfg.resolve(cfg.recording.path.as_ref().unwrap()),
-        &model.robot,
-    )
-    .unwrap();
+    let model = hydra::pipeline::load_robot(&cfg.robot, 0).unwrap();
+    let s = hydra::commands::pipeline(&cfg);
+    let rec = read_recording(&s, cfg.recording.path.as_ref().unwrap(), &model.robot).unwrap();
     assert!(rec
         .captures
         .iter()
         .all(|c| c.mask.is_none() && c.color.is_some()));
-    let caps: Vec<&drivers::Capture> = rec.captures.iter().take(4).collect();
-    let out = hydra::segment::pipeline::segment(&cfg, &model, &rec, &caps, 0).unwrap();
-    for c in &out {
-        let m = mask_from_image(&c.mask.as_ref().unwrap().decode("m").unwrap(), "m").unwrap();
+    let all: Vec<&drivers::Capture> = rec.captures.iter().collect();
+    let frames = hydra::pipeline::decode_all(&all, &rec.source).unwrap();
+    let selected = [0, 1, 2, 3];
+    let inputs = hydra::pipeline::Inputs {
+        source: &rec.source,
+        captures: &all,
+        frames: &frames,
+        selected: &selected,
+    };
+    let joints = hydra::pipeline::joint_values(&model, &all[..4], "j", "bag").unwrap();
+    let out = hydra::pipeline::masks::masks(&s, &model, &inputs, &joints, 0).unwrap();
+    assert_eq!(out.len(), 4);
+    for m in &out {
         let (w, h) = (m.width as f64, m.height as f64);
         let expected = std::f64::consts::PI * (120.0 * w / 1024.0) * (120.0 * h / 1024.0);
         let area = m.count() as f64;
@@ -244,7 +256,7 @@ fn sam2_pipeline_on_the_real_recording_without_its_mask_topic() {
 #[test]
 fn automatic_prompts_land_on_the_robot_in_the_simulated_cell() {
     let cell = sim_cell("d435", 5);
-    let model = hydra::offline::load_robot(&sim_config(), 0).unwrap();
+    let model = hydra::pipeline::load_robot(&sim_config().robot, 0).unwrap();
     let mut rng = Rng::new(3);
     let mut checked = 0;
     while checked < 3 {
@@ -263,17 +275,8 @@ fn automatic_prompts_land_on_the_robot_in_the_simulated_cell() {
             continue;
         }
         checked += 1;
-        let k = hydra::observe::Intrinsics {
-            width: cell.camera.width as u32,
-            height: cell.camera.height as u32,
-            fx: cell.camera.fx,
-            fy: cell.camera.fy,
-            cx: cell.camera.cx,
-            cy: cell.camera.cy,
-            skew: 0.0,
-            distortion: None,
-        };
-        let ids = hydra::segment::model::link_ids(
+        let k = cell.camera.clone();
+        let ids = hydra::segment::model_masks::link_ids(
             &model.robot,
             &model.meshes,
             &q,

@@ -5,10 +5,11 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use super::*;
+use super::util::*;
+use drivers::bag::Bag;
 use drivers::ros_zenoh::{read_static, Node, ZenohCamera, ZenohRobot, ZenohSettings};
 use drivers::{Camera, MoveOutcome, Robot as _, Tolerances};
-use hydra::cell::{camera_topics, robot_topics};
+use hydra::commands::{sim_cell as served_cell, topics};
 
 pub(crate) fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0")
@@ -54,12 +55,13 @@ fn nearby(robot: &Robot, q: &[f64], delta: f64) -> Vec<f64> {
 async fn robot_camera_and_tf_static_over_loopback_in_one_process() {
     let cfg = sim_config();
     let port = free_port();
-    let sim = hydra::simnode::start(&cfg, &ZenohSettings::loopback(port, true), 1)
-        .await
-        .unwrap();
+    let sim =
+        hydra::cell::sim_node::start(&served_cell(&cfg), &ZenohSettings::loopback(port, true), 1)
+            .await
+            .unwrap();
     let node = client(port).await;
     let joints = sim.cell.robot.actuated_joints();
-    let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints.clone()))
+    let robot = ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints.clone()))
         .await
         .unwrap();
     let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
@@ -110,7 +112,7 @@ async fn robot_camera_and_tf_static_over_loopback_in_one_process() {
     let b = sim.robot.true_joint_values();
     assert_eq!(a, b, "the arm kept moving after the cancel");
     // Frames flow, paired by stamp.
-    let cam = ZenohCamera::connect(node.clone(), camera_topics(&cfg))
+    let cam = ZenohCamera::connect(node.clone(), topics(&cfg).camera())
         .await
         .unwrap();
     let f = cam.next_frame().await.unwrap();
@@ -126,7 +128,7 @@ async fn robot_camera_and_tf_static_over_loopback_in_one_process() {
     );
     // Garbage on the joint-state key is dropped; states keep coming.
     node.put_key("joint_states", vec![1, 2, 3]).await.unwrap();
-    let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints))
+    let robot = ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints))
         .await
         .unwrap();
     robot.wait_for_state(Duration::from_secs(5)).await.unwrap();
@@ -151,16 +153,16 @@ async fn sim_node_in_another_process() {
         tokio::time::sleep(Duration::from_millis(1500)).await;
         let node = client(port).await;
         let truth = node
-            .get_key(hydra::simnode::TRUTH_KEY, Duration::from_secs(10))
+            .get_key(hydra::cell::TRUTH_KEY, Duration::from_secs(10))
             .await?;
         let v: serde_json::Value = serde_json::from_slice(&truth).unwrap();
         assert_eq!(v["child_frame"], "camera_color_optical_frame");
         let joints = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages())
             .unwrap()
             .actuated_joints();
-        let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints)).await?;
+        let robot = ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints)).await?;
         robot.wait_for_state(Duration::from_secs(10)).await?;
-        let cam = ZenohCamera::connect(node.clone(), camera_topics(&cfg)).await?;
+        let cam = ZenohCamera::connect(node.clone(), topics(&cfg).camera()).await?;
         let f = cam.next_frame().await?;
         Ok::<_, drivers::Error>(f.depth.width)
     }
@@ -255,13 +257,13 @@ fn rmw(port: u16, listen: bool) -> ZenohSettings {
 async fn rmw_zenoh_layout_end_to_end() {
     let cfg = sim_config();
     let port = free_port();
-    let sim = hydra::simnode::start(&cfg, &rmw(port, true), 2)
+    let sim = hydra::cell::sim_node::start(&served_cell(&cfg), &rmw(port, true), 2)
         .await
         .unwrap();
     let node = Node::open(&rmw(port, false), "hydra_test").await.unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
     let joints = sim.cell.robot.actuated_joints();
-    let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints.clone()))
+    let robot = ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints.clone()))
         .await
         .unwrap();
     let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
@@ -274,7 +276,7 @@ async fn rmw_zenoh_layout_end_to_end() {
             .unwrap(),
         MoveOutcome::Reached
     );
-    let cam = ZenohCamera::connect(node.clone(), camera_topics(&cfg))
+    let cam = ZenohCamera::connect(node.clone(), topics(&cfg).camera())
         .await
         .unwrap();
     cam.next_frame().await.unwrap();
@@ -301,14 +303,15 @@ async fn rmw_zenoh_layout_end_to_end() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn offline_on_a_recorded_sim_node_session_finds_the_truth() {
     let mut cfg = sim_config();
-    cfg.segment.method = "motion".into();
+    cfg.segment.method = hydra::segment::SegmentMethod::Motion;
     let port = free_port();
-    let sim = hydra::simnode::start(&cfg, &ZenohSettings::loopback(port, true), 3)
-        .await
-        .unwrap();
+    let sim =
+        hydra::cell::sim_node::start(&served_cell(&cfg), &ZenohSettings::loopback(port, true), 3)
+            .await
+            .unwrap();
     let node = client(port).await;
     let joints = sim.cell.robot.actuated_joints();
-    let robot = ZenohRobot::connect(node.clone(), robot_topics(&cfg, joints.clone()))
+    let robot = ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints.clone()))
         .await
         .unwrap();
     robot.wait_for_state(Duration::from_secs(10)).await.unwrap();

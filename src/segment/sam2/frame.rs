@@ -4,31 +4,20 @@
 
 use rayon::prelude::*;
 
-use super::Sam2Error;
+use crate::segment::sam2::error::Sam2Error;
 
 const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 const STD: [f32; 3] = [0.229, 0.224, 0.225];
 
-/// How the image is fitted to the square model input.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// How the image is fitted to the square model input (`segment.sam2.fit`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Fit {
     /// Both sides scaled to the input size, aspect not kept: SAM 2's own `SAM2Transforms`
     /// and samexporter's inference.
     Stretch,
     /// Long side scaled to the input size, the rest zero-padded at the bottom/right (SAM 1).
     Pad,
-}
-
-impl Fit {
-    pub fn parse(s: &str) -> Result<Self, Sam2Error> {
-        match s {
-            "stretch" => Ok(Fit::Stretch),
-            "pad" => Ok(Fit::Pad),
-            o => Err(Sam2Error(format!(
-                "segment.sam2.fit `{o}`: expected `stretch` or `pad`"
-            ))),
-        }
-    }
 }
 
 /// An 8-bit RGB image, row-major, 3 bytes per pixel.

@@ -2,6 +2,7 @@
 //! mask decoder, as exported by samexporter or by ONNX Runtime's own SAM 2 exporter. No
 //! weights ship with Hydra: `[segment.sam2]` names the files (README: how to make them).
 
+pub mod error;
 pub mod frame;
 pub mod prompts;
 
@@ -12,12 +13,9 @@ use ort::session::Session;
 use ort::value::{DynTensor, Tensor, TensorElementType, ValueType};
 use serde::Deserialize;
 
+pub use error::Sam2Error;
 pub use frame::{Fit, Placement, Rgb};
 pub use prompts::Prompt;
-
-#[derive(Debug, Clone, thiserror::Error)]
-#[error("SAM 2: {0}")]
-pub struct Sam2Error(pub String);
 
 fn err(msg: impl Into<String>) -> Sam2Error {
     Sam2Error(msg.into())
@@ -35,7 +33,7 @@ pub struct Sam2Config {
     /// build's target folder, where tests/setup-onnxruntime.sh puts it).
     pub onnxruntime: String,
     /// `stretch` (SAM 2's transform) or `pad` (long side, zero padding).
-    pub fit: String,
+    pub fit: Fit,
     /// Intra-op threads (0 = ONNX Runtime's choice).
     pub threads: usize,
 }
@@ -46,7 +44,7 @@ impl Default for Sam2Config {
             encoder: None,
             decoder: None,
             onnxruntime: "auto".into(),
-            fit: "stretch".into(),
+            fit: Fit::Stretch,
             threads: 0,
         }
     }
@@ -264,21 +262,21 @@ fn session(
 }
 
 impl Sam2 {
-    pub fn load(cfg: &Sam2Config, resolve: impl Fn(&Path) -> PathBuf) -> Result<Self, Sam2Error> {
+    /// Loads both models (paths as given: the config resolves them at load).
+    pub fn load(cfg: &Sam2Config) -> Result<Self, Sam2Error> {
         let (Some(enc), Some(dec)) = (&cfg.encoder, &cfg.decoder) else {
             return Err(err(
                 "segment.sam2.encoder and segment.sam2.decoder must both be set",
             ));
         };
-        let fit = Fit::parse(&cfg.fit)?;
-        let (enc, dec) = (resolve(enc), resolve(dec));
+        let fit = cfg.fit;
         let env = environment(&cfg.onnxruntime)?;
-        let encoder = session(env, &enc, cfg.threads)?;
-        let decoder = session(env, &dec, cfg.threads)?;
-        let enc_inputs = ports(encoder.inputs(), "encoder input", &enc)?;
-        let enc_outputs = ports(encoder.outputs(), "encoder output", &enc)?;
-        let dec_in = ports(decoder.inputs(), "decoder input", &dec)?;
-        let dec_out = ports(decoder.outputs(), "decoder output", &dec)?;
+        let encoder = session(env, enc, cfg.threads)?;
+        let decoder = session(env, dec, cfg.threads)?;
+        let enc_inputs = ports(encoder.inputs(), "encoder input", enc)?;
+        let enc_outputs = ports(encoder.outputs(), "encoder output", enc)?;
+        let dec_in = ports(decoder.inputs(), "decoder input", dec)?;
+        let dec_out = ports(decoder.outputs(), "decoder output", dec)?;
         let enc_in = match enc_inputs.as_slice() {
             [p] if p.role == Role::Image => p,
             _ => {

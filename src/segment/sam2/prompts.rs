@@ -2,9 +2,10 @@
 //! segmentation, before any estimate) or from the robot projected at an estimate with one id
 //! per link (positive points on the visible links, negatives around, a box).
 
-use super::{Placement, Sam2Error};
 use crate::observe::band::erode;
 use crate::observe::Mask;
+use crate::segment::sam2::error::Sam2Error;
+use crate::segment::sam2::frame::Placement;
 
 /// Points with labels (1 robot, 0 not robot) and an optional box (x0, y0, x1, y1), all in
 /// image pixels (pixel centres at integer coordinates).

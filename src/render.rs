@@ -1,21 +1,13 @@
-//! A z-buffer rasterizer: triangles seen by a pinhole camera. Depth is perspective-correct
-//! (1/z interpolated in screen space), i.e. the exact ray-plane intersection at each pixel
-//! centre, so it agrees with a ray cast; pixel (u, v) has its centre at (u, v), as in the
+//! A z-buffer rasterizer: triangles seen by a pinhole camera (its skew and lens distortion
+//! are not rendered: the simulated cameras have none). Depth is perspective-correct (1/z
+//! interpolated in screen space), i.e. the exact ray-plane intersection at each pixel centre,
+//! so it agrees with a ray cast; pixel (u, v) has its centre at (u, v), as in the
 //! back-projection of `observe`.
 
 use nalgebra::{Isometry3, Point3};
 use rayon::prelude::*;
 
-/// An undistorted pinhole camera.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Pinhole {
-    pub width: usize,
-    pub height: usize,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
+use crate::camera::Intrinsics;
 
 /// Triangles in the world (robot base) frame, each with the id of the object it belongs to.
 #[derive(Clone, Debug, Default)]
@@ -58,7 +50,7 @@ struct Projected {
 fn project(
     tri: &[Point3<f64>; 3],
     t_cam_world: &Isometry3<f64>,
-    k: &Pinhole,
+    k: &Intrinsics,
     object: u16,
 ) -> Option<Projected> {
     let p = tri.map(|v| t_cam_world * v);
@@ -84,7 +76,7 @@ fn project(
 /// Rasterizes `t` into the rows `y0..y1` of the buffers (which hold those rows only).
 fn raster(
     t: &Projected,
-    k: &Pinhole,
+    k: &Intrinsics,
     y0: usize,
     y1: usize,
     depth: &mut [f64],
@@ -148,7 +140,7 @@ fn raster(
 
 /// Renders `scene` seen from a camera at `t_world_camera` (optical frame: z forward, x right,
 /// y down).
-pub fn render(scene: &Scene, t_world_camera: &Isometry3<f64>, k: &Pinhole) -> Frame {
+pub fn render(scene: &Scene, t_world_camera: &Isometry3<f64>, k: &Intrinsics) -> Frame {
     let t_cam_world = t_world_camera.inverse();
     let projected: Vec<Projected> = scene
         .triangles

@@ -8,26 +8,35 @@ use std::time::Duration;
 
 use drivers::msg::{RosMessage, TfMessage, Time};
 use drivers::recorder::Recorder;
-use drivers::ros_zenoh::{read_static, Node, ZenohCamera, ZenohRobot, ZenohTfSink};
-use drivers::TransformSink;
 use nalgebra::Isometry3;
 use tokio::sync::watch;
 
-use crate::cell::{camera_topics, robot_topics};
+use crate::cell::LiveCell;
+use crate::commands::{cell_settings, pipeline, runtime, stop_on_signal, topics, Common};
 use crate::config::Config;
-use crate::offline::load_robot;
+use crate::error::HydraError;
 use crate::outputs;
+use crate::pipeline::load_robot;
 use crate::plan::Planner;
-use crate::publish::result_transform;
 use crate::report::CalibrationResult;
 use crate::session::{Session, SessionOutcome};
-use crate::HydraError;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: Common,
+    /// Do not ask before moving (motion must still be enabled in the config).
+    #[arg(long)]
+    pub yes: bool,
+    /// Folder for result.json, history/, the session bag, overlays and the report.
+    #[arg(long)]
+    pub output_dir: Option<PathBuf>,
+}
 
 #[derive(Clone, Debug, Default)]
 pub struct CalibrateOptions {
     /// Skip the confirmation (motion must still be enabled in the config).
     pub yes: bool,
-    pub seed: Option<u64>,
     pub output_dir: Option<PathBuf>,
 }
 
@@ -40,10 +49,6 @@ pub struct CalibrateOutcome {
     /// The simulated cell's truth (`session.cell = "sim"`).
     pub truth: Option<Isometry3<f64>>,
     pub bag: Option<PathBuf>,
-}
-
-fn drv(e: drivers::Error) -> HydraError {
-    HydraError::Driver(e)
 }
 
 /// Topics a session records: what it sees, and what it publishes.
@@ -99,65 +104,54 @@ fn plan_text(cfg: &Config, planner: &Planner, start: &[f64]) -> String {
     t
 }
 
-/// Runs the command. `confirm` sees the plan and says whether to go ahead.
-pub async fn run(
+/// Calibrates the cell. `confirm` sees the plan and says whether to go ahead.
+pub async fn calibrate_cell(
     cfg: &Config,
     opts: &CalibrateOptions,
     stop: watch::Receiver<bool>,
     confirm: impl FnOnce(&str) -> bool,
     mut progress: impl FnMut(&str),
 ) -> Result<CalibrateOutcome, HydraError> {
-    let seed = opts.seed.unwrap_or(cfg.seed);
+    let seed = cfg.seed;
     let dir = opts
         .output_dir
         .clone()
-        .unwrap_or_else(|| cfg.resolve(&cfg.session.output_dir));
-    let model = load_robot(cfg, seed)?;
+        .unwrap_or_else(|| cfg.session.output_dir.clone());
+    let model = load_robot(&cfg.robot, seed)?;
     let planner = Planner::new(&model, cfg.plan.clone());
-    let (settings, sim) = crate::simnode::cell_settings(cfg, seed).await?;
+    let (settings, sim) = cell_settings(cfg, seed).await?;
     if sim.is_some() {
         progress(&format!("simulated cell serving on {:?}", settings.connect));
     }
-    let node = Node::open(&settings, "hydra_calibrate")
-        .await
-        .map_err(drv)?;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let robot = ZenohRobot::connect(node.clone(), robot_topics(cfg, planner.joint_names()))
-        .await
-        .map_err(drv)?;
-    let js = robot
-        .wait_for_state(Duration::from_secs(10))
-        .await
-        .map_err(drv)?;
+    let cell = LiveCell::connect(
+        &settings,
+        "hydra_calibrate",
+        &topics(cfg),
+        planner.joint_names(),
+    )
+    .await?;
+    let js = cell.robot.wait_for_state(Duration::from_secs(10)).await?;
     let start = js.positions_of(&planner.joint_names()).ok_or_else(|| {
-        HydraError::Input(format!(
+        HydraError::Cell(format!(
             "the joint states lack some of {:?}",
             planner.joint_names()
         ))
     })?;
-    let camera = ZenohCamera::connect(node.clone(), camera_topics(cfg))
-        .await
-        .map_err(drv)?;
     let plan = plan_text(cfg, &planner, &start);
     if !cfg.session.motion_enabled {
-        return Err(HydraError::Input(format!(
+        return Err(HydraError::Cell(format!(
             "motion is disabled in the config ([session] motion_enabled = false): nothing was moved\n{plan}"
         )));
     }
     if !(opts.yes || confirm(&plan)) {
-        return Err(HydraError::Input("not confirmed: nothing was moved".into()));
+        return Err(HydraError::Cell("not confirmed: nothing was moved".into()));
     }
     let stamp = Time::now();
     let tag = format!("{}{:09}", stamp.sec, stamp.nanosec);
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| HydraError::Input(format!("{}: {e}", dir.display())))?;
+    std::fs::create_dir_all(&dir).map_err(|e| HydraError::io(&dir, e))?;
     let bag = dir.join(format!("session-{tag}.mcap"));
     let recorder = if cfg.session.record {
-        Some(
-            Recorder::start(&node, &recorded_topics(cfg), &bag)
-                .await
-                .map_err(drv)?,
-        )
+        Some(Recorder::start(&cell.node, &recorded_topics(cfg), &bag).await?)
     } else {
         None
     };
@@ -169,11 +163,13 @@ pub async fn run(
         .map(|p| p.transform())
         .or_else(|| previous.as_ref().map(|r| r.transform()));
     let session = Session {
-        cfg,
+        settings: &cfg.session,
+        stale_after: cfg.cell.stale_after,
+        pipeline: pipeline(cfg),
         model: &model,
         planner: &planner,
-        robot: &robot,
-        camera: &camera,
+        robot: &cell.robot,
+        camera: &cell.camera,
         stop,
         prior,
         seed,
@@ -192,19 +188,10 @@ pub async fn run(
     let why = cfg.session.gates.check(&result, previous.as_ref());
     if why.is_empty() {
         outputs::write_result(&dir, &result, &tag)?;
-        let statics = read_static(&node, cfg.cell.tf_wait()).await.map_err(drv)?;
-        let t = result_transform(
-            &result.transform(),
-            &result.parent_frame,
-            &result.child_frame,
-            &cfg.cell.camera_link,
-            &statics,
-            Time::now(),
-        );
-        let sink = ZenohTfSink::new(&node).await.map_err(drv)?;
-        sink.publish_static(std::slice::from_ref(&t))
-            .await
-            .map_err(drv)?;
+        let statics = cell.statics(cfg.cell.tf_wait()).await?;
+        let t = cell
+            .publish_result(&result, &cfg.cell.camera_link, &statics)
+            .await?;
         if let Some(r) = &recorder {
             let _ = r.write(
                 "/tf_static",
@@ -221,7 +208,7 @@ pub async fn run(
     }
     let bag = match recorder {
         Some(r) => {
-            r.finish().map_err(drv)?;
+            r.finish()?;
             Some(bag)
         }
         None => None,
@@ -274,5 +261,60 @@ pub async fn run(
         dir,
         truth,
         bag,
+    })
+}
+
+pub fn run(a: Args) -> Result<(), HydraError> {
+    let cfg = a.common.load()?;
+    let opts = CalibrateOptions {
+        yes: a.yes,
+        output_dir: a.output_dir,
+    };
+    runtime()?.block_on(async {
+        let stop = stop_on_signal();
+        let bar = indicatif::ProgressBar::new_spinner();
+        bar.enable_steady_tick(Duration::from_millis(200));
+        let confirm = |plan: &str| {
+            bar.suspend(|| {
+                println!("{plan}");
+                print!("Move the robot through this plan? Type `yes`: ");
+                let _ = std::io::Write::flush(&mut std::io::stdout());
+                let mut line = String::new();
+                std::io::stdin().read_line(&mut line).is_ok() && line.trim() == "yes"
+            })
+        };
+        let out = calibrate_cell(&cfg, &opts, stop, confirm, |m| {
+            tracing::info!("{m}");
+            bar.set_message(m.to_string());
+        })
+        .await;
+        bar.finish_and_clear();
+        let out = out?;
+        print!("{}", out.result.summary());
+        println!(
+            "poses: {} captured, planner checked {} candidates (rejected: {:?}); {:.1} s wall, {:.1} s robot travel",
+            out.session.recording.captures.len(),
+            out.session.stats.checked,
+            out.session.stats.rejected,
+            out.session.wall_seconds,
+            out.session.travel_seconds
+        );
+        if let Some(t) = out.truth {
+            let e = out.result.transform();
+            println!(
+                "error against the simulated truth: {:.2} mm, {:.3} deg",
+                (e.translation.vector - t.translation.vector).norm() * 1e3,
+                e.rotation.angle_to(&t.rotation).to_degrees()
+            );
+        }
+        println!("outputs in {}", out.dir.display());
+        if out.rejected_because.is_empty() {
+            Ok(())
+        } else {
+            Err(HydraError::Cell(format!(
+                "the result failed the quality gates and was not published: {}",
+                out.rejected_because.join("; ")
+            )))
+        }
     })
 }

@@ -1,12 +1,32 @@
 //! `[cell]`: the live robot cell as the drivers see it: the trajectory action, the camera's
-//! frames, and how long silence may last before a stream counts as stopped.
+//! frames, and how long silence may last before a stream counts as stopped; and which cell a
+//! command reaches (`session.cell`).
 
 use std::time::Duration;
 
 use drivers::ros_zenoh::{CameraTopics, RobotTopics};
 use serde::Deserialize;
 
-use crate::config::Config;
+use crate::config::input::CameraConfig;
+
+/// How a command reaches its cell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CellKind {
+    /// The configured zenoh network.
+    Zenoh,
+    /// The simulated cell, served in the same process on loopback.
+    Sim,
+}
+
+impl std::fmt::Display for CellKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            CellKind::Zenoh => "zenoh",
+            CellKind::Sim => "sim",
+        })
+    }
+}
 
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -71,23 +91,34 @@ impl CellConfig {
     }
 }
 
-/// The robot's topics for the drivers: joint states from `[camera]`, joints from the URDF.
-pub fn robot_topics(cfg: &Config, joints: Vec<String>) -> RobotTopics {
-    RobotTopics {
-        joint_states: cfg.camera.joint_states.clone(),
-        action: cfg.cell.action.clone(),
-        joints,
-        stale_after: cfg.cell.stale_after,
-        call_timeout: cfg.cell.call_timeout,
-    }
+/// The live cell's topics and time limits, from `[camera]`, `[dwell]` and `[cell]`.
+#[derive(Clone, Copy)]
+pub struct Topics<'a> {
+    pub camera: &'a CameraConfig,
+    /// Depth, colour and camera info pair when their stamps differ by at most this (s).
+    pub match_tolerance: f64,
+    pub cell: &'a CellConfig,
 }
 
-pub fn camera_topics(cfg: &Config) -> CameraTopics {
-    CameraTopics {
-        depth: cfg.camera.depth.clone(),
-        camera_info: cfg.camera.camera_info.clone(),
-        color: cfg.camera.color.clone(),
-        match_tolerance: cfg.dwell.match_tolerance,
-        timeout: cfg.cell.frame_timeout,
+impl Topics<'_> {
+    /// The robot's topics for the drivers: joint states from `[camera]`, joints from the URDF.
+    pub fn robot(&self, joints: Vec<String>) -> RobotTopics {
+        RobotTopics {
+            joint_states: self.camera.joint_states.clone(),
+            action: self.cell.action.clone(),
+            joints,
+            stale_after: self.cell.stale_after,
+            call_timeout: self.cell.call_timeout,
+        }
+    }
+
+    pub fn camera(&self) -> CameraTopics {
+        CameraTopics {
+            depth: self.camera.depth.clone(),
+            camera_info: self.camera.camera_info.clone(),
+            color: self.camera.color.clone(),
+            match_tolerance: self.match_tolerance,
+            timeout: self.cell.frame_timeout,
+        }
     }
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use crate::robot::RobotError;
+use crate::robot::error::RobotError;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JointKind {

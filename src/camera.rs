@@ -1,14 +1,22 @@
-//! Pinhole intrinsics from sensor_msgs/CameraInfo, with `plumb_bob` / `rational_polynomial`
-//! distortion removed from pixel coordinates before back-projection.
+//! The one camera model: pinhole intrinsics from sensor_msgs/CameraInfo, with `plumb_bob` /
+//! `rational_polynomial` distortion (removed from pixel coordinates before back-projection,
+//! applied in projection). Observation, the drift check, rendering and planning all use it.
 
 use drivers::msg::CameraInfo;
 
-use crate::observe::ObserveError;
+/// A camera info that cannot describe a pinhole camera.
+#[derive(Debug, thiserror::Error)]
+#[error("camera info of {origin}: {msg}")]
+pub struct CameraInfoError {
+    pub origin: String,
+    pub msg: String,
+}
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
+    /// Image size (px); 0 x 0 when the camera info does not say.
+    pub width: usize,
+    pub height: usize,
     pub fx: f64,
     pub fy: f64,
     pub cx: f64,
@@ -19,8 +27,22 @@ pub struct Intrinsics {
 }
 
 impl Intrinsics {
-    pub fn from_camera_info(ci: &CameraInfo, source: &str) -> Result<Self, ObserveError> {
-        let bad = |msg: String| ObserveError::CameraInfo {
+    /// An ideal pinhole (no skew, no distortion).
+    pub fn pinhole(width: usize, height: usize, fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
+        Self {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            skew: 0.0,
+            distortion: None,
+        }
+    }
+
+    pub fn from_camera_info(ci: &CameraInfo, source: &str) -> Result<Self, CameraInfoError> {
+        let bad = |msg: String| CameraInfoError {
             origin: source.to_string(),
             msg,
         };
@@ -46,8 +68,8 @@ impl Intrinsics {
             }
         };
         Ok(Self {
-            width: ci.width,
-            height: ci.height,
+            width: ci.width as usize,
+            height: ci.height as usize,
             fx: k[0],
             fy: k[4],
             cx: k[2],
@@ -64,6 +86,24 @@ impl Intrinsics {
         match &self.distortion {
             None => (x0, y0),
             Some(d) => undistort(x0, y0, d),
+        }
+    }
+
+    /// The same camera for an image of `width` x `height` (colour and depth may differ in
+    /// size): focal lengths and principal point scaled, pixel centres kept at pixel centres.
+    /// Unchanged when the camera info gives no size.
+    pub fn scaled_to(&self, width: usize, height: usize) -> Self {
+        let scale = |n: usize, of: usize| if of > 0 { n as f64 / of as f64 } else { 1.0 };
+        let (sx, sy) = (scale(width, self.width), scale(height, self.height));
+        Self {
+            width,
+            height,
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: (self.cx + 0.5) * sx - 0.5,
+            cy: (self.cy + 0.5) * sy - 0.5,
+            skew: self.skew * sx,
+            distortion: self.distortion,
         }
     }
 

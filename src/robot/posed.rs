@@ -3,14 +3,17 @@
 use nalgebra::{Point3, Vector3};
 
 use crate::rng::Rng;
-use crate::robot::{link_meshes, sample_surfaces, Robot, RobotError, SurfaceSamples};
+use crate::robot::error::RobotError;
+use crate::robot::mesh::{link_meshes, TriMesh};
+use crate::robot::sample::{sample_surfaces, SurfaceSamples};
+use crate::robot::urdf::Robot;
 
 /// A loaded robot with its surface samples in link frames.
 pub struct RobotModel {
     pub robot: Robot,
     pub samples: SurfaceSamples,
     /// Link surfaces in link frames (for rendering the model).
-    pub meshes: Vec<crate::robot::TriMesh>,
+    pub meshes: Vec<TriMesh>,
 }
 
 impl RobotModel {

@@ -4,9 +4,10 @@
 
 use nalgebra::Isometry3;
 
-use crate::observe::{DepthMap, Intrinsics, Mask};
+use crate::camera::Intrinsics;
+use crate::observe::{DepthMap, Mask};
+use crate::render::{render, Frame, Scene};
 use crate::robot::{Robot, TriMesh};
-use crate::sim::render::{render, Frame, Pinhole, Scene};
 
 /// The robot at joint values `q` rendered from `t_base_camera`, object id = 1 + link index.
 fn render_links(
@@ -24,18 +25,8 @@ fn render_links(
             scene.push(tri.map(|i| pose * mesh.vertices[i as usize]), l as u16 + 1);
         }
     }
-    // Intrinsics may be for another resolution than the image (colour vs depth): scale them.
-    let scale = |n: usize, of: u32| if of > 0 { n as f64 / of as f64 } else { 1.0 };
-    let (sx, sy) = (scale(width, k.width), scale(height, k.height));
-    let cam = Pinhole {
-        width,
-        height,
-        fx: k.fx * sx,
-        fy: k.fy * sy,
-        cx: (k.cx + 0.5) * sx - 0.5,
-        cy: (k.cy + 0.5) * sy - 0.5,
-    };
-    render(&scene, t_base_camera, &cam)
+    // Intrinsics may be for another resolution than the image (colour vs depth).
+    render(&scene, t_base_camera, &k.scaled_to(width, height))
 }
 
 /// The robot's silhouette at joint values `q` seen from `t_base_camera`, where the measured

@@ -1,0 +1,70 @@
+//! The connection to a live cell, the same for `hydra calibrate` and `hydra daemon`: a zenoh
+//! node, the robot (joint states, FollowJointTrajectory), the camera, and a /tf_static
+//! publisher for the result.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use drivers::msg::{Time, TransformStamped};
+use drivers::ros_zenoh::{read_static, Node, ZenohCamera, ZenohRobot, ZenohSettings, ZenohTfSink};
+use drivers::TransformSink;
+
+use crate::cell::settings::Topics;
+use crate::error::HydraError;
+use crate::publish::result_transform;
+use crate::report::CalibrationResult;
+
+pub struct LiveCell {
+    pub node: Arc<Node>,
+    pub robot: ZenohRobot,
+    pub camera: ZenohCamera,
+    pub tf: ZenohTfSink,
+}
+
+impl LiveCell {
+    /// Joins the network as node `name` and connects to the robot (its `joints`) and the camera.
+    pub async fn connect(
+        settings: &ZenohSettings,
+        name: &str,
+        topics: &Topics<'_>,
+        joints: Vec<String>,
+    ) -> Result<Self, HydraError> {
+        let node = Node::open(settings, name).await?;
+        // Let the routes to the cell settle before subscribing.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let robot = ZenohRobot::connect(node.clone(), topics.robot(joints)).await?;
+        let camera = ZenohCamera::connect(node.clone(), topics.camera()).await?;
+        let tf = ZenohTfSink::new(&node).await?;
+        Ok(Self {
+            node,
+            robot,
+            camera,
+            tf,
+        })
+    }
+
+    /// What the cell's drivers keep on /tf_static (the camera driver's own chain).
+    pub async fn statics(&self, wait: Duration) -> Result<Vec<TransformStamped>, HydraError> {
+        Ok(read_static(&self.node, wait).await?)
+    }
+
+    /// Publishes `r` on /tf_static, composed with the driver's camera_link -> optical chain
+    /// from `statics` when it is there; returns what was published.
+    pub async fn publish_result(
+        &self,
+        r: &CalibrationResult,
+        camera_link: &str,
+        statics: &[TransformStamped],
+    ) -> Result<TransformStamped, HydraError> {
+        let t = result_transform(
+            &r.transform(),
+            &r.parent_frame,
+            &r.child_frame,
+            camera_link,
+            statics,
+            Time::now(),
+        );
+        self.tf.publish_static(std::slice::from_ref(&t)).await?;
+        Ok(t)
+    }
+}

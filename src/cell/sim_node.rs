@@ -1,0 +1,120 @@
+//! The simulated cell served over zenoh like a real one (`hydra sim-node`, and the in-process
+//! cell of `session.cell = "sim"`): the robot (joint states, FollowJointTrajectory), the
+//! camera (depth, colour, camera_info) and the driver's camera_link -> optical transform on
+//! /tf_static, in the configured key layout. The truth is on the zenoh key `hydra/sim/truth`
+//! (JSON) for tests in other processes.
+
+use std::sync::Arc;
+
+use drivers::msg::Time;
+use drivers::ros_zenoh::server::{serve_camera, serve_robot, Served};
+use drivers::ros_zenoh::{Node, ZenohSettings, ZenohTfSink};
+use drivers::TransformSink;
+use nalgebra::Isometry3;
+
+use crate::cell::settings::Topics;
+use crate::config::input::RobotConfig;
+use crate::error::HydraError;
+use crate::publish::{optical_in_body, to_msg};
+use crate::rng::{stream, Rng};
+use crate::robot::{link_meshes, Robot};
+use crate::sim::cell::{random_configuration, Cell, SimConfig, OPTICAL_FRAME};
+use crate::sim::devices::SimRobot;
+
+pub const TRUTH_KEY: &str = "hydra/sim/truth";
+
+pub struct SimNode {
+    pub node: Arc<Node>,
+    pub robot: Arc<SimRobot>,
+    pub cell: Arc<Cell>,
+    pub truth: Isometry3<f64>,
+    _served: Vec<Served>,
+    _tf: ZenohTfSink,
+    _truth: drivers::ros_zenoh::node::Handle,
+}
+
+/// The truth as JSON: T_base_optical row-major and its frames.
+pub fn truth_json(t: &Isometry3<f64>, base: &str) -> String {
+    let m = t.to_homogeneous();
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|r| (0..4).map(|c| m[(r, c)]).collect())
+        .collect();
+    serde_json::json!({"parent_frame": base, "child_frame": OPTICAL_FRAME, "T_parent_child": rows})
+        .to_string()
+}
+
+/// What the simulated cell is made of: the robot, `[sim]`, and the topics it serves.
+#[derive(Clone, Copy)]
+pub struct SimCell<'a> {
+    pub robot: &'a RobotConfig,
+    pub sim: &'a SimConfig,
+    pub topics: Topics<'a>,
+}
+
+/// The simulated cell served in this process as a router on a free loopback port (it runs
+/// while the returned node is held), and the settings to reach it as a zenoh client, like a
+/// real cell; `like` gives the key layout and type hashes.
+pub async fn loopback(
+    cell: &SimCell<'_>,
+    like: &ZenohSettings,
+    seed: u64,
+) -> Result<(ZenohSettings, SimNode), HydraError> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .map_err(|e| HydraError::Cell(format!("no free loopback port: {e}")))?;
+    let mut listen = ZenohSettings::loopback(port, true);
+    listen.layout = like.layout.clone();
+    listen.type_hashes = like.type_hashes.clone();
+    let sim = start(cell, &listen, seed).await?;
+    let mut client = ZenohSettings::loopback(port, false);
+    client.layout = listen.layout.clone();
+    client.type_hashes = listen.type_hashes.clone();
+    Ok((client, sim))
+}
+
+/// Starts serving a cell drawn from `seed`; runs until dropped.
+pub async fn start(
+    c: &SimCell<'_>,
+    settings: &ZenohSettings,
+    seed: u64,
+) -> Result<SimNode, HydraError> {
+    let r = c.robot;
+    let robot = Robot::from_urdf_file(&r.urdf, r.root_link.as_deref(), &r.packages())?;
+    let meshes = link_meshes(&robot)?;
+    let mut rng = Rng::stream(seed, stream::CELL);
+    let cell =
+        Arc::new(Cell::new(robot, meshes, c.sim, c.sim.camera, &mut rng).map_err(HydraError::Sim)?);
+    // Start somewhere above the floor, like a robot left where it was.
+    let q0 = (0..1000)
+        .map(|_| random_configuration(&cell.robot, cell.joint_margin, &mut rng))
+        .find(|q| cell.above_floor(q))
+        .ok_or_else(|| HydraError::Sim("no start configuration above the floor".into()))?;
+    let robot = Arc::new(SimRobot::spawn(cell.clone(), &q0, 0.5, seed));
+    let camera = Arc::new(robot.camera(c.topics.cell.sim_fps, seed ^ 0x5a));
+    let node = Node::open(settings, "hydra_sim").await?;
+    let rt = c.topics.robot(drivers::Robot::joint_names(&*robot));
+    let served = vec![
+        serve_robot(&node, robot.clone(), &rt).await?,
+        serve_camera(&node, camera, &c.topics.camera()).await?,
+    ];
+    let tf = ZenohTfSink::new(&node).await?;
+    let link = &c.topics.cell.camera_link;
+    tf.publish_static(&[to_msg(&optical_in_body(), link, OPTICAL_FRAME, Time::now())])
+        .await?;
+    let base = cell.robot.links[cell.robot.root].name.clone();
+    let truth = cell.t_base_camera;
+    let text = truth_json(&truth, &base);
+    let q = node
+        .serve_key(TRUTH_KEY, move || text.clone().into_bytes())
+        .await?;
+    Ok(SimNode {
+        node,
+        robot,
+        cell,
+        truth,
+        _served: served,
+        _tf: tf,
+        _truth: q,
+    })
+}

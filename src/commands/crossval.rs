@@ -1,0 +1,42 @@
+//! `hydra crossval`: calibrate on random subsets of a recording, compare with the full set.
+
+use std::path::PathBuf;
+
+use crate::commands::{pipeline, write_json, Common};
+use crate::error::HydraError;
+use crate::pipeline::recording_path;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: Common,
+    #[arg(long)]
+    pub recording: Option<PathBuf>,
+    /// Number of random subsets.
+    #[arg(long, default_value_t = 20)]
+    pub subsets: usize,
+    /// Configurations per subset.
+    #[arg(long, default_value_t = 3)]
+    pub size: usize,
+    /// All numbers as JSON (written atomically).
+    #[arg(long)]
+    pub output: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<(), HydraError> {
+    let cfg = a.common.load()?;
+    let path = recording_path(&cfg.recording, a.recording.as_deref())?;
+    let report = crate::crossval::crossval(
+        &cfg.robot,
+        &pipeline(&cfg),
+        &path,
+        a.subsets,
+        a.size,
+        cfg.seed,
+    )?;
+    print!("{}", report.table());
+    if let Some(out) = a.output {
+        write_json(&out, &report)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,41 @@
+//! `hydra sim-node`: serve the simulated cell over zenoh like a real one until interrupted.
+
+use crate::cell::sim_node::start;
+use crate::cell::TRUTH_KEY;
+use crate::commands::{runtime, sim_cell, Common};
+use crate::error::HydraError;
+
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub common: Common,
+    /// Listen on this endpoint (e.g. tcp/127.0.0.1:7447) instead of the config's `[zenoh]`.
+    #[arg(long)]
+    pub listen: Option<String>,
+}
+
+pub fn run(a: Args) -> Result<(), HydraError> {
+    let cfg = a.common.load()?;
+    let mut settings = cfg.zenoh.clone();
+    if let Some(l) = a.listen {
+        settings.listen = vec![l];
+        settings.connect.clear();
+        settings.multicast_scouting = false;
+    }
+    runtime()?.block_on(async {
+        let node = start(&sim_cell(&cfg), &settings, cfg.seed).await?;
+        println!(
+            "sim-node: serving the simulated cell ({} layout){}; truth on `{TRUTH_KEY}`",
+            settings.layout,
+            settings
+                .listen
+                .first()
+                .map(|l| format!(" on {l}"))
+                .unwrap_or_default(),
+        );
+        crate::signals::terminated().await;
+        drivers::Robot::stop(&*node.robot).await?;
+        println!("sim-node: stopped");
+        Ok(())
+    })
+}

@@ -1,0 +1,138 @@
+//! The TOML configuration: one section per stage, each a type owned by that stage (or, for
+//! what a calibration reads, by `config::input`). Every key has a documented default; a
+//! misspelt key or an unknown value is an error naming it. Relative paths are relative to the
+//! config file's folder and are resolved when the file is loaded, so no stage needs to know
+//! where the file was. Only the commands see the whole `Config`; each stage gets its sections.
+
+pub mod input;
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::cell::settings::CellConfig;
+use crate::daemon::settings::DaemonConfig;
+use crate::error::HydraError;
+use crate::observe::points::ObserveParams;
+use crate::plan::PlanConfig;
+use crate::register::params::RegisterParams;
+use crate::segment::settings::SegmentConfig;
+use crate::session::settings::SessionConfig;
+use crate::sim::cell::SimConfig;
+use crate::sim::protocol::BenchConfig;
+pub use input::{CameraConfig, RecordingConfig, RobotConfig};
+
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub robot: RobotConfig,
+    #[serde(default)]
+    pub recording: RecordingConfig,
+    #[serde(default)]
+    pub camera: CameraConfig,
+    #[serde(default)]
+    pub dwell: drivers::DwellParams,
+    #[serde(default)]
+    pub observe: ObserveParams,
+    #[serde(default)]
+    pub registration: RegisterParams,
+    /// Where the robot masks come from.
+    #[serde(default)]
+    pub segment: SegmentConfig,
+    /// The simulated cell (`hydra sim`, `hydra bench`).
+    #[serde(default)]
+    pub sim: SimConfig,
+    #[serde(default)]
+    pub bench: BenchConfig,
+    /// How Hydra joins the cell's zenoh network.
+    #[serde(default)]
+    pub zenoh: drivers::ros_zenoh::ZenohSettings,
+    /// The live cell: action name, frames, time limits.
+    #[serde(default)]
+    pub cell: CellConfig,
+    /// Pose planning: margins, obstacles, visibility.
+    #[serde(default)]
+    pub plan: PlanConfig,
+    /// `hydra calibrate`: motion, captures, gates, outputs.
+    #[serde(default)]
+    pub session: SessionConfig,
+    /// `hydra daemon`: drift watch and recalibration.
+    #[serde(default)]
+    pub daemon: DaemonConfig,
+    /// Seed of every random choice (surface samples, sub-sampling, hypotheses).
+    #[serde(default)]
+    pub seed: u64,
+    /// Where `hydra offline` writes its result when `--output` is not given.
+    #[serde(default)]
+    pub output: Option<PathBuf>,
+}
+
+impl Config {
+    /// Parses `text` as the config file at `path` (relative paths resolve against its folder).
+    pub fn from_str(text: &str, path: &Path) -> Result<Self, HydraError> {
+        let bad = |msg: String| HydraError::Config {
+            path: path.to_path_buf(),
+            msg,
+        };
+        let mut c: Config = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
+        c.resolve_paths(path.parent().unwrap_or(Path::new("")));
+        c.validate().map_err(bad)?;
+        Ok(c)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, HydraError> {
+        let text = std::fs::read_to_string(path).map_err(|e| HydraError::Config {
+            path: path.to_path_buf(),
+            msg: e.to_string(),
+        })?;
+        Self::from_str(&text, path)
+    }
+
+    /// Every path of the file made relative to `base` (the file's folder), once.
+    fn resolve_paths(&mut self, base: &Path) {
+        let at = |p: &mut PathBuf| {
+            if !p.is_absolute() {
+                *p = base.join(&*p);
+            }
+        };
+        at(&mut self.robot.urdf);
+        self.robot.packages.values_mut().for_each(at);
+        if let Some(p) = &mut self.recording.path {
+            at(p);
+        }
+        if let Some(p) = &mut self.output {
+            at(p);
+        }
+        at(&mut self.session.output_dir);
+        let sam2 = &mut self.segment.sam2;
+        for p in [&mut sam2.encoder, &mut sam2.decoder].into_iter().flatten() {
+            at(p);
+        }
+        if sam2.onnxruntime != "auto" {
+            let mut p = PathBuf::from(&sam2.onnxruntime);
+            at(&mut p);
+            sam2.onnxruntime = p.display().to_string();
+        }
+        for r in &mut self.bench.robots {
+            at(&mut r.urdf);
+            r.packages.values_mut().for_each(at);
+        }
+        if let Some(p) = &mut self.zenoh.config_file {
+            at(p);
+        }
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        self.registration.validate()?;
+        self.observe.validate()?;
+        self.segment.validate()?;
+        self.zenoh.validate().map_err(|e| e.to_string())?;
+        self.cell.validate()?;
+        self.session.validate()?;
+        self.daemon.validate()?;
+        if self.robot.mesh_points == 0 {
+            return Err("`robot.mesh_points` must be at least 1".into());
+        }
+        Ok(())
+    }
+}

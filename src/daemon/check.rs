@@ -1,0 +1,94 @@
+//! The drift statistics of one live frame against the calibration: the robot's surface at the
+//! current joint state, and the static background of a reference frame.
+
+use drivers::RgbdFrame;
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use crate::camera::Intrinsics;
+use crate::daemon::drift::{
+    background_points, projective_icp, robot_points, DriftCheck, DriftParams,
+};
+use crate::error::HydraError;
+use crate::observe::depth_from_image;
+use crate::robot::RobotModel;
+use crate::segment::model_masks::link_ids;
+
+/// The two drift statistics of one live frame against the calibration `t`.
+pub struct Checker {
+    pub params: DriftParams,
+    /// Every k-th surface sample (a few thousand are plenty).
+    stride: usize,
+    reference: Option<Vec<(Point3<f64>, Vector3<f64>)>>,
+}
+
+impl Checker {
+    pub fn new(model: &RobotModel, min_matches: usize) -> Self {
+        Self {
+            params: DriftParams {
+                min_matches,
+                ..Default::default()
+            },
+            stride: (model.samples.points.len() / 3000).max(1),
+            reference: None,
+        }
+    }
+
+    pub fn has_reference(&self) -> bool {
+        self.reference.is_some()
+    }
+
+    /// Forgets the reference frame (the camera moved: the background is another).
+    pub fn clear_reference(&mut self) {
+        self.reference = None;
+    }
+
+    /// Takes `frame` as the static background's reference (the robot's pixels left out).
+    pub fn set_reference(
+        &mut self,
+        model: &RobotModel,
+        frame: &RgbdFrame,
+        q: &[f64],
+        t: &Isometry3<f64>,
+    ) -> Result<(), HydraError> {
+        let depth = depth_from_image(&frame.depth, "reference frame")?;
+        let k = Intrinsics::from_camera_info(&frame.camera_info, "reference frame")?;
+        let ids = link_ids(
+            &model.robot,
+            &model.meshes,
+            q,
+            t,
+            &k,
+            depth.width,
+            depth.height,
+        );
+        let exclude: Vec<bool> = ids.iter().map(|&i| i > 0).collect();
+        self.reference = Some(background_points(&depth, &k, &exclude, 16));
+        Ok(())
+    }
+
+    /// (robot check, background check) of a frame taken at joint values `q` (all joints).
+    pub fn check(
+        &self,
+        model: &RobotModel,
+        frame: &RgbdFrame,
+        q: &[f64],
+        t: &Isometry3<f64>,
+    ) -> Result<(DriftCheck, Option<DriftCheck>), HydraError> {
+        let depth = depth_from_image(&frame.depth, "live frame")?;
+        let k = Intrinsics::from_camera_info(&frame.camera_info, "live frame")?;
+        let poses = model.robot.link_poses(q);
+        let s = &model.samples;
+        let (mut p, mut n) = (Vec::new(), Vec::new());
+        for i in (0..s.points.len()).step_by(self.stride) {
+            let l = s.link[i] as usize;
+            p.push(poses[l] * s.points[i]);
+            n.push(poses[l] * s.normals[i]);
+        }
+        let robot = projective_icp(&robot_points(&p, &n, t), &depth, &k, &self.params);
+        let bg = self
+            .reference
+            .as_ref()
+            .map(|r| projective_icp(r, &depth, &k, &self.params));
+        Ok((robot, bg))
+    }
+}

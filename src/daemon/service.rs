@@ -1,0 +1,499 @@
+//! The daemon's life: publish the stored calibration, then every `check_period` check it on a
+//! live frame while the arm rests, collect rest poses while motion is forbidden, and
+//! recalibrate when the policy allows; status on every step, restart-safe state on disk,
+//! systemd notify and watchdog, the robot stopped first on SIGTERM.
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use drivers::msg::{JointState, Time, TransformStamped};
+use drivers::ros_zenoh::node::Handle;
+use drivers::ros_zenoh::ZenohSettings;
+use drivers::{Camera, Capture, Recording, RgbdFrame, Robot};
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+use crate::cell::{LiveCell, Topics};
+use crate::config::input::RobotConfig;
+use crate::daemon::check::Checker;
+use crate::daemon::monitor::Monitor;
+use crate::daemon::settings::{DaemonConfig, Policy};
+use crate::daemon::status::{DaemonState, Shared, Status};
+use crate::daemon::systemd;
+use crate::error::HydraError;
+use crate::outputs;
+use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
+use crate::plan::{PlanConfig, Planner};
+use crate::report::{write_atomic, CalibrationResult};
+use crate::robot::RobotModel;
+use crate::session::{stopped, Session, SessionConfig};
+
+/// The sections of the config the daemon reads.
+#[derive(Clone, Copy)]
+pub struct DaemonSections<'a> {
+    pub daemon: &'a DaemonConfig,
+    pub session: &'a SessionConfig,
+    pub plan: &'a PlanConfig,
+    pub robot: &'a RobotConfig,
+    pub topics: Topics<'a>,
+    pub pipeline: Settings<'a>,
+}
+
+/// How a step ended.
+#[derive(PartialEq)]
+enum Step {
+    /// Checked (and maybe recalibrated): the status is written and announced.
+    Done,
+    /// No frame: the error is announced, nothing else.
+    NoFrame,
+    /// A stop cut the step short.
+    Stopped,
+}
+
+fn at_rest(js: &JointState, v: f64) -> bool {
+    js.velocity.is_empty() || js.velocity.iter().all(|x| x.abs() <= v)
+}
+
+/// Runs until `stop` turns true. `on_status` sees every status published.
+pub async fn run(
+    c: &DaemonSections<'_>,
+    settings: &ZenohSettings,
+    seed: u64,
+    stop: watch::Receiver<bool>,
+    on_status: impl FnMut(&Status),
+) -> Result<(), HydraError> {
+    let dir = c.session.output_dir.clone();
+    std::fs::create_dir_all(&dir).map_err(|e| HydraError::io(&dir, e))?;
+    let model = load_robot(c.robot, seed)?;
+    let planner = Planner::new(&model, c.plan.clone());
+    let mut d = Daemon::start(c, &model, &planner, settings, &dir, seed, stop, on_status).await?;
+    d.watch().await?;
+    d.shut_down().await;
+    Ok(())
+}
+
+struct Daemon<'a, F: FnMut(&Status)> {
+    c: &'a DaemonSections<'a>,
+    model: &'a RobotModel,
+    planner: &'a Planner<'a>,
+    names: Vec<String>,
+    seed: u64,
+    cell: LiveCell,
+    statics: Vec<TransformStamped>,
+    shared: Arc<Shared>,
+    /// A put on the trigger key since the last step.
+    requested: Arc<Mutex<bool>>,
+    _status_queryable: Handle,
+    _trigger: Handle,
+    dir: PathBuf,
+    state_path: PathBuf,
+    /// The state last written to the state file.
+    written: Option<DaemonState>,
+    current: Option<CalibrationResult>,
+    monitor: Monitor,
+    checker: Checker,
+    /// A recalibration is owed (the camera moved, a request, or nothing stored).
+    pending: bool,
+    /// A request is being served (with motion forbidden, once enough rest poses are in).
+    wanted: bool,
+    passive: Recording,
+    idle_since: Option<Instant>,
+    stop: watch::Receiver<bool>,
+    on_status: F,
+}
+
+impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
+    #[allow(clippy::too_many_arguments)]
+    async fn start(
+        c: &'a DaemonSections<'a>,
+        model: &'a RobotModel,
+        planner: &'a Planner<'a>,
+        settings: &ZenohSettings,
+        dir: &Path,
+        seed: u64,
+        stop: watch::Receiver<bool>,
+        on_status: F,
+    ) -> Result<Self, HydraError> {
+        let d = c.daemon;
+        let state_path = dir.join(&d.state_file);
+        let names = planner.joint_names();
+        let cell = LiveCell::connect(settings, "hydra_daemon", &c.topics, names.clone()).await?;
+        let shared = Arc::new(Shared::default());
+        // Restart-safe: a recalibration cut short by a restart is done again.
+        let restored: Option<Status> = std::fs::read_to_string(&state_path)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok());
+        let sh = shared.clone();
+        let status_queryable = cell
+            .node
+            .serve_key(&d.status_key, move || {
+                serde_json::to_vec(&sh.get()).unwrap_or_default()
+            })
+            .await?;
+        let requested = Arc::new(Mutex::new(false));
+        let rq = requested.clone();
+        let trigger = cell
+            .node
+            .subscribe_key(&d.trigger_key, move |_| {
+                *rq.lock().expect("trigger lock") = true
+            })
+            .await?;
+        let statics = cell.statics(c.topics.cell.tf_wait()).await?;
+        let current = outputs::previous(dir);
+        if let Some(r) = &current {
+            cell.publish_result(r, &c.topics.cell.camera_link, &statics)
+                .await?;
+            shared.set_result(outputs::result_path(dir), r);
+            shared.set(DaemonState::Calibrated, "published the stored calibration");
+        } else {
+            shared.set(DaemonState::Uncalibrated, "no stored calibration");
+        }
+        let mut monitor = Monitor::new(d.window, d.trigger, d.threshold_mm);
+        monitor.background_threshold_mm = d.background_threshold_mm;
+        let pending = current.is_none() || restored.as_ref().is_some_and(|s| s.state.pending());
+        if pending && current.is_some() {
+            shared.set(
+                DaemonState::Moved,
+                "a recalibration was pending before the restart",
+            );
+        }
+        let mut daemon = Self {
+            c,
+            model,
+            planner,
+            names,
+            seed,
+            cell,
+            statics,
+            shared,
+            requested,
+            _status_queryable: status_queryable,
+            _trigger: trigger,
+            dir: dir.to_path_buf(),
+            state_path,
+            written: None,
+            current,
+            monitor,
+            checker: Checker::new(model, d.min_matches),
+            pending,
+            wanted: false,
+            passive: Recording {
+                source: "daemon (passive)".into(),
+                captures: Vec::new(),
+                skipped: Vec::new(),
+            },
+            idle_since: None,
+            stop,
+            on_status,
+        };
+        systemd::notify("READY=1");
+        let st = daemon.shared.get();
+        daemon.announce(&st);
+        daemon.write_state(&st);
+        Ok(daemon)
+    }
+
+    fn write_state(&mut self, s: &Status) {
+        let _ = write_atomic(
+            &self.state_path,
+            serde_json::to_string_pretty(s)
+                .unwrap_or_default()
+                .as_bytes(),
+        );
+        self.written = Some(s.state);
+    }
+
+    /// Publishes `s` on the status key (without waiting) and shows it to `on_status`.
+    fn announce(&mut self, s: &Status) {
+        let bytes = serde_json::to_vec(s).unwrap_or_default();
+        let node = self.cell.node.clone();
+        let key = self.c.daemon.status_key.clone();
+        tokio::spawn(async move {
+            let _ = node.put_key(&key, bytes).await;
+        });
+        (self.on_status)(s);
+    }
+
+    /// Sets the state and announces it.
+    fn report(&mut self, state: DaemonState, message: impl Into<String>) {
+        self.shared.set(state, message);
+        let s = self.shared.get();
+        self.announce(&s);
+    }
+
+    /// Checks every `check_period` until a stop is requested.
+    async fn watch(&mut self) -> Result<(), HydraError> {
+        let watchdog = systemd::watchdog_period();
+        let period = Duration::from_secs_f64(self.c.daemon.check_period);
+        let mut stop = self.stop.clone();
+        loop {
+            tokio::select! {
+                _ = tokio::time::sleep(period) => {}
+                _ = stopped(&mut stop) => return Ok(()),
+            }
+            // Every loop is well inside half the watchdog interval (check_period is seconds).
+            if watchdog.is_some() {
+                systemd::notify("WATCHDOG=1");
+            }
+            match self.step().await? {
+                Step::Done => {}
+                Step::NoFrame => continue,
+                Step::Stopped => return Ok(()),
+            }
+            let s = self.shared.get();
+            if Some(s.state) != self.written {
+                self.write_state(&s);
+            }
+            self.announce(&s);
+        }
+    }
+
+    /// One step: a frame, the check, passive collection, requests, maybe a recalibration.
+    async fn step(&mut self) -> Result<Step, HydraError> {
+        let js = self.cell.robot.joint_states().borrow().clone();
+        let resting = at_rest(&js, self.c.session.settle_velocity);
+        self.idle_since = match (resting, self.idle_since) {
+            (true, None) => Some(Instant::now()),
+            (true, s) => s,
+            (false, _) => None,
+        };
+        let before = self.shared.get().state;
+        let wait = Duration::from_secs_f64(self.c.topics.cell.frame_timeout + 1.0);
+        let frame = match tokio::time::timeout(wait, self.cell.camera.next_frame()).await {
+            Ok(Ok(f)) => f,
+            Ok(Err(e)) => {
+                self.report(DaemonState::Error, format!("camera: {e}"));
+                return Ok(Step::NoFrame);
+            }
+            Err(_) => {
+                self.report(DaemonState::Error, "camera: no frame");
+                return Ok(Step::NoFrame);
+            }
+        };
+        if before == DaemonState::Error {
+            let state = if self.monitor.moved || self.pending {
+                DaemonState::Moved
+            } else if self.current.is_some() {
+                DaemonState::Calibrated
+            } else {
+                DaemonState::Uncalibrated
+            };
+            self.shared.set(state, "camera frames again");
+        }
+        if resting {
+            self.check(&frame, &js)?;
+        }
+        if self.pending && !self.c.session.motion_enabled && resting {
+            self.collect_passive(&frame, &js);
+        }
+        // A request counts until it is served.
+        if std::mem::take(&mut *self.requested.lock().expect("trigger lock")) {
+            self.pending = true;
+            self.wanted = true;
+            if self.shared.get().state != DaemonState::Collecting {
+                self.shared
+                    .set(DaemonState::Moved, "recalibration requested");
+            }
+        }
+        let d = self.c.daemon;
+        let go = match d.policy {
+            _ if self.wanted => true,
+            Policy::Immediately => self.pending,
+            Policy::WhenIdle => {
+                self.pending
+                    && self
+                        .idle_since
+                        .is_some_and(|t| t.elapsed().as_secs_f64() >= d.idle_seconds)
+            }
+            Policy::OnRequest => false,
+        };
+        let ready =
+            self.c.session.motion_enabled || self.passive.captures.len() >= d.passive_poses.max(3);
+        if go && ready {
+            return self.recalibrate().await;
+        }
+        Ok(Step::Done)
+    }
+
+    /// The drift check on a frame taken at rest; flags a move through the monitor.
+    fn check(&mut self, frame: &RgbdFrame, js: &JointState) -> Result<(), HydraError> {
+        let q = js.positions_of(&self.names).and_then(|p| {
+            self.model
+                .robot
+                .joint_values(&self.names, &p, "joint states")
+                .ok()
+        });
+        let (Some(r), Some(q)) = (&self.current, q) else {
+            return Ok(());
+        };
+        let t = r.transform();
+        if !self.checker.has_reference() {
+            self.checker.set_reference(self.model, frame, &q, &t)?;
+        }
+        let (rc, bc) = self.checker.check(self.model, frame, &q, &t)?;
+        let was = self.monitor.moved;
+        self.monitor
+            .update(Some(&rc), bc.as_ref(), &self.checker.params);
+        self.shared.edit(|s| {
+            s.last_robot_check = Some(rc);
+            s.last_background_check = bc;
+        });
+        if self.monitor.moved && !was {
+            self.shared.edit(|s| s.detections += 1);
+            self.shared.set(DaemonState::Moved, "the camera moved");
+            self.pending = true;
+            tracing::warn!(
+                "camera moved: recalibration pending ({})",
+                self.c.daemon.policy
+            );
+        }
+        Ok(())
+    }
+
+    /// Motion forbidden: keeps a rest pose far enough from those already kept.
+    fn collect_passive(&mut self, frame: &RgbdFrame, js: &JointState) {
+        let Some(p) = js.positions_of(&self.names) else {
+            return;
+        };
+        let d = self.c.daemon;
+        let far = self.passive.captures.iter().all(|c| {
+            c.joints
+                .positions_of(&self.names)
+                .map(|o| {
+                    o.iter()
+                        .zip(&p)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0, f64::max)
+                        > d.passive_min_change
+                })
+                .unwrap_or(true)
+        });
+        if !far {
+            return;
+        }
+        self.passive.captures.push(Capture {
+            index: self.passive.captures.len(),
+            stamp: frame.stamp,
+            joints: js.clone(),
+            depth: frame.depth.clone(),
+            camera_info: frame.camera_info.clone(),
+            color: frame.color.clone(),
+            mask: None,
+        });
+        self.shared.set(
+            DaemonState::Collecting,
+            format!(
+                "{} of {} rest poses",
+                self.passive.captures.len(),
+                d.passive_poses
+            ),
+        );
+    }
+
+    /// A session with motion, or a calibration from the collected rest poses; the result is
+    /// gated, written and published.
+    async fn recalibrate(&mut self) -> Result<Step, HydraError> {
+        let c = self.c;
+        let motion = c.session.motion_enabled;
+        self.shared.set(
+            DaemonState::Recalibrating,
+            if motion {
+                "session with motion"
+            } else {
+                "from the robot's own rest poses"
+            },
+        );
+        let s = self.shared.get();
+        self.write_state(&s);
+        self.announce(&s);
+        let result = if motion {
+            let session = Session {
+                settings: c.session,
+                stale_after: c.topics.cell.stale_after,
+                pipeline: c.pipeline,
+                model: self.model,
+                planner: self.planner,
+                robot: &self.cell.robot,
+                camera: &self.cell.camera,
+                stop: self.stop.clone(),
+                prior: self.current.as_ref().map(|r| r.transform()),
+                seed: self.seed,
+            };
+            session
+                .run(|m| tracing::info!("{m}"))
+                .await
+                .map(|o| o.result)
+        } else {
+            calibrate_recording(
+                &c.pipeline,
+                self.model,
+                &self.passive,
+                None,
+                self.seed,
+                Stages::new(),
+            )
+        };
+        match result {
+            Ok(r) => {
+                let why = c.session.gates.check(&r, None);
+                if why.is_empty() {
+                    let tag = format!("{}", Time::now().nanos());
+                    let path = outputs::write_result(&self.dir, &r, &tag)?;
+                    self.cell
+                        .publish_result(&r, &c.topics.cell.camera_link, &self.statics)
+                        .await?;
+                    self.shared.set_result(path, &r);
+                    self.shared.edit(|s| s.recalibrations += 1);
+                    self.shared
+                        .set(DaemonState::Calibrated, "recalibrated and published");
+                    self.current = Some(r);
+                    self.pending = false;
+                    self.wanted = false;
+                    self.monitor.reset();
+                    self.checker.clear_reference();
+                } else {
+                    outputs::write_rejected(&self.dir, &r, &why)?;
+                    self.shared.set(
+                        DaemonState::Moved,
+                        format!("recalibration rejected: {}", why.join("; ")),
+                    );
+                }
+                self.passive.captures.clear();
+            }
+            Err(e) => {
+                if *self.stop.borrow() {
+                    return Ok(Step::Stopped);
+                }
+                self.shared
+                    .set(DaemonState::Error, format!("recalibration failed: {e}"));
+                self.passive.captures.clear();
+            }
+        }
+        Ok(Step::Done)
+    }
+
+    /// SIGTERM: motion first, then the rest. A stop during a pending recalibration keeps it
+    /// pending in the state file.
+    async fn shut_down(&mut self) {
+        let _ = self.cell.robot.stop().await;
+        systemd::notify("STOPPING=1");
+        self.shared.set(
+            DaemonState::Stopping,
+            "stop requested; the robot was stopped",
+        );
+        let s = self.shared.get();
+        (self.on_status)(&s);
+        let _ = self
+            .cell
+            .node
+            .put_key(
+                &self.c.daemon.status_key,
+                serde_json::to_vec(&s).unwrap_or_default(),
+            )
+            .await;
+        if !self.written.is_some_and(|w| w.pending()) {
+            self.write_state(&s);
+        }
+    }
+}

@@ -1,0 +1,92 @@
+//! `[daemon]`: how often and how strictly the calibration is checked, and when a moved camera
+//! may be recalibrated.
+
+use serde::Deserialize;
+
+/// When a recalibration may start once the camera moved.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Policy {
+    /// At once.
+    Immediately,
+    /// Once the robot has rested `idle_seconds`.
+    WhenIdle,
+    /// Only when someone puts on `trigger_key`.
+    OnRequest,
+}
+
+impl std::fmt::Display for Policy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Policy::Immediately => "immediately",
+            Policy::WhenIdle => "when_idle",
+            Policy::OnRequest => "on_request",
+        })
+    }
+}
+
+/// `[daemon]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DaemonConfig {
+    /// Seconds between drift checks.
+    pub check_period: f64,
+    /// A move is declared when `trigger` of the last `window` checks are flagged.
+    pub window: usize,
+    pub trigger: usize,
+    /// A check is flagged above this RMS displacement of the robot's points (mm) ...
+    pub threshold_mm: f64,
+    /// ... or, while the robot is hidden, of the static background's points (mm).
+    pub background_threshold_mm: f64,
+    /// Matches a check needs to count.
+    pub min_matches: usize,
+    /// `immediately`, `when_idle` or `on_request`.
+    pub policy: Policy,
+    /// `when_idle`: the robot must have rested this long (s).
+    pub idle_seconds: f64,
+    /// Motion forbidden: recalibrate from this many rest poses of the robot's own.
+    pub passive_poses: usize,
+    /// ... each this far (rad, max over joints) from the others.
+    pub passive_min_change: f64,
+    pub status_key: String,
+    /// Any put on this key requests a recalibration (guard it with zenoh's access control).
+    pub trigger_key: String,
+    /// File name of the restart-safe state, in the session's output folder.
+    pub state_file: String,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self {
+            check_period: 0.5,
+            window: 5,
+            trigger: 3,
+            threshold_mm: 1.5,
+            background_threshold_mm: 5.0,
+            min_matches: 150,
+            policy: Policy::Immediately,
+            idle_seconds: 10.0,
+            passive_poses: 5,
+            passive_min_change: 0.2,
+            status_key: "hydra/status".into(),
+            trigger_key: "hydra/trigger".into(),
+            state_file: "daemon-state.json".into(),
+        }
+    }
+}
+
+impl DaemonConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if self.check_period.is_nan()
+            || self.check_period <= 0.0
+            || self.window == 0
+            || self.trigger == 0
+            || self.trigger > self.window
+        {
+            return Err(
+                "`daemon.check_period` > 0 and 1 <= `trigger` <= `window` are needed".into(),
+            );
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,56 @@
+//! Everything that can stop a command, each naming the file, topic, field or cause at fault.
+//! The stages have their own error types; this gathers them for the pipeline and the commands.
+
+use std::path::{Path, PathBuf};
+
+use crate::camera::CameraInfoError;
+use crate::observe::error::ObserveError;
+use crate::pipeline::error::InputError;
+use crate::register::error::RegisterError;
+use crate::robot::error::RobotError;
+use crate::segment::error::SegmentError;
+use crate::session::abort::SessionAbort;
+
+#[derive(Debug, thiserror::Error)]
+pub enum HydraError {
+    #[error("config {}: {msg}", path.display())]
+    Config { path: PathBuf, msg: String },
+    #[error(transparent)]
+    Driver(#[from] drivers::Error),
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    #[error(transparent)]
+    Camera(#[from] CameraInfoError),
+    #[error(transparent)]
+    Observe(#[from] ObserveError),
+    #[error(transparent)]
+    Register(#[from] RegisterError),
+    /// The recording or the choice of configurations.
+    #[error(transparent)]
+    Input(#[from] InputError),
+    #[error(transparent)]
+    Segment(#[from] SegmentError),
+    #[error(transparent)]
+    Session(#[from] SessionAbort),
+    /// A file or folder that could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// The simulated cell or benchmark cannot be set up as configured.
+    #[error("{0}")]
+    Sim(String),
+    /// The live cell: unreachable, incomplete, or motion not allowed.
+    #[error("{0}")]
+    Cell(String),
+}
+
+impl HydraError {
+    pub fn io(path: &Path, source: std::io::Error) -> Self {
+        HydraError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}

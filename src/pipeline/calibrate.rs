@@ -1,0 +1,124 @@
+//! One calibration from captures: masks where the recording has none, observations, the
+//! registration, and the result with its provenance.
+
+use drivers::{Capture, Recording};
+use rayon::prelude::*;
+
+use crate::error::HydraError;
+use crate::observe::Mask;
+use crate::pipeline::configurations::{configurations, joint_values, Observed};
+use crate::pipeline::decode::{decode, DecodedFrame, Inputs};
+use crate::pipeline::masks::masks;
+use crate::pipeline::prepare::select;
+use crate::pipeline::settings::Settings;
+use crate::pipeline::stages::Stages;
+use crate::register::{register, Configuration};
+use crate::report::CalibrationResult;
+use crate::rng::{stream, Rng};
+use crate::robot::RobotModel;
+
+/// Calibrates from the configurations `selection` of a recording (all when `None`).
+pub fn calibrate_recording(
+    s: &Settings,
+    model: &RobotModel,
+    rec: &Recording,
+    selection: Option<&[usize]>,
+    seed: u64,
+    stages: Stages,
+) -> Result<CalibrationResult, HydraError> {
+    let caps = select(rec, selection)?;
+    // Masks to compute: the motion background needs every frame of the session.
+    let (pool, selected): (Vec<&Capture>, Vec<usize>) = if caps.iter().all(|c| c.mask.is_some()) {
+        let n = caps.len();
+        (caps, (0..n).collect())
+    } else {
+        let all: Vec<&Capture> = rec.captures.iter().collect();
+        let pos = caps
+            .iter()
+            .map(|c| all.iter().position(|r| r.index == c.index).unwrap_or(0))
+            .collect();
+        (all, pos)
+    };
+    let frames = decode_all(&pool, &rec.source)?;
+    let inputs = Inputs {
+        source: &rec.source,
+        captures: &pool,
+        frames: &frames,
+        selected: &selected,
+    };
+    calibrate(s, model, &inputs, seed, stages)
+}
+
+/// Every capture decoded (in parallel; the first error in order wins).
+pub fn decode_all(caps: &[&Capture], source: &str) -> Result<Vec<DecodedFrame>, HydraError> {
+    caps.par_iter().map(|c| decode(c, source)).collect()
+}
+
+/// Calibrates from the selected configurations of `inputs`: their masks (computed when any
+/// is missing), observations, registration.
+pub fn calibrate(
+    s: &Settings,
+    model: &RobotModel,
+    inputs: &Inputs,
+    seed: u64,
+    mut stages: Stages,
+) -> Result<CalibrationResult, HydraError> {
+    let caps = inputs.selected_captures();
+    let joints = joint_values(model, &caps, &s.camera.joint_states, inputs.source)?;
+    let given: Option<Vec<&Mask>> = inputs
+        .selected
+        .iter()
+        .map(|&p| inputs.frames[p].mask.as_ref())
+        .collect();
+    let computed;
+    let masks = match given {
+        Some(m) => m,
+        None => {
+            computed = masks(s, model, inputs, &joints, seed)?;
+            stages.lap("segment");
+            computed.iter().collect()
+        }
+    };
+    let observed: Vec<Observed> = caps
+        .iter()
+        .zip(inputs.selected)
+        .zip(masks)
+        .zip(&joints)
+        .map(|(((c, &p), m), q)| Observed {
+            capture: c,
+            frame: &inputs.frames[p],
+            mask: m,
+            joints: q,
+        })
+        .collect();
+    let configs = configurations(model, &observed, s.observe, inputs.source, seed)?;
+    stages.lap("observe");
+    let refs: Vec<&Configuration> = configs.iter().collect();
+    let reg = register(
+        &refs,
+        s.registration,
+        &mut Rng::stream(seed, stream::REGISTER),
+    )?;
+    let solve = stages.lap("solve");
+    let parent = model.robot.links[model.robot.root].name.clone();
+    let child = caps[0].depth.header.frame_id.clone();
+    let child = if child.is_empty() {
+        caps[0].camera_info.header.frame_id.clone()
+    } else {
+        child
+    };
+    let stamps: Vec<f64> = caps.iter().map(|c| c.stamp.nanos() as f64 * 1e-9).collect();
+    let total = stages.total();
+    Ok(CalibrationResult::new(
+        &reg,
+        parent,
+        child,
+        caps.iter().map(|c| c.index).collect(),
+        &stamps,
+        solve,
+        total,
+        stages.laps,
+        inputs.source.to_string(),
+        seed,
+    ))
+}

@@ -1,0 +1,108 @@
+//! Per configuration: the observed points inside the mask's band and the model posed at the
+//! configuration's joint values, ready for the registration.
+
+use drivers::Capture;
+use rayon::prelude::*;
+
+use crate::error::HydraError;
+use crate::observe::{observe, Mask, ObserveParams};
+use crate::pipeline::decode::{decode, what, DecodedFrame};
+use crate::pipeline::error::InputError;
+use crate::register::Configuration;
+use crate::rng::{stream, Rng};
+use crate::robot::RobotModel;
+
+/// The joint values (every joint of the tree) of each capture, matched by name.
+pub fn joint_values(
+    model: &RobotModel,
+    caps: &[&Capture],
+    joint_topic: &str,
+    source: &str,
+) -> Result<Vec<Vec<f64>>, HydraError> {
+    caps.iter()
+        .map(|c| {
+            Ok(model.robot.joint_values(
+                &c.joints.name,
+                &c.joints.position,
+                &format!("`{joint_topic}` ({})", what(source, c)),
+            )?)
+        })
+        .collect()
+}
+
+/// One configuration to observe: its capture, decoded frame, mask and joint values.
+pub struct Observed<'a> {
+    pub capture: &'a Capture,
+    pub frame: &'a DecodedFrame,
+    pub mask: &'a Mask,
+    pub joints: &'a [f64],
+}
+
+/// The observation of the robot to register, per configuration.
+pub fn configurations(
+    model: &RobotModel,
+    observed: &[Observed],
+    params: &ObserveParams,
+    source: &str,
+    seed: u64,
+) -> Result<Vec<Configuration>, HydraError> {
+    observed
+        .par_iter()
+        .map(|o| {
+            let what = what(source, o.capture);
+            let mut rng = Rng::stream(seed, stream::OBSERVE + o.capture.index as u64);
+            let f = o.frame;
+            let obs = observe(&f.depth, o.mask, &f.intrinsics, params, &mut rng, &what)?;
+            if obs.points.is_empty() {
+                return Err(InputError::NoDepthInBand {
+                    what,
+                    band_pixels: obs.band_pixels,
+                    z_min: params.z_min,
+                    z_max: params.z_max,
+                }
+                .into());
+            }
+            let (pts, nrm) = model.posed(o.joints);
+            Ok(Configuration::new(
+                obs.points,
+                pts,
+                nrm,
+                model.samples.link.clone(),
+            ))
+        })
+        .collect()
+}
+
+/// The configurations of captures that carry their masks (a recording with a mask topic, the
+/// simulated cell): decoded, observed, posed.
+pub fn masked_configurations(
+    model: &RobotModel,
+    caps: &[&Capture],
+    params: &ObserveParams,
+    joint_topic: &str,
+    source: &str,
+    seed: u64,
+) -> Result<Vec<Configuration>, HydraError> {
+    let joints = joint_values(model, caps, joint_topic, source)?;
+    let frames: Vec<DecodedFrame> = caps
+        .par_iter()
+        .map(|c| decode(c, source))
+        .collect::<Result<_, _>>()?;
+    let observed = caps
+        .iter()
+        .zip(&frames)
+        .zip(&joints)
+        .map(|((c, f), q)| {
+            let mask = f.mask.as_ref().ok_or_else(|| InputError::NoMask {
+                what: what(source, c),
+            })?;
+            Ok(Observed {
+                capture: c,
+                frame: f,
+                mask,
+                joints: q,
+            })
+        })
+        .collect::<Result<Vec<_>, HydraError>>()?;
+    configurations(model, &observed, params, source, seed)
+}

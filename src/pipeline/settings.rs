@@ -1,0 +1,18 @@
+//! The sections of the config the pipeline reads.
+
+use drivers::DwellParams;
+
+use crate::config::input::CameraConfig;
+use crate::observe::ObserveParams;
+use crate::register::RegisterParams;
+use crate::segment::SegmentConfig;
+
+#[derive(Clone, Copy)]
+pub struct Settings<'a> {
+    /// Topic names (and the roboreg folder's file names).
+    pub camera: &'a CameraConfig,
+    pub dwell: &'a DwellParams,
+    pub observe: &'a ObserveParams,
+    pub segment: &'a SegmentConfig,
+    pub registration: &'a RegisterParams,
+}

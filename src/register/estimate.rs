@@ -1,0 +1,150 @@
+//! The registration of all configurations at once: Kabsch init, multi-start on a subsample,
+//! the full ICP from the best start with a tighter match radius, then the covariances and the
+//! fit of each configuration.
+
+use crate::register::configuration::Configuration;
+use crate::register::covariance::covariances;
+use crate::register::error::RegisterError;
+use crate::register::icp::{icp, Run};
+use crate::register::matching::strides;
+use crate::register::multistart::{centroid_init, hypotheses, wide_hypotheses, Search};
+use crate::register::objective::{per_configuration, residuals, Match, NormalEquations};
+use crate::register::params::RegisterParams;
+use crate::register::result::{ConfigurationFit, Registration};
+use crate::register::robust::{huber_weight, mad_sigma};
+use crate::rng::Rng;
+
+pub fn register(
+    configs: &[&Configuration],
+    p: &RegisterParams,
+    rng: &mut Rng,
+) -> Result<Registration, RegisterError> {
+    // Run on a pool thread: the many small parallel loops below then split work locally
+    // instead of each waking the pool from outside (which cost more than the work).
+    rayon::scope(|_| register_on_pool(configs, p, rng))
+}
+
+fn register_on_pool(
+    configs: &[&Configuration],
+    p: &RegisterParams,
+    rng: &mut Rng,
+) -> Result<Registration, RegisterError> {
+    if configs.len() < 3 {
+        return Err(RegisterError::TooFewConfigurations(configs.len()));
+    }
+    if let Some(i) = configs
+        .iter()
+        .position(|c| c.observed.is_empty() || c.model_points.is_empty())
+    {
+        return Err(RegisterError::EmptyConfiguration(i));
+    }
+    let init = centroid_init(configs).ok_or(RegisterError::Degenerate)?;
+    let coarse = strides(configs, Some(p.coarse_points));
+    let mut search = Search::default();
+    search.try_starts(configs, hypotheses(configs, init, p, rng), p, &coarse)?;
+    // Few points near the model after the local starts: a wrong basin (e.g. a rotation about
+    // nearly collinear centroids the init cannot fix). Try the 24 rotations of the cube.
+    let wide_search = search
+        .best
+        .as_ref()
+        .is_none_or(|b| b.near < p.escalate_below);
+    if wide_search {
+        search.try_starts(configs, wide_hypotheses(configs, init), p, &coarse)?;
+    }
+    let Search { scores, best, .. } = search;
+    let best = best.ok_or(RegisterError::TooFewMatches(
+        0,
+        p.max_correspondence_distance,
+    ))?;
+    let full = strides(configs, None);
+    let refine = Run {
+        radius: p.refine_correspondence_distance,
+        max_outer: p.max_outer_iterations,
+        stride: &full,
+        outer_tolerance: 1.0,
+        known: &[],
+    };
+    let run = icp(configs, best.theta, p, &refine)?;
+    let theta = run.theta;
+
+    // Statistics at the solution, on the last matches.
+    let matches = run.matches;
+    let res = residuals(&matches, &theta);
+    let sigma = mad_sigma(&res, p.sigma_floor);
+    let kappa = p.huber_k * sigma;
+    let systems = per_configuration(&matches, &theta, kappa);
+    let total = systems
+        .iter()
+        .fold(NormalEquations::default(), |a, b| a + *b);
+    let cov = covariances(&matches, &theta, &systems, &total.h, sigma, kappa);
+    let fit = fit(configs, &matches, &res, sigma, kappa);
+    let eig = total.h.symmetric_eigenvalues();
+    Ok(Registration {
+        transform: theta,
+        covariance: cov.reported,
+        covariance_links: cov.links,
+        covariance_independent: cov.independent,
+        covariance_configurations: cov.configurations,
+        sigma,
+        inlier_fraction: fit.inlier_fraction,
+        residual_rms: fit.residual_rms,
+        iterations: run.iterations,
+        converged: run.converged,
+        per_config: fit.per_config,
+        wide_search,
+        hypothesis_scores: scores,
+        chosen_hypothesis: best.index,
+        condition_number: eig.max() / eig.min().max(1e-300),
+    })
+}
+
+struct Fit {
+    per_config: Vec<ConfigurationFit>,
+    /// Share of all observed points within 3 σ.
+    inlier_fraction: f64,
+    /// Huber-weighted RMS residual (m).
+    residual_rms: f64,
+}
+
+/// How well each configuration fits: inliers within 3 σ and their RMS; overall, the share of
+/// inliers among all observed points and the Huber-weighted RMS residual.
+fn fit(
+    configs: &[&Configuration],
+    matches: &[Vec<Match>],
+    res: &[f64],
+    sigma: f64,
+    kappa: f64,
+) -> Fit {
+    let mut per_config = Vec::with_capacity(configs.len());
+    let mut off = 0;
+    let (mut inl, mut wsum, mut wb2) = (0usize, 0.0, 0.0);
+    for (c, ms) in configs.iter().zip(matches) {
+        let rs = &res[off..off + ms.len()];
+        off += ms.len();
+        let inliers: Vec<f64> = rs
+            .iter()
+            .copied()
+            .filter(|b| b.abs() <= 3.0 * sigma)
+            .collect();
+        inl += inliers.len();
+        for &b in rs {
+            let w = huber_weight(b, kappa);
+            wsum += w;
+            wb2 += w * b * b;
+        }
+        per_config.push(ConfigurationFit {
+            points: c.observed.len(),
+            matched: ms.len(),
+            inlier_fraction: inliers.len() as f64 / c.observed.len().max(1) as f64,
+            residual_rms: (inliers.iter().map(|b| b * b).sum::<f64>()
+                / inliers.len().max(1) as f64)
+                .sqrt(),
+        });
+    }
+    let total: usize = configs.iter().map(|c| c.observed.len()).sum();
+    Fit {
+        per_config,
+        inlier_fraction: inl as f64 / total.max(1) as f64,
+        residual_rms: (wb2 / wsum.max(1e-300)).sqrt(),
+    }
+}

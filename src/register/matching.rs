@@ -1,0 +1,52 @@
+//! Correspondences (eq. 1's C): each (strided) observed point, moved by the estimate, to its
+//! nearest model point of the same configuration within a radius, through the KD-tree.
+
+use nalgebra::Isometry3;
+use rayon::prelude::*;
+
+use crate::register::configuration::Configuration;
+use crate::register::objective::Match;
+
+/// Matches of every configuration. `hints` keeps each point's last match (a warm start of the
+/// search); `stride[c]` takes every k-th observed point of configuration c.
+pub fn correspondences(
+    configs: &[&Configuration],
+    theta: &Isometry3<f64>,
+    dmax: f64,
+    stride: &[usize],
+    hints: &mut [Vec<u32>],
+) -> Vec<Vec<Match>> {
+    configs
+        .par_iter()
+        .zip(hints.par_iter_mut())
+        .enumerate()
+        .map(|(ci, (c, hint))| {
+            if hint.len() != c.observed.len() {
+                *hint = vec![u32::MAX; c.observed.len()];
+            }
+            let mut out = Vec::with_capacity(c.observed.len() / stride[ci] + 1);
+            for (k, o) in c.observed.iter().enumerate().step_by(stride[ci]) {
+                let guess = (hint[k] != u32::MAX).then_some(hint[k] as usize);
+                let Some((j, _)) = c.tree.nearest_within_hint(&(theta * o), dmax, guess) else {
+                    continue;
+                };
+                hint[k] = j as u32;
+                out.push(Match {
+                    o: *o,
+                    m: c.model_points[j],
+                    n: c.model_normals[j],
+                    cluster: (ci as u32) << 16 | c.model_link[j],
+                });
+            }
+            out
+        })
+        .collect()
+}
+
+/// Strides that leave about `max_points` observed points per configuration (all: 1).
+pub fn strides(configs: &[&Configuration], max_points: Option<usize>) -> Vec<usize> {
+    configs
+        .iter()
+        .map(|c| max_points.map_or(1, |m| c.observed.len().div_ceil(m.max(1)).max(1)))
+        .collect()
+}

@@ -1,0 +1,99 @@
+//! `[registration]`: match radii, loop caps, stop test, Huber constant, multi-start.
+
+use crate::register::robust::HUBER_K;
+
+/// `[registration]` of the config; every field has the default below.
+#[derive(Clone, Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RegisterParams {
+    /// Pairs farther apart than this are not matched (m; the reference uses 0.1) ...
+    pub max_correspondence_distance: f64,
+    /// ... and in the final refinement, which starts within a few mm of the optimum (m): far
+    /// outliers then no longer pull with Huber's constant influence, and the search is cheaper.
+    pub refine_correspondence_distance: f64,
+    pub max_outer_iterations: usize,
+    pub max_inner_iterations: usize,
+    /// Stop when an increment moves less than this (m) ...
+    pub translation_tolerance: f64,
+    /// ... and rotates less than this (rad).
+    pub rotation_tolerance: f64,
+    /// κ = huber_k · σ (eq. 12).
+    pub huber_k: f64,
+    /// Lower bound of σ (m), so κ never reaches 0 on perfect data.
+    pub sigma_floor: f64,
+    /// Initial hypotheses tried besides the Kabsch init (0 = Kabsch only).
+    pub hypotheses: usize,
+    /// Rotation of the perturbed hypotheses about the data centroid (degrees).
+    pub hypothesis_angle_deg: f64,
+    /// Translation of the perturbed hypotheses (m).
+    pub hypothesis_shift: f64,
+    /// Observed points per configuration when ranking hypotheses.
+    pub coarse_points: usize,
+    pub coarse_iterations: usize,
+    /// Point-to-point distances are truncated here in the hypothesis score (m).
+    pub score_distance: f64,
+    /// If, after the local starts, fewer than this fraction of the points lie within half
+    /// `score_distance` of the model, the 24 rotations of the cube are tried as well.
+    pub escalate_below: f64,
+}
+
+impl Default for RegisterParams {
+    fn default() -> Self {
+        Self {
+            max_correspondence_distance: 0.1,
+            refine_correspondence_distance: 0.03,
+            max_outer_iterations: 60,
+            max_inner_iterations: 3,
+            translation_tolerance: 1e-4,
+            rotation_tolerance: 1e-4,
+            huber_k: HUBER_K,
+            sigma_floor: 1e-4,
+            hypotheses: 8,
+            hypothesis_angle_deg: 25.0,
+            hypothesis_shift: 0.05,
+            coarse_points: 50,
+            coarse_iterations: 20,
+            score_distance: 0.02,
+            escalate_below: 0.5,
+        }
+    }
+}
+
+impl RegisterParams {
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            (
+                "registration.max_correspondence_distance",
+                self.max_correspondence_distance,
+            ),
+            (
+                "registration.refine_correspondence_distance",
+                self.refine_correspondence_distance,
+            ),
+            ("registration.huber_k", self.huber_k),
+            ("registration.sigma_floor", self.sigma_floor),
+            (
+                "registration.translation_tolerance",
+                self.translation_tolerance,
+            ),
+            ("registration.rotation_tolerance", self.rotation_tolerance),
+            ("registration.score_distance", self.score_distance),
+        ];
+        for (k, v) in positive {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!("`{k}` must be a positive number, is {v}"));
+            }
+        }
+        if self.max_outer_iterations == 0
+            || self.max_inner_iterations == 0
+            || self.coarse_iterations == 0
+            || self.coarse_points == 0
+        {
+            return Err(
+                "`registration.max_outer_iterations`, `max_inner_iterations`, `coarse_iterations` and `coarse_points` must be at least 1"
+                    .into(),
+            );
+        }
+        Ok(())
+    }
+}

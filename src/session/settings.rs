@@ -1,0 +1,76 @@
+//! `[session]`: how `hydra calibrate` (and the daemon's recalibration) moves, captures, stops
+//! and gates.
+
+use serde::Deserialize;
+
+use crate::cell::settings::CellKind;
+use crate::session::gates;
+
+/// `[session]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SessionConfig {
+    /// Nothing moves unless this is true (and the user confirms, or `--yes`).
+    pub motion_enabled: bool,
+    /// `zenoh` (the configured network) or `sim` (the simulated cell served on loopback).
+    pub cell: CellKind,
+    /// Fraction of the URDF velocity limits.
+    pub speed: f64,
+    /// At rest: every |velocity| below this (rad/s) ...
+    pub settle_velocity: f64,
+    /// ... for this long (s).
+    pub settle_time: f64,
+    /// Depth frames per capture (per-pixel median).
+    pub frames: usize,
+    /// Poses to visit at most, and at least before stopping early.
+    pub max_poses: usize,
+    pub min_poses: usize,
+    /// Stop early once every stddev is below these.
+    pub stddev_goal_mm: f64,
+    pub stddev_goal_deg: f64,
+    /// |position - goal| allowed at the end of a move (rad), extra time allowed (s).
+    pub position_tolerance: f64,
+    pub goal_time_tolerance: f64,
+    /// Go back to the start pose at the end.
+    pub return_to_start: bool,
+    /// Folder of result.json, history/, the session bag, overlays and the report.
+    pub output_dir: std::path::PathBuf,
+    /// Record the session as a ROS 2 bag.
+    pub record: bool,
+    pub gates: gates::Gates,
+}
+
+impl Default for SessionConfig {
+    fn default() -> Self {
+        Self {
+            motion_enabled: false,
+            cell: CellKind::Zenoh,
+            speed: 0.3,
+            settle_velocity: 0.005,
+            settle_time: 0.5,
+            frames: 3,
+            max_poses: 10,
+            min_poses: 5,
+            stddev_goal_mm: 1.0,
+            stddev_goal_deg: 0.05,
+            position_tolerance: 0.005,
+            goal_time_tolerance: 2.0,
+            return_to_start: true,
+            output_dir: "calibration".into(),
+            record: true,
+            gates: gates::Gates::default(),
+        }
+    }
+}
+
+impl SessionConfig {
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.speed > 0.0 && self.speed <= 1.0) {
+            return Err(format!("`session.speed` {} is not in (0, 1]", self.speed));
+        }
+        if self.max_poses < 3 || self.min_poses > self.max_poses || self.frames == 0 {
+            return Err("`session.max_poses` must be >= 3 and >= min_poses; `frames` >= 1".into());
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,340 @@
+//! Inputs broken on purpose: each error names what was wrong, nothing panics, a result
+//! already written survives.
+
+use super::util::*;
+use drivers::bag::{write_bag, Bag};
+use drivers::msg::{Image, JointState, RosMessage};
+
+/// The fixture bag's messages, to be edited and written back.
+fn bag_messages() -> Vec<(String, String, u64, Vec<u8>)> {
+    let bag = Bag::open(&fixtures().join("xarm7_realsense.mcap")).unwrap();
+    let mut v = Vec::new();
+    for (name, t) in &bag.topics {
+        for m in &t.messages {
+            v.push((
+                name.clone(),
+                t.type_name.clone(),
+                m.log_time,
+                m.data.clone(),
+            ));
+        }
+    }
+    v.sort_by_key(|m| m.2);
+    v
+}
+
+fn write_messages(path: &Path, msgs: &[(String, String, u64, Vec<u8>)]) {
+    let refs: Vec<(&str, &str, u64, Vec<u8>)> = msgs
+        .iter()
+        .map(|(a, b, t, d)| (a.as_str(), b.as_str(), *t, d.clone()))
+        .collect();
+    write_bag(path, &refs).unwrap();
+}
+
+/// Runs `hydra offline` on a bag edited by `edit`, expecting failure; returns the error text.
+fn offline_error(name: &str, edit: impl FnMut(&mut Vec<(String, String, u64, Vec<u8>)>)) -> String {
+    let mut edit = edit;
+    let dir = tmp(name);
+    let mut msgs = bag_messages();
+    edit(&mut msgs);
+    let bag = dir.join("edited.mcap");
+    write_messages(&bag, &msgs);
+    let out = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--recording",
+        bag.to_str().unwrap(),
+    ]);
+    assert!(!out.0, "{name}: expected failure, got success: {}", out.1);
+    out.2
+}
+
+fn edit_images(
+    msgs: &mut [(String, String, u64, Vec<u8>)],
+    topic: &str,
+    which: impl Fn(usize) -> bool,
+    f: impl Fn(&mut Image),
+) {
+    for (k, m) in msgs.iter_mut().filter(|m| m.0 == topic).enumerate() {
+        if which(k) {
+            let mut img = Image::decode(&m.3).unwrap();
+            f(&mut img);
+            m.3 = img.encode();
+        }
+    }
+}
+
+#[test]
+fn missing_topic_is_named() {
+    let e = offline_error("missing-topic", |m| m.retain(|x| x.0 != MASK));
+    assert!(e.contains(MASK) && e.contains("not in recording"), "{e}");
+}
+
+#[test]
+fn urdf_joint_absent_from_joint_states_is_named() {
+    let e = offline_error("missing-joint", |msgs| {
+        for m in msgs.iter_mut().filter(|m| m.0 == JOINTS) {
+            let mut js = JointState::decode(&m.3).unwrap();
+            let i = js.name.iter().position(|n| n == "joint3").unwrap();
+            js.name[i] = "elbow".into();
+            m.3 = js.encode();
+        }
+    });
+    assert!(e.contains("joint3") && e.contains(JOINTS), "{e}");
+}
+
+#[test]
+fn unsupported_depth_encoding_is_named() {
+    let e = offline_error("encoding", |m| {
+        edit_images(m, DEPTH, |_| true, |img| img.encoding = "bgr8".into())
+    });
+    assert!(e.contains("unsupported depth encoding `bgr8`"), "{e}");
+}
+
+#[test]
+fn image_and_depth_of_different_sizes() {
+    let e = offline_error("sizes", |m| {
+        edit_images(
+            m,
+            MASK,
+            |k| k == 2,
+            |img| {
+                // crop the mask to 640 columns
+                let (w, h) = (img.width as usize, img.height as usize);
+                img.data = (0..h)
+                    .flat_map(|y| img.data[y * w..y * w + 640].to_vec())
+                    .collect();
+                img.width = 640;
+                img.step = 640;
+            },
+        )
+    });
+    assert!(
+        e.contains("same size") && e.contains("configuration 2"),
+        "{e}"
+    );
+}
+
+#[test]
+fn empty_mask_is_named() {
+    let e = offline_error("empty-mask", |m| {
+        edit_images(
+            m,
+            MASK,
+            |k| k == 4,
+            |img| img.data.iter_mut().for_each(|v| *v = 0),
+        )
+    });
+    assert!(
+        e.contains("mask is empty") && e.contains("configuration 4"),
+        "{e}"
+    );
+}
+
+#[test]
+fn fewer_than_three_configurations() {
+    let e = offline_error("two-configurations", |msgs| {
+        // keep the first 13 s: two dwells
+        let t0 = msgs[0].2;
+        msgs.retain(|m| m.2 < t0 + 13_000_000_000);
+    });
+    assert!(e.contains("fewer than 3 usable configurations"), "{e}");
+    let (ok, _, e) = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--configurations",
+        "0,1",
+    ]);
+    assert!(!ok && e.contains("fewer than 3"), "{e}");
+    let (ok, _, e) = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--configurations",
+        "0,1,12",
+    ]);
+    assert!(!ok && e.contains("configuration 12 does not exist"), "{e}");
+}
+
+#[test]
+fn truncated_and_garbage_mcap() {
+    let dir = tmp("truncated");
+    let bytes = std::fs::read(fixtures().join("xarm7_realsense.mcap")).unwrap();
+    for (name, data) in [
+        ("cut.mcap", &bytes[..bytes.len() / 2]),
+        ("head.mcap", &bytes[..100]),
+        ("garbage.mcap", &b"not an mcap file at all"[..]),
+    ] {
+        let p = dir.join(name);
+        std::fs::write(&p, data).unwrap();
+        let (ok, _, e) = hydra_cli(&[
+            "offline",
+            "--config",
+            config_path().to_str().unwrap(),
+            "--recording",
+            p.to_str().unwrap(),
+        ]);
+        assert!(!ok, "{name}");
+        assert!(e.contains(name) && e.contains("MCAP"), "{name}: {e}");
+        assert!(!e.contains("panicked"), "{e}");
+    }
+}
+
+#[test]
+fn misspelt_config_key_is_named() {
+    let p = edited_config("misspelt", |t| t.replace("max_points = ", "max_pionts = "));
+    let (ok, _, e) = hydra_cli(&["offline", "--config", p.to_str().unwrap()]);
+    assert!(
+        !ok && e.contains("max_pionts") && e.contains("config.toml"),
+        "{e}"
+    );
+    let p = edited_config("bad-value", |t| {
+        t.replace(
+            "max_correspondence_distance = 0.1",
+            "max_correspondence_distance = -1",
+        )
+    });
+    let (ok, _, e) = hydra_cli(&["offline", "--config", p.to_str().unwrap()]);
+    assert!(!ok && e.contains("max_correspondence_distance"), "{e}");
+}
+
+#[test]
+fn unknown_package_is_named() {
+    let p = edited_config("package", |t| {
+        t.replace("example-robot-data = ", "other-robot-data = ")
+    });
+    let (ok, _, e) = hydra_cli(&["offline", "--config", p.to_str().unwrap()]);
+    assert!(
+        !ok && e.contains("unknown package `example-robot-data`"),
+        "{e}"
+    );
+}
+
+#[test]
+fn missing_or_corrupt_mesh_is_named() {
+    // A copy of the description whose link3 mesh is missing, then corrupt.
+    let dir = tmp("mesh");
+    let src = fixtures().join("example-robot-data");
+    let copy = |from: &Path, to: &Path| {
+        for e in walk(from) {
+            let rel = e.strip_prefix(from).unwrap();
+            std::fs::create_dir_all(to.join(rel).parent().unwrap()).unwrap();
+            std::fs::copy(&e, to.join(rel)).unwrap();
+        }
+    };
+    copy(&src, &dir.join("erd"));
+    let mesh = dir.join("erd/robots/xarm_description/meshes/xarm7/visual/link3.stl");
+    let cfg_text = std::fs::read_to_string(config_path())
+        .unwrap()
+        .replace("\"../tests/", &format!("\"{}/tests/", root().display()));
+    let cfg_text = cfg_text
+        .replace(
+            &format!("{}/tests/fixtures/example-robot-data\"", root().display()),
+            &format!("{}\"", dir.join("erd").display()),
+        )
+        .replace(
+            &format!(
+                "{}/tests/fixtures/example-robot-data/robots",
+                root().display()
+            ),
+            &format!("{}/robots", dir.join("erd").display()),
+        );
+    let cfgp = dir.join("c.toml");
+    std::fs::write(&cfgp, cfg_text).unwrap();
+    std::fs::remove_file(&mesh).unwrap();
+    let (ok, _, e) = hydra_cli(&["offline", "--config", cfgp.to_str().unwrap()]);
+    assert!(!ok && e.contains("link3.stl"), "{e}");
+    std::fs::write(
+        &mesh,
+        b"solid broken\nfacet normal 0 0 1\nouter loop\nvertex 0 0\n",
+    )
+    .unwrap();
+    let (ok, _, e) = hydra_cli(&["offline", "--config", cfgp.to_str().unwrap()]);
+    assert!(
+        !ok && e.contains("link3.stl") && !e.contains("panicked"),
+        "{e}"
+    );
+    let mut binary = vec![0u8; 80];
+    binary.extend_from_slice(&1000u32.to_le_bytes()); // claims 1000 triangles, has none
+    std::fs::write(&mesh, binary).unwrap();
+    let (ok, _, e) = hydra_cli(&["offline", "--config", cfgp.to_str().unwrap()]);
+    assert!(
+        !ok && e.contains("link3.stl") && !e.contains("panicked"),
+        "{e}"
+    );
+}
+
+fn walk(d: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(d).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}
+
+#[test]
+fn result_is_written_atomically_and_kept_on_failure() {
+    let dir = tmp("output");
+    let out = dir.join("result.json");
+    let (ok, stdout, e) = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--configurations",
+        "0,2,5,8",
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{e}");
+    assert!(
+        stdout.contains("T_link_base_camera_color_optical_frame"),
+        "{stdout}"
+    );
+    let text = std::fs::read_to_string(&out).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    for key in [
+        "parent_frame",
+        "child_frame",
+        "T_parent_child",
+        "translation_m",
+        "quaternion_xyzw",
+        "stddev_mm",
+        "stddev_deg",
+        "configurations_used",
+        "metrics",
+    ] {
+        assert!(v.get(key).is_some(), "result lacks {key}");
+    }
+    for key in [
+        "configurations",
+        "points",
+        "inlier_fraction",
+        "residual_rms_m",
+        "iterations",
+        "solve_seconds",
+        "total_seconds",
+    ] {
+        assert!(v["metrics"].get(key).is_some(), "metrics lack {key}");
+    }
+    assert_eq!(v["configurations_used"], serde_json::json!([0, 2, 5, 8]));
+    // A failing run leaves the earlier result as it was, and no temporary file behind.
+    let (ok, _, _) = hydra_cli(&[
+        "offline",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--configurations",
+        "0,1",
+        "--output",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!ok);
+    assert_eq!(std::fs::read_to_string(&out).unwrap(), text);
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+}

@@ -1,0 +1,13 @@
+//! Integration tests, one binary (the crate graph links once): one module per area, shared
+//! helpers in `util`.
+
+mod util;
+
+mod inputs;
+mod layering;
+mod live;
+mod offline;
+mod robot;
+mod sam2;
+mod sim;
+mod zenoh;

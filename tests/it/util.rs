@@ -1,0 +1,130 @@
+//! Helpers shared by the test modules: fixture paths, configs, comparisons, the CLI.
+
+#![allow(dead_code)]
+
+pub use std::collections::HashMap;
+pub use std::path::{Path, PathBuf};
+pub use std::process::Command;
+
+pub use hydra::config::Config;
+pub use hydra::report::CalibrationResult;
+pub use hydra::rng::Rng;
+pub use hydra::robot::Robot;
+pub use nalgebra::{
+    Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
+
+pub const DEPTH: &str = "/camera/camera/aligned_depth_to_color/image_raw";
+pub const MASK: &str = "/camera/camera/color/robot_mask";
+pub const JOINTS: &str = "/joint_states";
+
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+pub fn fixtures() -> PathBuf {
+    root().join("tests/fixtures")
+}
+pub fn config_path() -> PathBuf {
+    root().join("config/xarm7_realsense.toml")
+}
+pub fn config() -> Config {
+    Config::load(&config_path()).unwrap()
+}
+pub fn xarm_urdf() -> PathBuf {
+    fixtures().join("example-robot-data/robots/xarm_description/urdf/xarm7.urdf")
+}
+pub fn packages() -> HashMap<String, PathBuf> {
+    HashMap::from([(
+        "example-robot-data".to_string(),
+        fixtures().join("example-robot-data"),
+    )])
+}
+pub fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hydra-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// The authors' result on all 10 configurations (data README), T_base_optical.
+pub fn reference() -> Isometry3<f64> {
+    let m = Matrix4::new(
+        0.056880, 0.025621, -0.998052, 1.230575, 0.997775, -0.036309, 0.055932, -0.232904,
+        -0.034806, -0.999012, -0.027630, 0.352675, 0.0, 0.0, 0.0, 1.0,
+    );
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    let rot = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
+    Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rot)
+}
+
+pub fn iso(r: &CalibrationResult) -> Isometry3<f64> {
+    r.transform()
+}
+
+pub fn difference(a: &Isometry3<f64>, b: &Isometry3<f64>) -> (f64, f64) {
+    (
+        (a.translation.vector - b.translation.vector).norm() * 1e3,
+        a.rotation.angle_to(&b.rotation).to_degrees(),
+    )
+}
+
+/// The result with its timings zeroed, for bit-for-bit comparisons.
+pub fn without_timings(mut r: CalibrationResult) -> String {
+    r.metrics.solve_seconds = 0.0;
+    r.metrics.total_seconds = 0.0;
+    r.stage_seconds.clear();
+    r.to_json()
+}
+
+/// What `hydra offline` takes besides its config.
+#[derive(Clone, Debug, Default)]
+pub struct OfflineOptions {
+    pub recording: Option<PathBuf>,
+    pub configurations: Option<Vec<usize>>,
+    pub seed: Option<u64>,
+}
+
+/// `hydra offline` as a function.
+pub fn run(cfg: &Config, o: &OfflineOptions) -> Result<CalibrationResult, hydra::HydraError> {
+    let mut cfg = cfg.clone();
+    if let Some(s) = o.seed {
+        cfg.seed = s;
+    }
+    hydra::commands::offline::calibrate(&cfg, o.recording.as_deref(), o.configurations.as_deref())
+}
+
+/// (success, stdout, stderr) of the hydra binary.
+pub fn hydra_cli(args: &[&str]) -> (bool, String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_hydra"))
+        .args(args)
+        .output()
+        .unwrap();
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+pub fn sim_config() -> Config {
+    Config::load(&root().join("config/sim.toml")).unwrap()
+}
+
+pub fn sim_cell(camera: &str, seed: u64) -> hydra::sim::Cell {
+    let camera: hydra::sim::sensor::CameraModel = camera.parse().unwrap();
+    let cfg = sim_config();
+    let robot = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages()).unwrap();
+    let meshes = hydra::robot::link_meshes(&robot).unwrap();
+    hydra::sim::Cell::new(robot, meshes, &cfg.sim, camera, &mut Rng::new(seed)).unwrap()
+}
+
+/// A copy of the config with `edit` applied to its text, absolute paths for the fixtures.
+pub fn edited_config(name: &str, edit: impl Fn(String) -> String) -> PathBuf {
+    let dir = tmp(name);
+    let text = std::fs::read_to_string(config_path())
+        .unwrap()
+        .replace("\"../tests/", &format!("\"{}/tests/", root().display()));
+    let p = dir.join("config.toml");
+    std::fs::write(&p, edit(text)).unwrap();
+    p
+}

@@ -9,7 +9,7 @@ use crate::pipeline::error::InputError;
 use crate::register::error::RegisterError;
 use crate::robot::error::RobotError;
 use crate::segment::error::SegmentError;
-use crate::session::abort::SessionAbort;
+use crate::session::abort::{Abort, SessionAbort};
 
 #[derive(Debug, thiserror::Error)]
 pub enum HydraError {
@@ -52,5 +52,11 @@ impl HydraError {
             path: path.to_path_buf(),
             source,
         }
+    }
+}
+
+impl From<Abort> for HydraError {
+    fn from(a: Abort) -> Self {
+        HydraError::Session(a.into())
     }
 }

@@ -6,7 +6,9 @@ use rayon::prelude::*;
 
 use crate::error::HydraError;
 use crate::observe::Mask;
-use crate::pipeline::configurations::{configurations, joint_values, Observed};
+use crate::pipeline::configurations::{
+    configurations, joint_values, masked_configurations, Observed,
+};
 use crate::pipeline::decode::{decode, DecodedFrame, Inputs};
 use crate::pipeline::masks::masks;
 use crate::pipeline::prepare::select;
@@ -24,25 +26,32 @@ pub fn calibrate_recording(
     rec: &Recording,
     selection: Option<&[usize]>,
     seed: u64,
-    stages: Stages,
+    mut stages: Stages,
 ) -> Result<CalibrationResult, HydraError> {
     let caps = select(rec, selection)?;
+    if caps.iter().all(|c| c.mask.is_some()) {
+        // Each capture decoded and observed in one pass; nothing else needs its images.
+        let configs = masked_configurations(
+            model,
+            &caps,
+            s.observe,
+            &s.camera.joint_states,
+            &rec.source,
+            seed,
+        )?;
+        stages.lap("observe");
+        return finish(s, model, &caps, &configs, &rec.source, seed, stages);
+    }
     // Masks to compute: the motion background needs every frame of the session.
-    let (pool, selected): (Vec<&Capture>, Vec<usize>) = if caps.iter().all(|c| c.mask.is_some()) {
-        let n = caps.len();
-        (caps, (0..n).collect())
-    } else {
-        let all: Vec<&Capture> = rec.captures.iter().collect();
-        let pos = caps
-            .iter()
-            .map(|c| all.iter().position(|r| r.index == c.index).unwrap_or(0))
-            .collect();
-        (all, pos)
-    };
-    let frames = decode_all(&pool, &rec.source)?;
+    let all: Vec<&Capture> = rec.captures.iter().collect();
+    let selected: Vec<usize> = caps
+        .iter()
+        .map(|c| all.iter().position(|r| r.index == c.index).unwrap_or(0))
+        .collect();
+    let frames = decode_all(&all, &rec.source)?;
     let inputs = Inputs {
         source: &rec.source,
-        captures: &pool,
+        captures: &all,
         frames: &frames,
         selected: &selected,
     };
@@ -93,6 +102,19 @@ pub fn calibrate(
         .collect();
     let configs = configurations(model, &observed, s.observe, inputs.source, seed)?;
     stages.lap("observe");
+    finish(s, model, &caps, &configs, inputs.source, seed, stages)
+}
+
+/// The registration of `configs` (observed from `caps`) and the result with its provenance.
+fn finish(
+    s: &Settings,
+    model: &RobotModel,
+    caps: &[&Capture],
+    configs: &[Configuration],
+    source: &str,
+    seed: u64,
+    mut stages: Stages,
+) -> Result<CalibrationResult, HydraError> {
     let refs: Vec<&Configuration> = configs.iter().collect();
     let reg = register(
         &refs,
@@ -118,7 +140,7 @@ pub fn calibrate(
         solve,
         total,
         stages.laps,
-        inputs.source.to_string(),
+        source.to_string(),
         seed,
     ))
 }

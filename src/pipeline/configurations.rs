@@ -48,33 +48,41 @@ pub fn configurations(
 ) -> Result<Vec<Configuration>, HydraError> {
     observed
         .par_iter()
-        .map(|o| {
-            let what = what(source, o.capture);
-            let mut rng = Rng::stream(seed, stream::OBSERVE + o.capture.index as u64);
-            let f = o.frame;
-            let obs = observe(&f.depth, o.mask, &f.intrinsics, params, &mut rng, &what)?;
-            if obs.points.is_empty() {
-                return Err(InputError::NoDepthInBand {
-                    what,
-                    band_pixels: obs.band_pixels,
-                    z_min: params.z_min,
-                    z_max: params.z_max,
-                }
-                .into());
-            }
-            let (pts, nrm) = model.posed(o.joints);
-            Ok(Configuration::new(
-                obs.points,
-                pts,
-                nrm,
-                model.samples.link.clone(),
-            ))
-        })
+        .map(|o| observed_configuration(model, o, params, source, seed))
         .collect()
 }
 
+fn observed_configuration(
+    model: &RobotModel,
+    o: &Observed,
+    params: &ObserveParams,
+    source: &str,
+    seed: u64,
+) -> Result<Configuration, HydraError> {
+    let what = what(source, o.capture);
+    let mut rng = Rng::stream(seed, stream::OBSERVE + o.capture.index as u64);
+    let f = o.frame;
+    let obs = observe(&f.depth, o.mask, &f.intrinsics, params, &mut rng, &what)?;
+    if obs.points.is_empty() {
+        return Err(InputError::NoDepthInBand {
+            what,
+            band_pixels: obs.band_pixels,
+            z_min: params.z_min,
+            z_max: params.z_max,
+        }
+        .into());
+    }
+    let (pts, nrm) = model.posed(o.joints);
+    Ok(Configuration::new(
+        obs.points,
+        pts,
+        nrm,
+        model.samples.link.clone(),
+    ))
+}
+
 /// The configurations of captures that carry their masks (a recording with a mask topic, the
-/// simulated cell): decoded, observed, posed.
+/// simulated cell): each decoded, observed and posed in one pass, its images dropped after.
 pub fn masked_configurations(
     model: &RobotModel,
     caps: &[&Capture],
@@ -84,25 +92,20 @@ pub fn masked_configurations(
     seed: u64,
 ) -> Result<Vec<Configuration>, HydraError> {
     let joints = joint_values(model, caps, joint_topic, source)?;
-    let frames: Vec<DecodedFrame> = caps
-        .par_iter()
-        .map(|c| decode(c, source))
-        .collect::<Result<_, _>>()?;
-    let observed = caps
-        .iter()
-        .zip(&frames)
+    caps.par_iter()
         .zip(&joints)
-        .map(|((c, f), q)| {
-            let mask = f.mask.as_ref().ok_or_else(|| InputError::NoMask {
+        .map(|(c, q)| {
+            let frame = decode(c, source)?;
+            let mask = frame.mask.as_ref().ok_or_else(|| InputError::NoMask {
                 what: what(source, c),
             })?;
-            Ok(Observed {
+            let o = Observed {
                 capture: c,
-                frame: f,
+                frame: &frame,
                 mask,
                 joints: q,
-            })
+            };
+            observed_configuration(model, &o, params, source, seed)
         })
-        .collect::<Result<Vec<_>, HydraError>>()?;
-    configurations(model, &observed, params, source, seed)
+        .collect()
 }

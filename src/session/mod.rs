@@ -211,9 +211,9 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let mut rng = Rng::stream(self.seed, stream::PLAN);
         let mut stats = Stats::default();
         let js = self.robot.joint_states().borrow().clone();
-        let start = positions(&names, &js).map_err(SessionAbort::from)?;
+        let start = positions(&names, &js)?;
         if let Err(r) = self.planner.check_pose(&start) {
-            return Err(SessionAbort::from(Abort::UnsafeStart(r.to_string())).into());
+            return Err(Abort::UnsafeStart(r.to_string()).into());
         }
         let mut got = Captured {
             rec: Recording {
@@ -239,10 +239,9 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         while got.rec.captures.len() < s.max_poses {
             if self.stop_requested() {
                 let _ = self.robot.stop().await;
-                return Err(SessionAbort::from(Abort::StopRequested).into());
+                return Err(Abort::StopRequested.into());
             }
-            let here = positions(&names, &self.robot.joint_states().borrow().clone())
-                .map_err(SessionAbort::from)?;
+            let here = positions(&names, &self.robot.joint_states().borrow().clone())?;
             let view = estimate
                 .as_ref()
                 .map(|e| e.transform())
@@ -265,10 +264,10 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                     progress("no further safe pose found");
                     break;
                 }
-                return Err(SessionAbort::from(Abort::NoSafePose(format!(
+                return Err(Abort::NoSafePose(format!(
                     "{} candidates checked: {:?}",
                     stats.checked, stats.rejected
-                )))
+                ))
                 .into());
             };
             travel += self.safe_move(&names, &pick.q, &mut stats).await?;

@@ -266,19 +266,6 @@ fn missing_or_corrupt_mesh_is_named() {
     );
 }
 
-fn walk(d: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(d).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            out.extend(walk(&p));
-        } else {
-            out.push(p);
-        }
-    }
-    out
-}
-
 #[test]
 fn result_is_written_atomically_and_kept_on_failure() {
     let dir = tmp("output");
@@ -337,4 +324,25 @@ fn result_is_written_atomically_and_kept_on_failure() {
     assert!(!ok);
     assert_eq!(std::fs::read_to_string(&out).unwrap(), text);
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+}
+
+#[test]
+fn unknown_values_are_named_with_the_allowed_ones() {
+    let base = "[robot]\nurdf = \"x.urdf\"\n";
+    for (section, key, bad, allowed) in [
+        ("segment", "method", "mtion", "motion"),
+        ("session", "cell", "simulated", "zenoh"),
+        ("daemon", "policy", "sometimes", "on_request"),
+        ("segment.sam2", "fit", "crop", "stretch"),
+        ("sim", "camera", "kinect", "d435"),
+    ] {
+        let text = format!("{base}[{section}]\n{key} = \"{bad}\"\n");
+        let e = Config::from_str(&text, Path::new("/cfg/c.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(bad) && e.contains(key) && e.contains(allowed) && e.contains("c.toml"),
+            "{section}.{key}: {e}"
+        );
+    }
 }

@@ -5,17 +5,12 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use super::util::*;
 
-/// Every `.rs` file below `dir`.
+/// Every `.rs` file below `dir`, in order.
 fn sources(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            out.extend(sources(&p));
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
+    let mut out: Vec<PathBuf> = walk(dir)
+        .into_iter()
+        .filter(|p| p.extension().is_some_and(|x| x == "rs"))
+        .collect();
     out.sort();
     out
 }

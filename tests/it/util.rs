@@ -128,3 +128,17 @@ pub fn edited_config(name: &str, edit: impl Fn(String) -> String) -> PathBuf {
     std::fs::write(&p, edit(text)).unwrap();
     p
 }
+
+/// Every file below `d`.
+pub fn walk(d: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(d).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            out.extend(walk(&p));
+        } else {
+            out.push(p);
+        }
+    }
+    out
+}

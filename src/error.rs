@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use crate::camera::CameraInfoError;
 use crate::observe::error::ObserveError;
 use crate::pipeline::error::InputError;
+use crate::plan::PlanError;
 use crate::register::error::RegisterError;
 use crate::robot::error::RobotError;
 use crate::segment::error::SegmentError;
@@ -30,6 +31,8 @@ pub enum HydraError {
     Input(#[from] InputError),
     #[error(transparent)]
     Segment(#[from] SegmentError),
+    #[error(transparent)]
+    Plan(#[from] PlanError),
     #[error(transparent)]
     Session(#[from] SessionAbort),
     /// A file or folder that could not be read or written.

@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 
 pub use capture::{Capture, DwellParams, Recording, RecordingTopics};
 pub use image_data::ImageData;
-pub use traits::{Camera, MoveOutcome, RgbdFrame, Robot, Tolerances, TransformSink};
+pub use traits::{Camera, Halted, MoveOutcome, RgbdFrame, Robot, Tolerances, TransformSink};
 
 /// Everything that can be wrong with outside input, each naming the file, topic or field.
 #[derive(Debug, thiserror::Error)]

@@ -11,7 +11,7 @@ use tokio::task::JoinHandle;
 use crate::bag::Bag;
 use crate::msg::{CameraInfo, CompressedImage, Image, JointState};
 use crate::ros_zenoh::node::{zerr, Node};
-use crate::{Camera, Error, ImageData, MoveOutcome, RgbdFrame, Robot, Tolerances};
+use crate::{Camera, Error, Halted, ImageData, MoveOutcome, RgbdFrame, Robot, Tolerances};
 
 /// How fast a recording plays: `Some(k)` = k times the recorded speed, `None` = no waiting.
 pub type Speed = Option<f64>;
@@ -189,7 +189,7 @@ impl Robot for ReplayRobot {
     async fn move_to(&self, _: &[f64], _: Duration, _: &Tolerances) -> Result<MoveOutcome, Error> {
         Err(Error::Other("a replayed robot cannot move".into()))
     }
-    async fn stop(&self) -> Result<(), Error> {
-        Ok(())
+    async fn stop(&self) -> Result<Halted, Error> {
+        Ok(Halted::Idle)
     }
 }

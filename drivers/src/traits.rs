@@ -63,8 +63,17 @@ pub trait Robot: Send + Sync {
         duration: Duration,
         tolerances: &Tolerances,
     ) -> impl Future<Output = Result<MoveOutcome, Error>> + Send;
-    /// Stops any motion now.
-    fn stop(&self) -> impl Future<Output = Result<(), Error>> + Send;
+    /// Stops any motion now, and says what it found.
+    fn stop(&self) -> impl Future<Output = Result<Halted, Error>> + Send;
+}
+
+/// What a stop found: only what the controller said.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Halted {
+    /// Motion was under way and the controller accepted to stop it.
+    Stopped,
+    /// The controller had no motion under way to stop.
+    Idle,
 }
 
 /// Where calibration results go: static transforms (tf_static with transient-local behaviour

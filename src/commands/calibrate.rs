@@ -118,7 +118,7 @@ pub async fn calibrate_cell(
         .clone()
         .unwrap_or_else(|| cfg.session.output_dir.clone());
     let model = load_robot(&cfg.robot, seed)?;
-    let planner = Planner::new(&model, cfg.plan.clone());
+    let planner = Planner::new(&model, cfg.plan.clone())?;
     let (settings, sim) = cell_settings(cfg, seed).await?;
     if sim.is_some() {
         progress(&format!("simulated cell serving on {:?}", settings.connect));

@@ -27,7 +27,7 @@ use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
 use crate::plan::{PlanConfig, Planner};
 use crate::report::{write_atomic, CalibrationResult};
 use crate::robot::RobotModel;
-use crate::session::{stopped, Session, SessionConfig};
+use crate::session::{stopped, Session, SessionConfig, Stop};
 
 /// The sections of the config the daemon reads.
 #[derive(Clone, Copy)]
@@ -66,7 +66,7 @@ pub async fn run(
     let dir = c.session.output_dir.clone();
     std::fs::create_dir_all(&dir).map_err(|e| HydraError::io(&dir, e))?;
     let model = load_robot(c.robot, seed)?;
-    let planner = Planner::new(&model, c.plan.clone());
+    let planner = Planner::new(&model, c.plan.clone())?;
     let mut d = Daemon::start(c, &model, &planner, settings, &dir, seed, stop, on_status).await?;
     d.watch().await?;
     d.shut_down().await;
@@ -476,12 +476,10 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     /// SIGTERM: motion first, then the rest. A stop during a pending recalibration keeps it
     /// pending in the state file.
     async fn shut_down(&mut self) {
-        let _ = self.cell.robot.stop().await;
+        let stop = Stop::of(self.cell.robot.stop().await);
         systemd::notify("STOPPING=1");
-        self.shared.set(
-            DaemonState::Stopping,
-            "stop requested; the robot was stopped",
-        );
+        self.shared
+            .set(DaemonState::Stopping, format!("stop requested{stop}"));
         let s = self.shared.get();
         (self.on_status)(&s);
         let _ = self

@@ -3,7 +3,8 @@
 //! camera would see too little of the robot; every joint-space path checked at a fine step;
 //! the next pose chosen to add the most information to the calibration (D-optimal: the
 //! largest log det of the summed point-to-plane information), or, with no camera pose known
-//! yet, near the current pose and far from those already visited. Seeded.
+//! yet, within `near` of the start pose and far from those already visited. Seeded. A margin
+//! that leaves a joint no room is refused when the planner is made, before anything moves.
 
 pub mod collision;
 pub mod view;
@@ -84,6 +85,8 @@ impl Default for PlanConfig {
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Reject {
     Limits(String),
+    /// Before any estimate, farther from the start than `near`.
+    Near(String),
     Collision(collision::Hit),
     Path(collision::Hit),
     Unseen,
@@ -93,6 +96,7 @@ impl Reject {
     pub fn reason(&self) -> &'static str {
         match self {
             Reject::Limits(_) => "joint limits",
+            Reject::Near(_) => "near",
             Reject::Collision(collision::Hit::SelfCollision(..)) => "self-collision",
             Reject::Collision(collision::Hit::Floor(_)) => "floor",
             Reject::Collision(collision::Hit::Box(..)) => "box",
@@ -105,7 +109,7 @@ impl Reject {
 impl std::fmt::Display for Reject {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            Reject::Limits(s) => write!(f, "{s}"),
+            Reject::Limits(s) | Reject::Near(s) => write!(f, "{s}"),
             Reject::Collision(h) => write!(f, "{h}"),
             Reject::Path(h) => write!(f, "on the way: {h}"),
             Reject::Unseen => write!(f, "the camera would see too little of the robot"),
@@ -126,12 +130,29 @@ impl Stats {
     }
 }
 
+/// A plan that cannot be made as configured.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    #[error("`plan.joint_margin` {margin} leaves joint `{joint}` no room: its limits are [{lower}, {upper}]")]
+    NoRoom {
+        joint: String,
+        lower: f64,
+        upper: f64,
+        margin: f64,
+    },
+    #[error("`plan.{key}` must be a finite number >= 0, is {value}")]
+    Setting { key: &'static str, value: f64 },
+}
+
 pub struct Planner<'a> {
     pub model: &'a RobotModel,
     pub cfg: PlanConfig,
     collision: CollisionModel,
-    /// Indices of the actuated joints in the tree, with their limits.
+    /// Indices of the actuated joints in the tree ...
     act: Vec<usize>,
+    /// ... and the range each may be commanded to: the URDF limits less the margin
+    /// (continuous joints: one turn about zero).
+    bounds: Vec<(f64, f64)>,
     occluders: Vec<(parry3d::math::Pose, parry3d::shape::Cuboid)>,
     stride: usize,
 }
@@ -145,7 +166,39 @@ pub struct Pick {
 }
 
 impl<'a> Planner<'a> {
-    pub fn new(model: &'a RobotModel, cfg: PlanConfig) -> Self {
+    /// The planner of `model` under `cfg`; an error when the settings leave no room to move.
+    pub fn new(model: &'a RobotModel, cfg: PlanConfig) -> Result<Self, PlanError> {
+        for (key, value) in [
+            ("joint_margin", cfg.joint_margin),
+            ("near", cfg.near),
+            ("padding", cfg.padding),
+        ] {
+            if !(value >= 0.0 && value.is_finite()) {
+                return Err(PlanError::Setting { key, value });
+            }
+        }
+        let act: Vec<usize> = (0..model.robot.joints.len())
+            .filter(|&i| model.robot.joints[i].is_actuated())
+            .collect();
+        let bounds = act
+            .iter()
+            .map(|&i| {
+                let j = &model.robot.joints[i];
+                if j.kind == crate::robot::JointKind::Continuous {
+                    return Ok((-std::f64::consts::PI, std::f64::consts::PI));
+                }
+                let (lo, hi) = (j.lower + cfg.joint_margin, j.upper - cfg.joint_margin);
+                if lo > hi {
+                    return Err(PlanError::NoRoom {
+                        joint: j.name.clone(),
+                        lower: j.lower,
+                        upper: j.upper,
+                        margin: cfg.joint_margin,
+                    });
+                }
+                Ok((lo, hi))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
         let collision = CollisionModel::new(
             &model.robot,
             &model.meshes,
@@ -153,18 +206,16 @@ impl<'a> Planner<'a> {
             cfg.floor,
             &cfg.boxes,
         );
-        let act = (0..model.robot.joints.len())
-            .filter(|&i| model.robot.joints[i].is_actuated())
-            .collect();
         let stride = (model.samples.points.len() / cfg.view_samples.max(1)).max(1);
-        Self {
+        Ok(Self {
             occluders: cfg.boxes.iter().map(EnvBox::shape).collect(),
             collision,
             act,
+            bounds,
             stride,
             model,
             cfg,
-        }
+        })
     }
 
     pub fn joint_names(&self) -> Vec<String> {
@@ -187,7 +238,8 @@ impl<'a> Planner<'a> {
             .unwrap_or(all)
     }
 
-    /// Limits and collisions of one configuration (actuated joints, in `joint_names` order).
+    /// Limits (less the margin) and collisions of one configuration (actuated joints, in
+    /// `joint_names` order).
     pub fn check_pose(&self, q: &[f64]) -> Result<(), Reject> {
         if q.len() != self.act.len() {
             return Err(Reject::Limits(format!(
@@ -196,13 +248,12 @@ impl<'a> Planner<'a> {
                 self.act.len()
             )));
         }
-        for (&i, &v) in self.act.iter().zip(q) {
+        for ((&i, &v), &(lo, hi)) in self.act.iter().zip(q).zip(&self.bounds) {
             let j = &self.model.robot.joints[i];
-            let bounded = j.kind != crate::robot::JointKind::Continuous;
-            if !v.is_finite() || (bounded && (v < j.lower || v > j.upper)) {
+            if !(v >= lo && v <= hi) {
                 return Err(Reject::Limits(format!(
-                    "joint `{}` at {v:.4} is outside its limits [{}, {}]",
-                    j.name, j.lower, j.upper
+                    "joint `{}` at {v:.4} is outside its limits less the {} margin [{lo:.4}, {hi:.4}]",
+                    j.name, self.cfg.joint_margin
                 )));
             }
         }
@@ -241,20 +292,27 @@ impl<'a> Planner<'a> {
         seen(&p, &n, view, &self.occluders)
     }
 
-    fn random(&self, rng: &mut Rng, around: Option<&[f64]>) -> Vec<f64> {
-        self.act
+    /// Before any estimate, poses stay within `near` of the start on every joint.
+    pub fn check_near(&self, start: &[f64], q: &[f64]) -> Result<(), Reject> {
+        for ((a, b), name) in start.iter().zip(q).zip(self.joint_names()) {
+            let moved = (b - a).abs();
+            if moved.is_nan() || moved > self.cfg.near {
+                return Err(Reject::Near(format!(
+                    "joint `{name}` would move {moved:.4} from the start, more than `plan.near` = {}",
+                    self.cfg.near
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// A random configuration inside the bounds (and within `near` of `around`), or `None`
+    /// when that leaves some joint no room.
+    fn random(&self, rng: &mut Rng, around: Option<&[f64]>) -> Option<Vec<f64>> {
+        self.bounds
             .iter()
             .enumerate()
-            .map(|(k, &i)| {
-                let j = &self.model.robot.joints[i];
-                let (lo, hi) = if j.kind == crate::robot::JointKind::Continuous {
-                    (-std::f64::consts::PI, std::f64::consts::PI)
-                } else {
-                    (
-                        j.lower + self.cfg.joint_margin,
-                        j.upper - self.cfg.joint_margin,
-                    )
-                };
+            .map(|(k, &(lo, hi))| {
                 let (lo, hi) = match around {
                     Some(q) => (
                         (q[k] - self.cfg.near).max(lo),
@@ -262,21 +320,20 @@ impl<'a> Planner<'a> {
                     ),
                     None => (lo, hi),
                 };
-                if hi <= lo {
-                    (lo + hi) / 2.0
-                } else {
-                    lo + (hi - lo) * rng.uniform()
-                }
+                (lo <= hi).then(|| lo + (hi - lo) * rng.uniform())
             })
             .collect()
     }
 
     /// The next pose from `from`: every candidate passes limits, collisions, its path and, with
-    /// a camera pose, the visibility test; the best adds the most information to `info` (with a
-    /// view) or lies farthest from `visited` (without). None when no candidate passes.
+    /// a camera pose, the visibility test; without one it stays within `near` of `start`. The
+    /// best adds the most information to `info` (with a view) or lies farthest from `visited`
+    /// (without). None when no candidate passes.
+    #[allow(clippy::too_many_arguments)]
     pub fn next(
         &self,
         from: &[f64],
+        start: &[f64],
         view: Option<&View>,
         info: &Matrix6<f64>,
         visited: &[Vec<f64>],
@@ -285,8 +342,11 @@ impl<'a> Planner<'a> {
     ) -> Option<Pick> {
         let mut best: Option<(f64, Pick)> = None;
         for _ in 0..self.cfg.candidates {
-            let q = self.random(rng, if view.is_none() { Some(from) } else { None });
             stats.checked += 1;
+            let Some(q) = self.random(rng, if view.is_none() { Some(start) } else { None }) else {
+                stats.reject(&Reject::Near(String::new()));
+                continue;
+            };
             if let Err(r) = self.check_pose(&q) {
                 stats.reject(&r);
                 continue;

@@ -117,6 +117,62 @@ pub fn resolve_mesh_path(
     })
 }
 
+fn finite_pose(t: &Isometry3<f64>) -> bool {
+    t.translation.vector.iter().all(|v| v.is_finite())
+        && t.rotation.coords.iter().all(|v| v.is_finite())
+}
+
+/// What forward kinematics and the planner rely on: finite origins and axes, and for a joint
+/// that moves, finite limits in order and a positive velocity limit.
+fn validate_joint(j: &Joint) -> Result<(), String> {
+    if !finite_pose(&j.origin) {
+        return Err("the origin is not finite".into());
+    }
+    if !j.axis.iter().all(|v| v.is_finite()) {
+        return Err("the axis is not finite".into());
+    }
+    if let Some(m) = &j.mimic {
+        if !(m.multiplier.is_finite() && m.offset.is_finite()) {
+            return Err("the mimic multiplier or offset is not finite".into());
+        }
+    }
+    let bounded = matches!(j.kind, JointKind::Revolute | JointKind::Prismatic);
+    if bounded && !(j.lower.is_finite() && j.upper.is_finite() && j.lower <= j.upper) {
+        return Err(format!(
+            "limits [{}, {}] are not finite and in order",
+            j.lower, j.upper
+        ));
+    }
+    if j.is_actuated() && !(j.velocity.is_finite() && j.velocity > 0.0) {
+        return Err(format!(
+            "velocity limit {} is not a positive number",
+            j.velocity
+        ));
+    }
+    Ok(())
+}
+
+fn validate_visual(v: &Visual) -> Result<(), String> {
+    if !finite_pose(&v.origin) {
+        return Err("origin is not finite".into());
+    }
+    let positive = |x: f64| x.is_finite() && x > 0.0;
+    let ok = match &v.shape {
+        Shape::Mesh { scale, .. } => scale.iter().all(|x| x.is_finite()),
+        Shape::Box { size } => size.iter().all(|&x| positive(x)),
+        Shape::Cylinder { radius, length } => positive(*radius) && positive(*length),
+        Shape::Sphere { radius } => positive(*radius),
+    };
+    if ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "geometry {:?} has sizes that are not positive numbers",
+            v.shape
+        ))
+    }
+}
+
 impl Robot {
     /// Parses URDF text. `root` names the link the calibration is expressed in (the URDF's own
     /// root when `None`); links above it are left out.
@@ -291,6 +347,12 @@ impl Robot {
                         j.name, m.joint
                     )));
                 }
+            }
+            validate_joint(j).map_err(|m| bad(format!("joint `{}`: {m}", j.name)))?;
+        }
+        for l in &robot.links {
+            for v in &l.visuals {
+                validate_visual(v).map_err(|m| bad(format!("link `{}`: visual {m}", l.name)))?;
             }
         }
         Ok(robot)

@@ -1,4 +1,6 @@
-//! Why a live session ended without a result, and whether the robot was stopped then.
+//! Why a live session ended without a result, and what is known of the robot's motion then.
+
+use drivers::Halted;
 
 /// What ended the session.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,30 +47,61 @@ impl std::fmt::Display for Abort {
     }
 }
 
+/// What became of the stop a session asks for when it ends early.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Stop {
+    /// No stop was asked for (the robot was not moving for the session).
+    NotAsked,
+    /// The controller accepted to stop a motion under way.
+    Stopped,
+    /// The controller had no motion under way.
+    Idle,
+    /// The stop failed: nothing is known of the robot's motion.
+    Failed(String),
+}
+
+impl Stop {
+    /// The outcome of a stop call.
+    pub fn of<E: std::fmt::Display>(r: Result<Halted, E>) -> Self {
+        match r {
+            Ok(Halted::Stopped) => Stop::Stopped,
+            Ok(Halted::Idle) => Stop::Idle,
+            Err(e) => Stop::Failed(e.to_string()),
+        }
+    }
+}
+
+impl std::fmt::Display for Stop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Stop::NotAsked => Ok(()),
+            Stop::Stopped => write!(f, "; the robot was stopped"),
+            Stop::Idle => write!(f, "; the controller had no motion under way"),
+            Stop::Failed(e) => write!(f, "; stopping failed: {e}; the robot may still be moving"),
+        }
+    }
+}
+
 /// A session's end before its result.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("session aborted: {cause}{}", if *.robot_stopped { "; the robot was stopped" } else { "" })]
+#[error("session aborted: {cause}{stop}")]
 pub struct SessionAbort {
     pub cause: Abort,
-    /// The robot was told to stop because of it.
-    pub robot_stopped: bool,
+    pub stop: Stop,
 }
 
 impl From<Abort> for SessionAbort {
     fn from(cause: Abort) -> Self {
         SessionAbort {
             cause,
-            robot_stopped: false,
+            stop: Stop::NotAsked,
         }
     }
 }
 
 impl Abort {
-    /// This cause, after the robot was told to stop.
-    pub fn stopped(self) -> SessionAbort {
-        SessionAbort {
-            cause: self,
-            robot_stopped: true,
-        }
+    /// This cause, with what became of the stop asked for because of it.
+    pub fn with_stop(self, stop: Stop) -> SessionAbort {
+        SessionAbort { cause: self, stop }
     }
 }

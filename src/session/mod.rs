@@ -17,7 +17,7 @@ use nalgebra::{Isometry3, Matrix6};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-pub use abort::{Abort, SessionAbort};
+pub use abort::{Abort, SessionAbort, Stop};
 pub use settings::SessionConfig;
 
 use crate::camera::Intrinsics;
@@ -125,12 +125,13 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         *self.stop.borrow()
     }
 
-    /// Moves to `goal` after checking it and its path from the measured state; stops the
-    /// robot on any fault.
+    /// Moves to `goal` after checking it (within `near` of `start` when that is given) and its
+    /// path from the measured state; stops the robot on any fault.
     async fn safe_move(
         &self,
         names: &[String],
         goal: &[f64],
+        near: Option<&[f64]>,
         stats: &mut Stats,
     ) -> Result<f64, SessionAbort> {
         let s = self.settings;
@@ -139,6 +140,11 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         self.planner
             .check_pose(goal)
             .map_err(|r| Abort::Refused(r.to_string()))?;
+        if let Some(start) = near {
+            self.planner
+                .check_near(start, goal)
+                .map_err(|r| Abort::Refused(r.to_string()))?;
+        }
         if let Err(r) = self.planner.check_path(&from, goal) {
             *stats.rejected.entry("path (at send)".into()).or_default() += 1;
             return Err(Abort::Refused(r.to_string()).into());
@@ -153,8 +159,8 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let outcome = tokio::select! {
             o = self.robot.move_to(goal, duration, &tol) => o,
             _ = stopped(&mut stop) => {
-                let _ = self.robot.stop().await;
-                return Err(Abort::StopRequested.stopped());
+                let stop = Stop::of(self.robot.stop().await);
+                return Err(Abort::StopRequested.with_stop(stop));
             }
         };
         let cause = match outcome {
@@ -163,8 +169,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             Ok(MoveOutcome::TimedOut) => Abort::MoveTimedOut,
             Err(e) => Abort::MoveFailed(e.to_string()),
         };
-        let _ = self.robot.stop().await;
-        Err(cause.stopped())
+        Err(cause.with_stop(Stop::of(self.robot.stop().await)))
     }
 
     async fn capture_here(&self, index: usize) -> Result<(Capture, DecodedFrame), SessionAbort> {
@@ -238,8 +243,8 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let mut info = Matrix6::zeros();
         while got.rec.captures.len() < s.max_poses {
             if self.stop_requested() {
-                let _ = self.robot.stop().await;
-                return Err(Abort::StopRequested.into());
+                let stop = Stop::of(self.robot.stop().await);
+                return Err(HydraError::Session(Abort::StopRequested.with_stop(stop)));
             }
             let here = positions(&names, &self.robot.joint_states().borrow().clone())?;
             let view = estimate
@@ -256,10 +261,15 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                     .map(|q| self.planner.view(q, v).information)
                     .fold(Matrix6::zeros(), |a, b| a + b);
             }
-            let Some(pick) =
-                self.planner
-                    .next(&here, view.as_ref(), &info, &visited, &mut rng, &mut stats)
-            else {
+            let Some(pick) = self.planner.next(
+                &here,
+                &start,
+                view.as_ref(),
+                &info,
+                &visited,
+                &mut rng,
+                &mut stats,
+            ) else {
                 if got.rec.captures.len() >= 3 {
                     progress("no further safe pose found");
                     break;
@@ -270,7 +280,8 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 ))
                 .into());
             };
-            travel += self.safe_move(&names, &pick.q, &mut stats).await?;
+            let near = view.is_none().then_some(start.as_slice());
+            travel += self.safe_move(&names, &pick.q, near, &mut stats).await?;
             sent.push(pick.q.clone());
             visited.push(pick.q.clone());
             let (c, d) = self.capture_here(got.rec.captures.len()).await?;
@@ -298,7 +309,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             }
         }
         if s.return_to_start {
-            travel += self.safe_move(&names, &start, &mut stats).await?;
+            travel += self.safe_move(&names, &start, None, &mut stats).await?;
             progress("back at the start pose");
         }
         let result = match estimate {

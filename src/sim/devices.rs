@@ -7,7 +7,7 @@ use std::sync::{Arc, Mutex, RwLock};
 use std::time::Duration;
 
 use drivers::msg::{Header, JointState, Time};
-use drivers::{Camera, Error, MoveOutcome, RgbdFrame, Robot, Tolerances};
+use drivers::{Camera, Error, Halted, MoveOutcome, RgbdFrame, Robot, Tolerances};
 use tokio::sync::watch;
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
@@ -43,6 +43,8 @@ pub struct Faults {
     pub abort_goals: AtomicBool,
     /// The camera sends nothing.
     pub camera_stopped: AtomicBool,
+    /// Stop (and cancel) requests fail; the arm goes on moving.
+    pub stop_fails: AtomicBool,
 }
 
 impl Faults {
@@ -299,12 +301,21 @@ impl Robot for SimRobot {
         }
     }
 
-    async fn stop(&self) -> Result<(), Error> {
+    async fn stop(&self) -> Result<Halted, Error> {
+        if self.inner.faults.stop_fails.load(Ordering::SeqCst) {
+            return Err(Error::Other(
+                "simulated controller: the stop was not accepted".into(),
+            ));
+        }
         let mut m = self.inner.motion.lock().expect("motion lock");
-        m.trajectory = None;
+        let moving = m.trajectory.take().is_some();
         m.velocity.iter_mut().for_each(|v| *v = 0.0);
         m.stops += 1;
-        Ok(())
+        Ok(if moving {
+            Halted::Stopped
+        } else {
+            Halted::Idle
+        })
     }
 }
 

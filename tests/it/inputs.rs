@@ -346,3 +346,56 @@ fn unknown_values_are_named_with_the_allowed_ones() {
         );
     }
 }
+
+#[test]
+fn urdf_with_nan_origins_or_bad_limits_is_refused_naming_the_joint() {
+    let urdf = |origin: &str, limit: &str| {
+        format!(
+            r#"<robot name="r">
+      <link name="base"><visual><geometry><box size="0.1 0.1 0.1"/></geometry></visual></link>
+      <link name="l1"><visual><geometry><sphere radius="0.05"/></geometry></visual></link>
+      <joint name="elbow" type="revolute"><parent link="base"/><child link="l1"/>
+        <origin xyz="{origin}"/><axis xyz="0 0 1"/>{limit}</joint>
+    </robot>"#
+        )
+    };
+    let ok_limit = r#"<limit lower="-1" upper="1" effort="1" velocity="1"/>"#;
+    let load = |text: String| {
+        Robot::from_urdf_str(&text, Path::new("/x/r.urdf"), None, &HashMap::new())
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    };
+    load(urdf("0 0 0.1", ok_limit)).unwrap();
+    for (origin, limit, what) in [
+        ("0 NaN 0.1", ok_limit, "origin"),
+        (
+            "0 0 0.1",
+            r#"<limit lower="1" upper="-1" effort="1" velocity="1"/>"#,
+            "limits",
+        ),
+        (
+            "0 0 0.1",
+            r#"<limit lower="NaN" upper="1" effort="1" velocity="1"/>"#,
+            "limits",
+        ),
+        (
+            "0 0 0.1",
+            r#"<limit lower="-1" upper="inf" effort="1" velocity="1"/>"#,
+            "limits",
+        ),
+        (
+            "0 0 0.1",
+            r#"<limit lower="-1" upper="1" effort="1" velocity="0"/>"#,
+            "velocity",
+        ),
+    ] {
+        let e = load(urdf(origin, limit)).unwrap_err();
+        assert!(
+            e.contains("elbow") && e.contains(what) && e.contains("r.urdf"),
+            "{e}"
+        );
+    }
+    let e =
+        load(urdf("0 0 0.1", ok_limit).replace(r#"radius="0.05""#, r#"radius="-1""#)).unwrap_err();
+    assert!(e.contains("l1") && e.contains("visual"), "{e}");
+}

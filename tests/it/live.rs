@@ -30,7 +30,7 @@ fn model() -> hydra::robot::RobotModel {
 #[test]
 fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
     let m = model();
-    let planner = Planner::new(&m, PlanConfig::default());
+    let planner = Planner::new(&m, PlanConfig::default()).unwrap();
     let n = planner.joint_names().len();
     let zero = vec![0.0; n];
     planner.check_pose(&zero).unwrap();
@@ -76,7 +76,7 @@ fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
         }],
         ..Default::default()
     };
-    let boxed = Planner::new(&m, cfg);
+    let boxed = Planner::new(&m, cfg).unwrap();
     assert!(matches!(
         boxed.check_pose(&zero),
         Err(Reject::Collision(Hit::Box(_, 0)))
@@ -92,13 +92,14 @@ fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
         }],
         ..Default::default()
     };
-    let walled = Planner::new(&m, cfg);
+    let walled = Planner::new(&m, cfg).unwrap();
     let view = hydra::plan::view::View {
         t_base_camera: cell.t_base_camera,
         camera: cell.camera.clone(),
     };
     let mut stats = hydra::plan::Stats::default();
     let pick = walled.next(
+        &zero,
         &zero,
         Some(&view),
         &nalgebra::Matrix6::zeros(),
@@ -116,6 +117,7 @@ fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
     let pick = planner
         .next(
             &zero,
+            &zero,
             Some(&view),
             &nalgebra::Matrix6::zeros(),
             &[],
@@ -124,6 +126,94 @@ fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
         )
         .expect("a visible pose");
     assert!(pick.visible >= 0.5);
+}
+
+#[test]
+fn a_margin_that_leaves_no_room_is_refused_before_anything_is_planned() {
+    let m = model();
+    let cfg = PlanConfig {
+        joint_margin: 10.0,
+        ..Default::default()
+    };
+    let e = Planner::new(&m, cfg).err().expect("refused").to_string();
+    assert!(e.contains("joint_margin") && e.contains("joint1"), "{e}");
+    for bad in [f64::NAN, -0.1, f64::INFINITY] {
+        let cfg = PlanConfig {
+            near: bad,
+            ..Default::default()
+        };
+        let e = Planner::new(&m, cfg).err().expect("refused").to_string();
+        assert!(e.contains("plan.near"), "{e}");
+    }
+}
+
+#[test]
+fn poses_before_an_estimate_stay_within_near_of_the_start_and_inside_the_margin() {
+    let m = model();
+    let planner = Planner::new(&m, PlanConfig::default()).unwrap();
+    let n = planner.joint_names().len();
+    let start = vec![0.0; n];
+    // From wherever the robot went, the next pose is still near the start, not near there.
+    let mut visited = vec![start.clone()];
+    let mut here = start.clone();
+    let mut rng = Rng::new(3);
+    let mut stats = hydra::plan::Stats::default();
+    for _ in 0..6 {
+        let p = planner
+            .next(
+                &here,
+                &start,
+                None,
+                &nalgebra::Matrix6::zeros(),
+                &visited,
+                &mut rng,
+                &mut stats,
+            )
+            .expect("a pose near the start");
+        planner.check_near(&start, &p.q).unwrap();
+        planner.check_pose(&p.q).unwrap();
+        here = p.q.clone();
+        visited.push(p.q);
+    }
+    let mut far = start.clone();
+    far[0] = 2.38;
+    assert!(matches!(
+        planner.check_near(&start, &far),
+        Err(Reject::Near(_))
+    ));
+    // Inside the URDF limits but within the margin of one: refused.
+    let j = m.robot.joint("joint1").unwrap();
+    let mut edge = start.clone();
+    edge[0] = j.upper - 0.05;
+    let e = planner.check_pose(&edge).unwrap_err().to_string();
+    assert!(e.contains("margin") && e.contains("joint1"), "{e}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cell_whose_margin_leaves_no_room_moves_nothing() {
+    let dir = tmp("calibrate-no-room");
+    let (sim, mut cfg) = served(6, &dir).await;
+    cfg.plan.joint_margin = 10.0;
+    let before = sim.robot.true_joint_values();
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let e = calibrate_cell(
+        &cfg,
+        &CalibrateOptions {
+            yes: true,
+            ..Default::default()
+        },
+        rx,
+        |_| true,
+        |_| {},
+    )
+    .await
+    .err()
+    .expect("refused")
+    .to_string();
+    assert!(e.contains("leaves joint"), "{e}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(before, sim.robot.true_joint_values(), "the arm moved");
+    assert!(!dir.join("result.json").exists());
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -158,11 +248,19 @@ async fn calibrate_from_a_cold_start_on_the_simulated_cell() {
         "{:?}",
         out.rejected_because
     );
-    // Every pose that was sent passes the planner's checks.
+    // Every pose that was sent passes the planner's checks; the two before the first
+    // estimate (from three captures) stay within `near` of the start.
     let m = model();
-    let planner = Planner::new(&m, cfg.plan.clone());
+    let planner = Planner::new(&m, cfg.plan.clone()).unwrap();
     for q in &out.session.sent {
         planner.check_pose(q).unwrap();
+    }
+    let start = out.session.recording.captures[0]
+        .joints
+        .positions_of(&planner.joint_names())
+        .unwrap();
+    for q in &out.session.sent[..2] {
+        planner.check_near(&start, q).unwrap();
     }
     assert!(out.session.stats.checked > 0);
     // The outputs: result, overlays, report, the session bag (which re-reads).
@@ -237,6 +335,17 @@ async fn fault(
     inject: impl FnOnce(Arc<hydra::sim::devices::SimRobot>) + Send + 'static,
     expect: &str,
 ) {
+    fault_with(name, inject, &[expect], true).await
+}
+
+/// A fault injected 2.5 s into a session: the error says each of `expect`; `at_rest`: the
+/// arm is still afterwards (else the fault is injected mid-move, and the arm may go on).
+async fn fault_with(
+    name: &str,
+    inject: impl FnOnce(Arc<hydra::sim::devices::SimRobot>) + Send + 'static,
+    expect: &[&str],
+    at_rest: bool,
+) {
     let dir = tmp(name);
     std::fs::write(dir.join("result.json"), b"{\"previous\": true}").unwrap();
     let (sim, cfg) = served(5, &dir).await;
@@ -244,6 +353,21 @@ async fn fault(
     let (_tx, rx) = tokio::sync::watch::channel(false);
     let t = tokio::spawn(async move {
         tokio::time::sleep(Duration::from_millis(2500)).await;
+        if !at_rest {
+            // Mid-move: as a move starts (the arm at rest, then moving; moves last >= 1 s).
+            let mut last = robot.true_joint_values();
+            let mut rested = false;
+            loop {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+                let now = robot.true_joint_values();
+                if now == last {
+                    rested = true;
+                } else if rested {
+                    break;
+                }
+                last = now;
+            }
+        }
         inject(robot);
     });
     let e = calibrate_cell(
@@ -261,15 +385,22 @@ async fn fault(
     .expect("the session should fail")
     .to_string();
     t.await.unwrap();
-    assert!(e.contains(expect), "{name}: {e}");
-    // The arm is at rest and the previous result is untouched.
-    let a = sim.robot.true_joint_values();
-    tokio::time::sleep(Duration::from_millis(400)).await;
-    assert_eq!(
-        a,
-        sim.robot.true_joint_values(),
-        "{name}: the arm still moves"
-    );
+    eprintln!("{name}: {e}");
+    for x in expect {
+        assert!(e.contains(x), "{name}: {e}");
+    }
+    // The arm is at rest (unless it cannot be stopped) and the previous result is untouched.
+    if at_rest {
+        let a = sim.robot.true_joint_values();
+        tokio::time::sleep(Duration::from_millis(400)).await;
+        assert_eq!(
+            a,
+            sim.robot.true_joint_values(),
+            "{name}: the arm still moves"
+        );
+    } else {
+        assert!(!e.contains("the robot was stopped"), "{name}: {e}");
+    }
     assert_eq!(
         std::fs::read(dir.join("result.json")).unwrap(),
         b"{\"previous\": true}"
@@ -296,6 +427,66 @@ async fn faults_stop_the_robot_and_keep_the_previous_result() {
         "camera stopped",
     )
     .await;
+    // A controller that does not accept the stop: nothing claims the robot stopped.
+    fault_with(
+        "fault-no-stop",
+        |r| {
+            let f = r.faults();
+            f.set(&f.stop_fails, true);
+            f.set(&f.joint_states_stopped, true);
+        },
+        &["stale", "may still be moving"],
+        false,
+    )
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_cell_that_dies_mid_move_is_not_said_to_be_stopped() {
+    let dir = tmp("fault-cell-dies");
+    let (sim, cfg) = served(5, &dir).await;
+    let robot = sim.robot.clone();
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let session = tokio::spawn(async move {
+        calibrate_cell(
+            &cfg,
+            &CalibrateOptions {
+                yes: true,
+                ..Default::default()
+            },
+            rx,
+            |_| false,
+            |_| {},
+        )
+        .await
+        .err()
+        .expect("the session should fail")
+        .to_string()
+    });
+    // As the first move starts, the whole cell goes away.
+    let mut last = robot.true_joint_values();
+    let mut rested = false;
+    loop {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+        let now = robot.true_joint_values();
+        if now == last {
+            rested = true;
+        } else if rested {
+            break;
+        }
+        last = now;
+    }
+    drop(robot);
+    drop(sim);
+    let t = Instant::now();
+    let e = session.await.unwrap();
+    eprintln!("cell died: {e} ({:.1} s later)", t.elapsed().as_secs_f64());
+    assert!(!e.contains("the robot was stopped"), "{e}");
+    assert!(!e.contains("no reply within"), "{e}");
+    assert!(
+        e.contains("may still be moving") || e.contains("stale"),
+        "{e}"
+    );
 }
 
 #[test]

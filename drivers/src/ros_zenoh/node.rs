@@ -177,12 +177,23 @@ impl Node {
         if let Some(a) = self.attachment() {
             get = get.attachment(a);
         }
+        let asked = std::time::Instant::now();
         let replies = get.await.map_err(|e| zerr(&format!("call `{key}`"), e))?;
         let reply = replies.recv_async().await.map_err(|_| {
-            Error::Other(format!(
-                "service `{service}`: no reply within {:.1} s (is the server up?)",
-                timeout.as_secs_f64()
-            ))
+            // The query ends at once when nothing serves it, at the timeout when the server
+            // is silent: say which.
+            let waited = asked.elapsed();
+            if waited + Duration::from_millis(100) < timeout {
+                Error::Other(format!(
+                    "service `{service}`: nothing answered (after {:.2} s; is the server up?)",
+                    waited.as_secs_f64()
+                ))
+            } else {
+                Error::Other(format!(
+                    "service `{service}`: no reply within {:.1} s",
+                    timeout.as_secs_f64()
+                ))
+            }
         })?;
         match reply.result() {
             Ok(s) => Resp::decode(&s.payload().to_bytes())

@@ -17,7 +17,7 @@ use crate::action::{
 use crate::msg::{
     Duration as RosDuration, JointState, JointTrajectory, JointTrajectoryPoint, Time,
 };
-use crate::{Error, MoveOutcome, Robot, Tolerances};
+use crate::{Error, Halted, MoveOutcome, Robot, Tolerances};
 
 pub const SEND_GOAL: &str = "control_msgs/action/FollowJointTrajectory_SendGoal";
 pub const GET_RESULT: &str = "control_msgs/action/FollowJointTrajectory_GetResult";
@@ -117,7 +117,8 @@ impl ZenohRobot {
         format!("{}/_action/{s}", self.topics.action.trim_end_matches('/'))
     }
 
-    async fn cancel(&self, id: GoalId) -> Result<(), Error> {
+    /// Cancels goal `id` (all goals for the zero id); what the controller said it did.
+    async fn cancel(&self, id: GoalId) -> Result<Halted, Error> {
         let req = CancelGoalRequest {
             goal_info: GoalInfo {
                 goal_id: id,
@@ -125,19 +126,34 @@ impl ZenohRobot {
             },
         };
         let t = Duration::from_secs_f64(self.topics.call_timeout);
-        let _: CancelGoalResponse = self
+        let r: CancelGoalResponse = self
             .node
             .call(&self.action("cancel_goal"), CANCEL_GOAL, &req, t)
             .await?;
-        Ok(())
+        // action_msgs/srv/CancelGoal: 0 none (goals_canceling lists them), 1 rejected,
+        // 2 unknown goal id, 3 goal already terminated.
+        match r.return_code {
+            0 if !r.goals_canceling.is_empty() => Ok(Halted::Stopped),
+            0 | 2 | 3 => Ok(Halted::Idle),
+            c => Err(Error::Other(format!(
+                "`{}` rejected the cancel (return code {c})",
+                self.action("cancel_goal")
+            ))),
+        }
     }
 
-    /// Cancels and reports why, for every way a move ends early.
+    /// Cancels and reports why, for every way a move ends early; a cancel that fails is said,
+    /// since the robot may then still be moving.
     async fn abort(&self, id: GoalId, why: String) -> Result<MoveOutcome, Error> {
-        if let Err(e) = self.cancel(id).await {
-            tracing::error!("cancelling the goal after `{why}` failed: {e}");
+        match self.cancel(id).await {
+            Ok(_) => Ok(MoveOutcome::Aborted(why)),
+            Err(e) => {
+                tracing::error!("cancelling the goal after `{why}` failed: {e}");
+                Ok(MoveOutcome::Aborted(format!(
+                    "{why}; cancel failed: {e}; the robot may still be moving"
+                )))
+            }
         }
-        Ok(MoveOutcome::Aborted(why))
     }
 }
 
@@ -237,8 +253,13 @@ impl Robot for ZenohRobot {
                             "joint states on `{}` went stale during the move", self.topics.joint_states)).await;
                     }
                     if start.elapsed() > limit + Duration::from_millis(500) {
-                        self.abort(id, "timed out".into()).await?;
-                        return Ok(MoveOutcome::TimedOut);
+                        // Timed out; unless the cancel failed, which matters more.
+                        return match self.abort(id, "timed out".into()).await? {
+                            MoveOutcome::Aborted(why) if why != "timed out" => {
+                                Ok(MoveOutcome::Aborted(why))
+                            }
+                            _ => Ok(MoveOutcome::TimedOut),
+                        };
                     }
                 }
             }
@@ -293,7 +314,7 @@ impl Robot for ZenohRobot {
         }
     }
 
-    async fn stop(&self) -> Result<(), Error> {
+    async fn stop(&self) -> Result<Halted, Error> {
         // A zero goal id with a zero stamp cancels every goal of the action server.
         let id = self
             .goal

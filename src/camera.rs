@@ -14,7 +14,7 @@ pub struct CameraInfoError {
 
 #[derive(Clone, Debug, PartialEq)]
 pub struct Intrinsics {
-    /// Image size (px); 0 x 0 when the camera info does not say.
+    /// Image size (px).
     pub width: usize,
     pub height: usize,
     pub fx: f64,
@@ -47,6 +47,12 @@ impl Intrinsics {
             msg,
         };
         let k = ci.k;
+        if ci.width == 0 || ci.height == 0 {
+            return Err(bad(format!(
+                "image size {}x{} is not a camera's",
+                ci.width, ci.height
+            )));
+        }
         if !(k[0] > 0.0 && k[4] > 0.0 && k.iter().all(|v| v.is_finite())) {
             return Err(bad(format!("k has no valid focal lengths: {k:?}")));
         }

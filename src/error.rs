@@ -41,6 +41,12 @@ pub enum HydraError {
         path: PathBuf,
         source: std::io::Error,
     },
+    /// A result that could not be written: it is carried here so that it is not lost.
+    #[error("{source}; the result, not saved:\n{json}")]
+    Unsaved {
+        json: String,
+        source: Box<HydraError>,
+    },
     /// The simulated cell or benchmark cannot be set up as configured.
     #[error("{0}")]
     Sim(String),

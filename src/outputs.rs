@@ -25,20 +25,62 @@ pub fn result_path(dir: &Path) -> PathBuf {
 
 /// The current result in `dir`, if there is a readable one.
 pub fn previous(dir: &Path) -> Option<CalibrationResult> {
-    let text = std::fs::read_to_string(result_path(dir)).ok()?;
-    serde_json::from_str(&text).ok()
+    let text = drivers::read_bounded(&result_path(dir), 16 << 20).ok()?;
+    serde_json::from_slice(&text).ok()
 }
 
-/// Writes the result atomically; the one it replaces moves to `history/` first.
+/// Writes the result atomically; the one it replaces is copied to `history/` first (also
+/// atomically: a full disk leaves no partial copy, and then the result is not replaced).
 pub fn write_result(dir: &Path, r: &CalibrationResult, tag: &str) -> Result<PathBuf, HydraError> {
     std::fs::create_dir_all(dir.join("history")).map_err(|e| io(dir, e))?;
     let path = result_path(dir);
     if path.exists() {
         let old = dir.join("history").join(format!("result-{tag}.json"));
-        std::fs::copy(&path, &old).map_err(|e| io(&old, e))?;
+        let bytes = std::fs::read(&path).map_err(|e| io(&path, e))?;
+        write_atomic(&old, &bytes).map_err(|e| io(&old, e))?;
     }
     write_atomic(&path, r.to_json().as_bytes()).map_err(|e| io(&path, e))?;
     Ok(path)
+}
+
+/// Before anything moves: `dir` exists (or is made), a file can be written in it, and its
+/// file system has `need` bytes free.
+pub fn check_writable(dir: &Path, need: u64) -> Result<(), HydraError> {
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let probe = dir.join(format!(".hydra-probe-{}", std::process::id()));
+    let written = write_atomic(&probe, &[0u8; 4096]);
+    let _ = std::fs::remove_file(&probe);
+    written.map_err(|e| io(dir, e))?;
+    let free = free_bytes(dir).map_err(|e| io(dir, e))?;
+    if free < need {
+        return Err(io(
+            dir,
+            std::io::Error::other(format!(
+                "{} MB free, the session needs {} MB (`session.min_free_mb`)",
+                free / 1_000_000,
+                need / 1_000_000
+            )),
+        ));
+    }
+    Ok(())
+}
+
+/// Bytes available to this user on the file system of `dir`.
+#[cfg(unix)]
+fn free_bytes(dir: &Path) -> std::io::Result<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).map_err(std::io::Error::other)?;
+    let mut s: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: `c` is a NUL-terminated path, `s` a statvfs the call fills.
+    if unsafe { libc::statvfs(c.as_ptr(), &mut s) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(s.f_bavail as u64 * s.f_frsize as u64)
+}
+
+#[cfg(not(unix))]
+fn free_bytes(_: &Path) -> std::io::Result<u64> {
+    Ok(u64::MAX)
 }
 
 /// A result that failed the gates, kept for a person to look at (result.json is untouched).

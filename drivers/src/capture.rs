@@ -1,7 +1,9 @@
 //! From a recording to captures: one camera frame per robot dwell, with the joint state the
 //! robot had when the frame was taken.
 
-use crate::bag::{check_type, Bag, Topic};
+use std::collections::BTreeSet;
+
+use crate::bag::{check_encoding, BagScan};
 use crate::image_data::ImageData;
 use crate::msg::{CameraInfo, CompressedImage, Image, JointState, RosMessage, Time};
 use crate::Error;
@@ -63,14 +65,6 @@ pub struct Recording {
     pub skipped: Vec<String>,
 }
 
-fn stamp_ns(t: Time, log_time: u64) -> i64 {
-    if t.nanos() != 0 {
-        t.nanos()
-    } else {
-        log_time as i64
-    }
-}
-
 /// A stretch of time with the robot at rest.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Dwell {
@@ -129,90 +123,89 @@ fn nearest<T>(items: &[(i64, T)], t: i64) -> Option<(i64, &T)> {
         .map(|(s, v)| (*s, v))
 }
 
-fn decode_sorted<T: RosMessage>(
-    bag: &Bag,
-    topic: &str,
-    header: fn(&T) -> Time,
-) -> Result<Vec<(i64, T)>, Error> {
-    let mut v: Vec<(i64, T)> = bag
-        .decode::<T>(topic)?
-        .into_iter()
-        .map(|(lt, m)| (stamp_ns(header(&m), lt), m))
-        .collect();
+/// Sorts by stamp, keeping file order among equal stamps.
+fn by_stamp<T>(mut v: Vec<(i64, T)>) -> Vec<(i64, T)> {
     v.sort_by_key(|(t, _)| *t);
-    Ok(v)
+    v
 }
 
-/// Colour or mask topics may be raw or compressed images.
-fn decode_images(bag: &Bag, topic: &str) -> Result<Vec<(i64, ImageData)>, Error> {
-    let t: &Topic = bag.topic(topic)?;
-    let mut v = if t.type_name == CompressedImage::TYPE_NAME {
-        decode_sorted::<CompressedImage>(bag, topic, |m| m.header.stamp)?
-            .into_iter()
-            .map(|(s, m)| (s, ImageData::Compressed(m)))
-            .collect::<Vec<_>>()
+/// An image topic of a scan: whether it is compressed, and each message's (stamp, index).
+fn image_topic(scan: &BagScan, topic: &str) -> Result<(bool, Vec<(i64, usize)>), Error> {
+    let t = scan.topic(topic)?;
+    let compressed = t.type_name == CompressedImage::TYPE_NAME;
+    let want = if compressed {
+        CompressedImage::TYPE_NAME
     } else {
-        check_type(topic, t, Image::TYPE_NAME)?;
-        decode_sorted::<Image>(bag, topic, |m| m.header.stamp)?
-            .into_iter()
-            .map(|(s, m)| (s, ImageData::Raw(m)))
-            .collect()
+        Image::TYPE_NAME
     };
-    v.sort_by_key(|(t, _)| *t);
-    Ok(v)
+    check_encoding(topic, &t.message_encoding, &t.type_name, want)?;
+    let v = t.stamps.iter().enumerate().map(|(i, &s)| (s, i)).collect();
+    Ok((compressed, by_stamp(v)))
 }
 
 impl Recording {
     /// Reads the captures of a ROS 2 bag: per dwell, the first depth frame taken after the robot
-    /// had rested `min_rest`, with camera info, colour and mask of the same stamp.
-    pub fn from_bag(bag: &Bag, topics: &RecordingTopics, p: &DwellParams) -> Result<Self, Error> {
-        let states = decode_sorted::<JointState>(bag, &topics.joint_states, |m| m.header.stamp)?;
+    /// had rested `min_rest`, with camera info, colour and mask of the same stamp. Only those
+    /// frames are read from the file (a second pass), so memory does not grow with the bag.
+    pub fn read_bag(
+        scan: &BagScan,
+        topics: &RecordingTopics,
+        p: &DwellParams,
+    ) -> Result<Self, Error> {
+        let states = by_stamp(scan.decode_small::<JointState>(&topics.joint_states)?);
         if states.is_empty() {
             return Err(Error::topic(&topics.joint_states, "has no messages"));
         }
-        let depth_topic = bag.topic(&topics.depth)?;
-        if depth_topic.type_name == CompressedImage::TYPE_NAME {
+        let (compressed, depths) = image_topic(scan, &topics.depth)?;
+        if compressed {
             return Err(Error::topic(
                 &topics.depth,
                 "compressed depth is not supported; record the raw depth image",
             ));
         }
-        let depths = decode_sorted::<Image>(bag, &topics.depth, |m| m.header.stamp)?;
-        let infos = decode_sorted::<CameraInfo>(bag, &topics.camera_info, |m| m.header.stamp)?;
+        let infos = by_stamp(scan.decode_small::<CameraInfo>(&topics.camera_info)?);
         if infos.is_empty() {
             return Err(Error::topic(&topics.camera_info, "has no messages"));
         }
         let colors = topics
             .color
             .as_deref()
-            .map(|t| decode_images(bag, t))
+            .map(|t| image_topic(scan, t))
             .transpose()?;
         let masks = topics
             .mask
             .as_deref()
-            .map(|t| decode_images(bag, t))
+            .map(|t| image_topic(scan, t))
             .transpose()?;
 
         let refs: Vec<(i64, &JointState)> = states.iter().map(|(t, m)| (*t, m)).collect();
         let dwells = find_dwells(&refs, p);
         let tol = (p.match_tolerance * 1e9) as i64;
         let rest = (p.min_rest * 1e9) as i64;
-        let mut captures = Vec::new();
+        // Which messages make each capture: (stamp, depth, colour, mask, info, joints).
+        struct Pick<'a> {
+            t: i64,
+            depth: usize,
+            color: Option<usize>,
+            mask: Option<usize>,
+            info: &'a CameraInfo,
+            joints: &'a JointState,
+        }
+        let mut chosen = Vec::new();
         let mut skipped = Vec::new();
         for (di, d) in dwells.iter().enumerate() {
-            let Some((t, depth)) = depths
+            let Some(&(t, depth)) = depths
                 .iter()
                 .find(|(t, _)| *t >= d.start_ns + rest && *t <= d.end_ns + tol)
             else {
                 continue; // a dwell without a camera frame is not an observed configuration
             };
-            let t = *t;
             let when = format!("dwell {di} (frame at {:.3} s)", t as f64 * 1e-9);
-            let paired = |v: &Option<Vec<(i64, ImageData)>>| {
+            let paired = |v: &Option<(bool, Vec<(i64, usize)>)>| {
                 v.as_ref()
-                    .and_then(|v| nearest(v, t))
+                    .and_then(|(_, v)| nearest(v, t))
                     .filter(|(s, _)| (s - t).abs() <= tol)
-                    .map(|(_, m)| m.clone())
+                    .map(|(_, &i)| i)
             };
             let mask = paired(&masks);
             if let (Some(topic), None) = (&topics.mask, &mask) {
@@ -224,18 +217,61 @@ impl Recording {
             }
             let (_, info) = nearest(&infos, t).expect("non-empty");
             let (_, joints) = nearest(&states, t).expect("non-empty");
+            chosen.push(Pick {
+                t,
+                depth,
+                color: paired(&colors),
+                mask,
+                info,
+                joints,
+            });
+        }
+        // The chosen frames, read from the file.
+        let mut picks = BTreeSet::new();
+        for c in &chosen {
+            picks.insert((topics.depth.clone(), c.depth));
+            if let (Some(topic), Some(i)) = (&topics.color, c.color) {
+                picks.insert((topic.clone(), i));
+            }
+            if let (Some(topic), Some(i)) = (&topics.mask, c.mask) {
+                picks.insert((topic.clone(), i));
+            }
+        }
+        let data = scan.fetch(&picks)?;
+        let payload = |topic: &str, i: usize| &data[&(topic.to_string(), i)];
+        let image = |topic: &str, compressed: bool, i: usize| -> Result<ImageData, Error> {
+            let d = payload(topic, i);
+            let e = |e: Error| e.in_topic(topic, i);
+            Ok(if compressed {
+                ImageData::Compressed(CompressedImage::decode(d).map_err(e)?)
+            } else {
+                ImageData::Raw(Image::decode(d).map_err(e)?)
+            })
+        };
+        let mut captures = Vec::with_capacity(chosen.len());
+        for c in chosen {
+            let depth = Image::decode(payload(&topics.depth, c.depth))
+                .map_err(|e| e.in_topic(&topics.depth, c.depth))?;
+            let color = match (&topics.color, &colors, c.color) {
+                (Some(topic), Some((z, _)), Some(i)) => Some(image(topic, *z, i)?),
+                _ => None,
+            };
+            let mask = match (&topics.mask, &masks, c.mask) {
+                (Some(topic), Some((z, _)), Some(i)) => Some(image(topic, *z, i)?),
+                _ => None,
+            };
             captures.push(Capture {
                 index: captures.len(),
-                stamp: Time::from_nanos(t),
-                joints: joints.clone(),
-                depth: depth.clone(),
-                camera_info: info.clone(),
-                color: paired(&colors),
+                stamp: Time::from_nanos(c.t),
+                joints: c.joints.clone(),
+                depth,
+                camera_info: c.info.clone(),
+                color,
                 mask,
             });
         }
         Ok(Self {
-            source: bag.path.display().to_string(),
+            source: scan.path.display().to_string(),
             captures,
             skipped,
         })

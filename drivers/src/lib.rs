@@ -37,6 +37,14 @@ pub enum Error {
 }
 
 impl Error {
+    /// What went wrong, without the file name (for callers that name the file themselves).
+    pub fn reason(&self) -> String {
+        match self {
+            Error::File { msg, .. } => msg.clone(),
+            e => e.to_string(),
+        }
+    }
+
     pub(crate) fn cdr(field: &str, msg: impl Into<String>) -> Self {
         Error::Cdr {
             field: field.to_string(),
@@ -61,7 +69,32 @@ impl Error {
     }
 }
 
-/// Reads a whole file, naming it on failure.
+/// Reads a whole file of at most `max` bytes, naming it on failure: a device, pipe or folder
+/// (`/dev/zero`) or a larger file is refused before anything is read.
+pub fn read_bounded(path: &Path, max: u64) -> Result<Vec<u8>, Error> {
+    use std::io::Read;
+    let meta = std::fs::metadata(path).map_err(|e| Error::file(path, e))?;
+    if !meta.is_file() {
+        return Err(Error::file(path, "is not a regular file"));
+    }
+    if meta.len() > max {
+        return Err(Error::file(
+            path,
+            format!("{} bytes is larger than the {max} expected", meta.len()),
+        ));
+    }
+    let mut out = Vec::with_capacity(meta.len() as usize);
+    let f = std::fs::File::open(path).map_err(|e| Error::file(path, e))?;
+    f.take(max + 1)
+        .read_to_end(&mut out)
+        .map_err(|e| Error::file(path, e))?;
+    if out.len() as u64 > max {
+        return Err(Error::file(path, "grew while it was read"));
+    }
+    Ok(out)
+}
+
+/// Reads a whole input file (an image, an array, a camera file: 1 GiB at most).
 pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, Error> {
-    std::fs::read(path).map_err(|e| Error::file(path, e))
+    read_bounded(path, 1 << 30)
 }

@@ -15,6 +15,8 @@ use nalgebra::Isometry3;
 use crate::cell::settings::Topics;
 use crate::config::input::RobotConfig;
 use crate::error::HydraError;
+use crate::plan::collision::CollisionModel;
+use crate::plan::PlanConfig;
 use crate::publish::{optical_in_body, to_msg};
 use crate::rng::{stream, Rng};
 use crate::robot::{link_meshes, Robot};
@@ -85,10 +87,13 @@ pub async fn start(
     let mut rng = Rng::stream(seed, stream::CELL);
     let cell =
         Arc::new(Cell::new(robot, meshes, c.sim, c.sim.camera, &mut rng).map_err(HydraError::Sim)?);
-    // Start somewhere above the floor, like a robot left where it was.
+    // Start somewhere a real robot could rest: above the floor, its links clear of each other
+    // (by the planner's default padding), like a robot left where it was.
+    let plan = PlanConfig::default();
+    let links = CollisionModel::new(&cell.robot, &cell.meshes, plan.padding, None, &[]);
     let q0 = (0..1000)
         .map(|_| random_configuration(&cell.robot, cell.joint_margin, &mut rng))
-        .find(|q| cell.above_floor(q))
+        .find(|q| cell.above_floor(q) && links.check(&cell.robot.link_poses(q)).is_none())
         .ok_or_else(|| HydraError::Sim("no start configuration above the floor".into()))?;
     let robot = Arc::new(SimRobot::spawn(cell.clone(), &q0, 0.5, seed));
     let camera = Arc::new(robot.camera(c.topics.cell.sim_fps, seed ^ 0x5a));

@@ -148,7 +148,13 @@ pub async fn calibrate_cell(
     }
     let stamp = Time::now();
     let tag = format!("{}{:09}", stamp.sec, stamp.nanosec);
-    std::fs::create_dir_all(&dir).map_err(|e| HydraError::io(&dir, e))?;
+    // Before anything moves: the outputs can be written.
+    let need_mb = if cfg.session.record {
+        cfg.session.min_free_mb
+    } else {
+        16
+    };
+    outputs::check_writable(&dir, need_mb * 1_000_000)?;
     let bag = dir.join(format!("session-{tag}.mcap"));
     let recorder = if cfg.session.record {
         Some(Recorder::start(&cell.node, &recorded_topics(cfg), &bag).await?)
@@ -186,8 +192,15 @@ pub async fn calibrate_cell(
     };
     let result = outcome.result.clone();
     let why = cfg.session.gates.check(&result, previous.as_ref());
+    let mut warnings = Vec::new();
     if why.is_empty() {
-        outputs::write_result(&dir, &result, &tag)?;
+        if let Err(e) = outputs::write_result(&dir, &result, &tag) {
+            drop(recorder);
+            return Err(HydraError::Unsaved {
+                json: result.to_json(),
+                source: Box::new(e),
+            });
+        }
         let statics = cell.statics(cfg.cell.tf_wait()).await?;
         let t = cell
             .publish_result(&result, &cfg.cell.camera_link, &statics)
@@ -203,17 +216,25 @@ pub async fn calibrate_cell(
             );
         }
         progress("result written and published on /tf_static");
-    } else {
-        outputs::write_rejected(&dir, &result, &why)?;
+    } else if let Err(e) = outputs::write_rejected(&dir, &result, &why) {
+        drop(recorder);
+        return Err(HydraError::Unsaved {
+            json: result.to_json(),
+            source: Box::new(e),
+        });
     }
-    let bag = match recorder {
-        Some(r) => {
-            r.finish()?;
-            Some(bag)
+    // What follows the result is kept if it can be, and said if it cannot: the result stands.
+    let bag = match recorder.map(|r| r.finish()) {
+        Some(Ok(())) => Some(bag),
+        Some(Err(e)) => {
+            warnings.push(format!("the session bag was not kept: {e}"));
+            None
         }
         None => None,
     };
-    outputs::write_overlays(&dir, &model, &outcome.recording.captures, &result)?;
+    if let Err(e) = outputs::write_overlays(&dir, &model, &outcome.recording.captures, &result) {
+        warnings.push(format!("overlays not written: {e}"));
+    }
     let truth = sim.as_ref().map(|s| s.truth);
     let mut lines = vec![
         "# Hydra calibration report".to_string(),
@@ -252,7 +273,13 @@ pub async fn calibrate_cell(
             e.rotation.angle_to(&t.rotation).to_degrees()
         ));
     }
-    outputs::write_report(&dir, &lines)?;
+    lines.extend(warnings.iter().map(|w| format!("- warning: {w}")));
+    if let Err(e) = outputs::write_report(&dir, &lines) {
+        warnings.push(format!("report not written: {e}"));
+    }
+    for w in &warnings {
+        progress(w);
+    }
     drop(sim);
     Ok(CalibrateOutcome {
         result,

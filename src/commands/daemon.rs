@@ -3,6 +3,7 @@
 
 use crate::commands::{cell_settings, pipeline, runtime, stop_on_signal, topics, Common};
 use crate::config::Config;
+use crate::daemon::systemd::Notifier;
 use crate::daemon::{DaemonSections, DaemonState};
 use crate::error::HydraError;
 
@@ -30,7 +31,8 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         let stop = stop_on_signal();
         let (settings, _sim) = cell_settings(&cfg, cfg.seed).await?;
         let mut last: Option<DaemonState> = None;
-        crate::daemon::run(&sections(&cfg), &settings, cfg.seed, stop, |s| {
+        let notifier = Notifier::from_env();
+        crate::daemon::run(&sections(&cfg), &settings, cfg.seed, &notifier, stop, |s| {
             if Some(s.state) != last {
                 tracing::info!("state {}: {}", s.state, s.message);
                 last = Some(s.state);

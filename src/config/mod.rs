@@ -81,10 +81,12 @@ impl Config {
     }
 
     pub fn load(path: &Path) -> Result<Self, HydraError> {
-        let text = std::fs::read_to_string(path).map_err(|e| HydraError::Config {
+        let bad = |msg: String| HydraError::Config {
             path: path.to_path_buf(),
-            msg: e.to_string(),
-        })?;
+            msg,
+        };
+        let bytes = drivers::read_bounded(path, 16 << 20).map_err(|e| bad(e.reason()))?;
+        let text = String::from_utf8(bytes).map_err(|e| bad(format!("not UTF-8 text: {e}")))?;
         Self::from_str(&text, path)
     }
 

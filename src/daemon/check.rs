@@ -9,7 +9,7 @@ use crate::daemon::drift::{
     background_points, projective_icp, robot_points, DriftCheck, DriftParams,
 };
 use crate::error::HydraError;
-use crate::observe::depth_from_image;
+use crate::observe::depth_of_camera;
 use crate::robot::RobotModel;
 use crate::segment::model_masks::link_ids;
 
@@ -50,8 +50,8 @@ impl Checker {
         q: &[f64],
         t: &Isometry3<f64>,
     ) -> Result<(), HydraError> {
-        let depth = depth_from_image(&frame.depth, "reference frame")?;
         let k = Intrinsics::from_camera_info(&frame.camera_info, "reference frame")?;
+        let depth = depth_of_camera(&frame.depth, &k, "reference frame")?;
         let ids = link_ids(
             &model.robot,
             &model.meshes,
@@ -74,8 +74,8 @@ impl Checker {
         q: &[f64],
         t: &Isometry3<f64>,
     ) -> Result<(DriftCheck, Option<DriftCheck>), HydraError> {
-        let depth = depth_from_image(&frame.depth, "live frame")?;
         let k = Intrinsics::from_camera_info(&frame.camera_info, "live frame")?;
+        let depth = depth_of_camera(&frame.depth, &k, "live frame")?;
         let poses = model.robot.link_poses(q);
         let s = &model.samples;
         let (mut p, mut n) = (Vec::new(), Vec::new());

@@ -20,7 +20,7 @@ use crate::daemon::check::Checker;
 use crate::daemon::monitor::Monitor;
 use crate::daemon::settings::{DaemonConfig, Policy};
 use crate::daemon::status::{DaemonState, Shared, Status};
-use crate::daemon::systemd;
+use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs;
 use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
@@ -55,11 +55,17 @@ fn at_rest(js: &JointState, v: f64) -> bool {
     js.velocity.is_empty() || js.velocity.iter().all(|x| x.abs() <= v)
 }
 
-/// Runs until `stop` turns true. `on_status` sees every status published.
+/// A wedged main loop stops the watchdog pings after this long without progress (a session's
+/// longest step is well under a minute).
+const STALLED: Duration = Duration::from_secs(120);
+
+/// Runs until `stop` turns true. `on_status` sees every status published; `notifier` is
+/// systemd's (READY, WATCHDOG from a task of its own, STOPPING).
 pub async fn run(
     c: &DaemonSections<'_>,
     settings: &ZenohSettings,
     seed: u64,
+    notifier: &Notifier,
     stop: watch::Receiver<bool>,
     on_status: impl FnMut(&Status),
 ) -> Result<(), HydraError> {
@@ -67,10 +73,54 @@ pub async fn run(
     std::fs::create_dir_all(&dir).map_err(|e| HydraError::io(&dir, e))?;
     let model = load_robot(c.robot, seed)?;
     let planner = Planner::new(&model, c.plan.clone())?;
-    let mut d = Daemon::start(c, &model, &planner, settings, &dir, seed, stop, on_status).await?;
-    d.watch().await?;
+    let heartbeat = Heartbeat::default();
+    // Pings from a task of its own, so a long recalibration never starves the watchdog; a
+    // main loop that makes no progress for `STALLED` stops them.
+    let _pinger = notifier.watchdog_period().map(|period| {
+        let (n, beat) = (notifier.clone(), heartbeat.clone());
+        AbortOnDrop(tokio::spawn(async move {
+            loop {
+                if beat.age() < STALLED {
+                    n.notify("WATCHDOG=1");
+                }
+                tokio::time::sleep(period).await;
+            }
+        }))
+    });
+    let mut d = Daemon::start(
+        c, &model, &planner, settings, &dir, seed, notifier, heartbeat, stop, on_status,
+    )
+    .await?;
+    d.watch().await;
     d.shut_down().await;
     Ok(())
+}
+
+/// When the daemon last made progress.
+#[derive(Clone)]
+struct Heartbeat(Arc<Mutex<Instant>>);
+
+impl Default for Heartbeat {
+    fn default() -> Self {
+        Heartbeat(Arc::new(Mutex::new(Instant::now())))
+    }
+}
+
+impl Heartbeat {
+    fn beat(&self) {
+        *self.0.lock().expect("heartbeat lock") = Instant::now();
+    }
+    fn age(&self) -> Duration {
+        self.0.lock().expect("heartbeat lock").elapsed()
+    }
+}
+
+struct AbortOnDrop(tokio::task::JoinHandle<()>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        self.0.abort();
+    }
 }
 
 struct Daemon<'a, F: FnMut(&Status)> {
@@ -99,6 +149,10 @@ struct Daemon<'a, F: FnMut(&Status)> {
     wanted: bool,
     passive: Recording,
     idle_since: Option<Instant>,
+    /// A recalibration that passed the gates but could not be written yet (retried).
+    unsaved: Option<CalibrationResult>,
+    notifier: Notifier,
+    heartbeat: Heartbeat,
     stop: watch::Receiver<bool>,
     on_status: F,
 }
@@ -112,6 +166,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         settings: &ZenohSettings,
         dir: &Path,
         seed: u64,
+        notifier: &Notifier,
+        heartbeat: Heartbeat,
         stop: watch::Receiver<bool>,
         on_status: F,
     ) -> Result<Self, HydraError> {
@@ -121,9 +177,9 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let cell = LiveCell::connect(settings, "hydra_daemon", &c.topics, names.clone()).await?;
         let shared = Arc::new(Shared::default());
         // Restart-safe: a recalibration cut short by a restart is done again.
-        let restored: Option<Status> = std::fs::read_to_string(&state_path)
+        let restored: Option<Status> = drivers::read_bounded(&state_path, 16 << 20)
             .ok()
-            .and_then(|t| serde_json::from_str(&t).ok());
+            .and_then(|t| serde_json::from_slice(&t).ok());
         let sh = shared.clone();
         let status_queryable = cell
             .node
@@ -151,11 +207,12 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         }
         let mut monitor = Monitor::new(d.window, d.trigger, d.threshold_mm);
         monitor.background_threshold_mm = d.background_threshold_mm;
-        let pending = current.is_none() || restored.as_ref().is_some_and(|s| s.state.pending());
-        if pending && current.is_some() {
+        // A restart never moves the arm on what was pending before it: that waits for a new
+        // detection or request, as does a first calibration.
+        if current.is_some() && restored.as_ref().is_some_and(|s| s.state.pending()) {
             shared.set(
                 DaemonState::Moved,
-                "a recalibration was pending before the restart",
+                "a recalibration was pending before the restart: it waits for a new detection or request",
             );
         }
         let mut daemon = Self {
@@ -176,7 +233,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             current,
             monitor,
             checker: Checker::new(model, d.min_matches),
-            pending,
+            pending: false,
             wanted: false,
             passive: Recording {
                 source: "daemon (passive)".into(),
@@ -184,24 +241,30 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 skipped: Vec::new(),
             },
             idle_since: None,
+            unsaved: None,
+            notifier: notifier.clone(),
+            heartbeat,
             stop,
             on_status,
         };
-        systemd::notify("READY=1");
+        daemon.notifier.notify("READY=1");
         let st = daemon.shared.get();
         daemon.announce(&st);
         daemon.write_state(&st);
         Ok(daemon)
     }
 
+    /// Writes the state file; a failure (a full disk) is retried at the next step, since the
+    /// state differs from what was last written.
     fn write_state(&mut self, s: &Status) {
-        let _ = write_atomic(
-            &self.state_path,
-            serde_json::to_string_pretty(s)
-                .unwrap_or_default()
-                .as_bytes(),
-        );
-        self.written = Some(s.state);
+        let text = serde_json::to_string_pretty(s).unwrap_or_default();
+        match write_atomic(&self.state_path, text.as_bytes()) {
+            Ok(()) => self.written = Some(s.state),
+            Err(e) => {
+                tracing::warn!("state file {}: {e}", self.state_path.display());
+                self.written = None;
+            }
+        }
     }
 
     /// Publishes `s` on the status key (without waiting) and shows it to `on_status`.
@@ -222,24 +285,25 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         self.announce(&s);
     }
 
-    /// Checks every `check_period` until a stop is requested.
-    async fn watch(&mut self) -> Result<(), HydraError> {
-        let watchdog = systemd::watchdog_period();
+    /// Checks every `check_period` until a stop is requested. A step that fails (a bad frame,
+    /// a full disk, the network) becomes an `error` status; the daemon goes on.
+    async fn watch(&mut self) {
         let period = Duration::from_secs_f64(self.c.daemon.check_period);
         let mut stop = self.stop.clone();
         loop {
+            self.heartbeat.beat();
             tokio::select! {
                 _ = tokio::time::sleep(period) => {}
-                _ = stopped(&mut stop) => return Ok(()),
+                _ = stopped(&mut stop) => return,
             }
-            // Every loop is well inside half the watchdog interval (check_period is seconds).
-            if watchdog.is_some() {
-                systemd::notify("WATCHDOG=1");
-            }
-            match self.step().await? {
-                Step::Done => {}
-                Step::NoFrame => continue,
-                Step::Stopped => return Ok(()),
+            match self.step().await {
+                Ok(Step::Done) => {}
+                Ok(Step::NoFrame) => continue,
+                Ok(Step::Stopped) => return,
+                Err(e) => {
+                    tracing::error!("{e}");
+                    self.shared.set(DaemonState::Error, e.to_string());
+                }
             }
             let s = self.shared.get();
             if Some(s.state) != self.written {
@@ -251,6 +315,9 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
 
     /// One step: a frame, the check, passive collection, requests, maybe a recalibration.
     async fn step(&mut self) -> Result<Step, HydraError> {
+        if let Some(r) = self.unsaved.take() {
+            self.adopt(r).await?;
+        }
         let js = self.cell.robot.joint_states().borrow().clone();
         let resting = at_rest(&js, self.c.session.settle_velocity);
         self.idle_since = match (resting, self.idle_since) {
@@ -287,7 +354,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         if self.pending && !self.c.session.motion_enabled && resting {
             self.collect_passive(&frame, &js);
         }
-        // A request counts until it is served.
+        // A request counts until it is served; it makes a recalibration pending, and the
+        // policy still says when it may run (on request: at once; when idle: once idle).
         if std::mem::take(&mut *self.requested.lock().expect("trigger lock")) {
             self.pending = true;
             self.wanted = true;
@@ -297,17 +365,15 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             }
         }
         let d = self.c.daemon;
-        let go = match d.policy {
-            _ if self.wanted => true,
-            Policy::Immediately => self.pending,
-            Policy::WhenIdle => {
-                self.pending
-                    && self
-                        .idle_since
-                        .is_some_and(|t| t.elapsed().as_secs_f64() >= d.idle_seconds)
-            }
-            Policy::OnRequest => false,
-        };
+        let go = self.pending
+            && self.unsaved.is_none()
+            && match d.policy {
+                Policy::Immediately => true,
+                Policy::WhenIdle => self
+                    .idle_since
+                    .is_some_and(|t| t.elapsed().as_secs_f64() >= d.idle_seconds),
+                Policy::OnRequest => self.wanted,
+            };
         let ready =
             self.c.session.motion_enabled || self.passive.captures.len() >= d.passive_poses.max(3);
         if go && ready {
@@ -408,6 +474,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         self.write_state(&s);
         self.announce(&s);
         let result = if motion {
+            let beat = self.heartbeat.clone();
             let session = Session {
                 settings: c.session,
                 stale_after: c.topics.cell.stale_after,
@@ -421,7 +488,10 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 seed: self.seed,
             };
             session
-                .run(|m| tracing::info!("{m}"))
+                .run(|m| {
+                    beat.beat();
+                    tracing::info!("{m}")
+                })
                 .await
                 .map(|o| o.result)
         } else {
@@ -438,25 +508,15 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             Ok(r) => {
                 let why = c.session.gates.check(&r, None);
                 if why.is_empty() {
-                    let tag = format!("{}", Time::now().nanos());
-                    let path = outputs::write_result(&self.dir, &r, &tag)?;
-                    self.cell
-                        .publish_result(&r, &c.topics.cell.camera_link, &self.statics)
-                        .await?;
-                    self.shared.set_result(path, &r);
-                    self.shared.edit(|s| s.recalibrations += 1);
-                    self.shared
-                        .set(DaemonState::Calibrated, "recalibrated and published");
-                    self.current = Some(r);
-                    self.pending = false;
-                    self.wanted = false;
-                    self.monitor.reset();
-                    self.checker.clear_reference();
+                    self.adopt(r).await?;
                 } else {
-                    outputs::write_rejected(&self.dir, &r, &why)?;
+                    let kept = match outputs::write_rejected(&self.dir, &r, &why) {
+                        Ok(p) => format!("kept in {}", p.display()),
+                        Err(e) => format!("not kept: {e}"),
+                    };
                     self.shared.set(
                         DaemonState::Moved,
-                        format!("recalibration rejected: {}", why.join("; ")),
+                        format!("recalibration rejected: {} ({kept})", why.join("; ")),
                     );
                 }
                 self.passive.captures.clear();
@@ -473,11 +533,52 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         Ok(Step::Done)
     }
 
+    /// A recalibration that passed its gates: written (the previous one to history/), then
+    /// published. If it cannot be written, the previous one stays on disk and published, the
+    /// status says why, and the write is retried at the next step.
+    async fn adopt(&mut self, r: CalibrationResult) -> Result<(), HydraError> {
+        let tag = format!("{}", Time::now().nanos());
+        let path = match outputs::write_result(&self.dir, &r, &tag) {
+            Ok(p) => p,
+            Err(e) => {
+                self.shared.set(
+                    DaemonState::Error,
+                    format!("the new calibration cannot be written ({e}); the previous one stays published; retrying"),
+                );
+                self.unsaved = Some(r);
+                return Ok(());
+            }
+        };
+        self.shared.set_result(path, &r);
+        self.shared.edit(|s| s.recalibrations += 1);
+        self.current = Some(r);
+        self.pending = false;
+        self.wanted = false;
+        self.monitor.reset();
+        self.checker.clear_reference();
+        let c = self.c;
+        let r = self.current.as_ref().expect("just set");
+        match self
+            .cell
+            .publish_result(r, &c.topics.cell.camera_link, &self.statics)
+            .await
+        {
+            Ok(_) => self
+                .shared
+                .set(DaemonState::Calibrated, "recalibrated and published"),
+            Err(e) => self.shared.set(
+                DaemonState::Error,
+                format!("recalibrated and written, but not published: {e}"),
+            ),
+        }
+        Ok(())
+    }
+
     /// SIGTERM: motion first, then the rest. A stop during a pending recalibration keeps it
     /// pending in the state file.
     async fn shut_down(&mut self) {
         let stop = Stop::of(self.cell.robot.stop().await);
-        systemd::notify("STOPPING=1");
+        self.notifier.notify("STOPPING=1");
         self.shared
             .set(DaemonState::Stopping, format!("stop requested{stop}"));
         let s = self.shared.get();

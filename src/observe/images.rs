@@ -3,6 +3,7 @@
 
 use drivers::msg::Image;
 
+use crate::camera::Intrinsics;
 use crate::observe::error::ObserveError;
 
 /// Depth in metres, row-major; NaN where invalid.
@@ -27,6 +28,12 @@ impl Mask {
     }
 }
 
+/// No camera Hydra meets has more pixels than this (16k x 8k): a header that claims more is
+/// wrong, and is refused before anything is allocated for it.
+pub const MAX_PIXELS: usize = 1 << 27;
+
+/// The rows of `img` after checking its header against its data (and `MAX_PIXELS`), so that
+/// nothing is allocated for a size the message does not hold.
 fn checked_rows<'a>(
     img: &'a Image,
     bpp: usize,
@@ -39,6 +46,11 @@ fn checked_rows<'a>(
     };
     if w == 0 || h == 0 {
         return Err(bad("image is empty".into()));
+    }
+    if w.checked_mul(h).is_none_or(|n| n > MAX_PIXELS) {
+        return Err(bad(format!(
+            "{w}x{h} pixels is more than any camera has ({MAX_PIXELS} at most)"
+        )));
     }
     if step < w * bpp {
         return Err(bad(format!(
@@ -59,11 +71,13 @@ fn checked_rows<'a>(
 }
 
 pub fn depth_from_image(img: &Image, source: &str) -> Result<DepthMap, ObserveError> {
-    let mut z = Vec::with_capacity(img.width as usize * img.height as usize);
     let be = img.is_bigendian;
+    let mut z = Vec::new();
     match img.encoding.as_str() {
         "16UC1" | "mono16" => {
-            for row in checked_rows(img, 2, source)? {
+            let rows = checked_rows(img, 2, source)?;
+            z.reserve_exact(img.width as usize * img.height as usize);
+            for row in rows {
                 z.extend(row.chunks_exact(2).map(|c| {
                     let v = if be {
                         u16::from_be_bytes([c[0], c[1]])
@@ -79,7 +93,9 @@ pub fn depth_from_image(img: &Image, source: &str) -> Result<DepthMap, ObserveEr
             }
         }
         "32FC1" => {
-            for row in checked_rows(img, 4, source)? {
+            let rows = checked_rows(img, 4, source)?;
+            z.reserve_exact(img.width as usize * img.height as usize);
+            for row in rows {
                 z.extend(row.chunks_exact(4).map(|c| {
                     let b = [c[0], c[1], c[2], c[3]];
                     let v = if be {
@@ -111,6 +127,25 @@ pub fn depth_from_image(img: &Image, source: &str) -> Result<DepthMap, ObserveEr
     })
 }
 
+/// `img` as depth for a camera of `k`: its size checked against the camera info before
+/// anything is allocated for it.
+pub fn depth_of_camera(
+    img: &Image,
+    k: &Intrinsics,
+    source: &str,
+) -> Result<DepthMap, ObserveError> {
+    if (img.width as usize, img.height as usize) != (k.width, k.height) {
+        return Err(ObserveError::Image {
+            origin: source.to_string(),
+            msg: format!(
+                "depth is {}x{} but its camera info is {}x{}",
+                img.width, img.height, k.width, k.height
+            ),
+        });
+    }
+    depth_from_image(img, source)
+}
+
 pub fn mask_from_image(img: &Image, source: &str) -> Result<Mask, ObserveError> {
     let bpp = match img.encoding.as_str() {
         "mono8" | "8UC1" => 1,
@@ -125,8 +160,9 @@ pub fn mask_from_image(img: &Image, source: &str) -> Result<Mask, ObserveError> 
             })
         }
     };
+    let rows = checked_rows(img, bpp, source)?;
     let mut data = Vec::with_capacity(img.width as usize * img.height as usize);
-    for row in checked_rows(img, bpp, source)? {
+    for row in rows {
         data.extend(
             row.chunks_exact(bpp)
                 .map(|p| p.iter().take(3).any(|&v| v >= 128)),

@@ -7,5 +7,5 @@ pub mod images;
 pub mod points;
 
 pub use error::ObserveError;
-pub use images::{depth_from_image, mask_from_image, DepthMap, Mask};
+pub use images::{depth_from_image, depth_of_camera, mask_from_image, DepthMap, Mask};
 pub use points::{observe, Observation, ObserveParams};

@@ -5,7 +5,7 @@ use drivers::Capture;
 
 use crate::camera::Intrinsics;
 use crate::error::HydraError;
-use crate::observe::{depth_from_image, mask_from_image, DepthMap, Mask};
+use crate::observe::{depth_of_camera, mask_from_image, DepthMap, Mask};
 
 pub struct DecodedFrame {
     pub depth: DepthMap,
@@ -21,7 +21,8 @@ pub fn what(source: &str, c: &Capture) -> String {
 /// Decodes `c`'s depth, mask (if any) and camera info.
 pub fn decode(c: &Capture, source: &str) -> Result<DecodedFrame, HydraError> {
     let what = what(source, c);
-    let depth = depth_from_image(&c.depth, &format!("{what}: depth"))?;
+    let intrinsics = Intrinsics::from_camera_info(&c.camera_info, &what)?;
+    let depth = depth_of_camera(&c.depth, &intrinsics, &format!("{what}: depth"))?;
     let mask = match &c.mask {
         Some(m) => Some(mask_from_image(
             &m.decode(&format!("{what}: mask"))?,
@@ -29,7 +30,6 @@ pub fn decode(c: &Capture, source: &str) -> Result<DecodedFrame, HydraError> {
         )?),
         None => None,
     };
-    let intrinsics = Intrinsics::from_camera_info(&c.camera_info, &what)?;
     Ok(DecodedFrame {
         depth,
         intrinsics,

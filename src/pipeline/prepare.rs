@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use drivers::bag::Bag;
+use drivers::bag::BagScan;
 use drivers::{Capture, Recording, RecordingTopics};
 
 use crate::config::input::{RecordingConfig, RobotConfig};
@@ -50,7 +50,7 @@ pub fn read_recording(s: &Settings, path: &Path, robot: &Robot) -> Result<Record
             masks,
         )?);
     }
-    let bag = Bag::open(path)?;
+    let bag = BagScan::scan(path)?;
     let mask = match method {
         SegmentMethod::Topic => {
             if c.mask.is_none() {
@@ -71,7 +71,7 @@ pub fn read_recording(s: &Settings, path: &Path, robot: &Robot) -> Result<Record
         color: if sam2 { c.color.clone() } else { None },
         mask,
     };
-    Ok(Recording::from_bag(&bag, &topics, s.dwell)?)
+    Ok(Recording::read_bag(&bag, &topics, s.dwell)?)
 }
 
 /// Picks configurations by index (0-based, time order); all when `sel` is `None`.

@@ -50,7 +50,7 @@ pub fn load_mesh_file(path: &Path) -> Result<TriMesh, RobotError> {
         path: path.to_path_buf(),
         msg,
     };
-    let bytes = std::fs::read(path).map_err(|e| bad(e.to_string()))?;
+    let bytes = drivers::read_bounded(path, 1 << 30).map_err(|e| bad(e.reason()))?;
     let ext = path
         .extension()
         .and_then(|e| e.to_str())

@@ -363,10 +363,12 @@ impl Robot {
         root: Option<&str>,
         packages: &HashMap<String, PathBuf>,
     ) -> Result<Self, RobotError> {
-        let text = std::fs::read_to_string(path).map_err(|e| RobotError::Urdf {
+        let bad = |msg: String| RobotError::Urdf {
             path: path.to_path_buf(),
-            msg: e.to_string(),
-        })?;
+            msg,
+        };
+        let bytes = drivers::read_bounded(path, 64 << 20).map_err(|e| bad(e.reason()))?;
+        let text = String::from_utf8(bytes).map_err(|e| bad(format!("not UTF-8 text: {e}")))?;
         Self::from_urdf_str(&text, path, root, packages)
     }
 

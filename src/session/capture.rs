@@ -8,7 +8,8 @@ use drivers::msg::{Image, JointState, Time};
 use drivers::{Camera, RgbdFrame, Robot};
 use tokio::time::Instant;
 
-use crate::observe::{depth_from_image, DepthMap};
+use crate::camera::Intrinsics;
+use crate::observe::{depth_of_camera, DepthMap};
 use crate::session::abort::Abort;
 
 /// The joint state once every |velocity| has stayed below `max_velocity` for `hold`, and its
@@ -101,8 +102,12 @@ pub async fn capture<C: Camera>(
                 ));
             }
         }
-        let d =
-            depth_from_image(&f.depth, "camera frame").map_err(|e| Abort::Camera(e.to_string()))?;
+        let d = Intrinsics::from_camera_info(&f.camera_info, "camera frame")
+            .map_err(|e| Abort::Camera(e.to_string()))
+            .and_then(|k| {
+                depth_of_camera(&f.depth, &k, "camera frame")
+                    .map_err(|e| Abort::Camera(e.to_string()))
+            })?;
         depths.push(d);
         frames.push(f);
     }
@@ -169,6 +174,7 @@ fn encode_like(d: &DepthMap, like: &Image) -> Image {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::observe::depth_from_image;
 
     fn img(vals: &[u16]) -> Image {
         Image {

@@ -37,6 +37,8 @@ pub struct SessionConfig {
     pub output_dir: std::path::PathBuf,
     /// Record the session as a ROS 2 bag.
     pub record: bool,
+    /// Free space the output folder needs before anything moves (MB; 16 without a bag).
+    pub min_free_mb: u64,
     pub gates: gates::Gates,
 }
 
@@ -58,6 +60,7 @@ impl Default for SessionConfig {
             return_to_start: true,
             output_dir: "calibration".into(),
             record: true,
+            min_free_mb: 512,
             gates: gates::Gates::default(),
         }
     }

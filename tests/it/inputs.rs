@@ -399,3 +399,165 @@ fn urdf_with_nan_origins_or_bad_limits_is_refused_naming_the_joint() {
         load(urdf("0 0 0.1", ok_limit).replace(r#"radius="0.05""#, r#"radius="-1""#)).unwrap_err();
     assert!(e.contains("l1") && e.contains("visual"), "{e}");
 }
+
+#[test]
+fn frames_claiming_more_pixels_than_they_hold_are_refused_before_allocation() {
+    use drivers::msg::CameraInfo;
+    // A depth header claiming 100000 x 100000 against a 1280 x 720 camera info.
+    let e = offline_error("huge-depth", |m| {
+        edit_images(
+            m,
+            DEPTH,
+            |k| k == 0,
+            |img| {
+                img.width = 100_000;
+                img.height = 100_000;
+            },
+        )
+    });
+    assert!(
+        e.contains("100000x100000") && e.contains("camera info"),
+        "{e}"
+    );
+    // Depth and camera info both claiming 0xFFFFFFFF square.
+    let e = offline_error("huge-both", |msgs| {
+        edit_images(
+            msgs,
+            DEPTH,
+            |_| true,
+            |img| {
+                img.width = u32::MAX;
+                img.height = u32::MAX;
+            },
+        );
+        for m in msgs.iter_mut().filter(|m| m.0.ends_with("camera_info")) {
+            let mut ci = CameraInfo::decode(&m.3).unwrap();
+            ci.width = u32::MAX;
+            ci.height = u32::MAX;
+            m.3 = ci.encode();
+        }
+    });
+    assert!(e.contains("more than any camera"), "{e}");
+    assert!(
+        !e.contains("panicked") && !e.contains("memory allocation"),
+        "{e}"
+    );
+    // The daemon's check of such a live frame is an error, not a panic.
+    let model = hydra::pipeline::load_robot(&sim_config().robot, 0).unwrap();
+    let checker = hydra::daemon::Checker::new(&model, 150);
+    let frame = drivers::RgbdFrame {
+        stamp: Default::default(),
+        frame_id: "cam".into(),
+        depth: Image {
+            width: u32::MAX,
+            height: u32::MAX,
+            encoding: "16UC1".into(),
+            step: 2,
+            data: vec![0; 16],
+            ..Default::default()
+        },
+        color: None,
+        camera_info: CameraInfo {
+            width: u32::MAX,
+            height: u32::MAX,
+            k: [900.0, 0.0, 640.0, 0.0, 900.0, 360.0, 0.0, 0.0, 1.0],
+            ..Default::default()
+        },
+    };
+    let q = vec![0.0; model.robot.joints.len()];
+    let e = checker
+        .check(&model, &frame, &q, &nalgebra::Isometry3::identity())
+        .expect_err("refused")
+        .to_string();
+    assert!(e.contains("more than any camera"), "{e}");
+    // And camera info with no image size is not a camera's.
+    let mut small = frame.clone();
+    small.camera_info.width = 0;
+    let e = checker
+        .check(&model, &small, &q, &nalgebra::Isometry3::identity())
+        .expect_err("refused")
+        .to_string();
+    assert!(e.contains("image size"), "{e}");
+}
+
+#[test]
+fn devices_are_neither_read_as_inputs_nor_replaced_as_outputs() {
+    let cfg = config_path();
+    let c = cfg.to_str().unwrap();
+    let (ok, _, e) = hydra_cli(&["offline", "--config", c, "--recording", "/dev/zero"]);
+    assert!(
+        !ok && e.contains("/dev/zero") && e.contains("not a regular file"),
+        "{e}"
+    );
+    let (ok, _, e) = hydra_cli(&["offline", "--config", "/dev/zero"]);
+    assert!(!ok && e.contains("not a regular file"), "{e}");
+    let p = edited_config("urdf-device", |t| {
+        let start = t.find("urdf = ").unwrap();
+        let end = start + t[start..].find('\n').unwrap();
+        format!("{}urdf = \"/dev/zero\"{}", &t[..start], &t[end..])
+    });
+    let (ok, _, e) = hydra_cli(&["offline", "--config", p.to_str().unwrap()]);
+    assert!(
+        !ok && e.contains("/dev/zero") && e.contains("not a regular file"),
+        "{e}"
+    );
+    // An output on a device is refused and the device stays one.
+    let (ok, _, e) = hydra_cli(&[
+        "offline",
+        "--config",
+        c,
+        "--configurations",
+        "0,2,5",
+        "--output",
+        "/dev/full",
+    ]);
+    assert!(
+        !ok && e.contains("/dev/full") && e.contains("not a regular file"),
+        "{e}"
+    );
+    use std::os::unix::fs::FileTypeExt;
+    assert!(std::fs::metadata("/dev/full")
+        .unwrap()
+        .file_type()
+        .is_char_device());
+}
+
+#[test]
+fn a_flipped_byte_in_the_bag_is_an_error_or_changes_nothing() {
+    // Chunk and data-section CRCs are checked: a damaged bag never changes the result
+    // silently.
+    let bytes = std::fs::read(fixtures().join("xarm7_realsense.mcap")).unwrap();
+    let dir = tmp("flips");
+    let bag = dir.join("flipped.mcap");
+    let mut cfg = config();
+    cfg.observe.max_points = 200;
+    let opts = |r: &Path| OfflineOptions {
+        recording: Some(r.to_path_buf()),
+        configurations: Some(vec![0, 3, 6, 9]),
+        ..Default::default()
+    };
+    std::fs::write(&bag, &bytes).unwrap();
+    let clean = run(&cfg, &opts(&bag)).unwrap().t_parent_child;
+    let mut rng = Rng::new(77);
+    let (mut refused, mut unchanged) = (0, 0);
+    for _ in 0..60 {
+        let mut b = bytes.clone();
+        let i = rng.below(b.len());
+        b[i] ^= 1 << rng.below(8);
+        std::fs::write(&bag, &b).unwrap();
+        match run(&cfg, &opts(&bag)) {
+            Err(e) => {
+                assert!(e.to_string().contains("flipped.mcap"), "{e}");
+                refused += 1;
+            }
+            Ok(r) => {
+                assert_eq!(
+                    r.t_parent_child, clean,
+                    "byte {i}: a changed result was accepted"
+                );
+                unchanged += 1;
+            }
+        }
+    }
+    eprintln!("60 flips: {refused} refused, {unchanged} without effect");
+}

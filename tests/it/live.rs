@@ -10,6 +10,7 @@ use drivers::bag::Bag;
 use drivers::ros_zenoh::{Node, ZenohSettings};
 use hydra::commands::calibrate::{calibrate_cell, CalibrateOptions};
 use hydra::commands::{sim_cell as served_cell, topics};
+use hydra::daemon::systemd::Notifier;
 use hydra::daemon::{DaemonState, Policy};
 use hydra::plan::collision::{EnvBox, Hit};
 use hydra::plan::{PlanConfig, Planner, Reject};
@@ -553,6 +554,17 @@ fn spawn_daemon(
     tokio::sync::watch::Sender<bool>,
     Log,
 ) {
+    spawn_daemon_with(cfg, Notifier::default())
+}
+
+fn spawn_daemon_with(
+    cfg: &Config,
+    notifier: Notifier,
+) -> (
+    tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
+    tokio::sync::watch::Sender<bool>,
+    Log,
+) {
     let (tx, rx) = tokio::sync::watch::channel(false);
     let log: Log = Arc::new(Mutex::new(Vec::new()));
     let l = log.clone();
@@ -560,7 +572,7 @@ fn spawn_daemon(
     let h = tokio::spawn(async move {
         let settings = cfg.zenoh.clone();
         let sections = hydra::commands::daemon::sections(&cfg);
-        hydra::daemon::run(&sections, &settings, 0, rx, move |s| {
+        hydra::daemon::run(&sections, &settings, 0, &notifier, rx, move |s| {
             l.lock().unwrap().push((Instant::now(), s.clone()))
         })
         .await
@@ -599,11 +611,20 @@ async fn watched(
     seed: u64,
     setup: impl FnOnce(&mut Config, &hydra::cell::SimNode),
 ) -> Watched {
+    watched_with(name, seed, Notifier::default(), setup).await
+}
+
+async fn watched_with(
+    name: &str,
+    seed: u64,
+    notifier: Notifier,
+    setup: impl FnOnce(&mut Config, &hydra::cell::SimNode),
+) -> Watched {
     let dir = tmp(name);
     let (sim, mut cfg) = served(seed, &dir).await;
     setup(&mut cfg, &sim);
     store_truth(&dir, &sim.truth);
-    let (h, tx, log) = spawn_daemon(&cfg);
+    let (h, tx, log) = spawn_daemon_with(&cfg, notifier);
     wait_for(&log, "a first check", Duration::from_secs(60), |s| {
         s.last_robot_check.is_some()
     })
@@ -625,8 +646,31 @@ fn knocked(t: &Isometry3<f64>, dx: f64, deg: f64) -> Isometry3<f64> {
     )
 }
 
+/// Notifications received, with when.
+type Notified = Arc<Mutex<Vec<(Instant, String)>>>;
+
+/// What systemd would receive on a notify socket.
+fn notify_listener(dir: &Path) -> (Notifier, Notified) {
+    let path = dir.join("notify.sock");
+    let _ = std::fs::remove_file(&path);
+    let sock = std::os::unix::net::UnixDatagram::bind(&path).unwrap();
+    let got = Arc::new(Mutex::new(Vec::new()));
+    let g = got.clone();
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 256];
+        while let Ok(n) = sock.recv(&mut buf) {
+            let m = String::from_utf8_lossy(&buf[..n]).into_owned();
+            g.lock().unwrap().push((Instant::now(), m));
+        }
+    });
+    let n = Notifier::new(path.display().to_string(), Some(Duration::from_secs(2)));
+    (n, got)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daemon_detects_a_knocked_camera_and_recalibrates() {
+    let notify_dir = tmp("daemon-knock-notify");
+    let (notifier, notified) = notify_listener(&notify_dir);
     let Watched {
         sim,
         dir,
@@ -634,7 +678,7 @@ async fn daemon_detects_a_knocked_camera_and_recalibrates() {
         tx,
         log,
         ..
-    } = watched("daemon-knock", 7, |_, _| {}).await;
+    } = watched_with("daemon-knock", 7, notifier, |_, _| {}).await;
     // Still camera: several conclusive checks, no detection.
     tokio::time::sleep(Duration::from_secs(5)).await;
     assert!(
@@ -677,6 +721,32 @@ async fn daemon_detects_a_knocked_camera_and_recalibrates() {
         .map(|(_, s)| format!("{}: {}", s.state, s.message))
         .collect();
     assert_eq!(state["state"], "stopping", "{states:#?}");
+    // systemd heard READY, a watchdog ping at least every half interval (1 s) all along,
+    // through the recalibration with motion, and STOPPING.
+    let n = notified.lock().unwrap().clone();
+    let ready = n.iter().position(|(_, m)| m == "READY=1").expect("READY");
+    let stopping = n
+        .iter()
+        .position(|(_, m)| m == "STOPPING=1")
+        .expect("STOPPING");
+    let pings: Vec<Instant> = n[ready..stopping]
+        .iter()
+        .filter(|(_, m)| m == "WATCHDOG=1")
+        .map(|(t, _)| *t)
+        .collect();
+    let gap = pings
+        .windows(2)
+        .map(|w| (w[1] - w[0]).as_secs_f64())
+        .fold(0.0, f64::max);
+    eprintln!("watchdog: {} pings, longest gap {gap:.2} s", pings.len());
+    // The pings span the detection and the whole recalibration, up to STOPPING.
+    let (first, last, end) = (pings[0], pings[pings.len() - 1], n[stopping].0);
+    assert!(
+        first <= seen && end >= done,
+        "pings from before the detection to the stop"
+    );
+    let gap = gap.max((end - last).as_secs_f64());
+    assert!(gap < 1.5, "the watchdog went {gap:.2} s without a ping");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -850,6 +920,184 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     assert!(log.lock().unwrap().iter().all(|(_, s)| s.detections == 0));
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
+/// Puts on the trigger key every half second until `until` (zenoh may lose the first put of
+/// a new session).
+async fn keep_asking(cfg: &Config, until: Duration) {
+    let node = Node::open(&cfg.zenoh, "asker").await.unwrap();
+    let end = Instant::now() + until;
+    while Instant::now() < end {
+        node.put_key(&cfg.daemon.trigger_key, b"now".to_vec())
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restart_never_moves_the_arm_on_what_was_pending_before_it() {
+    for stored in [true, false] {
+        // A daemon stopped mid-recalibration (policy: immediately, motion enabled) left this.
+        let dir = tmp(&format!("daemon-restart-{stored}"));
+        let (sim, cfg) = served(11, &dir).await;
+        if stored {
+            store_truth(&dir, &sim.truth);
+        }
+        let left = Status {
+            state: DaemonState::Recalibrating,
+            message: "session with motion".into(),
+            ..Default::default()
+        };
+        std::fs::write(
+            dir.join("daemon-state.json"),
+            serde_json::to_string(&left).unwrap(),
+        )
+        .unwrap();
+        let before = sim.robot.true_joint_values();
+        let (h, tx, log) = spawn_daemon(&cfg);
+        tokio::time::sleep(Duration::from_secs(6)).await;
+        let l = log.lock().unwrap().clone();
+        let last = &l.last().unwrap().1;
+        eprintln!(
+            "after a restart (stored: {stored}): {}: {}",
+            last.state, last.message
+        );
+        assert_eq!(before, sim.robot.true_joint_values(), "the arm moved");
+        assert!(l.iter().all(|(_, s)| s.state != DaemonState::Recalibrating));
+        if stored {
+            assert!(l.iter().any(|(_, s)| s.message.contains("waits for a new")));
+            assert!(
+                l.iter()
+                    .filter(|(_, s)| s.last_robot_check.is_some())
+                    .count()
+                    >= 3
+            );
+        } else {
+            assert_eq!(last.state, DaemonState::Uncalibrated);
+        }
+        tx.send(true).unwrap();
+        h.await.unwrap().unwrap();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_trigger_waits_for_what_the_policy_allows() {
+    let Watched {
+        sim,
+        cfg,
+        h,
+        tx,
+        log,
+        ..
+    } = watched("daemon-when-idle", 12, |cfg, _| {
+        cfg.daemon.policy = Policy::WhenIdle;
+        cfg.daemon.idle_seconds = 1000.0;
+    })
+    .await;
+    let before = sim.robot.true_joint_values();
+    keep_asking(&cfg, Duration::from_secs(6)).await;
+    let l = log.lock().unwrap().clone();
+    assert!(
+        l.iter()
+            .any(|(_, s)| s.message == "recalibration requested"),
+        "the request was not heard"
+    );
+    assert!(l.iter().all(|(_, s)| s.state != DaemonState::Recalibrating));
+    assert_eq!(before, sim.robot.true_joint_values(), "the arm moved");
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn calibrate_refuses_before_moving_when_its_outputs_cannot_be_written() {
+    let dir = tmp("calibrate-unwritable");
+    let (sim, mut cfg) = served(13, &dir).await;
+    let before = sim.robot.true_joint_values();
+    let attempt = |cfg: Config| async move {
+        let (_tx, rx) = tokio::sync::watch::channel(false);
+        calibrate_cell(
+            &cfg,
+            &CalibrateOptions {
+                yes: true,
+                ..Default::default()
+            },
+            rx,
+            |_| true,
+            |_| {},
+        )
+        .await
+        .err()
+        .expect("refused")
+        .to_string()
+    };
+    // The output folder is a file.
+    let file = dir.join("not-a-folder");
+    std::fs::write(&file, b"x").unwrap();
+    cfg.session.output_dir = file.clone();
+    let e = attempt(cfg.clone()).await;
+    assert!(e.contains("not-a-folder"), "{e}");
+    // Not enough room for the session's bag.
+    cfg.session.output_dir = dir.join("out");
+    cfg.session.min_free_mb = u64::MAX / 2_000_000;
+    let e = attempt(cfg.clone()).await;
+    assert!(e.contains("MB free") && e.contains("min_free_mb"), "{e}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(before, sim.robot.true_joint_values(), "the arm moved");
+    assert!(!dir.join("out").join("result.json").exists());
+    // Nothing left behind but the (empty) output folder.
+    assert_eq!(std::fs::read_dir(dir.join("out")).unwrap().count(), 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn daemon_keeps_running_and_retries_when_its_result_cannot_be_written() {
+    let Watched {
+        sim,
+        dir,
+        h,
+        tx,
+        log,
+        ..
+    } = watched("daemon-unwritable", 14, |_, _| {}).await;
+    let stored = std::fs::read(dir.join("result.json")).unwrap();
+    // Where the previous result would go, a file stands: every write of a new one fails.
+    let _ = std::fs::remove_dir_all(dir.join("history"));
+    std::fs::write(dir.join("history"), b"in the way").unwrap();
+    sim.robot
+        .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.01, 0.3));
+    let failed = wait_for(&log, "the failed write", Duration::from_secs(240), |s| {
+        s.state == DaemonState::Error && s.message.contains("cannot be written")
+    })
+    .await;
+    let msg = log.lock().unwrap().last().unwrap().1.message.clone();
+    eprintln!("unwritable: {msg}");
+    assert_eq!(std::fs::read(dir.join("result.json")).unwrap(), stored);
+    let state: Status =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("daemon-state.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        state.state,
+        DaemonState::Error,
+        "the state file says {:?}",
+        state.state
+    );
+    assert!(!h.is_finished(), "the daemon exited");
+    // Room again: the write is retried and the new calibration adopted.
+    std::fs::remove_file(dir.join("history")).unwrap();
+    let done = wait_for(&log, "the retried write", Duration::from_secs(30), |s| {
+        s.recalibrations >= 1 && s.state == DaemonState::Calibrated
+    })
+    .await;
+    eprintln!(
+        "written {:.1} s after room came back",
+        (done - failed).as_secs_f64()
+    );
+    let r: hydra::report::CalibrationResult =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    let (dt, dr) = difference(&r.transform(), &sim.robot.true_camera());
+    assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
 }

@@ -43,7 +43,10 @@ impl Rgb {
             }
         };
         let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
-        if w == 0 || h == 0 || step < w * bpp || img.data.len() < step * (h - 1) + w * bpp {
+        let need = step
+            .checked_mul(h.saturating_sub(1))
+            .and_then(|v| v.checked_add(w.checked_mul(bpp)?));
+        if w == 0 || h == 0 || step < w * bpp || need.is_none_or(|n| img.data.len() < n) {
             return Err(Sam2Error(format!(
                 "{source}: {w}x{h} image with step {step} and {} bytes is inconsistent",
                 img.data.len()

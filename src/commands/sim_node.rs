@@ -18,6 +18,8 @@ pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
     let mut settings = cfg.zenoh.clone();
     if let Some(l) = a.listen {
+        // It routes between the clients that connect to it, as a cell's router does.
+        settings.mode = "router".into();
         settings.listen = vec![l];
         settings.connect.clear();
         settings.multicast_scouting = false;

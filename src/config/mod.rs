@@ -122,6 +122,24 @@ impl Config {
         if let Some(p) = &mut self.zenoh.config_file {
             at(p);
         }
+        if let Some(o) = &mut self.daemon.operators {
+            if let Some(p) = &mut o.users {
+                at(p);
+            }
+        }
+        // Certificates, keys and password files inside zenoh's own sections.
+        let z = &mut self.zenoh;
+        let o = self.daemon.operators.as_mut();
+        for v in [
+            z.tls.as_mut(),
+            z.auth.as_mut(),
+            o.and_then(|o| o.tls.as_mut()),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            resolve_files(v, base);
+        }
     }
 
     fn validate(&self) -> Result<(), String> {
@@ -136,5 +154,24 @@ impl Config {
             return Err("`robot.mesh_points` must be at least 1".into());
         }
         Ok(())
+    }
+}
+
+/// Resolves the file names in a zenoh TLS or auth section (`*_certificate`, `*_private_key`,
+/// `dictionary_file`) against `base`.
+fn resolve_files(v: &mut serde_json::Value, base: &Path) {
+    let Some(map) = v.as_object_mut() else {
+        return;
+    };
+    for (k, x) in map.iter_mut() {
+        let file =
+            k.ends_with("_certificate") || k.ends_with("_private_key") || k == "dictionary_file";
+        match x {
+            serde_json::Value::String(s) if file && !Path::new(s.as_str()).is_absolute() => {
+                *s = base.join(s.as_str()).display().to_string();
+            }
+            serde_json::Value::Object(_) => resolve_files(x, base),
+            _ => {}
+        }
     }
 }

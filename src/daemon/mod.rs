@@ -9,6 +9,7 @@
 pub mod check;
 pub mod drift;
 pub mod monitor;
+pub mod operators;
 pub mod service;
 pub mod settings;
 pub mod status;

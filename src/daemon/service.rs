@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use drivers::msg::{JointState, Time, TransformStamped};
 use drivers::ros_zenoh::node::Handle;
-use drivers::ros_zenoh::ZenohSettings;
+use drivers::ros_zenoh::{Node, ZenohSettings};
 use drivers::{Camera, Capture, Recording, RgbdFrame, Robot};
 use tokio::sync::watch;
 use tokio::time::Instant;
@@ -134,8 +134,10 @@ struct Daemon<'a, F: FnMut(&Status)> {
     shared: Arc<Shared>,
     /// A put on the trigger key since the last step.
     requested: Arc<Mutex<bool>>,
+    /// Where the status goes: the operators' session, else the cell's.
+    status_node: Arc<Node>,
     _status_queryable: Handle,
-    _trigger: Handle,
+    _trigger: Option<Handle>,
     dir: PathBuf,
     state_path: PathBuf,
     /// The state last written to the state file.
@@ -180,21 +182,41 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let restored: Option<Status> = drivers::read_bounded(&state_path, 16 << 20)
             .ok()
             .and_then(|t| serde_json::from_slice(&t).ok());
+        // Status and requests on the operators' own authenticated session when there is one;
+        // without it the status is on the cell's network and no request is accepted.
+        let operators = match &d.operators {
+            Some(o) => {
+                let s = o.settings(&d.status_key, &d.trigger_key);
+                Some(Node::open(&s, "hydra_operators").await?)
+            }
+            None => {
+                tracing::warn!(
+                    "no [daemon.operators]: recalibration requests on `{}` are not accepted",
+                    d.trigger_key
+                );
+                None
+            }
+        };
+        let status_node = operators.clone().unwrap_or_else(|| cell.node.clone());
         let sh = shared.clone();
-        let status_queryable = cell
-            .node
+        let status_queryable = status_node
             .serve_key(&d.status_key, move || {
                 serde_json::to_vec(&sh.get()).unwrap_or_default()
             })
             .await?;
         let requested = Arc::new(Mutex::new(false));
-        let rq = requested.clone();
-        let trigger = cell
-            .node
-            .subscribe_key(&d.trigger_key, move |_| {
-                *rq.lock().expect("trigger lock") = true
-            })
-            .await?;
+        let trigger = match &operators {
+            Some(node) => {
+                let rq = requested.clone();
+                Some(
+                    node.subscribe_key(&d.trigger_key, move |_| {
+                        *rq.lock().expect("trigger lock") = true
+                    })
+                    .await?,
+                )
+            }
+            None => None,
+        };
         let statics = cell.statics(c.topics.cell.tf_wait()).await?;
         let current = outputs::previous(dir);
         if let Some(r) = &current {
@@ -225,6 +247,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             statics,
             shared,
             requested,
+            status_node,
             _status_queryable: status_queryable,
             _trigger: trigger,
             dir: dir.to_path_buf(),
@@ -270,7 +293,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     /// Publishes `s` on the status key (without waiting) and shows it to `on_status`.
     fn announce(&mut self, s: &Status) {
         let bytes = serde_json::to_vec(s).unwrap_or_default();
-        let node = self.cell.node.clone();
+        let node = self.status_node.clone();
         let key = self.c.daemon.status_key.clone();
         tokio::spawn(async move {
             let _ = node.put_key(&key, bytes).await;
@@ -357,6 +380,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         // A request counts until it is served; it makes a recalibration pending, and the
         // policy still says when it may run (on request: at once; when idle: once idle).
         if std::mem::take(&mut *self.requested.lock().expect("trigger lock")) {
+            self.shared.edit(|s| s.requests += 1);
             self.pending = true;
             self.wanted = true;
             if self.shared.get().state != DaemonState::Collecting {
@@ -584,8 +608,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let s = self.shared.get();
         (self.on_status)(&s);
         let _ = self
-            .cell
-            .node
+            .status_node
             .put_key(
                 &self.c.daemon.status_key,
                 serde_json::to_vec(&s).unwrap_or_default(),

@@ -3,6 +3,8 @@
 
 use serde::Deserialize;
 
+use crate::daemon::operators::Operators;
+
 /// When a recalibration may start once the camera moved.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -49,10 +51,13 @@ pub struct DaemonConfig {
     /// ... each this far (rad, max over joints) from the others.
     pub passive_min_change: f64,
     pub status_key: String,
-    /// Any put on this key requests a recalibration (guard it with zenoh's access control).
+    /// A put on this key requests a recalibration; only over `operators`, by the names it
+    /// allows (without `[daemon.operators]` no request is accepted).
     pub trigger_key: String,
     /// File name of the restart-safe state, in the session's output folder.
     pub state_file: String,
+    /// Who may request a recalibration and read the status, and how they connect.
+    pub operators: Option<Operators>,
 }
 
 impl Default for DaemonConfig {
@@ -71,6 +76,7 @@ impl Default for DaemonConfig {
             status_key: "hydra/status".into(),
             trigger_key: "hydra/trigger".into(),
             state_file: "daemon-state.json".into(),
+            operators: None,
         }
     }
 }
@@ -86,6 +92,9 @@ impl DaemonConfig {
             return Err(
                 "`daemon.check_period` > 0 and 1 <= `trigger` <= `window` are needed".into(),
             );
+        }
+        if let Some(o) = &self.operators {
+            o.validate()?;
         }
         Ok(())
     }

@@ -56,6 +56,8 @@ pub struct Status {
     pub last_robot_check: Option<DriftCheck>,
     pub last_background_check: Option<DriftCheck>,
     pub detections: usize,
+    /// Recalibration requests accepted (over `[daemon.operators]`).
+    pub requests: usize,
     pub recalibrations: usize,
     pub stamp: f64,
 }

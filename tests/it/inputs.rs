@@ -561,3 +561,32 @@ fn a_flipped_byte_in_the_bag_is_an_error_or_changes_nothing() {
     }
     eprintln!("60 flips: {refused} refused, {unchanged} without effect");
 }
+
+#[test]
+fn the_shipped_cell_config_loads_and_moves_nothing_by_default() {
+    let cfg = Config::load(&root().join("config/cell.toml")).unwrap();
+    assert!(!cfg.session.motion_enabled);
+    assert_eq!(cfg.session.cell, hydra::cell::CellKind::Zenoh);
+    assert_eq!(cfg.zenoh.mode, "client");
+    assert!(cfg.zenoh.listen.is_empty() && !cfg.zenoh.multicast_scouting);
+    assert!(cfg.daemon.operators.is_none());
+    // The unit runs it as installed.
+    let unit = std::fs::read_to_string(root().join("config/hydra.service")).unwrap();
+    assert!(unit.contains("--config /etc/hydra/cell.toml") && unit.contains("config/cell.toml"));
+    // And its commented operators section, uncommented, is valid.
+    let text = std::fs::read_to_string(root().join("config/cell.toml")).unwrap();
+    let i = text.find("# [daemon.operators]").unwrap();
+    let open: String = text[..i].to_string()
+        + &text[i..]
+            .lines()
+            .map(|l| l.strip_prefix("# ").unwrap_or(l))
+            .collect::<Vec<_>>()
+            .join("\n");
+    let c = Config::from_str(&open, &root().join("config/cell.toml")).unwrap();
+    let o = c.daemon.operators.unwrap();
+    assert_eq!(o.trigger, vec!["operator".to_string()]);
+    assert!(o.tls.unwrap()["root_ca_certificate"]
+        .as_str()
+        .unwrap()
+        .ends_with("config/tls/ca.pem"));
+}

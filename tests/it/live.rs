@@ -824,14 +824,20 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
         cfg.session.motion_enabled = false;
         cfg.daemon.policy = Policy::OnRequest;
         cfg.daemon.passive_poses = 5;
+        allow_operator(cfg);
         sim.robot
             .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.01, 0.5));
     })
     .await;
     // Someone asks for a recalibration; the robot goes about its own work meanwhile.
-    let node = Node::open(&cfg.zenoh, "trigger").await.unwrap();
+    let node = Node::open(&cfg.zenoh, "cell user").await.unwrap();
+    let operator = Node::open(&operator_login(&cfg), "operator").await.unwrap();
     // A put before zenoh has routed the new session can be lost: ask until the daemon heard.
-    let (n2, key, l2) = (node.clone(), cfg.daemon.trigger_key.clone(), log.clone());
+    let (n2, key, l2) = (
+        operator.clone(),
+        cfg.daemon.trigger_key.clone(),
+        log.clone(),
+    );
     let asker = tokio::spawn(async move {
         while !l2
             .lock()
@@ -927,7 +933,7 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
 /// Puts on the trigger key every half second until `until` (zenoh may lose the first put of
 /// a new session).
 async fn keep_asking(cfg: &Config, until: Duration) {
-    let node = Node::open(&cfg.zenoh, "asker").await.unwrap();
+    let node = Node::open(&operator_login(cfg), "asker").await.unwrap();
     let end = Instant::now() + until;
     while Instant::now() < end {
         node.put_key(&cfg.daemon.trigger_key, b"now".to_vec())
@@ -995,6 +1001,7 @@ async fn a_trigger_waits_for_what_the_policy_allows() {
     } = watched("daemon-when-idle", 12, |cfg, _| {
         cfg.daemon.policy = Policy::WhenIdle;
         cfg.daemon.idle_seconds = 1000.0;
+        allow_operator(cfg);
     })
     .await;
     let before = sim.robot.true_joint_values();
@@ -1100,4 +1107,30 @@ async fn daemon_keeps_running_and_retries_when_its_result_cannot_be_written() {
     assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
+}
+
+/// Lets the operator `alice` (user/password over TCP on a loopback port of its own) request
+/// recalibrations.
+fn allow_operator(cfg: &mut Config) {
+    let dir = tmp(&format!("operators-{}", free_port()));
+    let users = dir.join("users.txt");
+    std::fs::write(&users, "alice:wonderland\n").unwrap();
+    cfg.daemon.operators = Some(hydra::daemon::operators::Operators {
+        listen: vec![format!("tcp/127.0.0.1:{}", free_port())],
+        tls: None,
+        users: Some(users),
+        trigger: vec!["alice".into()],
+        status: vec![],
+    });
+}
+
+/// How `alice` reaches the daemon of `cfg`.
+fn operator_login(cfg: &Config) -> ZenohSettings {
+    let ops = cfg.daemon.operators.as_ref().expect("operators");
+    ZenohSettings {
+        mode: "client".into(),
+        connect: ops.listen.clone(),
+        auth: Some(serde_json::json!({"usrpwd": {"user": "alice", "password": "wonderland"}})),
+        ..Default::default()
+    }
 }

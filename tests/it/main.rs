@@ -9,5 +9,6 @@ mod live;
 mod offline;
 mod robot;
 mod sam2;
+mod security;
 mod sim;
 mod zenoh;

@@ -35,17 +35,23 @@ pub struct ZenohSettings {
     pub config_file: Option<PathBuf>,
     /// zenoh's `access_control` section, as JSON (inline TOML tables convert).
     pub access_control: Option<serde_json::Value>,
-    /// zenoh's `transport.link.tls` section (needs the `transport_tls` feature of zenoh).
+    /// zenoh's `transport.link.tls` section: certificates, keys, `enable_mtls`.
     pub tls: Option<serde_json::Value>,
+    /// zenoh's `transport.auth` section: `usrpwd` (user, password, dictionary_file).
+    pub auth: Option<serde_json::Value>,
 }
 
+/// Where a cell's zenoh router usually is: zenoh-bridge-ros2dds and rmw_zenohd listen here.
+pub const LOCAL_ROUTER: &str = "tcp/127.0.0.1:7447";
+
 impl Default for ZenohSettings {
+    /// A client of the router on this machine: nothing listens, nothing is scouted.
     fn default() -> Self {
         Self {
-            mode: "peer".into(),
-            connect: Vec::new(),
+            mode: "client".into(),
+            connect: vec![LOCAL_ROUTER.into()],
             listen: Vec::new(),
-            multicast_scouting: true,
+            multicast_scouting: false,
             gossip: true,
             layout: "bridge".into(),
             namespace: String::new(),
@@ -54,6 +60,7 @@ impl Default for ZenohSettings {
             config_file: None,
             access_control: None,
             tls: None,
+            auth: None,
         }
     }
 }
@@ -132,6 +139,9 @@ impl ZenohSettings {
         }
         if let Some(t) = &self.tls {
             set("transport/link/tls", t.to_string())?;
+        }
+        if let Some(a) = &self.auth {
+            set("transport/auth", a.to_string())?;
         }
         Ok(c)
     }

@@ -51,6 +51,15 @@ pub fn load_mesh_file(path: &Path) -> Result<TriMesh, RobotError> {
         msg,
     };
     let bytes = drivers::read_bounded(path, 1 << 30).map_err(|e| bad(e.reason()))?;
+    parse_mesh(&bytes, path)
+}
+
+/// A mesh from the bytes of a file named `path` (its extension says the format).
+pub fn parse_mesh(bytes: &[u8], path: &Path) -> Result<TriMesh, RobotError> {
+    let bad = |msg: String| RobotError::Mesh {
+        path: path.to_path_buf(),
+        msg,
+    };
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
@@ -58,9 +67,9 @@ pub fn load_mesh_file(path: &Path) -> Result<TriMesh, RobotError> {
         .to_ascii_lowercase();
     let loader = mesh_loader::Loader::default();
     let scene = match ext.as_str() {
-        "stl" => loader.load_stl_from_slice(&bytes, path),
-        "obj" => loader.load_obj_from_slice(&bytes, path),
-        "dae" => loader.load_collada_from_slice(&bytes, path),
+        "stl" => loader.load_stl_from_slice(bytes, path),
+        "obj" => loader.load_obj_from_slice(bytes, path),
+        "dae" => loader.load_collada_from_slice(bytes, path),
         other => {
             return Err(bad(format!(
                 "unsupported mesh format `.{other}` (supported: .stl, .obj, .dae)"
@@ -91,7 +100,7 @@ pub fn load_mesh_file(path: &Path) -> Result<TriMesh, RobotError> {
     Ok(out)
 }
 
-fn box_mesh(s: &Vector3<f64>) -> TriMesh {
+pub(crate) fn box_mesh(s: &Vector3<f64>) -> TriMesh {
     let h = s / 2.0;
     let vertices = (0..8)
         .map(|i| {

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Builds the fuzz targets and runs each for $1 seconds (default 20) from fresh seeds, with
+# libFuzzer's memory limits: a panic, an abort or an allocation past them fails the run.
+# Needs cargo-fuzz (`cargo install cargo-fuzz --locked`); the stable toolchain, no sanitizer.
+set -euo pipefail
+cd "$(dirname "$0")"
+seconds=${1:-20}
+export RUSTC_BOOTSTRAP=1
+cargo fuzz build -s none
+bash seeds.sh "${HYDRA_BIN:-target/debug/hydra}"
+for t in cdr images config robot bag; do
+  corpus=corpus/$t
+  mkdir -p "$corpus"
+  cp -n seeds/$t/* "$corpus/" 2>/dev/null || true
+  len=4096
+  case $t in robot) len=65536 ;; bag) len=300000 ;; config) len=8192 ;; esac
+  echo "fuzz $t: ${seconds} s"
+  cargo fuzz run -s none "$t" "$corpus" -- -max_total_time="$seconds" \
+    -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len="$len" 2>&1 | tail -n 3
+done

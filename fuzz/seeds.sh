@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Seeds for the fuzz targets, made from the repository (nothing binary is committed): the
+# configs, a URDF and a mesh's first bytes, a few CDR images, and a tiny simulated bag written
+# by the hydra binary given as $1 (default target/debug/hydra).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+hydra=${1:-target/debug/hydra}
+out=fuzz/seeds
+rm -rf "$out"
+mkdir -p "$out"/{bag,images,robot,config,cdr}
+cp config/*.toml "$out/config/"
+cp tests/fixtures/example-robot-data/robots/xarm_description/urdf/xarm7.urdf "$out/robot/"
+head -c 3000 tests/fixtures/example-robot-data/robots/xarm_description/meshes/xarm7/visual/link1.stl > "$out/robot/stl"
+python3 - "$out/images" <<'PY'
+import struct, sys
+d = sys.argv[1]
+def s(x):
+    b = x.encode() + b'\0'
+    return struct.pack('<I', len(b)) + b
+def pad(buf, n):
+    while (len(buf) - 4) % n:
+        buf += b'\0'
+    return buf
+def image(w, h, enc, bpp, data):
+    b = bytearray(b'\x00\x01\x00\x00') + struct.pack('<iI', 1, 2) + s('cam')
+    b = pad(b, 4) + struct.pack('<II', h, w) + s(enc) + bytes([0])
+    b = pad(b, 4) + struct.pack('<I', w * bpp) + struct.pack('<I', len(data)) + data
+    return bytes(b)
+open(f'{d}/d16', 'wb').write(image(2, 2, '16UC1', 2, bytes([0xe8, 3, 0, 0, 0xd0, 7, 1, 0])))
+open(f'{d}/m8', 'wb').write(image(3, 1, 'mono8', 1, bytes([0, 255, 128])))
+open(f'{d}/f32', 'wb').write(image(1, 1, '32FC1', 4, struct.pack('<f', 1.5)))
+PY
+cp "$out"/images/* "$out/cdr/"
+root=$(pwd)
+cat > "$out/tiny-sim.toml" <<TOML
+[robot]
+urdf = "$root/tests/fixtures/example-robot-data/robots/xarm_description/urdf/xarm7.urdf"
+root_link = "link_base"
+mesh_points = 2000
+[robot.packages]
+example-robot-data = "$root/tests/fixtures/example-robot-data"
+[sim]
+camera = "ideal"
+configurations = 3
+width = 32
+height = 24
+min_robot_fraction = 0.01
+boxes = 0
+second_robot = false
+[camera]
+color = "/color"
+TOML
+"$hydra" sim --config "$out/tiny-sim.toml" --output "$out/bag/tiny.mcap" > /dev/null
+rm -f "$out/bag/tiny.truth.json" "$out/tiny-sim.toml"

@@ -19,10 +19,43 @@ pub struct Args {
     /// A PNG plot of success rate and error against N.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Instead: planning around unmodelled clutter in this many random cells (every sent
+    /// path checked against the true clutter).
+    #[arg(long)]
+    pub scene_cells: Option<usize>,
+    /// With --scene-cells: boxes placed inside the arm's reach in each cell, besides the
+    /// cell's own clutter.
+    #[arg(long, default_value_t = 3)]
+    pub in_reach: usize,
+    /// With --scene-cells: start at this cell (each cell is drawn from its own index, so a
+    /// run can be repeated from any cell of a longer one).
+    #[arg(long, default_value_t = 0)]
+    pub first_cell: usize,
 }
 
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
+    if let Some(cells) = a.scene_cells {
+        let model = crate::pipeline::load_robot(&cfg.robot, cfg.seed)?;
+        let report = crate::sim::scene_bench::run(
+            &model,
+            &cfg.sim,
+            &pipeline(&cfg),
+            &cfg.plan,
+            crate::sim::scene_bench::Protocol {
+                cells,
+                first: a.first_cell,
+                in_reach: a.in_reach,
+                seed: cfg.seed,
+            },
+            |s| eprintln!("bench: {s}"),
+        )?;
+        print!("{}", report.table());
+        if let Some(out) = a.output {
+            write_json(&out, &report)?;
+        }
+        return Ok(());
+    }
     let protocol = if a.small {
         cfg.bench.small()
     } else {

@@ -8,7 +8,7 @@ use parry3d::shape::{ConvexPolyhedron, Cuboid, Shape};
 
 use crate::robot::{Robot, TriMesh};
 
-fn pose(t: &Isometry3<f64>) -> Pose {
+pub(crate) fn pose(t: &Isometry3<f64>) -> Pose {
     let q = t.rotation.quaternion();
     Pose::from_parts(
         Vector::new(
@@ -46,6 +46,8 @@ pub enum Hit {
     SelfCollision(String, String),
     Floor(String),
     Box(String, usize),
+    /// Too close to what the camera saw of the room.
+    Scene(String),
 }
 
 impl std::fmt::Display for Hit {
@@ -54,6 +56,7 @@ impl std::fmt::Display for Hit {
             Hit::SelfCollision(a, b) => write!(f, "links `{a}` and `{b}` collide"),
             Hit::Floor(l) => write!(f, "link `{l}` reaches into the floor"),
             Hit::Box(l, i) => write!(f, "link `{l}` collides with box {i}"),
+            Hit::Scene(l) => write!(f, "link `{l}` comes too close to what the camera sees"),
         }
     }
 }
@@ -179,6 +182,16 @@ impl CollisionModel {
             }
         }
         None
+    }
+
+    /// The convex hull of link `l` (None for a link without geometry) and its name.
+    pub fn hull(&self, l: usize) -> (Option<&ConvexPolyhedron>, &str) {
+        (self.hulls[l].as_ref(), &self.names[l])
+    }
+
+    /// Whether the floor test exempts link `l` (it rests on the floor).
+    pub fn on_floor(&self, l: usize) -> bool {
+        self.floor.as_ref().is_some_and(|(_, e)| e[l])
     }
 
     /// Pairs checked for self-collision (for reports and tests).

@@ -7,6 +7,7 @@
 //! that leaves a joint no room is refused when the planner is made, before anything moves.
 
 pub mod collision;
+pub mod scene;
 pub mod view;
 
 use std::collections::BTreeMap;
@@ -14,9 +15,14 @@ use std::collections::BTreeMap;
 use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 
+use std::sync::{Arc, RwLock};
+
+use crate::camera::Intrinsics;
+use crate::observe::DepthMap;
 use crate::rng::Rng;
 use crate::robot::RobotModel;
 use collision::{CollisionModel, EnvBox};
+use scene::{Occupancy, SceneParams};
 use view::{log_det, seen, View};
 
 /// A coarse camera pose known before any calibration.
@@ -62,6 +68,18 @@ pub struct PlanConfig {
     pub prior: Option<Prior>,
     /// Surface samples used to judge a view (every k-th of the model's).
     pub view_samples: usize,
+    /// Plan around what the camera sees of the room once the camera pose is known.
+    pub scene: bool,
+    /// Its voxel edge and the thickness given to each seen surface along its ray (m).
+    pub scene_voxel: f64,
+    pub scene_thickness: f64,
+    /// How far behind a seen surface its shadow (unseen space that may be solid) is avoided
+    /// (m).
+    pub scene_shadow: f64,
+    /// Extra distance kept from what was seen when it is placed with a prior (the previous
+    /// calibration, which the camera may have moved away from) rather than this session's
+    /// estimate (m).
+    pub scene_prior_pad: f64,
 }
 
 impl Default for PlanConfig {
@@ -77,8 +95,35 @@ impl Default for PlanConfig {
             near: 0.35,
             prior: None,
             view_samples: 1500,
+            scene: true,
+            scene_voxel: 0.04,
+            scene_thickness: 0.1,
+            scene_shadow: 0.5,
+            scene_prior_pad: 0.05,
         }
     }
+}
+
+/// How a move relates to where the robot has been.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Way {
+    /// Somewhere new.
+    New,
+    /// Back to a configuration the robot stood in (the start).
+    Back,
+    /// The reverse of a move the robot made.
+    Retrace,
+}
+
+/// How a check treats what the camera saw.
+#[derive(Clone, Copy)]
+enum SceneRule<'a> {
+    /// Kept off by the full distance.
+    Full,
+    /// No link nearer than these clearances (per link) or the full distance.
+    NoCloserThan(&'a [f64]),
+    /// Not consulted.
+    Skip,
 }
 
 /// Why a candidate was refused.
@@ -100,6 +145,8 @@ impl Reject {
             Reject::Collision(collision::Hit::SelfCollision(..)) => "self-collision",
             Reject::Collision(collision::Hit::Floor(_)) => "floor",
             Reject::Collision(collision::Hit::Box(..)) => "box",
+            Reject::Collision(collision::Hit::Scene(_)) => "scene",
+            Reject::Path(collision::Hit::Scene(_)) => "scene (path)",
             Reject::Path(_) => "path",
             Reject::Unseen => "poorly seen",
         }
@@ -142,6 +189,13 @@ pub enum PlanError {
     },
     #[error("`plan.{key}` must be a finite number >= 0, is {value}")]
     Setting { key: &'static str, value: f64 },
+    #[error("`plan.{key}` must be within [{lo}, {hi}], is {value}")]
+    Range {
+        key: &'static str,
+        value: f64,
+        lo: f64,
+        hi: f64,
+    },
 }
 
 pub struct Planner<'a> {
@@ -155,6 +209,10 @@ pub struct Planner<'a> {
     bounds: Vec<(f64, f64)>,
     occluders: Vec<(parry3d::math::Pose, parry3d::shape::Cuboid)>,
     stride: usize,
+    /// What the camera has seen of the room (none before the camera pose is known).
+    scene: RwLock<Option<Arc<Occupancy>>>,
+    /// No part of the robot gets farther than this from its base (m).
+    reach: f64,
 }
 
 /// A picked pose with the information it adds.
@@ -175,6 +233,18 @@ impl<'a> Planner<'a> {
         ] {
             if !(value >= 0.0 && value.is_finite()) {
                 return Err(PlanError::Setting { key, value });
+            }
+        }
+        // Bounded: the seen room's grid is (2 reach / scene_voxel)^3 cells.
+        for (key, value, lo, hi) in [
+            ("path_step", cfg.path_step, 1e-3, 0.5),
+            ("scene_voxel", cfg.scene_voxel, 0.01, 0.5),
+            ("scene_thickness", cfg.scene_thickness, 0.0, 1.0),
+            ("scene_shadow", cfg.scene_shadow, 0.0, 5.0),
+            ("scene_prior_pad", cfg.scene_prior_pad, 0.0, 1.0),
+        ] {
+            if !(value >= lo && value <= hi) {
+                return Err(PlanError::Range { key, value, lo, hi });
             }
         }
         let act: Vec<usize> = (0..model.robot.joints.len())
@@ -207,7 +277,37 @@ impl<'a> Planner<'a> {
             &cfg.boxes,
         );
         let stride = (model.samples.points.len() / cfg.view_samples.max(1)).max(1);
+        // An upper bound of the reach: every joint origin stretched out, plus the largest link.
+        let reach = model
+            .robot
+            .joints
+            .iter()
+            .map(|j| j.origin.translation.vector.norm())
+            .sum::<f64>()
+            + model
+                .meshes
+                .iter()
+                .flat_map(|m| m.vertices.iter().map(|v| v.coords.norm()))
+                .fold(0.0, f64::max)
+            + if model
+                .robot
+                .joints
+                .iter()
+                .any(|j| j.kind == crate::robot::JointKind::Prismatic)
+            {
+                model
+                    .robot
+                    .joints
+                    .iter()
+                    .filter(|j| j.kind == crate::robot::JointKind::Prismatic)
+                    .map(|j| j.upper.abs().max(j.lower.abs()))
+                    .sum::<f64>()
+            } else {
+                0.0
+            };
         Ok(Self {
+            scene: RwLock::new(None),
+            reach,
             occluders: cfg.boxes.iter().map(EnvBox::shape).collect(),
             collision,
             act,
@@ -239,8 +339,21 @@ impl<'a> Planner<'a> {
     }
 
     /// Limits (less the margin) and collisions of one configuration (actuated joints, in
-    /// `joint_names` order).
+    /// `joint_names` order), with what the camera saw kept off by the full distance.
     pub fn check_pose(&self, q: &[f64]) -> Result<(), Reject> {
+        self.check_at(q, SceneRule::Full)
+    }
+
+    /// Each link's clearance from what the camera saw at `q`, where the robot is (None without
+    /// a seen room).
+    fn scene_reference(&self, q: &[f64]) -> Option<Vec<f64>> {
+        let scene = self.scene.read().expect("scene lock").clone()?;
+        let poses = self.model.robot.link_poses(&self.full(q));
+        Some(scene.clearance(&self.collision, &poses))
+    }
+
+    /// As `check_pose`, with what the camera saw kept off as `scene` says.
+    fn check_at(&self, q: &[f64], scene: SceneRule) -> Result<(), Reject> {
         if q.len() != self.act.len() {
             return Err(Reject::Limits(format!(
                 "{} values for {} joints",
@@ -258,14 +371,95 @@ impl<'a> Planner<'a> {
             }
         }
         let poses = self.model.robot.link_poses(&self.full(q));
-        match self.collision.check(&poses) {
+        if let Some(h) = self.collision.check(&poses) {
+            return Err(Reject::Collision(h));
+        }
+        let reference = match scene {
+            SceneRule::Skip => return Ok(()),
+            SceneRule::Full => None,
+            SceneRule::NoCloserThan(r) => Some(r),
+        };
+        let seen = self.scene.read().expect("scene lock").clone();
+        match seen.and_then(|s| s.hit(&self.collision, &poses, reference)) {
             Some(h) => Err(Reject::Collision(h)),
             None => Ok(()),
         }
     }
 
-    /// Every configuration on the straight joint-space path, at `path_step`.
+    /// What the camera saw in `frames` (depth, intrinsics, joint values of every joint),
+    /// placed in the base frame with `t_base_camera`, kept off by the padding and `uncertainty`
+    /// (m) more; planning around it from now on (`plan.scene` permitting).
+    pub fn see(
+        &self,
+        frames: &[(&DepthMap, &Intrinsics, &[f64])],
+        t_base_camera: &Isometry3<f64>,
+        uncertainty: f64,
+    ) -> usize {
+        if !self.cfg.scene {
+            return 0;
+        }
+        let p = SceneParams {
+            voxel: self.cfg.scene_voxel,
+            thickness: self.cfg.scene_thickness,
+            shadow: self.cfg.scene_shadow,
+            ..Default::default()
+        };
+        // Any point of a voxel is within half its diagonal of its centre; between two path
+        // checks a link point moves at most about `path_step` times the reach.
+        let swept = 0.5 * self.cfg.path_step * self.reach;
+        let keep_off =
+            self.cfg.padding + uncertainty.max(0.0) + swept + p.voxel * 3f64.sqrt() * 0.5;
+        let mut occ = Occupancy::new(
+            p.voxel,
+            self.reach + self.cfg.padding,
+            keep_off,
+            self.cfg.floor,
+        );
+        for (depth, k, q) in frames {
+            let robot = self.model.robot.link_poses(q);
+            occ.add_frame(depth, k, t_base_camera, &robot, &self.collision, &p);
+        }
+        if let Some((_, k, _)) = frames.first() {
+            occ.block_outside_view(k, t_base_camera);
+        }
+        let n = occ.counts().1;
+        *self.scene.write().expect("scene lock") = Some(Arc::new(occ));
+        n
+    }
+
+    /// A move from `from` (where the robot is) to `to`: the goal and every configuration on
+    /// the straight joint-space path at `path_step` pass limits and collisions. Near what the
+    /// camera saw, no link comes closer than it is at `from` (or at `to` too, on the way
+    /// `Back` to where the robot stood), nor than the keep-off distance; a `Retrace` of a move
+    /// the robot made is not held to what was seen since (it swept that space itself).
+    pub fn check_move(&self, from: &[f64], to: &[f64], way: Way) -> Result<(), Reject> {
+        let reference = match way {
+            Way::Retrace => None,
+            _ => self
+                .scene_reference(from)
+                .map(|a| match self.scene_reference(to) {
+                    Some(b) if way == Way::Back => {
+                        a.iter().zip(&b).map(|(x, y)| x.min(*y)).collect()
+                    }
+                    _ => a,
+                }),
+        };
+        let rule = match (&reference, way) {
+            (_, Way::Retrace) => SceneRule::Skip,
+            (Some(r), _) => SceneRule::NoCloserThan(r),
+            (None, _) => SceneRule::Full,
+        };
+        self.check_at(to, rule)?;
+        self.check_steps(from, to, rule)
+    }
+
+    /// Every configuration on the straight joint-space path, at `path_step` (what the camera
+    /// saw kept off by the full distance).
     pub fn check_path(&self, from: &[f64], to: &[f64]) -> Result<(), Reject> {
+        self.check_steps(from, to, SceneRule::Full)
+    }
+
+    fn check_steps(&self, from: &[f64], to: &[f64], scene: SceneRule) -> Result<(), Reject> {
         let span = from
             .iter()
             .zip(to)
@@ -275,7 +469,7 @@ impl<'a> Planner<'a> {
         for s in 1..=steps {
             let t = s as f64 / steps as f64;
             let q: Vec<f64> = from.iter().zip(to).map(|(a, b)| a + (b - a) * t).collect();
-            match self.check_pose(&q) {
+            match self.check_at(&q, scene) {
                 Ok(()) => {}
                 Err(Reject::Collision(h)) => return Err(Reject::Path(h)),
                 Err(e) => return Err(e),
@@ -341,13 +535,18 @@ impl<'a> Planner<'a> {
         stats: &mut Stats,
     ) -> Option<Pick> {
         let mut best: Option<(f64, Pick)> = None;
+        let reference = self.scene_reference(from);
         for _ in 0..self.cfg.candidates {
             stats.checked += 1;
             let Some(q) = self.random(rng, if view.is_none() { Some(start) } else { None }) else {
                 stats.reject(&Reject::Near(String::new()));
                 continue;
             };
-            if let Err(r) = self.check_pose(&q) {
+            let rule = match &reference {
+                Some(r) => SceneRule::NoCloserThan(r),
+                None => SceneRule::Full,
+            };
+            if let Err(r) = self.check_at(&q, rule) {
                 stats.reject(&r);
                 continue;
             }
@@ -372,7 +571,7 @@ impl<'a> Planner<'a> {
             if best.as_ref().is_some_and(|(b, _)| *b >= score) {
                 continue;
             }
-            if let Err(r) = self.check_path(from, &q) {
+            if let Err(r) = self.check_steps(from, &q, rule) {
                 stats.reject(&r);
                 continue;
             }

@@ -24,7 +24,7 @@ use crate::camera::Intrinsics;
 use crate::error::HydraError;
 use crate::pipeline::{calibrate, DecodedFrame, Inputs, Settings, Stages};
 use crate::plan::view::View;
-use crate::plan::{Planner, Stats};
+use crate::plan::{Planner, Stats, Way};
 use crate::report::CalibrationResult;
 use crate::rng::{stream, Rng};
 use crate::robot::RobotModel;
@@ -120,33 +120,102 @@ impl Captured {
     }
 }
 
+/// How far what the camera saw may be off where an estimate places it: 3 stddev of its
+/// translation, and of its rotation over the camera's distance (m).
+fn uncertainty(r: &CalibrationResult) -> f64 {
+    let t = r.stddev_mm.iter().copied().fold(0.0, f64::max) * 1e-3;
+    let a = r
+        .stddev_deg
+        .iter()
+        .copied()
+        .fold(0.0, f64::max)
+        .to_radians();
+    let range = r.transform().translation.vector.norm();
+    3.0 * (t + a * range)
+}
+
 impl<R: Robot, C: Camera> Session<'_, R, C> {
+    /// Gives the planner what the captures so far show of the room, placed with `t`.
+    fn see_room(&self, got: &Captured, t: &Isometry3<f64>, uncertainty: f64) -> usize {
+        let seen: Vec<(&DecodedFrame, Vec<f64>)> = got
+            .rec
+            .captures
+            .iter()
+            .zip(&got.frames)
+            .filter_map(|(c, f)| {
+                let q = self
+                    .model
+                    .robot
+                    .joint_values(&c.joints.name, &c.joints.position, "scene");
+                Some((f, q.ok()?))
+            })
+            .collect();
+        let frames: Vec<_> = seen
+            .iter()
+            .map(|(f, q)| (&f.depth, &f.intrinsics, q.as_slice()))
+            .collect();
+        self.planner.see(&frames, t, uncertainty)
+    }
+
+    /// Back to `start` after the moves to `sent` (in order): straight there if that path
+    /// stays clear of what the camera saw, else by retracing the moves made.
+    async fn return_to(
+        &self,
+        names: &[String],
+        start: &[f64],
+        sent: &[Vec<f64>],
+        stats: &mut Stats,
+        progress: &mut impl FnMut(&str),
+    ) -> Result<f64, SessionAbort> {
+        let here = positions(names, &self.robot.joint_states().borrow().clone())?;
+        let direct = self.planner.check_move(&here, start, Way::Back);
+        if direct.is_ok() || sent.is_empty() {
+            return self.safe_move(names, start, None, Way::Back, stats).await;
+        }
+        if let Err(r) = direct {
+            progress(&format!(
+                "the way back to the start is refused ({r}): retracing the {} moves made",
+                sent.len()
+            ));
+        }
+        let mut travel = 0.0;
+        for goal in sent
+            .iter()
+            .rev()
+            .skip(1)
+            .chain(std::iter::once(&start.to_vec()))
+        {
+            travel += self
+                .safe_move(names, goal, None, Way::Retrace, stats)
+                .await?;
+        }
+        Ok(travel)
+    }
+
     fn stop_requested(&self) -> bool {
         *self.stop.borrow()
     }
 
     /// Moves to `goal` after checking it (within `near` of `start` when that is given) and its
-    /// path from the measured state; stops the robot on any fault.
+    /// path from the measured state, taken `way`; stops the robot on any fault.
     async fn safe_move(
         &self,
         names: &[String],
         goal: &[f64],
         near: Option<&[f64]>,
+        way: Way,
         stats: &mut Stats,
     ) -> Result<f64, SessionAbort> {
         let s = self.settings;
         let js = self.robot.joint_states().borrow().clone();
         let from = positions(names, &js)?;
-        self.planner
-            .check_pose(goal)
-            .map_err(|r| Abort::Refused(r.to_string()))?;
         if let Some(start) = near {
             self.planner
                 .check_near(start, goal)
                 .map_err(|r| Abort::Refused(r.to_string()))?;
         }
-        if let Err(r) = self.planner.check_path(&from, goal) {
-            *stats.rejected.entry("path (at send)".into()).or_default() += 1;
+        if let Err(r) = self.planner.check_move(&from, goal, way) {
+            *stats.rejected.entry("at send".into()).or_default() += 1;
             return Err(Abort::Refused(r.to_string()).into());
         }
         let duration = move_duration(self.model, names, &from, goal, s.speed);
@@ -240,6 +309,11 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         got.rec.captures.push(c);
         got.frames.push(d);
         progress("captured the start pose");
+        if let Some(t) = self.prior {
+            // Placed with the prior, which the camera may have moved away from: kept off more.
+            let n = self.see_room(&got, &t, self.planner.cfg.scene_prior_pad);
+            progress(&format!("planning around {n} voxels of the room (prior)"));
+        }
         let mut info = Matrix6::zeros();
         while got.rec.captures.len() < s.max_poses {
             if self.stop_requested() {
@@ -281,7 +355,9 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 .into());
             };
             let near = view.is_none().then_some(start.as_slice());
-            travel += self.safe_move(&names, &pick.q, near, &mut stats).await?;
+            travel += self
+                .safe_move(&names, &pick.q, near, Way::New, &mut stats)
+                .await?;
             sent.push(pick.q.clone());
             visited.push(pick.q.clone());
             let (c, d) = self.capture_here(got.rec.captures.len()).await?;
@@ -298,6 +374,8 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                             "estimate from {n}: stddev {:.2}/{:.2}/{:.2} mm",
                             r.stddev_mm[0], r.stddev_mm[1], r.stddev_mm[2]
                         ));
+                        let n_seen = self.see_room(&got, &r.transform(), uncertainty(&r));
+                        progress(&format!("planning around {n_seen} voxels of the room"));
                         estimate = Some(r);
                         if goal && n >= s.min_poses {
                             stopped_early = n < s.max_poses;
@@ -309,7 +387,9 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             }
         }
         if s.return_to_start {
-            travel += self.safe_move(&names, &start, None, &mut stats).await?;
+            travel += self
+                .return_to(&names, &start, &sent, &mut stats, &mut progress)
+                .await?;
             progress("back at the start pose");
         }
         let result = match estimate {

@@ -10,6 +10,7 @@ pub mod plot;
 pub mod protocol;
 pub mod record;
 pub mod scene;
+pub mod scene_bench;
 pub mod sensor;
 
 pub use cell::{Cell, SimConfig};

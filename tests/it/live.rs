@@ -146,6 +146,33 @@ fn a_margin_that_leaves_no_room_is_refused_before_anything_is_planned() {
         let e = Planner::new(&m, cfg).err().expect("refused").to_string();
         assert!(e.contains("plan.near"), "{e}");
     }
+    // A voxel that would make the seen room's grid huge, a path never checked.
+    for (cfg, key) in [
+        (
+            PlanConfig {
+                scene_voxel: 1e-4,
+                ..Default::default()
+            },
+            "plan.scene_voxel",
+        ),
+        (
+            PlanConfig {
+                path_step: 0.0,
+                ..Default::default()
+            },
+            "plan.path_step",
+        ),
+        (
+            PlanConfig {
+                scene_shadow: f64::NAN,
+                ..Default::default()
+            },
+            "plan.scene_shadow",
+        ),
+    ] {
+        let e = Planner::new(&m, cfg).err().expect("refused").to_string();
+        assert!(e.contains(key), "{e}");
+    }
 }
 
 #[test]
@@ -188,6 +215,40 @@ fn poses_before_an_estimate_stay_within_near_of_the_start_and_inside_the_margin(
     edge[0] = j.upper - 0.05;
     let e = planner.check_pose(&edge).unwrap_err().to_string();
     assert!(e.contains("margin") && e.contains("joint1"), "{e}");
+}
+
+/// The planner is told nothing of the clutter (the cell's own and boxes put inside the reach):
+/// it sees it through the camera once an estimate exists. No path sent after that touches it
+/// (the true clutter against the links' hulls), the way back included.
+#[test]
+fn planning_around_the_seen_room_sends_no_path_into_unmodelled_clutter() {
+    let cfg = sim_config();
+    let m = model();
+    let r = hydra::sim::scene_bench::run(
+        &m,
+        &cfg.sim,
+        &hydra::commands::pipeline(&cfg),
+        &cfg.plan,
+        hydra::sim::scene_bench::Protocol {
+            first: 0,
+            cells: 3,
+            in_reach: 3,
+            seed: 11,
+        },
+        |s| eprintln!("{s}"),
+    )
+    .unwrap();
+    eprint!("{}", r.table());
+    for run in &r.runs {
+        assert_eq!(run.touched_after, 0, "{run:?}");
+        assert!(run.voxels > 0 && run.sent_after > 0, "{run:?}");
+        assert_eq!(run.probe_missed, 0, "{run:?}");
+    }
+    // The room is what refuses: some candidates came too near what the camera saw.
+    assert!(r
+        .runs
+        .iter()
+        .any(|r| r.refused_by_scene > 0 && r.probe_refused > 0));
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -4,7 +4,7 @@
 //! bag in memory.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::BufReader;
+use std::io::{BufReader, Seek};
 use std::path::{Path, PathBuf};
 
 use crate::cdr::CdrReader;
@@ -18,8 +18,9 @@ pub const MAX_RECORD: usize = 1 << 30;
 /// (images) only by a fetch.
 pub const SMALL: usize = 64 * 1024;
 
-/// Every message of the MCAP file at `path`, in file order, streamed: chunk and data-section
-/// CRCs checked, records bounded by `MAX_RECORD`; a path that is not a regular file refused.
+/// Every message of the MCAP file at `path`, in file order, streamed: record framing checked
+/// first, chunk and data-section CRCs checked, records bounded by `MAX_RECORD`; a path that is
+/// not a regular file refused.
 fn stream(
     path: &Path,
     mut f: impl FnMut(mcap::Message<'static>) -> Result<(), Error>,
@@ -28,7 +29,10 @@ fn stream(
     if !meta.is_file() {
         return Err(Error::file(path, "is not a regular file"));
     }
-    let file = std::fs::File::open(path).map_err(|e| Error::file(path, e))?;
+    let mut file = std::fs::File::open(path).map_err(|e| Error::file(path, e))?;
+    crate::mcap_framing::check(BufReader::new(&mut file), meta.len())
+        .map_err(|e| Error::file(path, format!("not a readable MCAP file: {e}")))?;
+    file.rewind().map_err(|e| Error::file(path, e))?;
     let options = mcap::sans_io::LinearReaderOptions::default()
         .with_validate_chunk_crcs(true)
         .with_validate_data_section_crc(true)

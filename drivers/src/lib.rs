@@ -8,6 +8,7 @@ pub mod capture;
 pub mod cdr;
 pub mod folder;
 pub mod image_data;
+mod mcap_framing;
 pub mod msg;
 pub mod npy;
 pub mod realsense;

@@ -182,6 +182,41 @@ fn truncated_and_garbage_mcap() {
     }
 }
 
+/// Found by the `bag` fuzz target: an uncompressed chunk whose inner record claims more bytes
+/// than the chunk has left (mcap 0.26 overflows on it in builds with overflow checks).
+#[test]
+fn a_chunk_record_overrunning_its_chunk_is_refused() {
+    let dir = tmp("overrun");
+    let bag = "iU1DQVAwDQoBHAAAAAAAAAAEAAAAcm9zMgAAAAAAAAAALQAAAAAAAAAJNi4wBqWgAQAAAAAAAAD///8uKjf+EyDbAACclxfgmtS/JkKs2onhAQAAAAAHAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAAdGF0ZXMAAAAAAAAAAAAAAAAAAAAAAAAAAABpaWlpaWlpaWlpaWlpaWBpaWlpaWlpaWlpaSZpadqJ4QHAWkwe2BpN8D+gqgUpon9WOh0sBAm07rTECkqHO0pf/V0=";
+    let p = dir.join("overrun.mcap");
+    std::fs::write(&p, base64(bag)).unwrap();
+    let e = drivers::bag::BagScan::scan(&p)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(e.contains("overrun.mcap") && e.contains("MCAP"), "{e}");
+    assert!(drivers::bag::Bag::open(&p).is_err());
+}
+
+/// Standard base64 (for a test input kept as text).
+fn base64(s: &str) -> Vec<u8> {
+    let val = |c: u8| match c {
+        b'A'..=b'Z' => c - b'A',
+        b'a'..=b'z' => c - b'a' + 26,
+        b'0'..=b'9' => c - b'0' + 52,
+        b'+' => 62,
+        _ => 63,
+    };
+    let b: Vec<u8> = s.bytes().filter(|&c| c != b'=').map(val).collect();
+    b.chunks(4)
+        .flat_map(|c| {
+            let n = c.iter().fold(0u32, |a, &x| (a << 6) | x as u32) << (6 * (4 - c.len()));
+            let bytes = [(n >> 16) as u8, (n >> 8) as u8, n as u8];
+            bytes[..c.len() - 1].to_vec()
+        })
+        .collect()
+}
+
 #[test]
 fn misspelt_config_key_is_named() {
     let p = edited_config("misspelt", |t| t.replace("max_points = ", "max_pionts = "));

@@ -478,6 +478,13 @@ impl<'a> Planner<'a> {
         Ok(())
     }
 
+    /// The point-to-plane information `view` would gather over configurations `qs`.
+    pub fn information(&self, qs: &[Vec<f64>], view: &View) -> Matrix6<f64> {
+        qs.iter()
+            .map(|q| self.view(q, view).information)
+            .fold(Matrix6::zeros(), |a, b| a + b)
+    }
+
     /// What `view` would see of configuration `q`.
     pub fn view(&self, q: &[f64], view: &View) -> view::Seen {
         let (pts, nrm) = self.model.posed(&self.full(q));

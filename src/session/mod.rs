@@ -330,10 +330,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                     camera: camera.clone(),
                 });
             if let Some(v) = &view {
-                info = visited
-                    .iter()
-                    .map(|q| self.planner.view(q, v).information)
-                    .fold(Matrix6::zeros(), |a, b| a + b);
+                info = self.planner.information(&visited, v);
             }
             let Some(pick) = self.planner.next(
                 &here,

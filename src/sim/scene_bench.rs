@@ -50,6 +50,19 @@ pub struct SceneRun {
     pub probe_false: usize,
 }
 
+impl SceneRun {
+    /// A path sent, before or after the first estimate, and whether it touched.
+    fn count(&mut self, after: bool, touched: bool) {
+        let (sent, hit) = if after {
+            (&mut self.sent_after, &mut self.touched_after)
+        } else {
+            (&mut self.sent_before, &mut self.touched_before)
+        };
+        *sent += 1;
+        *hit += touched as usize;
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct SceneReport {
     pub runs: Vec<SceneRun>,
@@ -267,13 +280,9 @@ pub fn run(
                 t_base_camera: t,
                 camera: cell.camera.clone(),
             });
-            let info = match &view {
-                Some(v) => visited
-                    .iter()
-                    .map(|q| planner.view(q, v).information)
-                    .fold(Matrix6::zeros(), |a, b| a + b),
-                None => Matrix6::zeros(),
-            };
+            let info = view
+                .as_ref()
+                .map_or(Matrix6::zeros(), |v| planner.information(&visited, v));
             let Some(pick) = planner.next(
                 &here,
                 &start,
@@ -285,14 +294,7 @@ pub fn run(
             ) else {
                 break;
             };
-            let touched = touches(&here, &pick.q);
-            if view.is_some() {
-                run.sent_after += 1;
-                run.touched_after += touched as usize;
-            } else {
-                run.sent_before += 1;
-                run.touched_before += touched as usize;
-            }
+            run.count(view.is_some(), touches(&here, &pick.q));
             here = pick.q.clone();
             visited.push(pick.q.clone());
             let all = model
@@ -350,14 +352,7 @@ pub fn run(
                 if run.retraced && planner.check_move(&a, &b, Way::Retrace).is_err() {
                     return Err(HydraError::Sim("a retraced move was refused".into()));
                 }
-                let touched = touches(&a, &b);
-                if estimate.is_some() {
-                    run.sent_after += 1;
-                    run.touched_after += touched as usize;
-                } else {
-                    run.sent_before += 1;
-                    run.touched_before += touched as usize;
-                }
+                run.count(estimate.is_some(), touches(&a, &b));
             }
         }
         if run.voxels > 0 {

@@ -191,8 +191,7 @@ fn a_chunk_record_overrunning_its_chunk_is_refused() {
     let p = dir.join("overrun.mcap");
     std::fs::write(&p, base64(bag)).unwrap();
     let e = drivers::bag::BagScan::scan(&p)
-        .err()
-        .expect("refused")
+        .expect_err("refused")
         .to_string();
     assert!(e.contains("overrun.mcap") && e.contains("MCAP"), "{e}");
     assert!(drivers::bag::Bag::open(&p).is_err());

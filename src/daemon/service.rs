@@ -149,6 +149,10 @@ struct Daemon<'a, F: FnMut(&Status)> {
     pending: bool,
     /// A request is being served (with motion forbidden, once enough rest poses are in).
     wanted: bool,
+    /// A recalibration failed or was rejected: without a new request, the next waits until
+    /// then (the wait doubles with each failure in a row).
+    retry_at: Option<Instant>,
+    failures: u32,
     passive: Recording,
     idle_since: Option<Instant>,
     /// A recalibration that passed the gates but could not be written yet (retried).
@@ -258,6 +262,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             checker: Checker::new(model, d.min_matches),
             pending: false,
             wanted: false,
+            retry_at: None,
+            failures: 0,
             passive: Recording {
                 source: "daemon (passive)".into(),
                 captures: Vec::new(),
@@ -301,10 +307,13 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         (self.on_status)(s);
     }
 
-    /// Sets the state and announces it.
+    /// Sets the state, keeps the state file true to it, and announces it.
     fn report(&mut self, state: DaemonState, message: impl Into<String>) {
         self.shared.set(state, message);
         let s = self.shared.get();
+        if Some(s.state) != self.written {
+            self.write_state(&s);
+        }
         self.announce(&s);
     }
 
@@ -362,12 +371,12 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             }
         };
         if before == DaemonState::Error {
-            let state = if self.monitor.moved || self.pending {
-                DaemonState::Moved
-            } else if self.current.is_some() {
-                DaemonState::Calibrated
-            } else {
+            let state = if self.current.is_none() {
                 DaemonState::Uncalibrated
+            } else if self.monitor.moved || self.pending {
+                DaemonState::Moved
+            } else {
+                DaemonState::Calibrated
             };
             self.shared.set(state, "camera frames again");
         }
@@ -383,6 +392,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             self.shared.edit(|s| s.requests += 1);
             self.pending = true;
             self.wanted = true;
+            self.retry_at = None;
             if self.shared.get().state != DaemonState::Collecting {
                 self.shared
                     .set(DaemonState::Moved, "recalibration requested");
@@ -391,6 +401,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let d = self.c.daemon;
         let go = self.pending
             && self.unsaved.is_none()
+            && self.retry_at.is_none_or(|t| Instant::now() >= t)
             && match d.policy {
                 Policy::Immediately => true,
                 Policy::WhenIdle => self
@@ -538,9 +549,13 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                         Ok(p) => format!("kept in {}", p.display()),
                         Err(e) => format!("not kept: {e}"),
                     };
+                    let then = self.after_failure();
                     self.shared.set(
                         DaemonState::Moved,
-                        format!("recalibration rejected: {} ({kept})", why.join("; ")),
+                        format!(
+                            "recalibration rejected: {} ({kept}); {then}",
+                            why.join("; ")
+                        ),
                     );
                 }
                 self.passive.captures.clear();
@@ -549,12 +564,31 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 if *self.stop.borrow() {
                     return Ok(Step::Stopped);
                 }
-                self.shared
-                    .set(DaemonState::Error, format!("recalibration failed: {e}"));
+                let then = self.after_failure();
+                self.shared.set(
+                    DaemonState::Error,
+                    format!("recalibration failed: {e}; {then}"),
+                );
                 self.passive.captures.clear();
             }
         }
         Ok(Step::Done)
+    }
+
+    /// After a failed or rejected recalibration: a request is served once (the next waits for
+    /// a new one); otherwise the next attempt waits 30 s, doubling with each failure in a row
+    /// up to 15 min. Says what happens next.
+    fn after_failure(&mut self) -> String {
+        self.failures += 1;
+        let wait = Duration::from_secs(30 * (1u64 << (self.failures - 1).min(5)))
+            .min(Duration::from_secs(900));
+        self.retry_at = Some(Instant::now() + wait);
+        if self.c.daemon.policy == Policy::OnRequest {
+            self.wanted = false;
+            "waiting for a new request".into()
+        } else {
+            format!("trying again in {} s", wait.as_secs())
+        }
     }
 
     /// A recalibration that passed its gates: written (the previous one to history/), then
@@ -578,6 +612,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         self.current = Some(r);
         self.pending = false;
         self.wanted = false;
+        self.retry_at = None;
+        self.failures = 0;
         self.monitor.reset();
         self.checker.clear_reference();
         let c = self.c;

@@ -728,6 +728,48 @@ fn notify_listener(dir: &Path) -> (Notifier, Notified) {
     (n, got)
 }
 
+/// A recalibration that fails (goals abort) is not run again at once: the status says when,
+/// and nothing moves in the meantime.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_failed_recalibration_is_not_repeated_at_once() {
+    let Watched {
+        sim, h, tx, log, ..
+    } = watched("daemon-retry", 7, |_, _| {}).await;
+    let f = sim.robot.faults();
+    f.set(&f.abort_goals, true);
+    sim.robot
+        .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.005, 0.0));
+    let failed = wait_for(
+        &log,
+        "a failed recalibration",
+        Duration::from_secs(120),
+        |s| s.state == DaemonState::Error && s.message.contains("recalibration failed"),
+    )
+    .await;
+    let message = log
+        .lock()
+        .unwrap()
+        .iter()
+        .find(|(t, _)| *t == failed)
+        .map(|(_, s)| s.message.clone())
+        .unwrap();
+    eprintln!("{message}");
+    assert!(message.contains("trying again in 30 s"), "{message}");
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let still = sim.robot.true_joint_values();
+    tokio::time::sleep(Duration::from_secs(10)).await;
+    assert!(
+        log.lock()
+            .unwrap()
+            .iter()
+            .all(|(t, s)| *t <= failed || s.state != DaemonState::Recalibrating),
+        "recalibrated again at once"
+    );
+    assert_eq!(still, sim.robot.true_joint_values(), "the arm moved again");
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daemon_detects_a_knocked_camera_and_recalibrates() {
     let notify_dir = tmp("daemon-knock-notify");

@@ -378,7 +378,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             } else {
                 DaemonState::Calibrated
             };
-            self.shared.set(state, "camera frames again");
+            // What went wrong stays in the message until the next change.
+            let was = self.shared.get().message;
+            let message = if was.starts_with("camera") {
+                "camera frames again".to_string()
+            } else {
+                format!("checking again after: {was}")
+            };
+            self.shared.set(state, message);
         }
         if resting {
             self.check(&frame, &js)?;
@@ -497,6 +504,20 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     async fn recalibrate(&mut self) -> Result<Step, HydraError> {
         let c = self.c;
         let motion = c.session.motion_enabled;
+        // Before anything moves: the result can be written (as `calibrate` checks).
+        let need_mb = if c.session.record {
+            c.session.min_free_mb
+        } else {
+            16
+        };
+        if let Err(e) = outputs::check_writable(&self.dir, need_mb * 1_000_000) {
+            let then = self.after_failure();
+            self.shared.set(
+                DaemonState::Error,
+                format!("recalibration not started, nothing moved: {e}; {then}"),
+            );
+            return Ok(Step::Done);
+        }
         self.shared.set(
             DaemonState::Recalibrating,
             if motion {

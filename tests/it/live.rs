@@ -1161,6 +1161,42 @@ async fn calibrate_refuses_before_moving_when_its_outputs_cannot_be_written() {
     assert_eq!(std::fs::read_dir(dir.join("out")).unwrap().count(), 0);
 }
 
+/// No room for the result: the daemon does not start the recalibration, and says so.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn daemon_moves_nothing_when_its_result_would_have_no_room() {
+    let Watched {
+        sim, h, tx, log, ..
+    } = watched("daemon-no-room", 14, |cfg, _| {
+        cfg.session.min_free_mb = u64::MAX / 2_000_000;
+    })
+    .await;
+    let still = sim.robot.true_joint_values();
+    sim.robot
+        .edit_scene(|c| c.t_base_camera = knocked(&c.t_base_camera, 0.01, 0.3));
+    wait_for(
+        &log,
+        "the refused recalibration",
+        Duration::from_secs(60),
+        |s| {
+            s.state == DaemonState::Error
+                && s.message.contains("nothing moved")
+                && s.message.contains("min_free_mb")
+        },
+    )
+    .await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(still, sim.robot.true_joint_values(), "the arm moved");
+    assert!(
+        log.lock()
+            .unwrap()
+            .iter()
+            .all(|(_, s)| s.state != DaemonState::Recalibrating),
+        "a session started"
+    );
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daemon_keeps_running_and_retries_when_its_result_cannot_be_written() {
     let Watched {

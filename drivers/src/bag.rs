@@ -45,6 +45,25 @@ fn stream(
     Ok(())
 }
 
+/// `name` of `topics` (of the bag at `path`), or an error that lists what the bag has.
+fn topic_in<'a, T>(
+    topics: &'a BTreeMap<String, T>,
+    path: &Path,
+    name: &str,
+) -> Result<&'a T, Error> {
+    topics.get(name).ok_or_else(|| {
+        let have: Vec<&str> = topics.keys().map(String::as_str).collect();
+        Error::topic(
+            name,
+            format!(
+                "not in recording {} (it has: {})",
+                path.display(),
+                have.join(", ")
+            ),
+        )
+    })
+}
+
 fn schema_name(m: &mcap::Message) -> String {
     m.channel
         .schema
@@ -105,17 +124,7 @@ impl BagScan {
 
     /// The topic, or an error that lists what the bag has.
     pub fn topic(&self, name: &str) -> Result<&TopicScan, Error> {
-        self.topics.get(name).ok_or_else(|| {
-            let have: Vec<&str> = self.topics.keys().map(String::as_str).collect();
-            Error::topic(
-                name,
-                format!(
-                    "not in recording {} (it has: {})",
-                    self.path.display(),
-                    have.join(", ")
-                ),
-            )
-        })
+        topic_in(&self.topics, &self.path, name)
     }
 
     /// Every message of a small-message topic decoded as `T` (type and encoding checked),
@@ -220,17 +229,7 @@ impl Bag {
 
     /// The topic, or an error that lists what the bag has.
     pub fn topic(&self, name: &str) -> Result<&Topic, Error> {
-        self.topics.get(name).ok_or_else(|| {
-            let have: Vec<&str> = self.topics.keys().map(String::as_str).collect();
-            Error::topic(
-                name,
-                format!(
-                    "not in recording {} (it has: {})",
-                    self.path.display(),
-                    have.join(", ")
-                ),
-            )
-        })
+        topic_in(&self.topics, &self.path, name)
     }
 
     /// Decodes every message of a topic as `T`, checking type and encoding first.

@@ -137,6 +137,20 @@ impl CalibrationResult {
         }
     }
 
+    /// How far what the camera sees may be off where this result places it: 3 stddev of its
+    /// translation, and of its rotation over the camera's distance (m).
+    pub fn placement_uncertainty(&self) -> f64 {
+        let t = self.stddev_mm.iter().copied().fold(0.0, f64::max) * 1e-3;
+        let a = self
+            .stddev_deg
+            .iter()
+            .copied()
+            .fold(0.0, f64::max)
+            .to_radians();
+        let range = self.transform().translation.vector.norm();
+        3.0 * (t + a * range)
+    }
+
     /// `T_parent_child` as an isometry.
     pub fn transform(&self) -> Isometry3<f64> {
         let [x, y, z] = self.translation_m;

@@ -25,10 +25,7 @@ fn stream(
     path: &Path,
     mut f: impl FnMut(mcap::Message<'static>) -> Result<(), Error>,
 ) -> Result<(), Error> {
-    let meta = std::fs::metadata(path).map_err(|e| Error::file(path, e))?;
-    if !meta.is_file() {
-        return Err(Error::file(path, "is not a regular file"));
-    }
+    let meta = crate::regular_file(path)?;
     let mut file = std::fs::File::open(path).map_err(|e| Error::file(path, e))?;
     crate::mcap_framing::check(BufReader::new(&mut file), meta.len())
         .map_err(|e| Error::file(path, format!("not a readable MCAP file: {e}")))?;

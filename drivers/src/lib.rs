@@ -70,14 +70,20 @@ impl Error {
     }
 }
 
-/// Reads a whole file of at most `max` bytes, naming it on failure: a device, pipe or folder
-/// (`/dev/zero`) or a larger file is refused before anything is read.
-pub fn read_bounded(path: &Path, max: u64) -> Result<Vec<u8>, Error> {
-    use std::io::Read;
+/// The metadata of `path`, which must be a regular file (not a device, pipe or folder).
+pub(crate) fn regular_file(path: &Path) -> Result<std::fs::Metadata, Error> {
     let meta = std::fs::metadata(path).map_err(|e| Error::file(path, e))?;
     if !meta.is_file() {
         return Err(Error::file(path, "is not a regular file"));
     }
+    Ok(meta)
+}
+
+/// Reads a whole file of at most `max` bytes, naming it on failure: a device, pipe or folder
+/// (`/dev/zero`) or a larger file is refused before anything is read.
+pub fn read_bounded(path: &Path, max: u64) -> Result<Vec<u8>, Error> {
+    use std::io::Read;
+    let meta = regular_file(path)?;
     if meta.len() > max {
         return Err(Error::file(
             path,

@@ -149,12 +149,7 @@ pub async fn calibrate_cell(
     let stamp = Time::now();
     let tag = format!("{}{:09}", stamp.sec, stamp.nanosec);
     // Before anything moves: the outputs can be written.
-    let need_mb = if cfg.session.record {
-        cfg.session.min_free_mb
-    } else {
-        16
-    };
-    outputs::check_writable(&dir, need_mb * 1_000_000)?;
+    outputs::check_writable(&dir, cfg.session.min_free_bytes())?;
     let bag = dir.join(format!("session-{tag}.mcap"));
     let recorder = if cfg.session.record {
         Some(Recorder::start(&cell.node, &recorded_topics(cfg), &bag).await?)

@@ -307,9 +307,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         (self.on_status)(s);
     }
 
-    /// Sets the state, keeps the state file true to it, and announces it.
+    /// Sets the state and publishes it.
     fn report(&mut self, state: DaemonState, message: impl Into<String>) {
         self.shared.set(state, message);
+        self.publish();
+    }
+
+    /// Keeps the state file true to the current status and announces it.
+    fn publish(&mut self) {
         let s = self.shared.get();
         if Some(s.state) != self.written {
             self.write_state(&s);
@@ -337,18 +342,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                     self.shared.set(DaemonState::Error, e.to_string());
                 }
             }
-            let s = self.shared.get();
-            if Some(s.state) != self.written {
-                self.write_state(&s);
-            }
-            self.announce(&s);
+            self.publish();
         }
     }
 
     /// One step: a frame, the check, passive collection, requests, maybe a recalibration.
     async fn step(&mut self) -> Result<Step, HydraError> {
         if let Some(r) = self.unsaved.take() {
-            self.adopt(r).await?;
+            self.adopt(r).await;
         }
         let js = self.cell.robot.joint_states().borrow().clone();
         let resting = at_rest(&js, self.c.session.settle_velocity);
@@ -505,12 +506,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let c = self.c;
         let motion = c.session.motion_enabled;
         // Before anything moves: the result can be written (as `calibrate` checks).
-        let need_mb = if c.session.record {
-            c.session.min_free_mb
-        } else {
-            16
-        };
-        if let Err(e) = outputs::check_writable(&self.dir, need_mb * 1_000_000) {
+        if let Err(e) = outputs::check_writable(&self.dir, c.session.min_free_bytes()) {
             let then = self.after_failure();
             self.shared.set(
                 DaemonState::Error,
@@ -564,7 +560,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             Ok(r) => {
                 let why = c.session.gates.check(&r, None);
                 if why.is_empty() {
-                    self.adopt(r).await?;
+                    self.adopt(r).await;
                 } else {
                     let kept = match outputs::write_rejected(&self.dir, &r, &why) {
                         Ok(p) => format!("kept in {}", p.display()),
@@ -615,7 +611,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     /// A recalibration that passed its gates: written (the previous one to history/), then
     /// published. If it cannot be written, the previous one stays on disk and published, the
     /// status says why, and the write is retried at the next step.
-    async fn adopt(&mut self, r: CalibrationResult) -> Result<(), HydraError> {
+    async fn adopt(&mut self, r: CalibrationResult) {
         let tag = format!("{}", Time::now().nanos());
         let path = match outputs::write_result(&self.dir, &r, &tag) {
             Ok(p) => p,
@@ -625,7 +621,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                     format!("the new calibration cannot be written ({e}); the previous one stays published; retrying"),
                 );
                 self.unsaved = Some(r);
-                return Ok(());
+                return;
             }
         };
         self.shared.set_result(path, &r);
@@ -652,7 +648,6 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 format!("recalibrated and written, but not published: {e}"),
             ),
         }
-        Ok(())
     }
 
     /// SIGTERM: motion first, then the rest. A stop during a pending recalibration keeps it

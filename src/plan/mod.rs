@@ -289,22 +289,13 @@ impl<'a> Planner<'a> {
                 .iter()
                 .flat_map(|m| m.vertices.iter().map(|v| v.coords.norm()))
                 .fold(0.0, f64::max)
-            + if model
+            + model
                 .robot
                 .joints
                 .iter()
-                .any(|j| j.kind == crate::robot::JointKind::Prismatic)
-            {
-                model
-                    .robot
-                    .joints
-                    .iter()
-                    .filter(|j| j.kind == crate::robot::JointKind::Prismatic)
-                    .map(|j| j.upper.abs().max(j.lower.abs()))
-                    .sum::<f64>()
-            } else {
-                0.0
-            };
+                .filter(|j| j.kind == crate::robot::JointKind::Prismatic)
+                .map(|j| j.upper.abs().max(j.lower.abs()))
+                .sum::<f64>();
         Ok(Self {
             scene: RwLock::new(None),
             reach,
@@ -435,13 +426,12 @@ impl<'a> Planner<'a> {
     pub fn check_move(&self, from: &[f64], to: &[f64], way: Way) -> Result<(), Reject> {
         let reference = match way {
             Way::Retrace => None,
-            _ => self
+            Way::New => self.scene_reference(from),
+            Way::Back => self
                 .scene_reference(from)
                 .map(|a| match self.scene_reference(to) {
-                    Some(b) if way == Way::Back => {
-                        a.iter().zip(&b).map(|(x, y)| x.min(*y)).collect()
-                    }
-                    _ => a,
+                    Some(b) => a.iter().zip(&b).map(|(x, y)| x.min(*y)).collect(),
+                    None => a,
                 }),
         };
         let rule = match (&reference, way) {
@@ -543,15 +533,15 @@ impl<'a> Planner<'a> {
     ) -> Option<Pick> {
         let mut best: Option<(f64, Pick)> = None;
         let reference = self.scene_reference(from);
+        let rule = match &reference {
+            Some(r) => SceneRule::NoCloserThan(r),
+            None => SceneRule::Full,
+        };
         for _ in 0..self.cfg.candidates {
             stats.checked += 1;
             let Some(q) = self.random(rng, if view.is_none() { Some(start) } else { None }) else {
                 stats.reject(&Reject::Near(String::new()));
                 continue;
-            };
-            let rule = match &reference {
-                Some(r) => SceneRule::NoCloserThan(r),
-                None => SceneRule::Full,
             };
             if let Err(r) = self.check_at(&q, rule) {
                 stats.reject(&r);

@@ -120,20 +120,6 @@ impl Captured {
     }
 }
 
-/// How far what the camera saw may be off where an estimate places it: 3 stddev of its
-/// translation, and of its rotation over the camera's distance (m).
-fn uncertainty(r: &CalibrationResult) -> f64 {
-    let t = r.stddev_mm.iter().copied().fold(0.0, f64::max) * 1e-3;
-    let a = r
-        .stddev_deg
-        .iter()
-        .copied()
-        .fold(0.0, f64::max)
-        .to_radians();
-    let range = r.transform().translation.vector.norm();
-    3.0 * (t + a * range)
-}
-
 impl<R: Robot, C: Camera> Session<'_, R, C> {
     /// Gives the planner what the captures so far show of the room, placed with `t`.
     fn see_room(&self, got: &Captured, t: &Isometry3<f64>, uncertainty: f64) -> usize {
@@ -168,15 +154,12 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         progress: &mut impl FnMut(&str),
     ) -> Result<f64, SessionAbort> {
         let here = positions(names, &self.robot.joint_states().borrow().clone())?;
-        let direct = self.planner.check_move(&here, start, Way::Back);
-        if direct.is_ok() || sent.is_empty() {
-            return self.safe_move(names, start, None, Way::Back, stats).await;
-        }
-        if let Err(r) = direct {
-            progress(&format!(
+        match self.planner.check_move(&here, start, Way::Back) {
+            Err(r) if !sent.is_empty() => progress(&format!(
                 "the way back to the start is refused ({r}): retracing the {} moves made",
                 sent.len()
-            ));
+            )),
+            _ => return self.safe_move(names, start, None, Way::Back, stats).await,
         }
         let mut travel = 0.0;
         for goal in sent
@@ -371,7 +354,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                             "estimate from {n}: stddev {:.2}/{:.2}/{:.2} mm",
                             r.stddev_mm[0], r.stddev_mm[1], r.stddev_mm[2]
                         ));
-                        let n_seen = self.see_room(&got, &r.transform(), uncertainty(&r));
+                        let n_seen = self.see_room(&got, &r.transform(), r.placement_uncertainty());
                         progress(&format!("planning around {n_seen} voxels of the room"));
                         estimate = Some(r);
                         if goal && n >= s.min_poses {

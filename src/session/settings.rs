@@ -67,6 +67,13 @@ impl Default for SessionConfig {
 }
 
 impl SessionConfig {
+    /// Free space the output folder needs before anything moves: `min_free_mb`, or 16 MB
+    /// when no bag is recorded (bytes).
+    pub fn min_free_bytes(&self) -> u64 {
+        let mb = if self.record { self.min_free_mb } else { 16 };
+        mb * 1_000_000
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         if !(self.speed > 0.0 && self.speed <= 1.0) {
             return Err(format!("`session.speed` {} is not in (0, 1]", self.speed));

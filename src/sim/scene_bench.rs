@@ -309,14 +309,8 @@ pub fn run(
                     continue;
                 };
                 let t = r.transform();
-                let sd = r.stddev_mm.iter().copied().fold(0.0, f64::max) * 1e-3
-                    + r.stddev_deg
-                        .iter()
-                        .copied()
-                        .fold(0.0, f64::max)
-                        .to_radians()
-                        * t.translation.vector.norm();
-                estimate = Some((t, 3.0 * sd));
+                let uncertainty = r.placement_uncertainty();
+                estimate = Some((t, uncertainty));
                 let caps: Vec<&drivers::Capture> = rec.captures.iter().collect();
                 let frames = decode_all(&caps, &rec.source)?;
                 let joints: Vec<Vec<f64>> = caps
@@ -332,7 +326,7 @@ pub fn run(
                     .zip(&joints)
                     .map(|(f, q)| (&f.depth, &f.intrinsics, q.as_slice()))
                     .collect();
-                run.voxels = planner.see(&seen, &t, 3.0 * sd);
+                run.voxels = planner.see(&seen, &t, uncertainty);
             }
         }
         // Back to the start as the session ends: straight if the seen room allows, else

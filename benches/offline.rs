@@ -50,9 +50,9 @@ fn main() {
     let s = pipeline(&cfg);
     row(
         "load robot (URDF, meshes, 20k samples)",
-        time(reps, || load_robot(&cfg.robot, 0).unwrap()),
+        time(reps, || load_robot(&cfg.robot).unwrap()),
     );
-    let model = load_robot(&cfg.robot, 0).unwrap();
+    let model = load_robot(&cfg.robot).unwrap();
     let path = recording_path(&cfg.recording, None).unwrap();
     row(
         "read recording (MCAP, CDR, dwells)",
@@ -102,7 +102,7 @@ fn drift(reps: usize) {
     let row = |name: &str, (med, min): (f64, f64)| println!("{name:<40} {med:>12.2} {min:>12.2}");
     let cfg_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sim.toml");
     let cfg = Config::load(&cfg_path).expect("sim config");
-    let model = load_robot(&cfg.robot, 0).unwrap();
+    let model = load_robot(&cfg.robot).unwrap();
     let frame_of = |cell: &Cell, q: &[f64], rng: &mut Rng| -> RgbdFrame {
         let f = cell.render(q);
         let c = cell.measure(&f, q, 0, Default::default(), rng);

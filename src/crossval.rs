@@ -13,7 +13,7 @@ use crate::error::HydraError;
 use crate::pipeline::{
     load_robot, masked_configurations, read_recording, select, InputError, Settings,
 };
-use crate::register::{register, Configuration, Registration};
+use crate::register::{register_with, Configuration, Priors, Registration};
 use crate::rng::{stream, Rng};
 
 #[derive(Clone, Debug, Serialize)]
@@ -65,6 +65,39 @@ fn rms(v: impl Iterator<Item = f64>) -> f64 {
     (s / n.max(1) as f64).sqrt()
 }
 
+/// The priors of a calibration that loads what `learnt` determined: its joint offsets and
+/// depth scale fixed at their estimates, nothing estimated but the pose.
+fn stored(priors: &Priors, learnt: &Registration) -> Priors {
+    let mean = learnt
+        .extension
+        .as_ref()
+        .map_or_else(|| priors.mean.clone(), |f| f.values.clone());
+    Priors {
+        joints: vec![0.0; priors.joints.len()],
+        depth_scale: 0.0,
+        mean,
+    }
+}
+
+/// Every subset of `size` out of `0..n`, in lexicographic order.
+fn combinations(n: usize, size: usize) -> Vec<Vec<usize>> {
+    let mut out = Vec::new();
+    let mut c: Vec<usize> = (0..size).collect();
+    if size > n {
+        return out;
+    }
+    loop {
+        out.push(c.clone());
+        let Some(i) = (0..size).rev().find(|&i| c[i] < n - size + i) else {
+            return out;
+        };
+        c[i] += 1;
+        for j in i + 1..size {
+            c[j] = c[j - 1] + 1;
+        }
+    }
+}
+
 /// Distinct random subsets of `size` out of `n` (all of them if fewer exist than asked).
 fn random_subsets(n: usize, size: usize, count: usize, rng: &mut Rng) -> Vec<Vec<usize>> {
     let mut out: Vec<Vec<usize>> = Vec::new();
@@ -79,17 +112,30 @@ fn random_subsets(n: usize, size: usize, count: usize, rng: &mut Rng) -> Vec<Vec
     out
 }
 
-/// Cross-validates on the recording at `path` with `subsets` random subsets of `size`
-/// configurations.
+/// Which subsets calibrate, and how.
+#[derive(Clone, Copy, Debug)]
+pub enum Protocol {
+    /// `subsets` random subsets of `size` configurations, each calibrated with `[model]`.
+    Random { subsets: usize, size: usize },
+    /// Every split into `size` test configurations and the rest: the rest calibrate with
+    /// `[model]` and the joint offsets (and depth scale) they determine are stored; the test
+    /// configurations then calibrate with those fixed, estimating only the pose.
+    Learn { size: usize },
+}
+
+/// Cross-validates on the recording at `path`: every subset against the all-configuration
+/// estimate (both with `[model]`).
 pub fn crossval(
     robot: &RobotConfig,
     settings: &Settings,
     path: &Path,
-    subsets: usize,
-    size: usize,
+    protocol: Protocol,
     seed: u64,
 ) -> Result<CrossvalReport, HydraError> {
-    let model = load_robot(robot, seed)?;
+    let size = match protocol {
+        Protocol::Random { size, .. } | Protocol::Learn { size } => size,
+    };
+    let model = load_robot(robot)?;
     let rec = read_recording(settings, path, &model.robot)?;
     let caps = select(&rec, None)?;
     if size < 3 || size > caps.len() {
@@ -108,18 +154,37 @@ pub fn crossval(
         seed,
     )?;
     let params = settings.registration;
+    let priors = settings
+        .model
+        .priors(&model.robot)
+        .map_err(InputError::Model)?;
     let all: Vec<&Configuration> = configs.iter().collect();
-    let full = register(&all, params, &mut Rng::stream(seed, stream::REGISTER))?;
+    let rng = || Rng::stream(seed, stream::REGISTER);
+    let full = register_with(&all, params, &priors, &mut rng())?;
+    let splits = match protocol {
+        Protocol::Random { subsets, size } => random_subsets(
+            caps.len(),
+            size,
+            subsets,
+            &mut Rng::stream(seed, stream::SUBSETS),
+        ),
+        Protocol::Learn { size } => combinations(caps.len(), size),
+    };
     let mut out = Vec::new();
-    for s in random_subsets(
-        caps.len(),
-        size,
-        subsets,
-        &mut Rng::stream(seed, stream::SUBSETS),
-    ) {
+    for s in splits {
         let refs: Vec<&Configuration> = s.iter().map(|&i| &configs[i]).collect();
         let t = Instant::now();
-        let reg = register(&refs, params, &mut Rng::stream(seed, stream::REGISTER))?;
+        let reg = match protocol {
+            Protocol::Random { .. } => register_with(&refs, params, &priors, &mut rng())?,
+            Protocol::Learn { .. } => {
+                let rest: Vec<&Configuration> = (0..configs.len())
+                    .filter(|i| !s.contains(i))
+                    .map(|i| &configs[i])
+                    .collect();
+                let learnt = register_with(&rest, params, &priors, &mut rng())?;
+                register_with(&refs, params, &stored(&priors, &learnt), &mut rng())?
+            }
+        };
         let solve_seconds = t.elapsed().as_secs_f64();
         let (te, re) = errors(&full.transform, &reg.transform);
         let (stddev_mm, stddev_deg) = std3(&reg);

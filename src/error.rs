@@ -47,6 +47,13 @@ pub enum HydraError {
         json: String,
         source: Box<HydraError>,
     },
+    /// A calibration that ran but failed its quality gates; `written` is where the refused
+    /// result was kept for a person to look at, if anywhere.
+    #[error("the result was refused: {}{}", why.join("; "), written.as_ref().map_or(String::new(), |p| format!(" (kept, marked refused, in {})", p.display())))]
+    Refused {
+        why: Vec<String>,
+        written: Option<PathBuf>,
+    },
     /// The simulated cell or benchmark cannot be set up as configured.
     #[error("{0}")]
     Sim(String),

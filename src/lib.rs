@@ -1,7 +1,7 @@
 //! Hydra: marker-free eye-to-hand calibration of an RGB-D camera against a robot arm, by robust
 //! point-to-plane ICP on se(3) over several robot configurations (Huber et al., "Hydra").
 //!
-//! Layers, each importing only those below it: `rng`, `camera`, `robot`, `render`; `observe`,
+//! Layers, each importing only those below it: `rng`, `voxel`, `camera`, `robot`, `render`; `observe`,
 //! `register`, `segment`, `plan`; `pipeline`; `session`, `daemon`, `cell`, `sim`; `commands`.
 //! `config` gathers the sections the stages own; only the commands see all of it.
 
@@ -26,5 +26,6 @@ pub mod segment;
 pub mod session;
 pub mod signals;
 pub mod sim;
+pub mod voxel;
 
 pub use error::HydraError;

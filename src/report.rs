@@ -1,5 +1,6 @@
 //! The result file (JSON, written atomically) and the summary printed for people.
 
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 
@@ -57,6 +58,64 @@ pub struct CalibrationResult {
     /// Whether the local starts looked wrong and the 24 cube rotations were tried too.
     pub wide_search: bool,
     pub condition_number: f64,
+    /// The extended model's parameters (joint offsets, depth scale), when `[model]` frees any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub model: Option<ModelReport>,
+    /// The basin check: how close the best other basin the starts reached came.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub runner_up: Option<BasinReport>,
+    /// Why the result was refused (empty: it was not). A refused result is never written
+    /// where an accepted one goes.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub refused: Vec<String>,
+}
+
+/// The best other basin: its truncated point-to-point score over the chosen one's, and how
+/// far it lies from it.
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
+pub struct BasinReport {
+    pub score_ratio: f64,
+    pub distance_mm: f64,
+    pub angle_deg: f64,
+}
+
+/// One estimated (or stored) parameter of the extended model, for people.
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
+pub struct ParameterReport {
+    /// A joint's name, or `depth_scale`.
+    pub name: String,
+    /// `deg`, `mm` or `relative`.
+    pub unit: String,
+    pub value: f64,
+    /// Posterior stddev (0 when not estimated).
+    pub stddev: f64,
+    /// Prior stddev (0 when not estimated).
+    pub prior: f64,
+    pub estimated: bool,
+    /// Whether the data determined it: estimated, with a posterior stddev below 0.7 of its
+    /// prior's.
+    pub determined: bool,
+    /// Why not, when it was not.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub note: String,
+}
+
+/// The extended model as a result reports it.
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
+pub struct ModelReport {
+    pub joint_offsets: Vec<ParameterReport>,
+    pub depth_scale: ParameterReport,
+}
+
+impl ModelReport {
+    /// Stored corrections as `[model]` takes them: every joint offset the data determined.
+    pub fn determined_offsets(&self) -> BTreeMap<String, f64> {
+        self.joint_offsets
+            .iter()
+            .filter(|p| p.determined)
+            .map(|p| (p.name.clone(), p.value))
+            .collect()
+    }
 }
 
 fn stddevs(c: &Matrix6<f64>) -> ([f64; 3], [f64; 3]) {
@@ -134,6 +193,13 @@ impl CalibrationResult {
             chosen_hypothesis: reg.chosen_hypothesis,
             wide_search: reg.wide_search,
             condition_number: reg.condition_number,
+            model: None,
+            runner_up: reg.runner_up.map(|r| BasinReport {
+                score_ratio: r.score_ratio,
+                distance_mm: r.distance_mm,
+                angle_deg: r.angle_deg,
+            }),
+            refused: Vec::new(),
         }
     }
 
@@ -209,6 +275,30 @@ impl CalibrationResult {
                 " (cap reached, not converged)"
             }
         );
+        if let Some(model) = &self.model {
+            for p in model.joint_offsets.iter().chain([&model.depth_scale]) {
+                if !p.estimated && p.value == 0.0 {
+                    continue;
+                }
+                let value = if p.estimated {
+                    format!(
+                        "{:+.4} ± {:.4} {} (prior {:.4})",
+                        p.value, p.stddev, p.unit, p.prior
+                    )
+                } else {
+                    format!("{:+.4} {} (stored)", p.value, p.unit)
+                };
+                let note = if p.note.is_empty() || !p.estimated {
+                    String::new()
+                } else {
+                    format!(": {}", p.note)
+                };
+                s += &format!("model {:<14} {value}{note}\n", p.name);
+            }
+        }
+        if !self.refused.is_empty() {
+            s += &format!("REFUSED              {}\n", self.refused.join("; "));
+        }
         let stages: Vec<String> = self
             .stage_seconds
             .iter()

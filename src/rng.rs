@@ -5,8 +5,6 @@
 /// The random streams of a seed (`Rng::stream(seed, tag)`), one per sub-task, so that a
 /// choice in one never shifts the draws of another.
 pub mod stream {
-    /// Surface samples of the robot's meshes.
-    pub const MESH: u64 = 1;
     /// The registration's hypotheses (every caller of `register` on a recording uses it, so
     /// they agree with `hydra offline`).
     pub const REGISTER: u64 = 2;

@@ -36,7 +36,7 @@ pub struct Args {
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
     if let Some(cells) = a.scene_cells {
-        let model = crate::pipeline::load_robot(&cfg.robot, cfg.seed)?;
+        let model = crate::pipeline::load_robot(&cfg.robot)?;
         let report = crate::sim::scene_bench::run(
             &model,
             &cfg.sim,

@@ -117,7 +117,7 @@ pub async fn calibrate_cell(
         .output_dir
         .clone()
         .unwrap_or_else(|| cfg.session.output_dir.clone());
-    let model = load_robot(&cfg.robot, seed)?;
+    let model = load_robot(&cfg.robot)?;
     let planner = Planner::new(&model, cfg.plan.clone())?;
     let (settings, sim) = cell_settings(cfg, seed).await?;
     if sim.is_some() {

@@ -18,6 +18,11 @@ pub struct Args {
     /// Configurations per subset.
     #[arg(long, default_value_t = 3)]
     pub size: usize,
+    /// Instead of random subsets, every split into `--size` test configurations and the rest:
+    /// the rest determine the joint offsets and depth scale (`[model]`), the test
+    /// configurations calibrate with them fixed.
+    #[arg(long)]
+    pub learn: bool,
     /// All numbers as JSON (written atomically).
     #[arg(long)]
     pub output: Option<PathBuf>,
@@ -30,8 +35,14 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         &cfg.robot,
         &pipeline(&cfg),
         &path,
-        a.subsets,
-        a.size,
+        if a.learn {
+            crate::crossval::Protocol::Learn { size: a.size }
+        } else {
+            crate::crossval::Protocol::Random {
+                subsets: a.subsets,
+                size: a.size,
+            }
+        },
         cfg.seed,
     )?;
     print!("{}", report.table());

@@ -50,6 +50,7 @@ pub fn pipeline(cfg: &Config) -> Settings<'_> {
         observe: &cfg.observe,
         segment: &cfg.segment,
         registration: &cfg.registration,
+        model: &cfg.model,
     }
 }
 

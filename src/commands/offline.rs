@@ -31,7 +31,7 @@ pub fn calibrate(
 ) -> Result<CalibrationResult, HydraError> {
     let mut stages = Stages::new();
     let s = pipeline(cfg);
-    let model = load_robot(&cfg.robot, cfg.seed)?;
+    let model = load_robot(&cfg.robot)?;
     stages.lap("robot");
     let path = recording_path(&cfg.recording, recording)?;
     let rec = read_recording(&s, &path, &model.robot)?;
@@ -41,11 +41,49 @@ pub fn calibrate(
 
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
-    let result = calibrate(&cfg, a.recording.as_deref(), a.configurations.as_deref())?;
+    let mut result = calibrate(&cfg, a.recording.as_deref(), a.configurations.as_deref())?;
+    // The session's quality gates and the basin check (no previous result to compare with).
+    result.refused = cfg.session.gates.check(&result, None);
     print!("{}", result.summary());
-    if let Some(out) = a.output.or_else(|| cfg.output.clone()) {
-        write_json(&out, &result)?;
-        println!("result written to {}", out.display());
+    let out = a.output.or_else(|| cfg.output.clone());
+    if result.refused.is_empty() {
+        if let Some(out) = out {
+            write_json(&out, &result)?;
+            println!("result written to {}", out.display());
+        }
+        return Ok(());
     }
-    Ok(())
+    // Never where an accepted result goes (an earlier one there stays as it was), and not
+    // beside an output that could not have been written either (a device, a folder).
+    let written = match out {
+        Some(out) => {
+            if std::fs::symlink_metadata(&out).is_ok_and(|m| !m.file_type().is_file()) {
+                return Err(HydraError::io(
+                    &out,
+                    std::io::Error::other("exists and is not a regular file: not replaced"),
+                ));
+            }
+            let refused = refused_path(&out);
+            match write_json(&refused, &result) {
+                Ok(()) => Some(refused),
+                Err(e) => {
+                    eprintln!("hydra: the refused result could not be kept: {e}");
+                    None
+                }
+            }
+        }
+        None => None,
+    };
+    Err(HydraError::Refused {
+        why: result.refused,
+        written,
+    })
+}
+
+/// `result.json` -> `result.refused.json`, beside it.
+pub fn refused_path(out: &std::path::Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map_or("result".into(), |s| s.to_string_lossy().into_owned());
+    out.with_file_name(format!("{stem}.refused.json"))
 }

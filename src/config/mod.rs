@@ -14,6 +14,7 @@ use crate::cell::settings::CellConfig;
 use crate::daemon::settings::DaemonConfig;
 use crate::error::HydraError;
 use crate::observe::points::ObserveParams;
+use crate::pipeline::model::ModelParams;
 use crate::plan::PlanConfig;
 use crate::register::params::RegisterParams;
 use crate::segment::settings::SegmentConfig;
@@ -36,6 +37,9 @@ pub struct Config {
     pub observe: ObserveParams,
     #[serde(default)]
     pub registration: RegisterParams,
+    /// What is estimated besides T_base_camera: joint offsets, depth scale.
+    #[serde(default)]
+    pub model: ModelParams,
     /// Where the robot masks come from.
     #[serde(default)]
     pub segment: SegmentConfig,
@@ -106,6 +110,9 @@ impl Config {
             at(p);
         }
         at(&mut self.session.output_dir);
+        if let Some(p) = &mut self.model.corrections {
+            at(p);
+        }
         let sam2 = &mut self.segment.sam2;
         for p in [&mut sam2.encoder, &mut sam2.decoder].into_iter().flatten() {
             at(p);
@@ -144,12 +151,14 @@ impl Config {
 
     fn validate(&self) -> Result<(), String> {
         self.registration.validate()?;
+        self.model.validate()?;
         self.observe.validate()?;
         self.segment.validate()?;
         self.zenoh.validate().map_err(|e| e.to_string())?;
         self.cell.validate()?;
         self.session.validate()?;
         self.daemon.validate()?;
+        self.sim.validate()?;
         if self.robot.mesh_points == 0 {
             return Err("`robot.mesh_points` must be at least 1".into());
         }

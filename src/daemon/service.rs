@@ -71,7 +71,7 @@ pub async fn run(
 ) -> Result<(), HydraError> {
     let dir = c.session.output_dir.clone();
     std::fs::create_dir_all(&dir).map_err(|e| HydraError::io(&dir, e))?;
-    let model = load_robot(c.robot, seed)?;
+    let model = load_robot(c.robot)?;
     let planner = Planner::new(&model, c.plan.clone())?;
     let heartbeat = Heartbeat::default();
     // Pings from a task of its own, so a long recalibration never starves the watchdog; a

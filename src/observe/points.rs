@@ -21,7 +21,9 @@ pub struct ObserveParams {
     /// Depth range kept (m; default 0.1 to 4.0).
     pub z_min: f64,
     pub z_max: f64,
-    /// Points kept per configuration, a seeded random subset (default 1000; 0 = all).
+    /// At most this many points per configuration, a seeded random subset (0 = all, the
+    /// default). Only a cap for speed: a subset decides the answer at the level of the reported
+    /// stddev, and the registration thins its own early stages deterministically.
     pub max_points: usize,
     /// Drop "flying" pixels whose depth differs from a 3x3 neighbour by more than this
     /// (m; default 0 = keep them).
@@ -35,7 +37,7 @@ impl Default for ObserveParams {
             erode: 10,
             z_min: 0.1,
             z_max: 4.0,
-            max_points: 1000,
+            max_points: 0,
             edge_threshold: 0.0,
         }
     }

@@ -10,11 +10,13 @@ use crate::pipeline::configurations::{
     configurations, joint_values, masked_configurations, Observed,
 };
 use crate::pipeline::decode::{decode, DecodedFrame, Inputs};
+use crate::pipeline::error::InputError;
 use crate::pipeline::masks::masks;
+use crate::pipeline::model::report;
 use crate::pipeline::prepare::select;
 use crate::pipeline::settings::Settings;
 use crate::pipeline::stages::Stages;
-use crate::register::{register, Configuration};
+use crate::register::{register_with, Configuration};
 use crate::report::CalibrationResult;
 use crate::rng::{stream, Rng};
 use crate::robot::RobotModel;
@@ -116,9 +118,11 @@ fn finish(
     mut stages: Stages,
 ) -> Result<CalibrationResult, HydraError> {
     let refs: Vec<&Configuration> = configs.iter().collect();
-    let reg = register(
+    let priors = s.model.priors(&model.robot).map_err(InputError::Model)?;
+    let reg = register_with(
         &refs,
         s.registration,
+        &priors,
         &mut Rng::stream(seed, stream::REGISTER),
     )?;
     let solve = stages.lap("solve");
@@ -131,7 +135,7 @@ fn finish(
     };
     let stamps: Vec<f64> = caps.iter().map(|c| c.stamp.nanos() as f64 * 1e-9).collect();
     let total = stages.total();
-    Ok(CalibrationResult::new(
+    let mut result = CalibrationResult::new(
         &reg,
         parent,
         child,
@@ -142,5 +146,7 @@ fn finish(
         stages.laps,
         source.to_string(),
         seed,
-    ))
+    );
+    result.model = reg.extension.as_ref().map(|f| report(&model.robot, f));
+    Ok(result)
 }

@@ -8,6 +8,7 @@ use crate::error::HydraError;
 use crate::observe::{observe, Mask, ObserveParams};
 use crate::pipeline::decode::{decode, what, DecodedFrame};
 use crate::pipeline::error::InputError;
+use crate::pipeline::model::link_screws;
 use crate::register::Configuration;
 use crate::rng::{stream, Rng};
 use crate::robot::RobotModel;
@@ -73,12 +74,10 @@ fn observed_configuration(
         .into());
     }
     let (pts, nrm) = model.posed(o.joints);
-    Ok(Configuration::new(
-        obs.points,
-        pts,
-        nrm,
-        model.samples.link.clone(),
-    ))
+    Ok(
+        Configuration::new(obs.points, pts, nrm, model.samples.link.clone())
+            .with_screws(link_screws(&model.robot, o.joints)),
+    )
 }
 
 /// The configurations of captures that carry their masks (a recording with a mask topic, the

@@ -7,6 +7,9 @@ pub enum InputError {
     NoRecording,
     #[error("camera.mask is not set: segment.method `topic` needs a mask topic (or use `motion`)")]
     NoMaskTopic,
+    /// `[model]` does not fit the robot (e.g. names a joint it does not have).
+    #[error("{0}")]
+    Model(String),
     #[error("configuration {0} is listed twice")]
     ListedTwice(usize),
     #[error("configuration {index} does not exist: {recording} has {count} (0..{})", count.saturating_sub(1))]

@@ -8,6 +8,7 @@ pub mod configurations;
 pub mod decode;
 pub mod error;
 pub mod masks;
+pub mod model;
 pub mod prepare;
 pub mod settings;
 pub mod stages;

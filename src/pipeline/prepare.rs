@@ -10,18 +10,13 @@ use crate::config::input::{RecordingConfig, RobotConfig};
 use crate::error::HydraError;
 use crate::pipeline::error::InputError;
 use crate::pipeline::settings::Settings;
-use crate::rng::{stream, Rng};
 use crate::robot::{Robot, RobotModel};
 use crate::segment::SegmentMethod;
 
-/// The URDF with its meshes and seeded surface samples.
-pub fn load_robot(robot: &RobotConfig, seed: u64) -> Result<RobotModel, HydraError> {
+/// The URDF with its meshes and surface samples.
+pub fn load_robot(robot: &RobotConfig) -> Result<RobotModel, HydraError> {
     let tree = Robot::from_urdf_file(&robot.urdf, robot.root_link.as_deref(), &robot.packages())?;
-    Ok(RobotModel::load(
-        tree,
-        robot.mesh_points,
-        &mut Rng::stream(seed, stream::MESH),
-    )?)
+    Ok(RobotModel::load(tree, robot.mesh_points)?)
 }
 
 /// The recording to read: the command line's, else the config's.

@@ -4,6 +4,7 @@ use drivers::DwellParams;
 
 use crate::config::input::CameraConfig;
 use crate::observe::ObserveParams;
+use crate::pipeline::model::ModelParams;
 use crate::register::RegisterParams;
 use crate::segment::SegmentConfig;
 
@@ -15,4 +16,6 @@ pub struct Settings<'a> {
     pub observe: &'a ObserveParams,
     pub segment: &'a SegmentConfig,
     pub registration: &'a RegisterParams,
+    /// What is estimated besides T_base_camera.
+    pub model: &'a ModelParams,
 }

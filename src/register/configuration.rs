@@ -4,6 +4,7 @@
 use nalgebra::{Point3, Vector3};
 
 use crate::register::kdtree::KdTree;
+use crate::register::model::LinkScrew;
 
 pub struct Configuration {
     pub observed: Vec<Point3<f64>>,
@@ -11,6 +12,8 @@ pub struct Configuration {
     pub model_normals: Vec<Vector3<f64>>,
     /// Link index of each model point (for the clustered covariance).
     pub model_link: Vec<u32>,
+    /// Per link, how it moves with the extended model's joint parameters (empty: it does not).
+    pub screws: Vec<Vec<LinkScrew>>,
     pub(crate) tree: KdTree,
 }
 
@@ -27,8 +30,20 @@ impl Configuration {
             model_points,
             model_normals,
             model_link,
+            screws: Vec::new(),
             tree,
         }
+    }
+
+    /// The same configuration with the links' screws of the extended model.
+    pub fn with_screws(mut self, screws: Vec<Vec<LinkScrew>>) -> Self {
+        self.screws = screws;
+        self
+    }
+
+    /// The screws of link `link` (none when the link does not move with a joint parameter).
+    pub fn link_screws(&self, link: u32) -> &[LinkScrew] {
+        self.screws.get(link as usize).map_or(&[], Vec::as_slice)
     }
 
     /// The same observation matched against only the model points of the links `keep` marks.
@@ -42,6 +57,7 @@ impl Configuration {
             idx.iter().map(|&i| self.model_normals[i]).collect(),
             idx.iter().map(|&i| self.model_link[i]).collect(),
         )
+        .with_screws(self.screws)
     }
 
     pub(crate) fn observed_centroid(&self) -> Point3<f64> {

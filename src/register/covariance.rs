@@ -22,7 +22,7 @@ pub struct Covariances {
 
 /// The larger of two covariances in every direction: with A = LLᵀ and L⁻¹BL⁻ᵀ = UΛUᵀ,
 /// L U max(1, Λ) Uᵀ Lᵀ. Falls back to A + B when A is not positive definite.
-fn psd_max(a: &Matrix6<f64>, b: &Matrix6<f64>) -> Matrix6<f64> {
+pub(crate) fn psd_max(a: &Matrix6<f64>, b: &Matrix6<f64>) -> Matrix6<f64> {
     let Some(ch) = a.cholesky() else { return a + b };
     let l = ch.l();
     let Some(li) = l.try_inverse() else {
@@ -36,7 +36,7 @@ fn psd_max(a: &Matrix6<f64>, b: &Matrix6<f64>) -> Matrix6<f64> {
 }
 
 /// A covariance of a right perturbation (the camera frame) expressed in the base frame.
-fn block_rotate(r: &Matrix3<f64>, cov: &Matrix6<f64>) -> Matrix6<f64> {
+pub(crate) fn block_rotate(r: &Matrix3<f64>, cov: &Matrix6<f64>) -> Matrix6<f64> {
     let mut b = Matrix6::zeros();
     b.fixed_view_mut::<3, 3>(0, 0).copy_from(r);
     b.fixed_view_mut::<3, 3>(3, 3).copy_from(r);

@@ -5,28 +5,41 @@
 use crate::register::configuration::Configuration;
 use crate::register::covariance::covariances;
 use crate::register::error::RegisterError;
-use crate::register::icp::{icp, Run};
+use crate::register::extended::{self, Priors, Tempered};
+use crate::register::icp::{icp, Outcome, Run};
 use crate::register::matching::strides;
-use crate::register::multistart::{centroid_init, hypotheses, wide_hypotheses, Search};
+use crate::register::multistart::{centroid_init, hypotheses, wide_hypotheses, RunnerUp, Search};
 use crate::register::objective::{per_configuration, residuals, Match, NormalEquations};
 use crate::register::params::RegisterParams;
-use crate::register::result::{ConfigurationFit, Registration};
+use crate::register::result::{ConfigurationFit, ExtensionFit, Registration};
 use crate::register::robust::{huber_weight, mad_sigma};
 use crate::rng::Rng;
 
+/// T_base_camera alone.
 pub fn register(
     configs: &[&Configuration],
     p: &RegisterParams,
     rng: &mut Rng,
 ) -> Result<Registration, RegisterError> {
+    register_with(configs, p, &Priors::default(), rng)
+}
+
+/// T_base_camera with the extended parameters `priors` frees (none: the pose alone).
+pub fn register_with(
+    configs: &[&Configuration],
+    p: &RegisterParams,
+    priors: &Priors,
+    rng: &mut Rng,
+) -> Result<Registration, RegisterError> {
     // Run on a pool thread: the many small parallel loops below then split work locally
     // instead of each waking the pool from outside (which cost more than the work).
-    rayon::scope(|_| register_on_pool(configs, p, rng))
+    rayon::scope(|_| register_on_pool(configs, p, priors, rng))
 }
 
 fn register_on_pool(
     configs: &[&Configuration],
     p: &RegisterParams,
+    priors: &Priors,
     rng: &mut Rng,
 ) -> Result<Registration, RegisterError> {
     if configs.len() < 3 {
@@ -51,20 +64,37 @@ fn register_on_pool(
     if wide_search {
         search.try_starts(configs, wide_hypotheses(configs, init), p, &coarse)?;
     }
+    let runner_up = search.runner_up();
     let Search { scores, best, .. } = search;
     let best = best.ok_or(RegisterError::TooFewMatches(
         0,
         p.max_correspondence_distance,
     ))?;
+    // Converge on every k-th point, then refine on all of them from there.
+    let working = strides(configs, Some(p.working_points));
     let full = strides(configs, None);
-    let refine = Run {
-        radius: p.refine_correspondence_distance,
-        max_outer: p.max_outer_iterations,
-        stride: &full,
-        outer_tolerance: 1.0,
-        known: &[],
-    };
-    let run = icp(configs, best.theta, p, &refine)?;
+    let thinned = working.iter().any(|&k| k > 1);
+    let mut run = icp(configs, best.theta, p, &refinement(p, &working))?;
+    let mut iterations = run.iterations;
+    if priors.active() {
+        return extended_solution(
+            configs,
+            p,
+            priors,
+            run,
+            thinned,
+            ExtendedStart {
+                wide_search,
+                scores,
+                chosen: best.index,
+                runner_up,
+            },
+        );
+    }
+    if thinned {
+        run = icp(configs, run.theta, p, &refinement(p, &full))?;
+        iterations += run.iterations;
+    }
     let theta = run.theta;
 
     // Statistics at the solution, on the last matches.
@@ -88,14 +118,116 @@ fn register_on_pool(
         sigma,
         inlier_fraction: fit.inlier_fraction,
         residual_rms: fit.residual_rms,
-        iterations: run.iterations,
+        iterations,
         converged: run.converged,
         per_config: fit.per_config,
         wide_search,
         hypothesis_scores: scores,
         chosen_hypothesis: best.index,
         condition_number: eig.max() / eig.min().max(1e-300),
+        extension: None,
+        runner_up,
     })
+}
+
+/// What the search found, carried into the extended result.
+struct ExtendedStart {
+    wide_search: bool,
+    scores: Vec<f64>,
+    chosen: usize,
+    runner_up: Option<RunnerUp>,
+}
+
+/// From the pose-only estimate `run` (on the working points): the extended refinement on the
+/// working points, then on all of them, and its statistics.
+fn extended_solution(
+    configs: &[&Configuration],
+    p: &RegisterParams,
+    priors: &Priors,
+    run: Outcome,
+    thinned: bool,
+    start: ExtendedStart,
+) -> Result<Registration, RegisterError> {
+    let layout = priors.layout();
+    let radius = p.refine_correspondence_distance;
+    let working = strides(configs, Some(p.working_points));
+    // The design effect of these data, from the pose-only estimate's covariances.
+    let res = residuals(&run.matches, &run.theta);
+    let sigma = mad_sigma(&res, p.sigma_floor);
+    let systems = per_configuration(&run.matches, &run.theta, p.huber_k * sigma);
+    let total = systems
+        .iter()
+        .fold(NormalEquations::default(), |a, b| a + *b);
+    let cov = covariances(
+        &run.matches,
+        &run.theta,
+        &systems,
+        &total.h,
+        sigma,
+        p.huber_k * sigma,
+    );
+    let prior = Tempered {
+        priors,
+        rho: extended::design_effect(&cov.links, &cov.independent),
+    };
+    let mut ext = extended::refine(
+        configs,
+        run.theta,
+        priors.start(),
+        &prior,
+        p,
+        radius,
+        &working,
+    )?;
+    let mut iterations = run.iterations + ext.iterations;
+    if thinned {
+        let full = strides(configs, None);
+        ext = extended::refine(configs, ext.theta, ext.x, &prior, p, radius, &full)?;
+        iterations += ext.iterations;
+    }
+    let res = extended::residuals(configs, &ext.matches, &ext.theta, &ext.x);
+    let sigma = mad_sigma(&res, p.sigma_floor);
+    let kappa = p.huber_k * sigma;
+    let cov = extended::covariance(configs, &ext, &prior, sigma, kappa);
+    let fit = fit(configs, &ext.matches, &res, sigma, kappa);
+    let eig = cov.pose_information.symmetric_eigenvalues();
+    Ok(Registration {
+        transform: ext.theta,
+        covariance: cov.reported,
+        covariance_links: cov.links,
+        covariance_independent: cov.independent,
+        covariance_configurations: cov.configurations,
+        sigma,
+        inlier_fraction: fit.inlier_fraction,
+        residual_rms: fit.residual_rms,
+        iterations,
+        converged: ext.converged,
+        per_config: fit.per_config,
+        wide_search: start.wide_search,
+        hypothesis_scores: start.scores,
+        chosen_hypothesis: start.chosen,
+        condition_number: eig.max() / eig.min().max(1e-300),
+        extension: Some(ExtensionFit {
+            layout,
+            values: ext.x,
+            stddev: cov.stddev,
+            prior: priors.stddevs(),
+            inflation: cov.inflation,
+            design_effect: prior.rho,
+        }),
+        runner_up: start.runner_up,
+    })
+}
+
+/// A refinement run at the final match radius on the points `stride` picks.
+fn refinement<'a>(p: &RegisterParams, stride: &'a [usize]) -> Run<'a> {
+    Run {
+        radius: p.refine_correspondence_distance,
+        max_outer: p.max_outer_iterations,
+        stride,
+        outer_tolerance: 1.0,
+        known: &[],
+    }
 }
 
 struct Fit {

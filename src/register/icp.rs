@@ -70,7 +70,7 @@ pub fn icp(
                 merged: Some(k),
             });
         }
-        let matches = correspondences(configs, &theta, run.radius, run.stride, &mut hints);
+        let matches = correspondences(configs, &theta, 1.0, run.radius, run.stride, &mut hints);
         let n: usize = matches.iter().map(Vec::len).sum();
         if n < 6 {
             return Err(RegisterError::TooFewMatches(n, run.radius));

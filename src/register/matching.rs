@@ -8,10 +8,12 @@ use crate::register::configuration::Configuration;
 use crate::register::objective::Match;
 
 /// Matches of every configuration. `hints` keeps each point's last match (a warm start of the
-/// search); `stride[c]` takes every k-th observed point of configuration c.
+/// search); `stride[c]` takes every k-th observed point of configuration c; observed points are
+/// scaled by `scale` (the extended model's depth scale, 1 otherwise) before `theta` moves them.
 pub fn correspondences(
     configs: &[&Configuration],
     theta: &Isometry3<f64>,
+    scale: f64,
     dmax: f64,
     stride: &[usize],
     hints: &mut [Vec<u32>],
@@ -27,7 +29,8 @@ pub fn correspondences(
             let mut out = Vec::with_capacity(c.observed.len() / stride[ci] + 1);
             for (k, o) in c.observed.iter().enumerate().step_by(stride[ci]) {
                 let guess = (hint[k] != u32::MAX).then_some(hint[k] as usize);
-                let Some((j, _)) = c.tree.nearest_within_hint(&(theta * o), dmax, guess) else {
+                let q = theta * nalgebra::Point3::from(o.coords * scale);
+                let Some((j, _)) = c.tree.nearest_within_hint(&q, dmax, guess) else {
                     continue;
                 };
                 hint[k] = j as u32;

@@ -134,6 +134,39 @@ pub struct Search {
     known_score: Vec<f64>,
 }
 
+/// The best-scoring basin other than the chosen one, more than `BASIN_MM` / `BASIN_DEG` from
+/// it: how close a different answer came.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RunnerUp {
+    /// Its score over the chosen one's (≥ 1; near 1 = the data hardly tell them apart).
+    pub score_ratio: f64,
+    pub distance_mm: f64,
+    pub angle_deg: f64,
+}
+
+pub const BASIN_MM: f64 = 10.0;
+pub const BASIN_DEG: f64 = 1.0;
+
+impl Search {
+    /// The runner-up basin, when the starts reached any besides the best.
+    pub fn runner_up(&self) -> Option<RunnerUp> {
+        let best = self.best.as_ref()?;
+        self.known
+            .iter()
+            .zip(&self.known_score)
+            .filter_map(|(t, &s)| {
+                let d = (t.translation.vector - best.theta.translation.vector).norm() * 1e3;
+                let a = t.rotation.angle_to(&best.theta.rotation).to_degrees();
+                (d > BASIN_MM || a > BASIN_DEG).then_some(RunnerUp {
+                    score_ratio: s / best.score.max(1e-300),
+                    distance_mm: d,
+                    angle_deg: a,
+                })
+            })
+            .min_by(|a, b| a.score_ratio.total_cmp(&b.score_ratio))
+    }
+}
+
 impl Search {
     /// Runs the coarse ICP from each start (stopping early in known basins) and keeps the best.
     pub fn try_starts(

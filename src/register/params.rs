@@ -30,6 +30,9 @@ pub struct RegisterParams {
     /// Observed points per configuration when ranking hypotheses.
     pub coarse_points: usize,
     pub coarse_iterations: usize,
+    /// Observed points per configuration (every k-th) while the estimate converges from the
+    /// best start; the last refinement then uses every point, so no subset decides the answer.
+    pub working_points: usize,
     /// Point-to-point distances are truncated here in the hypothesis score (m).
     pub score_distance: f64,
     /// If, after the local starts, fewer than this fraction of the points lie within half
@@ -53,6 +56,7 @@ impl Default for RegisterParams {
             hypothesis_shift: 0.05,
             coarse_points: 50,
             coarse_iterations: 20,
+            working_points: 1000,
             score_distance: 0.02,
             escalate_below: 0.5,
         }
@@ -88,9 +92,10 @@ impl RegisterParams {
             || self.max_inner_iterations == 0
             || self.coarse_iterations == 0
             || self.coarse_points == 0
+            || self.working_points == 0
         {
             return Err(
-                "`registration.max_outer_iterations`, `max_inner_iterations`, `coarse_iterations` and `coarse_points` must be at least 1"
+                "`registration.max_outer_iterations`, `max_inner_iterations`, `coarse_iterations`, `coarse_points` and `working_points` must be at least 1"
                     .into(),
             );
         }

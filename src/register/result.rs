@@ -2,6 +2,9 @@
 
 use nalgebra::{Isometry3, Matrix6};
 
+use crate::register::model::{Extension, Layout};
+use crate::register::multistart::RunnerUp;
+
 /// How well one configuration fits at the solution.
 #[derive(Clone, Debug)]
 pub struct ConfigurationFit {
@@ -40,4 +43,22 @@ pub struct Registration {
     pub chosen_hypothesis: usize,
     /// Ratio of the largest to the smallest eigenvalue of JᵀWJ (rotation in rad, translation in m).
     pub condition_number: f64,
+    /// The extended model's parameters, when any were estimated.
+    pub extension: Option<ExtensionFit>,
+    /// The best other basin the starts reached (the basin check).
+    pub runner_up: Option<RunnerUp>,
+}
+
+/// The extended parameters as estimated: values, posterior and prior stddevs (layout order:
+/// joint parameters, then the depth scale), and how much the other parameters inflate each
+/// one's variance.
+#[derive(Clone, Debug)]
+pub struct ExtensionFit {
+    pub layout: Layout,
+    pub values: Extension,
+    pub stddev: Vec<f64>,
+    pub prior: Vec<f64>,
+    pub inflation: Vec<f64>,
+    /// ρ, the design effect the priors were scaled by (`extended::design_effect`).
+    pub design_effect: f64,
 }

@@ -2,7 +2,6 @@
 
 use nalgebra::{Point3, Vector3};
 
-use crate::rng::Rng;
 use crate::robot::error::RobotError;
 use crate::robot::mesh::{link_meshes, TriMesh};
 use crate::robot::sample::{sample_surfaces, SurfaceSamples};
@@ -17,9 +16,9 @@ pub struct RobotModel {
 }
 
 impl RobotModel {
-    pub fn load(robot: Robot, mesh_points: usize, rng: &mut Rng) -> Result<Self, RobotError> {
+    pub fn load(robot: Robot, mesh_points: usize) -> Result<Self, RobotError> {
         let meshes = link_meshes(&robot)?;
-        let samples = sample_surfaces(&meshes, mesh_points, rng);
+        let samples = sample_surfaces(&meshes, mesh_points);
         Ok(Self {
             robot,
             samples,

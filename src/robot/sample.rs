@@ -1,10 +1,10 @@
-//! Area-weighted surface samples with face normals: the model points that observed points are
-//! matched to (DESIGN.md: a seeded sample, where roboreg draws unseeded mesh vertices).
+//! Surface samples with face normals, spread evenly by a voxel grid: the model points that
+//! observed points are matched to (DESIGN.md: roboreg draws unseeded mesh vertices).
 
 use nalgebra::{Point3, Vector3};
 
-use crate::rng::Rng;
 use crate::robot::mesh::{triangle_area, TriMesh};
+use crate::voxel;
 
 /// Surface samples in link frames.
 #[derive(Clone, Debug, Default)]
@@ -14,38 +14,92 @@ pub struct SurfaceSamples {
     pub normals: Vec<Vector3<f64>>,
 }
 
-/// Draws `count` points over all links' surfaces with probability proportional to area.
-pub fn sample_surfaces(meshes: &[TriMesh], count: usize, rng: &mut Rng) -> SurfaceSamples {
-    let mut tris = Vec::new();
-    let mut cum = Vec::new();
-    let mut total = 0.0;
-    for (li, m) in meshes.iter().enumerate() {
-        for (ti, t) in m.triangles.iter().enumerate() {
-            let a = triangle_area(m, t);
-            if a > 1e-14 {
-                total += a;
-                tris.push((li, ti));
-                cum.push(total);
-            }
-        }
-    }
+/// About `count` points over all links' surfaces, each with its face's normal: every triangle
+/// covered by a fine lattice (the centroids of its s² sub-triangles), thinned per link by a
+/// voxel grid sized to leave about `count` cubes, one lattice point per cube (the one nearest
+/// the cube's points' centroid), the grid's origin at the link's. Nothing is drawn: the same
+/// meshes give the same samples, spread evenly over the surface.
+pub fn sample_surfaces(meshes: &[TriMesh], count: usize) -> SurfaceSamples {
+    let total: f64 = meshes
+        .iter()
+        .flat_map(|m| m.triangles.iter().map(move |t| triangle_area(m, t)))
+        .filter(|a| *a > 1e-14)
+        .sum();
     let mut out = SurfaceSamples::default();
-    if tris.is_empty() {
+    if total <= 0.0 || count == 0 {
         return out;
     }
-    for _ in 0..count {
-        let x = rng.uniform() * total;
-        let k = cum.partition_point(|&c| c <= x).min(tris.len() - 1);
-        let (li, ti) = tris[k];
-        let m = &meshes[li];
-        let [a, b, c] = m.triangles[ti].map(|i| m.vertices[i as usize]);
-        // Uniform on the triangle: sqrt warp of the first coordinate.
-        let (r1, r2) = (rng.uniform().sqrt(), rng.uniform());
-        let p = a.coords * (1.0 - r1) + b.coords * (r1 * (1.0 - r2)) + c.coords * (r1 * r2);
-        let n = (b - a).cross(&(c - a)).normalize();
-        out.link.push(li as u32);
-        out.points.push(Point3::from(p));
-        out.normals.push(n);
+    // Cubes of about this edge leave `count` of them on the surface; the lattice is twice as
+    // fine, so every cube the surface crosses holds lattice points.
+    let start = (total / count as f64).sqrt();
+    let lattice = lattice(meshes, lattice_spacing(meshes, start / 2.0, count));
+    let phase = Vector3::zeros();
+    let size = voxel::size_for(&lattice.points, &lattice.link, count, start, phase);
+    for cell in (voxel::Grid { size, phase }).cells(&lattice.points, &lattice.link) {
+        let i = voxel::medoid(&lattice.points, &cell);
+        out.link.push(lattice.link[i]);
+        out.points.push(lattice.points[i]);
+        out.normals.push(lattice.normals[i]);
+    }
+    out
+}
+
+/// `spacing`, widened where slivers (a long edge, little area) would ask for more than 16
+/// lattice points per wanted sample.
+fn lattice_spacing(meshes: &[TriMesh], spacing: f64, count: usize) -> f64 {
+    let cap = 16.0 * count as f64;
+    let mut spacing = spacing;
+    for _ in 0..8 {
+        let n: f64 = meshes
+            .iter()
+            .flat_map(|m| m.triangles.iter().map(move |t| (m, t)))
+            .filter(|(m, t)| triangle_area(m, t) > 1e-14)
+            .map(|(m, t)| subdivisions(m, t, spacing).pow(2) as f64)
+            .sum();
+        if n <= cap {
+            break;
+        }
+        spacing *= (n / cap).sqrt();
+    }
+    spacing
+}
+
+/// Sub-triangles a side: ⌈longest edge / spacing⌉, at most 256.
+fn subdivisions(m: &TriMesh, t: &[u32; 3], spacing: f64) -> usize {
+    let [a, b, c] = t.map(|i| m.vertices[i as usize]);
+    let longest = (b - a).norm().max((c - b).norm()).max((a - c).norm());
+    ((longest / spacing).ceil() as usize).clamp(1, 256)
+}
+
+/// Every triangle of area above 1e-14 m² split into s² sub-triangles with s = ⌈longest edge /
+/// spacing⌉; the centroid of each, with the face normal.
+fn lattice(meshes: &[TriMesh], spacing: f64) -> SurfaceSamples {
+    let mut out = SurfaceSamples::default();
+    for (li, m) in meshes.iter().enumerate() {
+        for t in &m.triangles {
+            if triangle_area(m, t) <= 1e-14 {
+                continue;
+            }
+            let [a, b, c] = t.map(|i| m.vertices[i as usize]);
+            let n = (b - a).cross(&(c - a)).normalize();
+            let s = subdivisions(m, t, spacing);
+            let inv = 1.0 / s as f64;
+            let mut push = |u: f64, v: f64| {
+                let p = a.coords + (b - a) * u + (c - a) * v;
+                out.link.push(li as u32);
+                out.points.push(Point3::from(p));
+                out.normals.push(n);
+            };
+            for i in 0..s {
+                for j in 0..s - i {
+                    let (u, v) = (i as f64, j as f64);
+                    push((u + 1.0 / 3.0) * inv, (v + 1.0 / 3.0) * inv);
+                    if i + j + 1 < s {
+                        push((u + 2.0 / 3.0) * inv, (v + 2.0 / 3.0) * inv);
+                    }
+                }
+            }
+        }
     }
     out
 }

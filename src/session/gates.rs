@@ -16,6 +16,10 @@ pub struct Gates {
     /// beyond this the result is held back for a person to look at).
     pub max_change_mm: f64,
     pub max_change_deg: f64,
+    /// The basin check: another basin the starts reached more than 10 mm / 1 deg away must
+    /// score at least this many times worse than the chosen one (truncated point-to-point
+    /// score); closer, the data do not tell the answers apart and the result is refused.
+    pub min_runner_up_ratio: f64,
 }
 
 impl Default for Gates {
@@ -27,6 +31,7 @@ impl Default for Gates {
             max_stddev_deg: 0.5,
             max_change_mm: 200.0,
             max_change_deg: 20.0,
+            min_runner_up_ratio: 1.2,
         }
     }
 }
@@ -59,6 +64,14 @@ impl Gates {
                 "stddev {sm:.2} mm / {sd:.3} deg above {} mm / {} deg",
                 self.max_stddev_mm, self.max_stddev_deg
             ));
+        }
+        if let Some(b) = &r.runner_up {
+            if b.score_ratio.is_nan() || b.score_ratio < self.min_runner_up_ratio {
+                why.push(format!(
+                    "another answer {:.0} mm / {:.1} deg away fits almost as well (score ratio {:.2} < {:.2}): the data do not single out one basin",
+                    b.distance_mm, b.angle_deg, b.score_ratio, self.min_runner_up_ratio
+                ));
+            }
         }
         if let Some(p) = previous {
             let (a, b) = (r.transform(), p.transform());

@@ -11,12 +11,12 @@ use serde::Serialize;
 
 use crate::error::HydraError;
 use crate::pipeline::{masked_configurations, Settings};
-use crate::register::{register, Configuration};
+use crate::register::{register_with, Configuration, Registration};
 use crate::rng::{stream, Rng};
 use crate::robot::{link_meshes, Robot, RobotModel};
 use crate::sim::cell::{Cell, SimConfig};
 use crate::sim::protocol::BenchConfig;
-use crate::sim::sensor::CameraModel;
+use crate::sim::sensor::{CameraModel, Sensor};
 
 /// Success as in the paper's protocol, stated in the output.
 pub const SUCCESS_MM: f64 = 10.0;
@@ -38,6 +38,16 @@ pub struct Run {
     pub success: bool,
     /// Every axis of the error within 3 reported stddev.
     pub covered: bool,
+    /// With `[model]` estimating joint offsets: every estimated offset within 3 posterior
+    /// stddev of the truth (the negated simulated encoder offset).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub offsets_covered: Option<bool>,
+    /// Largest error of an estimated joint offset (deg).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub offset_error_deg: Option<f64>,
+    /// With `[model]` estimating the depth scale: estimate minus truth (relative).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub depth_scale_error: Option<f64>,
     pub solve_seconds: f64,
 }
 
@@ -53,6 +63,10 @@ pub struct Summary {
     pub median_task_mm: f64,
     pub median_task_px: f64,
     pub covered_rate: f64,
+    /// Share of runs whose estimated joint offsets all lie within 3 posterior stddev of the
+    /// truth (when offsets are estimated).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub offsets_covered_rate: Option<f64>,
     pub median_solve_ms: f64,
 }
 
@@ -63,6 +77,48 @@ pub struct BenchReport {
     pub summary: Vec<Summary>,
     pub render_ms_per_frame: f64,
     pub total_seconds: f64,
+}
+
+/// How the extended parameters of one run compare with the cell's truth.
+struct ModelErrors {
+    offsets_covered: Option<bool>,
+    offset_error_deg: Option<f64>,
+    depth_scale_error: Option<f64>,
+}
+
+fn model_errors(reg: &Registration, cell: &Cell) -> ModelErrors {
+    let none = ModelErrors {
+        offsets_covered: None,
+        offset_error_deg: None,
+        depth_scale_error: None,
+    };
+    let Some(fit) = &reg.extension else {
+        return none;
+    };
+    let mut covered = None;
+    let mut worst: Option<f64> = None;
+    for (slot, value) in fit.values.joint_offsets.iter().enumerate() {
+        let Some(k) = fit.layout.joint(slot as u32) else {
+            continue;
+        };
+        let truth = -cell.joint_offsets.get(slot).copied().unwrap_or(0.0);
+        let e = (value - truth).abs();
+        covered = Some(covered.unwrap_or(true) && e <= 3.0 * fit.stddev[k - 6]);
+        worst = Some(worst.unwrap_or(0.0).max(e.to_degrees()));
+    }
+    let depth_scale_error = fit.layout.depth_index().map(|_| {
+        let e = match &cell.sensor {
+            Sensor::D435(p) => p.depth_scale,
+            Sensor::Zed(p) => p.depth_scale,
+            Sensor::Ideal => 0.0,
+        };
+        fit.values.depth_scale - (1.0 / (1.0 + e) - 1.0)
+    });
+    ModelErrors {
+        offsets_covered: covered,
+        offset_error_deg: worst,
+        depth_scale_error,
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -132,11 +188,12 @@ pub fn run(
             ))
         })?;
         let meshes = link_meshes(&robot)?;
-        let model = RobotModel::load(
-            robot.clone(),
-            c.mesh_points,
-            &mut Rng::stream(seed, stream::MESH),
-        )?;
+        let model = RobotModel::load(robot.clone(), c.mesh_points)?;
+        let priors = c
+            .pipeline
+            .model
+            .priors(&robot)
+            .map_err(|e| HydraError::Sim(format!("bench robot `{}`: {e}", br.name)))?;
         for &camera in &bench.cameras {
             for pose in 0..bench.poses {
                 let mut rng = Rng::stream(
@@ -172,11 +229,13 @@ pub fn run(
                         let refs: Vec<&Configuration> =
                             subset.iter().map(|&i| &configs[i]).collect();
                         let ts = Instant::now();
-                        let reg = register(
+                        let reg = register_with(
                             &refs,
                             params,
+                            &priors,
                             &mut Rng::stream(seed, stream::REGISTER + s as u64),
                         )?;
+                        let model = model_errors(&reg, &cell);
                         let solve_seconds = ts.elapsed().as_secs_f64();
                         let est = reg.transform;
                         let dt = (est.translation.vector - truth.translation.vector) * 1e3;
@@ -219,6 +278,9 @@ pub fn run(
                             task_error_mm: mm / held,
                             success: te <= SUCCESS_MM && re <= SUCCESS_DEG,
                             covered,
+                            offsets_covered: model.offsets_covered,
+                            offset_error_deg: model.offset_error_deg,
+                            depth_scale_error: model.depth_scale_error,
                             solve_seconds,
                         });
                     }
@@ -250,6 +312,14 @@ pub fn run(
                     median_task_mm: f(&|r| r.task_error_mm),
                     median_task_px: f(&|r| r.task_error_px),
                     covered_rate: rs.iter().filter(|r| r.covered).count() as f64 / count,
+                    offsets_covered_rate: rs.iter().any(|r| r.offsets_covered.is_some()).then(
+                        || {
+                            rs.iter()
+                                .filter(|r| r.offsets_covered == Some(true))
+                                .count() as f64
+                                / count
+                        },
+                    ),
                     median_solve_ms: f(&|r| r.solve_seconds * 1e3),
                 });
             }
@@ -269,10 +339,13 @@ pub fn run(
 impl BenchReport {
     pub fn table(&self) -> String {
         let mut s = format!("success = {}\n", self.success_criterion);
-        s += "robot      camera   N  runs  success   median dt mm  median dr deg  task mm  task px  within 3 sd  solve ms\n";
+        s += "robot      camera   N  runs  success   median dt mm  median dr deg  task mm  task px  within 3 sd  offsets 3 sd  solve ms\n";
         for r in &self.summary {
+            let offsets = r
+                .offsets_covered_rate
+                .map_or("-".to_string(), |v| format!("{:.0} %", v * 100.0));
             s += &format!(
-                "{:<10} {:<6} {:>3} {:>5}  {:>6.1} %  {:>12.2}  {:>13.3}  {:>7.2}  {:>7.2}  {:>9.0} %  {:>8.1}\n",
+                "{:<10} {:<6} {:>3} {:>5}  {:>6.1} %  {:>12.2}  {:>13.3}  {:>7.2}  {:>7.2}  {:>9.0} %  {:>12}  {:>8.1}\n",
                 r.robot,
                 r.camera,
                 r.n,
@@ -283,6 +356,7 @@ impl BenchReport {
                 r.median_task_mm,
                 r.median_task_px,
                 r.covered_rate * 100.0,
+                offsets,
                 r.median_solve_ms
             );
         }

@@ -47,6 +47,9 @@ pub struct SimConfig {
     pub encoder_noise: f64,
     /// Constant offsets between reported and true joint positions (rad, in URDF joint order).
     pub joint_offsets: Vec<f64>,
+    /// Besides those, offsets drawn per cell, each normal with this stddev (deg; 0 = none), as
+    /// real arms' zero positions are off by a fraction of a degree.
+    pub joint_offset_random_deg: f64,
     pub d435: D435,
     pub zed: Zed,
 }
@@ -70,6 +73,7 @@ impl Default for SimConfig {
             second_robot: true,
             encoder_noise: 0.0,
             joint_offsets: Vec::new(),
+            joint_offset_random_deg: 0.0,
             d435: D435::default(),
             zed: Zed::default(),
         }
@@ -77,6 +81,30 @@ impl Default for SimConfig {
 }
 
 impl SimConfig {
+    /// The systematic errors stay within what the model and the sensors' datasheets cover.
+    pub fn validate(&self) -> Result<(), String> {
+        let within = |k: &str, v: f64, bound: f64| {
+            if v.is_finite() && v.abs() <= bound {
+                Ok(())
+            } else {
+                Err(format!("`sim.{k}` is {v}: must be within ±{bound}"))
+            }
+        };
+        within(
+            "joint_offset_random_deg",
+            self.joint_offset_random_deg,
+            10.0,
+        )?;
+        within("d435.depth_scale", self.d435.depth_scale, 0.2)?;
+        within("d435.bias_field", self.d435.bias_field, 0.2)?;
+        within("zed.depth_scale", self.zed.depth_scale, 0.2)?;
+        within("zed.bias_field", self.zed.bias_field, 0.2)?;
+        if self.joint_offset_random_deg < 0.0 {
+            return Err("`sim.joint_offset_random_deg` must not be negative".into());
+        }
+        Ok(())
+    }
+
     pub fn intrinsics(&self, camera: CameraModel) -> Intrinsics {
         let zed = camera == CameraModel::Zed;
         let (w, h, f) = if zed {
@@ -160,6 +188,8 @@ pub struct Cell {
     pub background: Scene,
     pub min_robot_fraction: f64,
     pub encoder_noise: f64,
+    /// Reported minus true value per actuated joint (rad or m). The extended model's offsets
+    /// are added to the reported values, so a calibration should find `-joint_offsets`.
     pub joint_offsets: Vec<f64>,
     pub joint_margin: f64,
 }
@@ -218,6 +248,13 @@ impl Cell {
                 sim.joint_offsets.len()
             ));
         }
+        let mut joint_offsets = sim.joint_offsets.clone();
+        if sim.joint_offset_random_deg > 0.0 {
+            joint_offsets.resize(n_act, 0.0);
+            for o in &mut joint_offsets {
+                *o += rng.normal() * sim.joint_offset_random_deg.to_radians();
+            }
+        }
         Ok(Self {
             camera: sim.intrinsics(camera),
             robot,
@@ -227,7 +264,7 @@ impl Cell {
             background,
             min_robot_fraction: sim.min_robot_fraction,
             encoder_noise: sim.encoder_noise,
-            joint_offsets: sim.joint_offsets.clone(),
+            joint_offsets,
             joint_margin: sim.joint_margin,
         })
     }

@@ -33,7 +33,7 @@ pub fn run_sim(
     seed: u64,
 ) -> Result<SimOutcome, HydraError> {
     let mut stages = Stages::new();
-    let model = load_robot(robot, seed)?;
+    let model = load_robot(robot)?;
     stages.lap("robot");
     let mut rng = Rng::stream(seed, stream::CELL);
     let cell = Cell::new(

@@ -6,6 +6,12 @@
 //! where depth jumps (stereo occlusion and edge mixing), and drop-outs on parts only a few
 //! pixels wide. ZED 2i (Stereolabs: NEURAL depth is smooth and of lower effective resolution):
 //! depth computed at half resolution, smoothed and upsampled, smaller z² noise, float metres.
+//!
+//! Both can carry a systematic depth error, as real units do (off by default): a scale
+//! (measured = exact · (1 + depth_scale)) and a smooth radial field (+ bias_field · ρ², ρ the
+//! distance from the image centre over the half diagonal). Intel's D400 datasheet bounds the
+//! absolute depth ("Z-accuracy") at ≤ 2 % at 2 m over the central 80 % ROI; Stereolabs' ZED 2i
+//! datasheet gives < 1 % up to 3 m: 0.5 % scale and a 0.3 % field are within both.
 
 use serde::{Deserialize, Serialize};
 
@@ -66,6 +72,9 @@ pub struct D435 {
     pub thin_pixels: usize,
     /// Anywhere else, a pixel is lost with this probability.
     pub dropout_probability: f64,
+    /// Systematic depth error: relative scale, and a radial field's value at the corners.
+    pub depth_scale: f64,
+    pub bias_field: f64,
 }
 
 impl Default for D435 {
@@ -79,6 +88,8 @@ impl Default for D435 {
             thin_dropout_probability: 0.5,
             thin_pixels: 4,
             dropout_probability: 0.002,
+            depth_scale: 0.0,
+            bias_field: 0.0,
         }
     }
 }
@@ -92,6 +103,9 @@ pub struct Zed {
     pub axial_noise: f64,
     /// Box smoothing radius at the low resolution (px).
     pub smoothing: usize,
+    /// Systematic depth error: relative scale, and a radial field's value at the corners.
+    pub depth_scale: f64,
+    pub bias_field: f64,
 }
 
 impl Default for Zed {
@@ -100,6 +114,8 @@ impl Default for Zed {
             downsample: 2,
             axial_noise: 2.0e-3,
             smoothing: 1,
+            depth_scale: 0.0,
+            bias_field: 0.0,
         }
     }
 }
@@ -130,10 +146,40 @@ impl Sensor {
     pub fn measure(&self, exact: &[f64], w: usize, h: usize, rng: &mut Rng) -> Vec<f64> {
         match self {
             Sensor::Ideal => exact.to_vec(),
-            Sensor::D435(p) => d435(p, exact, w, h, rng),
-            Sensor::Zed(p) => zed(p, exact, w, h, rng),
+            Sensor::D435(p) => d435(
+                p,
+                &biased(exact, w, h, p.depth_scale, p.bias_field),
+                w,
+                h,
+                rng,
+            ),
+            Sensor::Zed(p) => zed(
+                p,
+                &biased(exact, w, h, p.depth_scale, p.bias_field),
+                w,
+                h,
+                rng,
+            ),
         }
     }
+}
+
+/// Exact depth with a systematic error: z · (1 + scale + field · ρ²), ρ the distance from the
+/// image centre over the half diagonal.
+fn biased(exact: &[f64], w: usize, h: usize, scale: f64, field: f64) -> Vec<f64> {
+    if scale == 0.0 && field == 0.0 {
+        return exact.to_vec();
+    }
+    let (cx, cy) = (w as f64 / 2.0, h as f64 / 2.0);
+    let r2 = cx * cx + cy * cy;
+    exact
+        .iter()
+        .enumerate()
+        .map(|(i, z)| {
+            let (x, y) = ((i % w) as f64 + 0.5 - cx, (i / w) as f64 + 0.5 - cy);
+            z * (1.0 + scale + field * (x * x + y * y) / r2)
+        })
+        .collect()
 }
 
 fn d435(p: &D435, exact: &[f64], w: usize, h: usize, rng: &mut Rng) -> Vec<f64> {
@@ -282,6 +328,22 @@ mod tests {
                 .iter()
                 .all(|x| ((x / 1e-3).round() * 1e-3 - x).abs() < 1e-9));
         }
+    }
+
+    #[test]
+    fn depth_scale_and_field_bias_the_depth() {
+        let (w, h) = (40, 20);
+        let exact = vec![2.0; w * h];
+        let m = Sensor::Zed(Zed {
+            axial_noise: 0.0,
+            depth_scale: 0.005,
+            bias_field: 0.003,
+            ..Default::default()
+        })
+        .measure(&exact, w, h, &mut Rng::new(1));
+        let centre = m[10 * w + 20];
+        assert!((centre - 2.0 * 1.005).abs() < 2e-4, "{centre}");
+        assert!(m[w + 1] > centre + 2.0 * 0.002, "{} vs {centre}", m[w + 1]);
     }
 
     #[test]

@@ -304,12 +304,11 @@ fn missing_or_corrupt_mesh_is_named() {
 fn result_is_written_atomically_and_kept_on_failure() {
     let dir = tmp("output");
     let out = dir.join("result.json");
+    // All ten configurations: fewer place this camera less well than its gates ask.
     let (ok, stdout, e) = hydra_cli(&[
         "offline",
         "--config",
         config_path().to_str().unwrap(),
-        "--configurations",
-        "0,2,5,8",
         "--output",
         out.to_str().unwrap(),
     ]);
@@ -344,7 +343,10 @@ fn result_is_written_atomically_and_kept_on_failure() {
     ] {
         assert!(v["metrics"].get(key).is_some(), "metrics lack {key}");
     }
-    assert_eq!(v["configurations_used"], serde_json::json!([0, 2, 5, 8]));
+    assert_eq!(
+        v["configurations_used"],
+        serde_json::json!([0, 1, 2, 3, 4, 5, 6, 7, 8, 9])
+    );
     // A failing run leaves the earlier result as it was, and no temporary file behind.
     let (ok, _, _) = hydra_cli(&[
         "offline",
@@ -477,7 +479,7 @@ fn frames_claiming_more_pixels_than_they_hold_are_refused_before_allocation() {
         "{e}"
     );
     // The daemon's check of such a live frame is an error, not a panic.
-    let model = hydra::pipeline::load_robot(&sim_config().robot, 0).unwrap();
+    let model = hydra::pipeline::load_robot(&sim_config().robot).unwrap();
     let checker = hydra::daemon::Checker::new(&model, 150);
     let frame = drivers::RgbdFrame {
         stamp: Default::default(),

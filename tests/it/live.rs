@@ -25,7 +25,7 @@ fn live_config(dir: &Path) -> Config {
 }
 
 fn model() -> hydra::robot::RobotModel {
-    hydra::pipeline::load_robot(&sim_config().robot, 0).unwrap()
+    hydra::pipeline::load_robot(&sim_config().robot).unwrap()
 }
 
 #[test]

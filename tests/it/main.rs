@@ -11,4 +11,5 @@ mod robot;
 mod sam2;
 mod security;
 mod sim;
+mod trust;
 mod zenoh;

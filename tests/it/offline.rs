@@ -221,7 +221,7 @@ fn motion_then_model_segmentation_on_the_simulated_cell() {
         .collect();
     let mut unmasked = rec.clone();
     unmasked.captures.iter_mut().for_each(|c| c.mask = None);
-    let model = hydra::pipeline::load_robot(&cfg.robot, 0).unwrap();
+    let model = hydra::pipeline::load_robot(&cfg.robot).unwrap();
     let s = hydra::commands::pipeline(&cfg);
     let caps: Vec<&drivers::Capture> = unmasked.captures.iter().collect();
     let frames = hydra::pipeline::decode_all(&caps, &unmasked.source).unwrap();

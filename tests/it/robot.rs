@@ -147,7 +147,7 @@ fn urdf_primitives_mimic_and_relative_paths() {
 #[test]
 fn synthetic_registration_with_outliers_recovers_the_transform() {
     let robot = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages()).unwrap();
-    let model = hydra::robot::RobotModel::load(robot, 40_000, &mut Rng::new(1)).unwrap();
+    let model = hydra::robot::RobotModel::load(robot, 40_000).unwrap();
     let truth = Isometry3::from_parts(
         Translation3::new(1.2, -0.25, 0.35),
         UnitQuaternion::from_euler_angles(-1.6, 0.03, 1.55),
@@ -165,7 +165,7 @@ fn synthetic_registration_with_outliers_recovers_the_transform() {
         // Observed: other surface samples of the same robot (front-facing ones), in the camera frame.
         let other = hydra::robot::RobotModel {
             robot: model.robot.clone(),
-            samples: hydra::robot::sample_surfaces(&model.meshes, 4000, &mut rng),
+            samples: hydra::robot::sample_surfaces(&model.meshes, 4000),
             meshes: model.meshes.clone(),
         };
         let (obs_base, obs_n) = other.posed(&q);
@@ -216,4 +216,52 @@ fn synthetic_registration_with_outliers_recovers_the_transform() {
     .unwrap();
     let (dt, dr) = difference(&reg.transform, &truth);
     assert!(dt < 0.1 && dr < 0.01, "{dt:.4} mm {dr:.5} deg");
+}
+
+#[test]
+fn link_screws_match_finite_differences_of_forward_kinematics() {
+    // Panda: revolute joints and prismatic fingers (one mimicking the other).
+    for (urdf, root) in [
+        (xarm_urdf(), "link_base"),
+        (
+            fixtures().join("example-robot-data/robots/panda_description/urdf/panda.urdf"),
+            "panda_link0",
+        ),
+    ] {
+        let robot = Robot::from_urdf_file(&urdf, Some(root), &packages()).unwrap();
+        let names = robot.actuated_joints();
+        let mut rng = Rng::new(3);
+        for _ in 0..5 {
+            let values: Vec<f64> = names.iter().map(|_| rng.uniform() * 0.04).collect();
+            let q = robot.joint_values(&names, &values, "test").unwrap();
+            let screws = robot.link_screws(&q);
+            let x = Point3::new(0.1, -0.05, 0.2);
+            for (slot, _) in names.iter().enumerate() {
+                let h = 1e-6;
+                let moved = |d: f64| {
+                    let mut v = values.clone();
+                    v[slot] += d;
+                    let q = robot.joint_values(&names, &v, "test").unwrap();
+                    robot.link_poses(&q)
+                };
+                let (plus, minus, at) = (moved(h), moved(-h), robot.link_poses(&q));
+                for (link, chain) in screws.iter().enumerate() {
+                    // A point fixed to the link, where it is now.
+                    let p = at[link] * x;
+                    let fd = ((plus[link] * x) - (minus[link] * x)) / (2.0 * h);
+                    let want: Vector3<f64> = chain
+                        .iter()
+                        .filter(|s| s.joint == slot)
+                        .map(|s| s.omega.cross(&p.coords) + s.v)
+                        .sum();
+                    assert!(
+                        (fd - want).norm() < 1e-6,
+                        "{} link {link} joint {}: fd {fd:?} vs screw {want:?}",
+                        urdf.display(),
+                        names[slot]
+                    );
+                }
+            }
+        }
+    }
 }

@@ -222,7 +222,7 @@ fn sam2_pipeline_on_the_real_recording_without_its_mask_topic() {
     cfg.segment.method = hydra::segment::SegmentMethod::Sam2;
     cfg.segment.sam2 = sam_config("sam2_standin.decoder.onnx", "stretch");
     cfg.segment.model_rounds = 1;
-    let model = hydra::pipeline::load_robot(&cfg.robot, 0).unwrap();
+    let model = hydra::pipeline::load_robot(&cfg.robot).unwrap();
     let s = hydra::commands::pipeline(&cfg);
     let rec = read_recording(&s, cfg.recording.path.as_ref().unwrap(), &model.robot).unwrap();
     assert!(rec
@@ -256,7 +256,7 @@ fn sam2_pipeline_on_the_real_recording_without_its_mask_topic() {
 #[test]
 fn automatic_prompts_land_on_the_robot_in_the_simulated_cell() {
     let cell = sim_cell("d435", 5);
-    let model = hydra::pipeline::load_robot(&sim_config().robot, 0).unwrap();
+    let model = hydra::pipeline::load_robot(&sim_config().robot).unwrap();
     let mut rng = Rng::new(3);
     let mut checked = 0;
     while checked < 3 {

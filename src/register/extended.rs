@@ -1,0 +1,395 @@
+//! The extended refinement (issue 11): T_base_camera with joint offsets and a depth scale
+//! (`model`) in the same robust IRLS as the pose alone (`icp`): re-match, then Huber-weighted
+//! Gauss-Newton steps on all parameters, each extended one with a Gaussian prior of zero mean;
+//! and the covariance of all of them (the pose's then includes what the extended parameters
+//! leave uncertain).
+
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Vector6};
+use rayon::prelude::*;
+
+use crate::register::configuration::Configuration;
+use crate::register::covariance::{block_rotate, psd_max};
+use crate::register::error::RegisterError;
+use crate::register::matching::correspondences;
+use crate::register::model::{extended_residual, extended_row, Extension, Layout};
+use crate::register::objective::Match;
+use crate::register::params::RegisterParams;
+use crate::register::robust::{huber_weight, mad_sigma};
+use crate::register::se3::{exp_se3, log_se3};
+
+/// The extended model's Gaussian priors: per joint slot the stddev of its offset (rad for a
+/// revolute joint, m for a prismatic one; 0 = fixed at the mean), of the depth scale (0 =
+/// fixed), and their mean (stored corrections, or zero).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Priors {
+    pub joints: Vec<f64>,
+    pub depth_scale: f64,
+    pub mean: Extension,
+}
+
+impl Priors {
+    pub fn layout(&self) -> Layout {
+        let free: Vec<bool> = self.joints.iter().map(|&s| s > 0.0).collect();
+        Layout::new(&free, self.depth_scale > 0.0)
+    }
+
+    /// Whether the model differs from the pose alone: something estimated or a correction
+    /// applied.
+    pub fn active(&self) -> bool {
+        self.layout().extended() || !self.mean.is_zero()
+    }
+
+    /// Prior stddev of each estimated parameter, in layout order.
+    pub fn stddevs(&self) -> Vec<f64> {
+        let mut v: Vec<f64> = self.joints.iter().copied().filter(|&s| s > 0.0).collect();
+        if self.depth_scale > 0.0 {
+            v.push(self.depth_scale);
+        }
+        v
+    }
+
+    /// The mean with one offset per slot: where the refinement starts.
+    pub fn start(&self) -> Extension {
+        let mut x = self.mean.clone();
+        x.joint_offsets
+            .resize(self.joints.len().max(x.joint_offsets.len()), 0.0);
+        x
+    }
+}
+
+/// The priors with the design effect ρ their precision is scaled by.
+#[derive(Clone, Copy)]
+pub struct Tempered<'a> {
+    pub priors: &'a Priors,
+    pub rho: f64,
+}
+
+/// Σ w a aᵀ and Σ w a b over all parameters (rows scaled by √w, as in `NormalEquations`).
+#[derive(Clone, Debug)]
+pub struct DenseSystem {
+    pub h: DMatrix<f64>,
+    pub g: DVector<f64>,
+}
+
+impl DenseSystem {
+    fn zeros(n: usize) -> Self {
+        Self {
+            h: DMatrix::zeros(n, n),
+            g: DVector::zeros(n),
+        }
+    }
+
+    #[inline]
+    fn add(&mut self, row: &[(usize, f64)], b: f64, w: f64) {
+        for &(i, ai) in row {
+            self.g[i] += w * ai * b;
+            for &(j, aj) in row {
+                self.h[(i, j)] += w * ai * aj;
+            }
+        }
+    }
+
+    fn plus(mut self, o: &Self) -> Self {
+        self.h += &o.h;
+        self.g += &o.g;
+        self
+    }
+}
+
+/// The prior's precision in the units of the normal equations: ρσ²/σₖ² on the extended
+/// diagonal. The data term Σ w b² is σ² times the log-likelihood of independent points; the
+/// points are not independent (a link's residuals in one configuration share its errors), so
+/// that likelihood counts the data ρ times over, ρ the design effect (`design_effect`).
+/// Tempering it by 1/ρ is scaling the prior by ρ: otherwise a configuration's systematic error
+/// would be bought by joint offsets far outside their prior.
+fn prior_precision(priors: &Priors, sigma: f64, rho: f64) -> DVector<f64> {
+    let layout = priors.layout();
+    let mut d = DVector::zeros(layout.len());
+    for (k, s) in priors.stddevs().iter().enumerate() {
+        d[6 + k] = rho * (sigma / s).powi(2);
+    }
+    d
+}
+
+/// ρ: how much larger the clustered (sandwich) covariance of the pose is than the one that
+/// treats every point as independent, averaged over directions (tr(C_ind⁻¹ C_links) / 6; at
+/// least 1).
+pub fn design_effect(links: &Matrix6<f64>, independent: &Matrix6<f64>) -> f64 {
+    independent
+        .try_inverse()
+        .map(|inv| (inv * links).trace() / 6.0)
+        .filter(|r| r.is_finite())
+        .unwrap_or(1.0)
+        .max(1.0)
+}
+
+/// The estimated parameters' values in layout order (the pose's six entries 0).
+fn values(layout: &Layout, x: &Extension) -> DVector<f64> {
+    let mut v = DVector::zeros(layout.len());
+    for (slot, q) in x.joint_offsets.iter().enumerate() {
+        if let Some(k) = layout.joint(slot as u32) {
+            v[k] = *q;
+        }
+    }
+    if let Some(k) = layout.depth_index() {
+        v[k] = x.depth_scale;
+    }
+    v
+}
+
+/// Every match's residual under the extension, configuration by configuration.
+pub fn residuals(
+    configs: &[&Configuration],
+    matches: &[Vec<Match>],
+    theta: &Isometry3<f64>,
+    x: &Extension,
+) -> Vec<f64> {
+    configs
+        .iter()
+        .zip(matches)
+        .flat_map(|(c, ms)| {
+            ms.iter()
+                .map(|m| extended_residual(theta, m, c.link_screws(m.cluster & 0xffff), x))
+        })
+        .collect()
+}
+
+/// The Huber-weighted system of each configuration's matches alone (no prior).
+pub fn systems(
+    configs: &[&Configuration],
+    matches: &[Vec<Match>],
+    theta: &Isometry3<f64>,
+    x: &Extension,
+    layout: &Layout,
+    kappa: f64,
+) -> Vec<DenseSystem> {
+    configs
+        .par_iter()
+        .zip(matches.par_iter())
+        .map(|(c, ms)| {
+            let mut sys = DenseSystem::zeros(layout.len());
+            let mut row = Vec::with_capacity(layout.len());
+            for m in ms {
+                let screws = c.link_screws(m.cluster & 0xffff);
+                let b = extended_row(theta, m, screws, x, layout, &mut row);
+                sys.add(&row, b, huber_weight(b, kappa));
+            }
+            sys
+        })
+        .collect()
+}
+
+fn total(systems: &[DenseSystem], n: usize) -> DenseSystem {
+    systems.iter().fold(DenseSystem::zeros(n), |a, b| a.plus(b))
+}
+
+/// (H + λI)⁻¹ g with a tiny damping relative to the trace, or `None`.
+fn solve(h: &DMatrix<f64>, g: &DVector<f64>) -> Option<DVector<f64>> {
+    let n = h.nrows();
+    let lambda = 1e-9 * h.trace().max(1e-12) / n as f64;
+    (h + DMatrix::identity(n, n) * lambda)
+        .cholesky()
+        .map(|c| c.solve(g))
+}
+
+pub struct ExtendedRun {
+    pub theta: Isometry3<f64>,
+    pub x: Extension,
+    pub matches: Vec<Vec<Match>>,
+    pub iterations: usize,
+    pub converged: bool,
+}
+
+fn pose_step(d: &DVector<f64>) -> Vector6<f64> {
+    Vector6::from_iterator(d.iter().take(6).copied())
+}
+
+/// Whether a step of all parameters is below the tolerances: the pose's as in `icp`, a joint
+/// offset's as a rotation (rad) or translation (m), the depth scale's relative to the
+/// translation tolerance per metre.
+fn small(d: &DVector<f64>, p: &RegisterParams) -> bool {
+    let pose = pose_step(d);
+    pose.fixed_rows::<3>(0).norm() < p.rotation_tolerance
+        && pose.fixed_rows::<3>(3).norm() < p.translation_tolerance
+        && d.iter()
+            .skip(6)
+            .all(|v| v.abs() < p.rotation_tolerance.min(p.translation_tolerance))
+}
+
+fn apply(theta: &mut Isometry3<f64>, x: &mut Extension, layout: &Layout, d: &DVector<f64>) {
+    *theta *= exp_se3(&pose_step(d)); // Θ ← Θ exp(δθ) (eq. 2, exact eq. 3)
+    for (slot, q) in x.joint_offsets.iter_mut().enumerate() {
+        if let Some(k) = layout.joint(slot as u32) {
+            *q += d[k];
+        }
+    }
+    if let Some(k) = layout.depth_index() {
+        x.depth_scale += d[k];
+    }
+}
+
+/// The robust ICP of `icp` over the pose and the extended parameters, from `theta0`, `x0`,
+/// on the observed points `stride` picks, matching within `radius`.
+pub fn refine(
+    configs: &[&Configuration],
+    theta0: Isometry3<f64>,
+    x0: Extension,
+    prior: &Tempered,
+    p: &RegisterParams,
+    radius: f64,
+    stride: &[usize],
+) -> Result<ExtendedRun, RegisterError> {
+    let priors = prior.priors;
+    let layout = priors.layout();
+    let mean = values(&layout, &priors.start());
+    let (mut theta, mut x) = (theta0, x0);
+    let mut hints = vec![Vec::new(); configs.len()];
+    for outer in 1..=p.max_outer_iterations {
+        let scale = 1.0 + x.depth_scale;
+        let matches = correspondences(configs, &theta, scale, radius, stride, &mut hints);
+        let n: usize = matches.iter().map(Vec::len).sum();
+        if n < layout.len() {
+            return Err(RegisterError::TooFewMatches(n, radius));
+        }
+        let before = values(&layout, &x);
+        let theta_before = theta;
+        for _ in 0..p.max_inner_iterations {
+            let sigma = mad_sigma(&residuals(configs, &matches, &theta, &x), p.sigma_floor);
+            let sys = systems(configs, &matches, &theta, &x, &layout, p.huber_k * sigma);
+            let mut sys = total(&sys, layout.len());
+            let lambda = prior_precision(priors, sigma, prior.rho);
+            let gap = values(&layout, &x) - &mean;
+            for k in 6..layout.len() {
+                sys.h[(k, k)] += lambda[k];
+                sys.g[k] -= lambda[k] * gap[k];
+            }
+            let Some(step) = solve(&sys.h, &sys.g) else {
+                break;
+            };
+            apply(&mut theta, &mut x, &layout, &step);
+            if small(&step, p) {
+                break;
+            }
+        }
+        let mut change = values(&layout, &x) - before;
+        let pose = log_se3(&(theta_before.inverse() * theta));
+        for k in 0..6 {
+            change[k] = pose[k];
+        }
+        let converged = small(&change, p);
+        if converged || outer == p.max_outer_iterations {
+            return Ok(ExtendedRun {
+                theta,
+                x,
+                matches,
+                iterations: outer,
+                converged,
+            });
+        }
+    }
+    Err(RegisterError::TooFewMatches(0, radius))
+}
+
+/// The covariances of an extended solution: the pose's blocks (base frame, as `covariances`
+/// gives them) and the extended parameters' stddevs.
+pub struct ExtendedCovariance {
+    pub reported: Matrix6<f64>,
+    pub links: Matrix6<f64>,
+    pub independent: Matrix6<f64>,
+    pub configurations: Matrix6<f64>,
+    /// Posterior stddev of each extended parameter (layout order): the larger of the clustered
+    /// and the per-configuration estimate.
+    pub stddev: Vec<f64>,
+    /// How much the other parameters (the pose among them) inflate each extended parameter's
+    /// variance: (H⁻¹)ₖₖ·Hₖₖ, 1 when it is determined independently of them.
+    pub inflation: Vec<f64>,
+    /// The pose block of H (with the prior), for the condition number.
+    pub pose_information: Matrix6<f64>,
+}
+
+fn pose_block(m: &DMatrix<f64>) -> Matrix6<f64> {
+    Matrix6::from_fn(|i, j| m[(i, j)])
+}
+
+/// As `covariances`, over all parameters: the textbook σ²H⁻¹, the sandwich clustered by
+/// (configuration, link) with the prior as one more independent term, and the one from the
+/// spread of the single-configuration optima (each with the prior); the pose's reported block
+/// is the larger of the last two in every direction.
+pub fn covariance(
+    configs: &[&Configuration],
+    run: &ExtendedRun,
+    prior: &Tempered,
+    sigma: f64,
+    kappa: f64,
+) -> ExtendedCovariance {
+    let priors = prior.priors;
+    let layout = priors.layout();
+    let n = layout.len();
+    let (theta, x) = (&run.theta, &run.x);
+    let per = systems(configs, &run.matches, theta, x, &layout, kappa);
+    let lambda = DMatrix::from_diagonal(&prior_precision(priors, sigma, prior.rho));
+    let h = total(&per, n).h + &lambda;
+    let h_inv = h
+        .clone()
+        .cholesky()
+        .map(|c| c.inverse())
+        .unwrap_or_else(|| DMatrix::from_diagonal_element(n, n, f64::INFINITY));
+
+    let mut clusters: std::collections::BTreeMap<u32, DVector<f64>> = Default::default();
+    let mut row = Vec::with_capacity(n);
+    for (c, ms) in configs.iter().zip(&run.matches) {
+        for m in ms {
+            let b = extended_row(
+                theta,
+                m,
+                c.link_screws(m.cluster & 0xffff),
+                x,
+                &layout,
+                &mut row,
+            );
+            let w = huber_weight(b, kappa);
+            let g = clusters
+                .entry(m.cluster)
+                .or_insert_with(|| DVector::zeros(n));
+            for &(k, a) in &row {
+                g[k] += a * w * b;
+            }
+        }
+    }
+    let count = clusters.len() as f64;
+    let mut meat = clusters
+        .values()
+        .fold(DMatrix::zeros(n, n), |acc, s| acc + s * s.transpose())
+        * (count / (count - 1.0).max(1.0));
+    // The prior as one more independent term: its score ρΛ(x - μ) has variance ρ²σ²Λ.
+    meat += &lambda * (prior.rho * sigma * sigma);
+    let links = &h_inv * meat * &h_inv;
+
+    let nconf = per.len() as f64;
+    let mut spread = DMatrix::zeros(n, n);
+    for s in &per {
+        if let Some(d) = solve(&(&s.h + &lambda), &s.g) {
+            spread += &d * d.transpose();
+        }
+    }
+    spread /= (nconf - 1.0).max(1.0);
+    let meat_sys = per
+        .iter()
+        .fold(DMatrix::zeros(n, n), |acc, s| acc + &s.h * &spread * &s.h);
+    let configurations = &h_inv * meat_sys * &h_inv;
+
+    let r = theta.rotation.to_rotation_matrix().into_inner();
+    let links6 = block_rotate(&r, &pose_block(&links));
+    let conf6 = block_rotate(&r, &pose_block(&configurations));
+    ExtendedCovariance {
+        reported: psd_max(&links6, &conf6),
+        links: links6,
+        independent: block_rotate(&r, &(pose_block(&h_inv) * sigma * sigma)),
+        configurations: conf6,
+        stddev: (6..n)
+            .map(|k| links[(k, k)].max(configurations[(k, k)]).max(0.0).sqrt())
+            .collect(),
+        inflation: (6..n).map(|k| h_inv[(k, k)] * h[(k, k)]).collect(),
+        pose_information: pose_block(&h),
+    }
+}

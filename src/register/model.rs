@@ -1,0 +1,284 @@
+//! The extended model (issue 11): besides T_base_camera Θ, a zero offset δq per actuated joint
+//! and a scale s of the camera's depth. A model point m with normal n on a link moves with the
+//! joints between the root and the link as m' = m + Σₖ δqₖ (ωₖ × m + vₖ), n' = n + Σₖ δqₖ ωₖ × n
+//! (the screws of the link, first order: offsets are a fraction of a degree); an observed point
+//! is o' = (1 + s) o (depth along the ray scales the whole back-projected point). The residual
+//! is eq. 10's on the corrected points, b = n'ᵀ(m' - Θ o'), and its row of the linearisation
+//! b(x + δ) ≈ b - aᵀδ extends eq. 9's a (the pose part, computed by `jacobian_row` on the
+//! corrected points) by
+//!   a_δqₖ = -[(ωₖ × n)ᵀ(m' - Θ o') + n'ᵀ(ωₖ × m + vₖ)],   a_s = n'ᵀ R o.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use crate::register::objective::{jacobian_row, residual, Match};
+
+/// One link's motion per unit of one actuated joint's value: x moves at ω × x + v.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LinkScrew {
+    /// The joint's slot: its index among the robot's actuated joints.
+    pub slot: u32,
+    pub omega: Vector3<f64>,
+    pub v: Vector3<f64>,
+}
+
+/// Where the estimated parameters sit after the six of the pose: the free joint slots in slot
+/// order, then the depth scale when it is estimated. A slot that is not free keeps its value.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Layout {
+    /// Per joint slot, its parameter index (6..) when its offset is estimated.
+    pub joint_index: Vec<Option<usize>>,
+    pub depth_scale: bool,
+}
+
+impl Layout {
+    /// The layout freeing the slots `free` marks, and the depth scale if `depth_scale`.
+    pub fn new(free: &[bool], depth_scale: bool) -> Self {
+        let mut next = 6;
+        let joint_index = free
+            .iter()
+            .map(|&f| {
+                f.then(|| {
+                    next += 1;
+                    next - 1
+                })
+            })
+            .collect();
+        Self {
+            joint_index,
+            depth_scale,
+        }
+    }
+
+    /// Joint offsets estimated.
+    pub fn free_joints(&self) -> usize {
+        self.joint_index.iter().flatten().count()
+    }
+
+    /// Parameters in all: 6 (pose) + free joints + depth scale.
+    pub fn len(&self) -> usize {
+        6 + self.free_joints() + usize::from(self.depth_scale)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// Whether anything beyond the pose is estimated.
+    pub fn extended(&self) -> bool {
+        self.free_joints() > 0 || self.depth_scale
+    }
+
+    pub fn depth_index(&self) -> Option<usize> {
+        self.depth_scale.then_some(6 + self.free_joints())
+    }
+
+    /// The parameter index of joint slot `slot`, when it is estimated.
+    #[inline]
+    pub fn joint(&self, slot: u32) -> Option<usize> {
+        self.joint_index.get(slot as usize).copied().flatten()
+    }
+}
+
+/// The extended model's values: an offset per joint slot (rad or m; added to the reported joint
+/// value) and the depth scale s (o' = (1 + s) o).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Extension {
+    pub joint_offsets: Vec<f64>,
+    pub depth_scale: f64,
+}
+
+impl Extension {
+    #[inline]
+    fn offset(&self, slot: u32) -> f64 {
+        self.joint_offsets
+            .get(slot as usize)
+            .copied()
+            .unwrap_or(0.0)
+    }
+
+    /// Whether it changes anything.
+    pub fn is_zero(&self) -> bool {
+        self.depth_scale == 0.0 && self.joint_offsets.iter().all(|&q| q == 0.0)
+    }
+}
+
+/// A match with the extended parameters applied: observed o', model m', normal n'.
+#[derive(Clone, Copy, Debug)]
+pub struct Corrected {
+    pub o: Point3<f64>,
+    pub m: Point3<f64>,
+    pub n: Vector3<f64>,
+}
+
+/// The match's points moved by the extension (`screws` are those of the match's link).
+#[inline]
+pub fn corrected(m: &Match, screws: &[LinkScrew], x: &Extension) -> Corrected {
+    let mut mm = m.m.coords;
+    let mut nn = m.n;
+    for s in screws {
+        let d = x.offset(s.slot);
+        mm += (s.omega.cross(&m.m.coords) + s.v) * d;
+        nn += s.omega.cross(&m.n) * d;
+    }
+    Corrected {
+        o: Point3::from(m.o.coords * (1.0 + x.depth_scale)),
+        m: Point3::from(mm),
+        n: nn,
+    }
+}
+
+/// b = n'ᵀ(m' - Θ o') (eq. 10 on the corrected points).
+#[inline]
+pub fn extended_residual(
+    theta: &Isometry3<f64>,
+    m: &Match,
+    screws: &[LinkScrew],
+    x: &Extension,
+) -> f64 {
+    let c = corrected(m, screws, x);
+    residual(theta, &c.o, &c.m, &c.n)
+}
+
+/// The residual and its row a (b(x + δ) ≈ b - aᵀδ) as (parameter index, value) pairs, the six
+/// pose entries first, one entry per index. `row` is cleared and refilled.
+pub fn extended_row(
+    theta: &Isometry3<f64>,
+    m: &Match,
+    screws: &[LinkScrew],
+    x: &Extension,
+    layout: &Layout,
+    row: &mut Vec<(usize, f64)>,
+) -> f64 {
+    let c = corrected(m, screws, x);
+    let b = residual(theta, &c.o, &c.m, &c.n);
+    row.clear();
+    let a = jacobian_row(&theta.rotation, &c.o, &c.n);
+    row.extend((0..6).map(|k| (k, a[k])));
+    let gap = c.m - theta * c.o;
+    for s in screws {
+        let Some(k) = layout.joint(s.slot) else {
+            continue;
+        };
+        let v = -(s.omega.cross(&m.n).dot(&gap) + c.n.dot(&(s.omega.cross(&m.m.coords) + s.v)));
+        // A mimic joint and its master in one chain share a parameter: one entry each.
+        match row.iter_mut().find(|e| e.0 == k) {
+            Some(e) => e.1 += v,
+            None => row.push((k, v)),
+        }
+    }
+    if let Some(k) = layout.depth_index() {
+        row.push((k, c.n.dot(&(theta.rotation * m.o.coords))));
+    }
+    b
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::register::se3::exp_se3;
+    use nalgebra::Vector6;
+
+    /// b at Θ exp(δ_pose), offsets + δ_q, scale + δ_s.
+    fn moved(
+        theta: &Isometry3<f64>,
+        m: &Match,
+        screws: &[LinkScrew],
+        x: &Extension,
+        layout: &Layout,
+        k: usize,
+        h: f64,
+    ) -> f64 {
+        let mut d = Vector6::zeros();
+        let mut x = x.clone();
+        if k < 6 {
+            d[k] = h;
+        } else if Some(k) == layout.depth_index() {
+            x.depth_scale += h;
+        } else {
+            let slot = layout
+                .joint_index
+                .iter()
+                .position(|&i| i == Some(k))
+                .unwrap();
+            x.joint_offsets[slot] += h;
+        }
+        extended_residual(&(theta * exp_se3(&d)), m, screws, &x)
+    }
+
+    #[test]
+    fn extended_row_matches_finite_differences() {
+        let theta = exp_se3(&Vector6::new(0.3, -0.7, 1.1, 0.4, -0.2, 1.3));
+        let m = Match {
+            o: Point3::new(0.2, -0.1, 1.4),
+            m: Point3::new(1.0, 0.5, 0.3),
+            n: Vector3::new(0.3, -0.5, 0.8).normalize(),
+            cluster: 0,
+        };
+        // A revolute joint (axis through a point), a prismatic one, and a mimic of the first
+        // sharing its parameter.
+        let axis = Vector3::new(0.2, 0.9, -0.4).normalize();
+        let p = Vector3::new(0.1, 0.3, 0.2);
+        let screws = [
+            LinkScrew {
+                slot: 0,
+                omega: axis,
+                v: p.cross(&axis),
+            },
+            LinkScrew {
+                slot: 1,
+                omega: Vector3::zeros(),
+                v: Vector3::new(0.0, 0.6, 0.8),
+            },
+            LinkScrew {
+                slot: 0,
+                omega: Vector3::z() * 0.5,
+                v: Vector3::new(0.3, 0.0, 0.0).cross(&(Vector3::z() * 0.5)),
+            },
+        ];
+        // Slot 1 fixed at its value: it moves the point but has no entry.
+        let layout = Layout::new(&[true, false, true], true);
+        let screws = [
+            screws[0],
+            screws[1],
+            screws[2],
+            LinkScrew {
+                slot: 2,
+                omega: Vector3::x(),
+                v: Vector3::new(0.0, 0.2, 0.1),
+            },
+        ];
+        let x = Extension {
+            joint_offsets: vec![0.004, -0.002, 0.003],
+            depth_scale: 0.01,
+        };
+        let mut row = Vec::new();
+        let b = extended_row(&theta, &m, &screws, &x, &layout, &mut row);
+        assert_eq!(row.len(), layout.len());
+        assert!((b - extended_residual(&theta, &m, &screws, &x)).abs() < 1e-15);
+        for &(k, a) in &row {
+            let h = 1e-6;
+            let fd = (moved(&theta, &m, &screws, &x, &layout, k, h)
+                - moved(&theta, &m, &screws, &x, &layout, k, -h))
+                / (2.0 * h);
+            assert!((fd + a).abs() < 1e-7, "parameter {k}: fd {fd} vs -a {}", -a);
+        }
+    }
+
+    #[test]
+    fn no_extension_is_the_plain_residual() {
+        let theta = exp_se3(&Vector6::new(0.1, 0.2, -0.3, 0.5, 0.1, -0.2));
+        let m = Match {
+            o: Point3::new(0.3, 0.1, 1.1),
+            m: Point3::new(0.9, 0.2, 0.4),
+            n: Vector3::new(0.1, 0.7, 0.2).normalize(),
+            cluster: 0,
+        };
+        let layout = Layout::new(&[], false);
+        let x = Extension::default();
+        assert_eq!(extended_residual(&theta, &m, &[], &x), m.residual(&theta));
+        let mut row = Vec::new();
+        extended_row(&theta, &m, &[], &x, &layout, &mut row);
+        let a = m.jacobian_row(&theta);
+        assert!(row.iter().all(|&(k, v)| v == a[k]));
+    }
+}

@@ -14,7 +14,7 @@ use hydra::pipeline::{
     decode_all, joint_values, load_robot, masked_configurations, read_recording, recording_path,
     select, Inputs,
 };
-use hydra::register::{register, Configuration};
+use hydra::register::{register, register_with, Configuration};
 use hydra::rng::Rng;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -69,6 +69,14 @@ fn main() {
     );
     let configs = observe(&caps);
     let params = cfg.registration.clone();
+    // The extended model of issue 11: seven joint offsets (0.1 deg priors) and the depth scale.
+    let extended = hydra::pipeline::model::ModelParams {
+        joint_offset_prior_deg: 0.1,
+        depth_scale_prior: 0.01,
+        ..Default::default()
+    }
+    .priors(&model.robot)
+    .unwrap();
     for n in [3usize, 6, 9, 10] {
         let refs: Vec<&Configuration> = configs.iter().take(n).collect();
         let pts: usize = refs.iter().map(|c| c.observed.len()).sum();
@@ -76,6 +84,12 @@ fn main() {
             &format!("solve, {n} configurations ({pts} points)"),
             time(reps, || {
                 register(&refs, &params, &mut Rng::stream(0, 2)).unwrap()
+            }),
+        );
+        row(
+            &format!("  the same, extended model (+8 parameters)"),
+            time(reps, || {
+                register_with(&refs, &params, &extended, &mut Rng::stream(0, 2)).unwrap()
             }),
         );
     }

@@ -79,14 +79,28 @@ impl DenseSystem {
         }
     }
 
+    /// Adds one row (sparse, one entry per index) with residual `b` and weight `w`: the lower
+    /// triangle of h only (`symmetrize` fills the rest).
     #[inline]
     fn add(&mut self, row: &[(usize, f64)], b: f64, w: f64) {
-        for &(i, ai) in row {
-            self.g[i] += w * ai * b;
-            for &(j, aj) in row {
-                self.h[(i, j)] += w * ai * aj;
+        let n = self.g.len();
+        let h = self.h.as_mut_slice();
+        let g = self.g.as_mut_slice();
+        for (p, &(i, ai)) in row.iter().enumerate() {
+            let wa = w * ai;
+            g[i] += wa * b;
+            for &(j, aj) in &row[..=p] {
+                // Column-major: (max, min) lies in the lower triangle.
+                let (r, c) = if i >= j { (i, j) } else { (j, i) };
+                h[c * n + r] += wa * aj;
             }
         }
+    }
+
+    /// Copies the lower triangle onto the upper one.
+    fn symmetrize(mut self) -> Self {
+        self.h.fill_upper_triangle_with_lower_triangle();
+        self
     }
 
     fn plus(mut self, o: &Self) -> Self {
@@ -174,7 +188,7 @@ pub fn systems(
                 let b = extended_row(theta, m, screws, x, layout, &mut row);
                 sys.add(&row, b, huber_weight(b, kappa));
             }
-            sys
+            sys.symmetrize()
         })
         .collect()
 }

@@ -159,8 +159,12 @@ impl Config {
         self.session.validate()?;
         self.daemon.validate()?;
         self.sim.validate()?;
-        if self.robot.mesh_points == 0 {
-            return Err("`robot.mesh_points` must be at least 1".into());
+        // Bounded: the surface lattice behind the samples is up to 16 points per sample.
+        if self.robot.mesh_points == 0 || self.robot.mesh_points > 1_000_000 {
+            return Err(format!(
+                "`robot.mesh_points` must be between 1 and 1000000, is {}",
+                self.robot.mesh_points
+            ));
         }
         Ok(())
     }

@@ -2,8 +2,10 @@
 //! the full ICP from the best start with a tighter match radius, then the covariances and the
 //! fit of each configuration.
 
+use nalgebra::{Isometry3, Matrix6};
+
 use crate::register::configuration::Configuration;
-use crate::register::covariance::covariances;
+use crate::register::covariance::{covariances, Covariances};
 use crate::register::error::RegisterError;
 use crate::register::extended::{self, Priors, Tempered};
 use crate::register::icp::{icp, Outcome, Run};
@@ -75,67 +77,106 @@ fn register_on_pool(
     let full = strides(configs, None);
     let thinned = working.iter().any(|&k| k > 1);
     let mut run = icp(configs, best.theta, p, &refinement(p, &working))?;
-    let mut iterations = run.iterations;
+    let searched = Searched {
+        wide_search,
+        scores,
+        chosen: best.index,
+        runner_up,
+    };
     if priors.active() {
-        return extended_solution(
-            configs,
-            p,
-            priors,
-            run,
-            thinned,
-            ExtendedStart {
-                wide_search,
-                scores,
-                chosen: best.index,
-                runner_up,
-            },
-        );
+        return extended_solution(configs, p, priors, run, thinned, searched);
     }
+    let mut iterations = run.iterations;
     if thinned {
         run = icp(configs, run.theta, p, &refinement(p, &full))?;
         iterations += run.iterations;
     }
-    let theta = run.theta;
-
     // Statistics at the solution, on the last matches.
-    let matches = run.matches;
-    let res = residuals(&matches, &theta);
-    let sigma = mad_sigma(&res, p.sigma_floor);
+    let res = residuals(&run.matches, &run.theta);
+    let stats = pose_statistics(&run, &res, p);
+    let fit = fit(configs, &run.matches, &res, stats.sigma, stats.kappa);
+    let cov = stats.covariances;
+    Ok(assemble(
+        Solved {
+            theta: run.theta,
+            iterations,
+            converged: run.converged,
+            sigma: stats.sigma,
+            fit,
+            covariances: [cov.reported, cov.links, cov.independent, cov.configurations],
+            information: stats.information,
+        },
+        searched,
+        None,
+    ))
+}
+
+/// σ, κ, the covariances and JᵀWJ of a pose-only run at its solution.
+struct PoseStatistics {
+    sigma: f64,
+    kappa: f64,
+    covariances: Covariances,
+    information: Matrix6<f64>,
+}
+
+fn pose_statistics(run: &Outcome, res: &[f64], p: &RegisterParams) -> PoseStatistics {
+    let sigma = mad_sigma(res, p.sigma_floor);
     let kappa = p.huber_k * sigma;
-    let systems = per_configuration(&matches, &theta, kappa);
+    let systems = per_configuration(&run.matches, &run.theta, kappa);
     let total = systems
         .iter()
         .fold(NormalEquations::default(), |a, b| a + *b);
-    let cov = covariances(&matches, &theta, &systems, &total.h, sigma, kappa);
-    let fit = fit(configs, &matches, &res, sigma, kappa);
-    let eig = total.h.symmetric_eigenvalues();
-    Ok(Registration {
-        transform: theta,
-        covariance: cov.reported,
-        covariance_links: cov.links,
-        covariance_independent: cov.independent,
-        covariance_configurations: cov.configurations,
+    let covariances = covariances(&run.matches, &run.theta, &systems, &total.h, sigma, kappa);
+    PoseStatistics {
         sigma,
-        inlier_fraction: fit.inlier_fraction,
-        residual_rms: fit.residual_rms,
-        iterations,
-        converged: run.converged,
-        per_config: fit.per_config,
-        wide_search,
-        hypothesis_scores: scores,
-        chosen_hypothesis: best.index,
-        condition_number: eig.max() / eig.min().max(1e-300),
-        extension: None,
-        runner_up,
-    })
+        kappa,
+        covariances,
+        information: total.h,
+    }
 }
 
-/// What the search found, carried into the extended result.
-struct ExtendedStart {
+/// What the search found.
+struct Searched {
     wide_search: bool,
     scores: Vec<f64>,
     chosen: usize,
     runner_up: Option<RunnerUp>,
+}
+
+/// What the refinement found: the pose, how it got there, how well it fits, its covariances
+/// (reported, links, independent, configurations) and the pose's information JᵀWJ.
+struct Solved {
+    theta: Isometry3<f64>,
+    iterations: usize,
+    converged: bool,
+    sigma: f64,
+    fit: Fit,
+    covariances: [Matrix6<f64>; 4],
+    information: Matrix6<f64>,
+}
+
+fn assemble(s: Solved, searched: Searched, extension: Option<ExtensionFit>) -> Registration {
+    let eig = s.information.symmetric_eigenvalues();
+    let [reported, links, independent, configurations] = s.covariances;
+    Registration {
+        transform: s.theta,
+        covariance: reported,
+        covariance_links: links,
+        covariance_independent: independent,
+        covariance_configurations: configurations,
+        sigma: s.sigma,
+        inlier_fraction: s.fit.inlier_fraction,
+        residual_rms: s.fit.residual_rms,
+        iterations: s.iterations,
+        converged: s.converged,
+        per_config: s.fit.per_config,
+        wide_search: searched.wide_search,
+        hypothesis_scores: searched.scores,
+        chosen_hypothesis: searched.chosen,
+        condition_number: eig.max() / eig.min().max(1e-300),
+        extension,
+        runner_up: searched.runner_up,
+    }
 }
 
 /// From the pose-only estimate `run` (on the working points): the extended refinement on the
@@ -146,29 +187,17 @@ fn extended_solution(
     priors: &Priors,
     run: Outcome,
     thinned: bool,
-    start: ExtendedStart,
+    searched: Searched,
 ) -> Result<Registration, RegisterError> {
     let layout = priors.layout();
     let radius = p.refine_correspondence_distance;
     let working = strides(configs, Some(p.working_points));
     // The design effect of these data, from the pose-only estimate's covariances.
     let res = residuals(&run.matches, &run.theta);
-    let sigma = mad_sigma(&res, p.sigma_floor);
-    let systems = per_configuration(&run.matches, &run.theta, p.huber_k * sigma);
-    let total = systems
-        .iter()
-        .fold(NormalEquations::default(), |a, b| a + *b);
-    let cov = covariances(
-        &run.matches,
-        &run.theta,
-        &systems,
-        &total.h,
-        sigma,
-        p.huber_k * sigma,
-    );
+    let pose = pose_statistics(&run, &res, p).covariances;
     let prior = Tempered {
         priors,
-        rho: extended::design_effect(&cov.links, &cov.independent),
+        rho: extended::design_effect(&pose.links, &pose.independent),
     };
     let mut ext = extended::refine(
         configs,
@@ -190,33 +219,27 @@ fn extended_solution(
     let kappa = p.huber_k * sigma;
     let cov = extended::covariance(configs, &ext, &prior, sigma, kappa);
     let fit = fit(configs, &ext.matches, &res, sigma, kappa);
-    let eig = cov.pose_information.symmetric_eigenvalues();
-    Ok(Registration {
-        transform: ext.theta,
-        covariance: cov.reported,
-        covariance_links: cov.links,
-        covariance_independent: cov.independent,
-        covariance_configurations: cov.configurations,
-        sigma,
-        inlier_fraction: fit.inlier_fraction,
-        residual_rms: fit.residual_rms,
-        iterations,
-        converged: ext.converged,
-        per_config: fit.per_config,
-        wide_search: start.wide_search,
-        hypothesis_scores: start.scores,
-        chosen_hypothesis: start.chosen,
-        condition_number: eig.max() / eig.min().max(1e-300),
-        extension: Some(ExtensionFit {
-            layout,
-            values: ext.x,
-            stddev: cov.stddev,
-            prior: priors.stddevs(),
-            inflation: cov.inflation,
-            design_effect: prior.rho,
-        }),
-        runner_up: start.runner_up,
-    })
+    let extension = ExtensionFit {
+        layout,
+        values: ext.x,
+        stddev: cov.stddev,
+        prior: priors.stddevs(),
+        inflation: cov.inflation,
+        design_effect: prior.rho,
+    };
+    Ok(assemble(
+        Solved {
+            theta: ext.theta,
+            iterations,
+            converged: ext.converged,
+            sigma,
+            fit,
+            covariances: [cov.reported, cov.links, cov.independent, cov.configurations],
+            information: cov.pose_information,
+        },
+        searched,
+        Some(extension),
+    ))
 }
 
 /// A refinement run at the final match radius on the points `stride` picks.

@@ -87,7 +87,7 @@ fn main() {
             }),
         );
         row(
-            &format!("  the same, extended model (+8 parameters)"),
+            "  the same, extended model (+8 parameters)",
             time(reps, || {
                 register_with(&refs, &params, &extended, &mut Rng::stream(0, 2)).unwrap()
             }),

@@ -105,6 +105,9 @@ pub struct ParameterReport {
 pub struct ModelReport {
     pub joint_offsets: Vec<ParameterReport>,
     pub depth_scale: ParameterReport,
+    /// ρ: how many times over the likelihood of independent points would count these data
+    /// (the priors are scaled by it).
+    pub design_effect: f64,
 }
 
 impl ModelReport {

@@ -8,8 +8,7 @@ use crate::error::HydraError;
 use crate::observe::{observe, Mask, ObserveParams};
 use crate::pipeline::decode::{decode, what, DecodedFrame};
 use crate::pipeline::error::InputError;
-use crate::pipeline::model::link_screws;
-use crate::register::Configuration;
+use crate::register::{Configuration, LinkScrew};
 use crate::rng::{stream, Rng};
 use crate::robot::RobotModel;
 
@@ -76,7 +75,7 @@ fn observed_configuration(
     let (pts, nrm) = model.posed(o.joints);
     Ok(
         Configuration::new(obs.points, pts, nrm, model.samples.link.clone())
-            .with_screws(link_screws(&model.robot, o.joints)),
+            .with_screws(LinkScrew::of_robot(&model.robot, o.joints)),
     )
 }
 

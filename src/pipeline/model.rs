@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::register::{Extension, ExtensionFit, LinkScrew, Priors};
+use crate::register::{Extension, ExtensionFit, Priors};
 use crate::report::{CalibrationResult, ModelReport, ParameterReport};
 use crate::robot::{JointKind, Robot};
 
@@ -178,24 +178,6 @@ fn actuated(robot: &Robot) -> Vec<Actuated> {
         .collect()
 }
 
-/// Per link, its screws at joint values `q` (every joint of the tree) for the extended model.
-pub fn link_screws(robot: &Robot, q: &[f64]) -> Vec<Vec<LinkScrew>> {
-    robot
-        .link_screws(q)
-        .into_iter()
-        .map(|chain| {
-            chain
-                .into_iter()
-                .map(|s| LinkScrew {
-                    slot: s.joint as u32,
-                    omega: s.omega,
-                    v: s.v,
-                })
-                .collect()
-        })
-        .collect()
-}
-
 fn parameter(
     name: String,
     unit: &str,
@@ -269,5 +251,6 @@ pub fn report(robot: &Robot, fit: &ExtensionFit) -> ModelReport {
             fit.values.depth_scale,
             estimate(fit.layout.depth_index()),
         ),
+        design_effect: fit.design_effect,
     }
 }

@@ -12,7 +12,9 @@ pub mod view;
 
 use std::collections::BTreeMap;
 
-use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+
+use crate::register::LinkScrew;
 use serde::Deserialize;
 
 use std::sync::{Arc, RwLock};
@@ -23,7 +25,8 @@ use crate::rng::Rng;
 use crate::robot::RobotModel;
 use collision::{CollisionModel, EnvBox};
 use scene::{Occupancy, SceneParams};
-use view::{log_det, seen, View};
+pub use view::PlanModel;
+use view::{pose_log_det, seen, View};
 
 /// A coarse camera pose known before any calibration.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
@@ -213,13 +216,15 @@ pub struct Planner<'a> {
     scene: RwLock<Option<Arc<Occupancy>>>,
     /// No part of the robot gets farther than this from its base (m).
     reach: f64,
+    /// The extended model the D-optimal choice accounts for (none: the pose alone).
+    plan_model: RwLock<Option<PlanModel>>,
 }
 
 /// A picked pose with the information it adds.
 #[derive(Clone, Debug)]
 pub struct Pick {
     pub q: Vec<f64>,
-    pub information: Matrix6<f64>,
+    pub information: DMatrix<f64>,
     pub visible: f64,
 }
 
@@ -298,6 +303,7 @@ impl<'a> Planner<'a> {
                 .sum::<f64>();
         Ok(Self {
             scene: RwLock::new(None),
+            plan_model: RwLock::new(None),
             reach,
             occluders: cfg.boxes.iter().map(EnvBox::shape).collect(),
             collision,
@@ -468,19 +474,50 @@ impl<'a> Planner<'a> {
         Ok(())
     }
 
-    /// The point-to-plane information `view` would gather over configurations `qs`.
-    pub fn information(&self, qs: &[Vec<f64>], view: &View) -> Matrix6<f64> {
+    /// From now on the D-optimal choice maximises what is known of the pose once the extended
+    /// model's parameters are estimated too (none: the pose alone).
+    pub fn set_model(&self, model: Option<PlanModel>) {
+        *self.plan_model.write().expect("model lock") = model;
+    }
+
+    fn plan_model(&self) -> Option<PlanModel> {
+        self.plan_model.read().expect("model lock").clone()
+    }
+
+    /// No information yet, over the parameters planned for.
+    pub fn no_information(&self) -> DMatrix<f64> {
+        let n = self.plan_model().map_or(6, |m| m.layout.len());
+        DMatrix::zeros(n, n)
+    }
+
+    /// The point-to-plane information `view` would gather over configurations `qs`, over the
+    /// pose and the extended model's parameters (`set_model`).
+    pub fn information(&self, qs: &[Vec<f64>], view: &View) -> DMatrix<f64> {
         qs.iter()
             .map(|q| self.view(q, view).information)
-            .fold(Matrix6::zeros(), |a, b| a + b)
+            .fold(self.no_information(), |a, b| a + b)
     }
 
     /// What `view` would see of configuration `q`.
     pub fn view(&self, q: &[f64], view: &View) -> view::Seen {
-        let (pts, nrm) = self.model.posed(&self.full(q));
+        let full = self.full(q);
+        let (pts, nrm) = self.model.posed(&full);
         let p: Vec<Point3<f64>> = pts.iter().step_by(self.stride).copied().collect();
         let n: Vec<Vector3<f64>> = nrm.iter().step_by(self.stride).copied().collect();
-        seen(&p, &n, view, &self.occluders)
+        let links: Vec<u32> = self
+            .model
+            .samples
+            .link
+            .iter()
+            .step_by(self.stride)
+            .copied()
+            .collect();
+        let model = self.plan_model();
+        let screws = model
+            .as_ref()
+            .map(|_| LinkScrew::of_robot(&self.model.robot, &full));
+        let with = model.as_ref().zip(screws.as_deref());
+        seen(&p, &n, &links, view, &self.occluders, with)
     }
 
     /// Before any estimate, poses stay within `near` of the start on every joint.
@@ -526,12 +563,13 @@ impl<'a> Planner<'a> {
         from: &[f64],
         start: &[f64],
         view: Option<&View>,
-        info: &Matrix6<f64>,
+        info: &DMatrix<f64>,
         visited: &[Vec<f64>],
         rng: &mut Rng,
         stats: &mut Stats,
     ) -> Option<Pick> {
         let mut best: Option<(f64, Pick)> = None;
+        let model = self.plan_model();
         let reference = self.scene_reference(from);
         let rule = match &reference {
             Some(r) => SceneRule::NoCloserThan(r),
@@ -554,7 +592,12 @@ impl<'a> Planner<'a> {
                         stats.reject(&Reject::Unseen);
                         continue;
                     }
-                    (log_det(&(info + s.information)), s.information, s.fraction)
+                    let gathered = info + &s.information;
+                    (
+                        pose_log_det(&gathered, model.as_ref()),
+                        s.information,
+                        s.fraction,
+                    )
                 }
                 None => {
                     let d = visited
@@ -562,7 +605,7 @@ impl<'a> Planner<'a> {
                         .chain(std::iter::once(&from.to_vec()))
                         .map(|p| p.iter().zip(&q).map(|(a, b)| (a - b).powi(2)).sum::<f64>())
                         .fold(f64::INFINITY, f64::min);
-                    (d, Matrix6::zeros(), f64::NAN)
+                    (d, self.no_information(), f64::NAN)
                 }
             };
             if best.as_ref().is_some_and(|(b, _)| *b >= score) {

@@ -3,13 +3,15 @@
 //! point-to-plane information those samples would add to the calibration (the summed JᵀJ of
 //! the core's Jacobian rows, eqs. 8-10).
 
-use nalgebra::{Isometry3, Matrix6, Point3, Vector3};
+use nalgebra::{DMatrix, Isometry3, Matrix6, Point3, Vector3};
 use parry3d::math::{Pose, Vector};
 use parry3d::query::{Ray, RayCast};
 use parry3d::shape::Cuboid;
 
 use crate::camera::Intrinsics;
-use crate::register::objective::{jacobian_row, NormalEquations};
+use crate::register::model::{extended_row, Extension, Layout, LinkScrew};
+use crate::register::objective::{jacobian_row, Match};
+use crate::register::Priors;
 
 /// A camera: its pose in the robot base frame and its intrinsics.
 #[derive(Clone, Debug)]
@@ -23,22 +25,51 @@ pub struct View {
 pub struct Seen {
     /// Visible samples / all samples.
     pub fraction: f64,
-    pub information: Matrix6<f64>,
+    /// Σ aaᵀ over the planned parameters (the pose's six, then the extended model's).
+    pub information: DMatrix<f64>,
 }
 
-/// Samples `points` / `normals` in the base frame, seen from `view` past `occluders`.
+/// The extended model the planner plans for: its layout, and the prior precision in the
+/// units of Σ aaᵀ (ρσ²/σₖ² per extended parameter).
+#[derive(Clone, Debug)]
+pub struct PlanModel {
+    pub layout: Layout,
+    pub prior_precision: Vec<f64>,
+}
+
+impl PlanModel {
+    /// The model of `priors` at the residual scale σ and design effect ρ of an estimate.
+    pub fn new(priors: &Priors, sigma: f64, rho: f64) -> Self {
+        Self {
+            layout: priors.layout(),
+            prior_precision: priors
+                .stddevs()
+                .iter()
+                .map(|s| rho * (sigma / s).powi(2))
+                .collect(),
+        }
+    }
+}
+
+/// Samples `points` / `normals` (on links `links`, whose screws at this configuration are
+/// `screws` when a model is planned for) in the base frame, seen from `view` past `occluders`.
 pub fn seen(
     points: &[Point3<f64>],
     normals: &[Vector3<f64>],
+    links: &[u32],
     view: &View,
     occluders: &[(Pose, Cuboid)],
+    model: Option<(&PlanModel, &[Vec<LinkScrew>])>,
 ) -> Seen {
     let inv = view.t_base_camera.inverse();
     let eye = view.t_base_camera.translation.vector;
     let k = &view.camera;
-    let mut info = NormalEquations::default();
+    let n_params = model.map_or(6, |(m, _)| m.layout.len());
+    let mut info = DMatrix::zeros(n_params, n_params);
+    let mut row = Vec::with_capacity(n_params);
+    let none = Extension::default();
     let mut visible = 0usize;
-    for (p, n) in points.iter().zip(normals) {
+    for ((p, n), &link) in points.iter().zip(normals).zip(links) {
         let o = inv * p;
         if o.z < 0.1 {
             continue;
@@ -64,12 +95,58 @@ pub fn seen(
         if n.dot(&(-d)) <= 0.0 {
             continue;
         }
-        info.add(&jacobian_row(&view.t_base_camera.rotation, &o, n), 0.0, 1.0);
+        match model {
+            None => {
+                let a = jacobian_row(&view.t_base_camera.rotation, &o, n);
+                info.fixed_view_mut::<6, 6>(0, 0).ger(1.0, &a, &a, 1.0);
+            }
+            Some((m, screws)) => {
+                // At the estimate the residual is zero: m = Θ o.
+                let matched = Match {
+                    o,
+                    m: *p,
+                    n: *n,
+                    cluster: link,
+                };
+                let s = screws.get(link as usize).map_or(&[][..], Vec::as_slice);
+                extended_row(&view.t_base_camera, &matched, s, &none, &m.layout, &mut row);
+                for &(i, ai) in &row {
+                    for &(j, aj) in &row {
+                        info[(i, j)] += ai * aj;
+                    }
+                }
+            }
+        }
     }
     Seen {
         fraction: visible as f64 / points.len().max(1) as f64,
-        information: info.h,
+        information: info,
     }
+}
+
+/// log det of what the information `info` leaves known of the pose once the extended
+/// parameters are accounted for (their prior added, then marginalised: the Schur complement),
+/// regularised so an empty one is finite.
+pub fn pose_log_det(info: &DMatrix<f64>, model: Option<&PlanModel>) -> f64 {
+    let pp = Matrix6::from_fn(|i, j| info[(i, j)]);
+    let Some(m) = model else {
+        return log_det(&pp);
+    };
+    let n = info.nrows();
+    if n <= 6 {
+        return log_det(&pp);
+    }
+    let mut xx = info.view((6, 6), (n - 6, n - 6)).into_owned();
+    for (k, l) in m.prior_precision.iter().enumerate() {
+        xx[(k, k)] += l;
+    }
+    let px = info.view((0, 6), (6, n - 6)).into_owned();
+    let Some(ch) = xx.cholesky() else {
+        return f64::NEG_INFINITY;
+    };
+    let coupled = &px * ch.solve(&px.transpose());
+    let schur = pp - Matrix6::from_fn(|i, j| coupled[(i, j)]);
+    log_det(&schur)
 }
 
 /// log det of an information matrix, regularised so an empty one is finite.
@@ -78,5 +155,55 @@ pub fn log_det(m: &Matrix6<f64>) -> f64 {
     match reg.cholesky() {
         Some(c) => 2.0 * c.l().diagonal().iter().map(|v| v.ln()).sum::<f64>(),
         None => f64::NEG_INFINITY,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn information(rows: &[[f64; 7]]) -> DMatrix<f64> {
+        let mut m = DMatrix::zeros(7, 7);
+        for r in rows {
+            for i in 0..7 {
+                for j in 0..7 {
+                    m[(i, j)] += r[i] * r[j];
+                }
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn a_parameter_confounded_with_the_pose_costs_pose_information() {
+        // Rows of a pose well seen in all six directions; the seventh parameter (a joint
+        // offset) moves the residual like the first rotation does in half of them.
+        let mut rows = Vec::new();
+        for k in 0..6 {
+            let mut r = [0.0; 7];
+            r[k] = 1.0;
+            rows.push(r);
+            let mut r = [0.0; 7];
+            r[k] = 1.0;
+            if k == 0 {
+                r[6] = 1.0;
+            }
+            rows.push(r);
+        }
+        let info = information(&rows);
+        let layout = Layout::new(&[true], false);
+        let tight = PlanModel {
+            layout: layout.clone(),
+            prior_precision: vec![1e12],
+        };
+        let loose = PlanModel {
+            layout,
+            prior_precision: vec![1e-3],
+        };
+        let alone = pose_log_det(&info, None);
+        // A parameter known exactly changes nothing; one free to move takes away what its
+        // column shares with the pose.
+        assert!((pose_log_det(&info, Some(&tight)) - alone).abs() < 1e-6);
+        assert!(pose_log_det(&info, Some(&loose)) < alone - 0.5);
     }
 }

@@ -11,6 +11,7 @@
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::register::objective::{jacobian_row, residual, Match};
+use crate::robot::Robot;
 
 /// One link's motion per unit of one actuated joint's value: x moves at ω × x + v.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -19,6 +20,26 @@ pub struct LinkScrew {
     pub slot: u32,
     pub omega: Vector3<f64>,
     pub v: Vector3<f64>,
+}
+
+impl LinkScrew {
+    /// Per link, its screws at joint values `q` (every joint of the tree).
+    pub fn of_robot(robot: &Robot, q: &[f64]) -> Vec<Vec<LinkScrew>> {
+        robot
+            .link_screws(q)
+            .into_iter()
+            .map(|chain| {
+                chain
+                    .into_iter()
+                    .map(|s| LinkScrew {
+                        slot: s.joint as u32,
+                        omega: s.omega,
+                        v: s.v,
+                    })
+                    .collect()
+            })
+            .collect()
+    }
 }
 
 /// Where the estimated parameters sit after the six of the pose: the free joint slots in slot

@@ -13,7 +13,7 @@ pub mod settings;
 use std::time::Duration;
 
 use drivers::{Camera, Capture, MoveOutcome, Recording, Robot, Tolerances};
-use nalgebra::{Isometry3, Matrix6};
+use nalgebra::Isometry3;
 use tokio::sync::watch;
 use tokio::time::Instant;
 
@@ -24,7 +24,7 @@ use crate::camera::Intrinsics;
 use crate::error::HydraError;
 use crate::pipeline::{calibrate, DecodedFrame, Inputs, Settings, Stages};
 use crate::plan::view::View;
-use crate::plan::{Planner, Stats, Way};
+use crate::plan::{PlanModel, Planner, Stats, Way};
 use crate::report::CalibrationResult;
 use crate::rng::{stream, Rng};
 use crate::robot::RobotModel;
@@ -297,7 +297,15 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             let n = self.see_room(&got, &t, self.planner.cfg.scene_prior_pad);
             progress(&format!("planning around {n} voxels of the room (prior)"));
         }
-        let mut info = Matrix6::zeros();
+        // The extended model, when `[model]` estimates one: the planner accounts for it from the
+        // first estimate on (its residual scale and design effect weigh the priors).
+        let priors = self
+            .pipeline
+            .model
+            .priors(&self.model.robot)
+            .map_err(crate::pipeline::InputError::Model)?;
+        self.planner.set_model(None);
+        let mut info = self.planner.no_information();
         while got.rec.captures.len() < s.max_poses {
             if self.stop_requested() {
                 let stop = Stop::of(self.robot.stop().await);
@@ -356,6 +364,13 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                         ));
                         let n_seen = self.see_room(&got, &r.transform(), r.placement_uncertainty());
                         progress(&format!("planning around {n_seen} voxels of the room"));
+                        if let (Some(m), true) = (&r.model, priors.layout().extended()) {
+                            self.planner.set_model(Some(PlanModel::new(
+                                &priors,
+                                r.sigma_m,
+                                m.design_effect,
+                            )));
+                        }
                         estimate = Some(r);
                         if goal && n >= s.min_poses {
                             stopped_early = n < s.max_poses;

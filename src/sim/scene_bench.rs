@@ -6,7 +6,7 @@
 
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use parry3d::math::{Pose, Vector};
 use parry3d::query::intersection_test;
 use parry3d::shape::TriMesh;
@@ -280,9 +280,9 @@ pub fn run(
                 t_base_camera: t,
                 camera: cell.camera.clone(),
             });
-            let info = view
-                .as_ref()
-                .map_or(Matrix6::zeros(), |v| planner.information(&visited, v));
+            let info = view.as_ref().map_or(planner.no_information(), |v| {
+                planner.information(&visited, v)
+            });
             let Some(pick) = planner.next(
                 &here,
                 &start,

@@ -68,18 +68,12 @@ impl Grid {
     }
 }
 
-/// The cube size at which about `target` cubes are occupied, from a first guess `start`:
-/// secant steps on log(count) against log(size) (a surface gives a slope of -2, a thin band -1).
-/// The same inputs give the same size.
-pub fn size_for(
-    points: &[Point3<f64>],
-    group: &[u32],
-    target: usize,
-    start: f64,
-    phase: Vector3<f64>,
-) -> f64 {
+/// The cube size at which about `target` cubes are occupied (`count(size)` says how many are),
+/// from a first guess `start`: secant steps on log(count) against log(size) (a surface gives a
+/// slope of -2, a thin band -1). The same inputs give the same size.
+pub fn size_for(target: usize, start: f64, count: impl Fn(f64) -> usize) -> f64 {
     let goal = (target.max(1) as f64).ln();
-    let at = |size: f64| (Grid { size, phase }.count(points, group).max(1) as f64).ln();
+    let at = |size: f64| (count(size).max(1) as f64).ln();
     let mut size = start;
     let mut n = at(size);
     let mut slope = -2.0;
@@ -158,12 +152,10 @@ mod tests {
     #[test]
     fn size_for_reaches_about_the_target() {
         let p = plane(200);
-        let s = size_for(&p, &[], 1000, 0.05, Vector3::new(0.5, 0.5, 0.5));
-        let n = Grid {
-            size: s,
-            phase: Vector3::new(0.5, 0.5, 0.5),
-        }
-        .count(&p, &[]);
+        let phase = Vector3::new(0.5, 0.5, 0.5);
+        let count = |size| Grid { size, phase }.count(&p, &[]);
+        let s = size_for(1000, 0.05, count);
+        let n = count(s);
         assert!((800..=1250).contains(&n), "{n} cubes at {s}");
     }
 

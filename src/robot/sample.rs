@@ -2,6 +2,7 @@
 //! observed points are matched to (DESIGN.md: roboreg draws unseeded mesh vertices).
 
 use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
 
 use crate::robot::mesh::{triangle_area, TriMesh};
 use crate::voxel;
@@ -32,14 +33,38 @@ pub fn sample_surfaces(meshes: &[TriMesh], count: usize) -> SurfaceSamples {
     // Cubes of about this edge leave `count` of them on the surface; the lattice is twice as
     // fine, so every cube the surface crosses holds lattice points.
     let start = (total / count as f64).sqrt();
-    let lattice = lattice(meshes, lattice_spacing(meshes, start / 2.0, count));
+    let spacing = lattice_spacing(meshes, start / 2.0, count);
+    // Links never share a cube: each is latticed and thinned on its own, in parallel, and the
+    // results joined in link order.
+    let lattices: Vec<SurfaceSamples> = meshes
+        .par_iter()
+        .enumerate()
+        .map(|(li, m)| lattice(li as u32, m, spacing))
+        .collect();
     let phase = Vector3::zeros();
-    let size = voxel::size_for(&lattice.points, &lattice.link, count, start, phase);
-    for cell in (voxel::Grid { size, phase }).cells(&lattice.points, &lattice.link) {
-        let i = voxel::medoid(&lattice.points, &cell);
-        out.link.push(lattice.link[i]);
-        out.points.push(lattice.points[i]);
-        out.normals.push(lattice.normals[i]);
+    let size = voxel::size_for(count, start, |size| {
+        lattices
+            .par_iter()
+            .map(|l| voxel::Grid { size, phase }.count(&l.points, &[]))
+            .sum()
+    });
+    let thinned: Vec<SurfaceSamples> = lattices
+        .par_iter()
+        .map(|l| {
+            let mut out = SurfaceSamples::default();
+            for cell in (voxel::Grid { size, phase }).cells(&l.points, &[]) {
+                let i = voxel::medoid(&l.points, &cell);
+                out.link.push(l.link[i]);
+                out.points.push(l.points[i]);
+                out.normals.push(l.normals[i]);
+            }
+            out
+        })
+        .collect();
+    for t in thinned {
+        out.link.extend(t.link);
+        out.points.extend(t.points);
+        out.normals.extend(t.normals);
     }
     out
 }
@@ -73,9 +98,9 @@ fn subdivisions(m: &TriMesh, t: &[u32; 3], spacing: f64) -> usize {
 
 /// Every triangle of area above 1e-14 m² split into s² sub-triangles with s = ⌈longest edge /
 /// spacing⌉; the centroid of each, with the face normal.
-fn lattice(meshes: &[TriMesh], spacing: f64) -> SurfaceSamples {
+fn lattice(li: u32, m: &TriMesh, spacing: f64) -> SurfaceSamples {
     let mut out = SurfaceSamples::default();
-    for (li, m) in meshes.iter().enumerate() {
+    {
         for t in &m.triangles {
             if triangle_area(m, t) <= 1e-14 {
                 continue;
@@ -86,7 +111,7 @@ fn lattice(meshes: &[TriMesh], spacing: f64) -> SurfaceSamples {
             let inv = 1.0 / s as f64;
             let mut push = |u: f64, v: f64| {
                 let p = a.coords + (b - a) * u + (c - a) * v;
-                out.link.push(li as u32);
+                out.link.push(li);
                 out.points.push(Point3::from(p));
                 out.normals.push(n);
             };

@@ -31,6 +31,10 @@ pub struct Args {
     /// run can be repeated from any cell of a longer one).
     #[arg(long, default_value_t = 0)]
     pub first_cell: usize,
+    /// Instead: the quality gates against the truth, on the `[bench]` cells with motion
+    /// segmentation (how many runs far off are accepted, how many close ones refused).
+    #[arg(long)]
+    pub gates: bool,
 }
 
 pub fn run(a: Args) -> Result<(), HydraError> {
@@ -66,6 +70,17 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         mesh_points: cfg.robot.mesh_points,
         pipeline: pipeline(&cfg),
     };
+    if a.gates {
+        let report =
+            crate::sim::gate_bench::run(&sections, &protocol, &cfg.session.gates, cfg.seed, |s| {
+                eprintln!("bench: {s}")
+            })?;
+        print!("{}", report.table());
+        if let Some(out) = a.output {
+            write_json(&out, &report)?;
+        }
+        return Ok(());
+    }
     let report = bench::run(&sections, &protocol, cfg.seed, |s| eprintln!("bench: {s}"))?;
     print!("{}", report.table());
     if let Some(out) = a.output {

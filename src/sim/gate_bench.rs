@@ -1,0 +1,214 @@
+//! `hydra bench --gates`: the quality gates against the truth (issue 11). Sessions of the
+//! simulated cells of `[bench]` without their masks, so the masks come from motion
+//! segmentation (then model-guided rounds); calibrations on random subsets of N of their
+//! configurations, each checked by `[session.gates]` and the basin check. Counted per row: runs
+//! far from the truth (more than 10 mm or 1 deg) and how many of them were refused or failed,
+//! runs close to it (within 5 mm and 0.3 deg) and how many of those were refused.
+
+use drivers::Capture;
+use serde::Serialize;
+
+use crate::error::HydraError;
+use crate::pipeline::{calibrate, decode_all, Inputs, Stages};
+use crate::rng::Rng;
+use crate::robot::{link_meshes, Robot, RobotModel};
+use crate::segment::{SegmentConfig, SegmentMethod};
+use crate::session::gates::Gates;
+use crate::sim::bench::BenchSections;
+use crate::sim::cell::Cell;
+use crate::sim::protocol::BenchConfig;
+use crate::sim::sensor::CameraModel;
+
+pub const FAR_MM: f64 = 10.0;
+pub const FAR_DEG: f64 = 1.0;
+pub const NEAR_MM: f64 = 5.0;
+pub const NEAR_DEG: f64 = 0.3;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct GateRun {
+    pub robot: String,
+    pub camera: CameraModel,
+    pub pose: usize,
+    pub n: usize,
+    pub configurations: Vec<usize>,
+    /// Errors against the truth (none when the calibration failed).
+    pub translation_error_mm: Option<f64>,
+    pub rotation_error_deg: Option<f64>,
+    /// Why the gates refused the result (empty: accepted).
+    pub refused: Vec<String>,
+    /// Why no result was made, if none was.
+    pub failed: Option<String>,
+}
+
+impl GateRun {
+    fn far(&self) -> bool {
+        match (self.translation_error_mm, self.rotation_error_deg) {
+            (Some(t), Some(r)) => t > FAR_MM || r > FAR_DEG,
+            _ => false,
+        }
+    }
+
+    fn near(&self) -> bool {
+        match (self.translation_error_mm, self.rotation_error_deg) {
+            (Some(t), Some(r)) => t <= NEAR_MM && r <= NEAR_DEG,
+            _ => false,
+        }
+    }
+
+    fn accepted(&self) -> bool {
+        self.failed.is_none() && self.refused.is_empty()
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct GateSummary {
+    pub robot: String,
+    pub camera: CameraModel,
+    pub n: usize,
+    pub runs: usize,
+    pub failed: usize,
+    pub far: usize,
+    pub far_accepted: usize,
+    pub near: usize,
+    pub near_refused: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct GateReport {
+    pub runs: Vec<GateRun>,
+    pub summary: Vec<GateSummary>,
+}
+
+pub fn run(
+    c: &BenchSections,
+    bench: &BenchConfig,
+    gates: &Gates,
+    seed: u64,
+    mut progress: impl FnMut(&str),
+) -> Result<GateReport, HydraError> {
+    if bench.robots.is_empty() {
+        return Err(HydraError::Sim("[bench] lists no robots".into()));
+    }
+    let segment = SegmentConfig {
+        method: SegmentMethod::Motion,
+        ..c.pipeline.segment.clone()
+    };
+    let mut s = c.pipeline;
+    s.segment = &segment;
+    let mut runs = Vec::new();
+    for br in &bench.robots {
+        let packages = br
+            .packages
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone()))
+            .collect();
+        let robot = Robot::from_urdf_file(&br.urdf, br.root_link.as_deref(), &packages)?;
+        let meshes = link_meshes(&robot)?;
+        let model = RobotModel::load(robot.clone(), c.mesh_points)?;
+        for &camera in &bench.cameras {
+            for pose in 0..bench.poses {
+                let mut rng = Rng::stream(seed, 0x6a7e ^ (pose as u64) << 8 ^ camera as u64);
+                let cell = Cell::new(robot.clone(), meshes.clone(), c.sim, camera, &mut rng)
+                    .map_err(HydraError::Sim)?;
+                let (mut rec, _) = cell
+                    .session(bench.configurations, 1.7e9, &mut rng)
+                    .map_err(HydraError::Sim)?;
+                rec.captures.iter_mut().for_each(|c| c.mask = None);
+                let caps: Vec<&Capture> = rec.captures.iter().collect();
+                let frames = decode_all(&caps, &rec.source)?;
+                for &n in &bench.sizes {
+                    if n > caps.len() {
+                        continue;
+                    }
+                    progress(&format!("{} {} pose {} N={}", br.name, camera, pose, n));
+                    for _ in 0..bench.subsets {
+                        let selected = rng.subset(caps.len(), n);
+                        let inputs = Inputs {
+                            source: &rec.source,
+                            captures: &caps,
+                            frames: &frames,
+                            selected: &selected,
+                        };
+                        let mut r = GateRun {
+                            robot: br.name.clone(),
+                            camera,
+                            pose,
+                            n,
+                            configurations: selected.clone(),
+                            translation_error_mm: None,
+                            rotation_error_deg: None,
+                            refused: Vec::new(),
+                            failed: None,
+                        };
+                        match calibrate(&s, &model, &inputs, seed, Stages::new()) {
+                            Ok(result) => {
+                                let est = result.transform();
+                                let truth = cell.t_base_camera;
+                                r.translation_error_mm = Some(
+                                    (est.translation.vector - truth.translation.vector).norm()
+                                        * 1e3,
+                                );
+                                r.rotation_error_deg =
+                                    Some(est.rotation.angle_to(&truth.rotation).to_degrees());
+                                r.refused = gates.check(&result, None);
+                            }
+                            Err(e) => r.failed = Some(e.to_string()),
+                        }
+                        runs.push(r);
+                    }
+                }
+            }
+        }
+    }
+    let mut summary = Vec::new();
+    for br in &bench.robots {
+        for &camera in &bench.cameras {
+            for &n in &bench.sizes {
+                let rs: Vec<&GateRun> = runs
+                    .iter()
+                    .filter(|r| r.robot == br.name && r.camera == camera && r.n == n)
+                    .collect();
+                if rs.is_empty() {
+                    continue;
+                }
+                let count = |f: &dyn Fn(&GateRun) -> bool| rs.iter().filter(|r| f(r)).count();
+                summary.push(GateSummary {
+                    robot: br.name.clone(),
+                    camera,
+                    n,
+                    runs: rs.len(),
+                    failed: count(&|r| r.failed.is_some()),
+                    far: count(&|r| r.far()),
+                    far_accepted: count(&|r| r.far() && r.accepted()),
+                    near: count(&|r| r.near()),
+                    near_refused: count(&|r| r.near() && !r.accepted()),
+                });
+            }
+        }
+    }
+    Ok(GateReport { runs, summary })
+}
+
+impl GateReport {
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "motion masks; far = more than {FAR_MM} mm or {FAR_DEG} deg off, near = within {NEAR_MM} mm and {NEAR_DEG} deg\n"
+        );
+        s += "robot      camera   N  runs  failed  far  far accepted  near  near refused\n";
+        for r in &self.summary {
+            s += &format!(
+                "{:<10} {:<6} {:>3} {:>5}  {:>6}  {:>3}  {:>12}  {:>4}  {:>12}\n",
+                r.robot,
+                r.camera,
+                r.n,
+                r.runs,
+                r.failed,
+                r.far,
+                r.far_accepted,
+                r.near,
+                r.near_refused
+            );
+        }
+        s
+    }
+}

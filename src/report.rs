@@ -316,10 +316,9 @@ impl CalibrationResult {
     }
 }
 
-/// Writes `contents` to `path` through a temporary file in the same folder and a rename, so a
-/// reader never sees a half-written file and an earlier result survives a failure.
-pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
-    // A device, pipe or folder is never replaced by a file.
+/// A device, pipe or folder is never replaced by a file: `path` must be absent or a regular
+/// file.
+pub fn replaceable(path: &Path) -> std::io::Result<()> {
     if let Ok(m) = std::fs::symlink_metadata(path) {
         if !m.file_type().is_file() {
             return Err(std::io::Error::other(
@@ -327,6 +326,13 @@ pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
             ));
         }
     }
+    Ok(())
+}
+
+/// Writes `contents` to `path` through a temporary file in the same folder and a rename, so a
+/// reader never sees a half-written file and an earlier result survives a failure.
+pub fn write_atomic(path: &Path, contents: &[u8]) -> std::io::Result<()> {
+    replaceable(path)?;
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),

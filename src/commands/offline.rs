@@ -57,12 +57,7 @@ pub fn run(a: Args) -> Result<(), HydraError> {
     // beside an output that could not have been written either (a device, a folder).
     let written = match out {
         Some(out) => {
-            if std::fs::symlink_metadata(&out).is_ok_and(|m| !m.file_type().is_file()) {
-                return Err(HydraError::io(
-                    &out,
-                    std::io::Error::other("exists and is not a regular file: not replaced"),
-                ));
-            }
+            crate::report::replaceable(&out).map_err(|e| HydraError::io(&out, e))?;
             let refused = refused_path(&out);
             match write_json(&refused, &result) {
                 Ok(()) => Some(refused),

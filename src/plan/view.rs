@@ -9,8 +9,9 @@ use parry3d::query::{Ray, RayCast};
 use parry3d::shape::Cuboid;
 
 use crate::camera::Intrinsics;
+use crate::register::extended::DenseSystem;
 use crate::register::model::{extended_row, Extension, Layout, LinkScrew};
-use crate::register::objective::{jacobian_row, Match};
+use crate::register::objective::Match;
 use crate::register::Priors;
 
 /// A camera: its pose in the robot base frame and its intrinsics.
@@ -64,9 +65,9 @@ pub fn seen(
     let inv = view.t_base_camera.inverse();
     let eye = view.t_base_camera.translation.vector;
     let k = &view.camera;
-    let n_params = model.map_or(6, |(m, _)| m.layout.len());
-    let mut info = DMatrix::zeros(n_params, n_params);
-    let mut row = Vec::with_capacity(n_params);
+    let layout = model.map_or_else(|| Layout::new(&[], false), |(m, _)| m.layout.clone());
+    let mut info = DenseSystem::zeros(layout.len());
+    let mut row = Vec::with_capacity(layout.len());
     let none = Extension::default();
     let mut visible = 0usize;
     for ((p, n), &link) in points.iter().zip(normals).zip(links) {
@@ -95,32 +96,29 @@ pub fn seen(
         if n.dot(&(-d)) <= 0.0 {
             continue;
         }
-        match model {
-            None => {
-                let a = jacobian_row(&view.t_base_camera.rotation, &o, n);
-                info.fixed_view_mut::<6, 6>(0, 0).ger(1.0, &a, &a, 1.0);
-            }
-            Some((m, screws)) => {
-                // At the estimate the residual is zero: m = Θ o.
-                let matched = Match {
-                    o,
-                    m: *p,
-                    n: *n,
-                    cluster: link,
-                };
-                let s = screws.get(link as usize).map_or(&[][..], Vec::as_slice);
-                extended_row(&view.t_base_camera, &matched, s, &none, &m.layout, &mut row);
-                for &(i, ai) in &row {
-                    for &(j, aj) in &row {
-                        info[(i, j)] += ai * aj;
-                    }
-                }
-            }
-        }
+        // At the estimate the residual is zero: m = Θ o. Without a model the row is eq. 9's.
+        let matched = Match {
+            o,
+            m: *p,
+            n: *n,
+            cluster: link,
+        };
+        let screws = model
+            .and_then(|(_, s)| s.get(link as usize))
+            .map_or(&[][..], Vec::as_slice);
+        extended_row(
+            &view.t_base_camera,
+            &matched,
+            screws,
+            &none,
+            &layout,
+            &mut row,
+        );
+        info.add(&row, 0.0, 1.0);
     }
     Seen {
         fraction: visible as f64 / points.len().max(1) as f64,
-        information: info,
+        information: info.symmetrize().h,
     }
 }
 

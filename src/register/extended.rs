@@ -72,7 +72,7 @@ pub struct DenseSystem {
 }
 
 impl DenseSystem {
-    fn zeros(n: usize) -> Self {
+    pub fn zeros(n: usize) -> Self {
         Self {
             h: DMatrix::zeros(n, n),
             g: DVector::zeros(n),
@@ -82,7 +82,7 @@ impl DenseSystem {
     /// Adds one row (sparse, one entry per index) with residual `b` and weight `w`: the lower
     /// triangle of h only (`symmetrize` fills the rest).
     #[inline]
-    fn add(&mut self, row: &[(usize, f64)], b: f64, w: f64) {
+    pub fn add(&mut self, row: &[(usize, f64)], b: f64, w: f64) {
         let n = self.g.len();
         let h = self.h.as_mut_slice();
         let g = self.g.as_mut_slice();
@@ -98,7 +98,7 @@ impl DenseSystem {
     }
 
     /// Copies the lower triangle onto the upper one.
-    fn symmetrize(mut self) -> Self {
+    pub fn symmetrize(mut self) -> Self {
         self.h.fill_upper_triangle_with_lower_triangle();
         self
     }

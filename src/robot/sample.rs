@@ -100,28 +100,26 @@ fn subdivisions(m: &TriMesh, t: &[u32; 3], spacing: f64) -> usize {
 /// spacing⌉; the centroid of each, with the face normal.
 fn lattice(li: u32, m: &TriMesh, spacing: f64) -> SurfaceSamples {
     let mut out = SurfaceSamples::default();
-    {
-        for t in &m.triangles {
-            if triangle_area(m, t) <= 1e-14 {
-                continue;
-            }
-            let [a, b, c] = t.map(|i| m.vertices[i as usize]);
-            let n = (b - a).cross(&(c - a)).normalize();
-            let s = subdivisions(m, t, spacing);
-            let inv = 1.0 / s as f64;
-            let mut push = |u: f64, v: f64| {
-                let p = a.coords + (b - a) * u + (c - a) * v;
-                out.link.push(li);
-                out.points.push(Point3::from(p));
-                out.normals.push(n);
-            };
-            for i in 0..s {
-                for j in 0..s - i {
-                    let (u, v) = (i as f64, j as f64);
-                    push((u + 1.0 / 3.0) * inv, (v + 1.0 / 3.0) * inv);
-                    if i + j + 1 < s {
-                        push((u + 2.0 / 3.0) * inv, (v + 2.0 / 3.0) * inv);
-                    }
+    for t in &m.triangles {
+        if triangle_area(m, t) <= 1e-14 {
+            continue;
+        }
+        let [a, b, c] = t.map(|i| m.vertices[i as usize]);
+        let n = (b - a).cross(&(c - a)).normalize();
+        let s = subdivisions(m, t, spacing);
+        let inv = 1.0 / s as f64;
+        let mut push = |u: f64, v: f64| {
+            let p = a.coords + (b - a) * u + (c - a) * v;
+            out.link.push(li);
+            out.points.push(Point3::from(p));
+            out.normals.push(n);
+        };
+        for i in 0..s {
+            for j in 0..s - i {
+                let (u, v) = (i as f64, j as f64);
+                push((u + 1.0 / 3.0) * inv, (v + 1.0 / 3.0) * inv);
+                if i + j + 1 < s {
+                    push((u + 2.0 / 3.0) * inv, (v + 2.0 / 3.0) * inv);
                 }
             }
         }

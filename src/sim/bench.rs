@@ -15,7 +15,7 @@ use crate::register::{register_with, Configuration, Registration};
 use crate::rng::{stream, Rng};
 use crate::robot::{link_meshes, Robot, RobotModel};
 use crate::sim::cell::{Cell, SimConfig};
-use crate::sim::protocol::BenchConfig;
+use crate::sim::protocol::{BenchConfig, BenchRobot};
 use crate::sim::sensor::{CameraModel, Sensor};
 
 /// Success as in the paper's protocol, stated in the output.
@@ -134,6 +134,52 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
+/// A `[bench]` robot's URDF tree.
+pub(crate) fn bench_robot(br: &BenchRobot) -> Result<Robot, HydraError> {
+    let packages = br
+        .packages
+        .iter()
+        .map(|(k, v)| (k.clone(), v.clone()))
+        .collect();
+    Ok(Robot::from_urdf_file(
+        &br.urdf,
+        br.root_link.as_deref(),
+        &packages,
+    )?)
+}
+
+/// The stream one bench cell (robot, camera, camera pose) and its session are drawn from.
+pub(crate) fn cell_rng(seed: u64, robot: &str, camera: CameraModel, pose: usize) -> Rng {
+    Rng::stream(
+        seed,
+        tag(robot) ^ tag(camera.name()).rotate_left(17) ^ pose as u64,
+    )
+}
+
+/// The runs of each (robot, camera, N) of the protocol, in its order; groups without runs
+/// are left out.
+pub(crate) fn groups<'r, R>(
+    bench: &BenchConfig,
+    runs: &'r [R],
+    key: impl Fn(&R) -> (&str, CameraModel, usize),
+) -> Vec<(String, CameraModel, usize, Vec<&'r R>)> {
+    let mut out = Vec::new();
+    for br in &bench.robots {
+        for &camera in &bench.cameras {
+            for &n in &bench.sizes {
+                let rs: Vec<&R> = runs
+                    .iter()
+                    .filter(|r| key(r) == (br.name.as_str(), camera, n))
+                    .collect();
+                if !rs.is_empty() {
+                    out.push((br.name.clone(), camera, n, rs));
+                }
+            }
+        }
+    }
+    out
+}
+
 fn tag(s: &str) -> u64 {
     s.bytes().fold(1469598103934665603u64, |h, b| {
         (h ^ b as u64).wrapping_mul(1099511628211)
@@ -175,12 +221,7 @@ pub fn run(
     let mut runs = Vec::new();
     let (mut render_s, mut frames) = (0.0, 0usize);
     for br in &bench.robots {
-        let packages = br
-            .packages
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        let robot = Robot::from_urdf_file(&br.urdf, br.root_link.as_deref(), &packages)?;
+        let robot = bench_robot(br)?;
         let flange = robot.link_index(&br.flange_link).ok_or_else(|| {
             HydraError::Sim(format!(
                 "bench robot `{}`: no link `{}`",
@@ -196,10 +237,7 @@ pub fn run(
             .map_err(|e| HydraError::Sim(format!("bench robot `{}`: {e}", br.name)))?;
         for &camera in &bench.cameras {
             for pose in 0..bench.poses {
-                let mut rng = Rng::stream(
-                    seed,
-                    tag(&br.name) ^ tag(camera.name()).rotate_left(17) ^ pose as u64,
-                );
+                let mut rng = cell_rng(seed, &br.name, camera, pose);
                 let cell = Cell::new(robot.clone(), meshes.clone(), c.sim, camera, &mut rng)
                     .map_err(HydraError::Sim)?;
                 let t = Instant::now();
@@ -288,43 +326,32 @@ pub fn run(
             }
         }
     }
-    let mut summary = Vec::new();
-    for br in &bench.robots {
-        for &camera in &bench.cameras {
-            for &n in &bench.sizes {
-                let rs: Vec<&Run> = runs
-                    .iter()
-                    .filter(|r| r.robot == br.name && r.camera == camera && r.n == n)
-                    .collect();
-                if rs.is_empty() {
-                    continue;
-                }
-                let f = |g: &dyn Fn(&Run) -> f64| median(rs.iter().map(|r| g(r)).collect());
-                let count = rs.len() as f64;
-                summary.push(Summary {
-                    robot: br.name.clone(),
-                    camera,
-                    n,
-                    runs: rs.len(),
-                    success_rate: rs.iter().filter(|r| r.success).count() as f64 / count,
-                    median_translation_mm: f(&|r| r.translation_error_mm),
-                    median_rotation_deg: f(&|r| r.rotation_error_deg),
-                    median_task_mm: f(&|r| r.task_error_mm),
-                    median_task_px: f(&|r| r.task_error_px),
-                    covered_rate: rs.iter().filter(|r| r.covered).count() as f64 / count,
-                    offsets_covered_rate: rs.iter().any(|r| r.offsets_covered.is_some()).then(
-                        || {
-                            rs.iter()
-                                .filter(|r| r.offsets_covered == Some(true))
-                                .count() as f64
-                                / count
-                        },
-                    ),
-                    median_solve_ms: f(&|r| r.solve_seconds * 1e3),
-                });
+    let summary = groups(bench, &runs, |r| (&r.robot, r.camera, r.n))
+        .into_iter()
+        .map(|(robot, camera, n, rs)| {
+            let f = |g: &dyn Fn(&Run) -> f64| median(rs.iter().map(|r| g(r)).collect());
+            let count = rs.len() as f64;
+            Summary {
+                robot,
+                camera,
+                n,
+                runs: rs.len(),
+                success_rate: rs.iter().filter(|r| r.success).count() as f64 / count,
+                median_translation_mm: f(&|r| r.translation_error_mm),
+                median_rotation_deg: f(&|r| r.rotation_error_deg),
+                median_task_mm: f(&|r| r.task_error_mm),
+                median_task_px: f(&|r| r.task_error_px),
+                covered_rate: rs.iter().filter(|r| r.covered).count() as f64 / count,
+                offsets_covered_rate: rs.iter().any(|r| r.offsets_covered.is_some()).then(|| {
+                    rs.iter()
+                        .filter(|r| r.offsets_covered == Some(true))
+                        .count() as f64
+                        / count
+                }),
+                median_solve_ms: f(&|r| r.solve_seconds * 1e3),
             }
-        }
-    }
+        })
+        .collect();
     Ok(BenchReport {
         success_criterion: format!(
             "translation error <= {SUCCESS_MM} mm and rotation error <= {SUCCESS_DEG} deg"

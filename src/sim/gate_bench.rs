@@ -10,11 +10,10 @@ use serde::Serialize;
 
 use crate::error::HydraError;
 use crate::pipeline::{calibrate, decode_all, Inputs, Stages};
-use crate::rng::Rng;
-use crate::robot::{link_meshes, Robot, RobotModel};
+use crate::robot::{link_meshes, RobotModel};
 use crate::segment::{SegmentConfig, SegmentMethod};
 use crate::session::gates::Gates;
-use crate::sim::bench::BenchSections;
+use crate::sim::bench::{bench_robot, cell_rng, groups, BenchSections};
 use crate::sim::cell::Cell;
 use crate::sim::protocol::BenchConfig;
 use crate::sim::sensor::CameraModel;
@@ -97,17 +96,13 @@ pub fn run(
     s.segment = &segment;
     let mut runs = Vec::new();
     for br in &bench.robots {
-        let packages = br
-            .packages
-            .iter()
-            .map(|(k, v)| (k.clone(), v.clone()))
-            .collect();
-        let robot = Robot::from_urdf_file(&br.urdf, br.root_link.as_deref(), &packages)?;
+        let robot = bench_robot(br)?;
         let meshes = link_meshes(&robot)?;
         let model = RobotModel::load(robot.clone(), c.mesh_points)?;
         for &camera in &bench.cameras {
             for pose in 0..bench.poses {
-                let mut rng = Rng::stream(seed, 0x6a7e ^ (pose as u64) << 8 ^ camera as u64);
+                // The cells of `hydra bench` (same streams), here without their masks.
+                let mut rng = cell_rng(seed, &br.name, camera, pose);
                 let cell = Cell::new(robot.clone(), meshes.clone(), c.sim, camera, &mut rng)
                     .map_err(HydraError::Sim)?;
                 let (mut rec, _) = cell
@@ -160,32 +155,23 @@ pub fn run(
             }
         }
     }
-    let mut summary = Vec::new();
-    for br in &bench.robots {
-        for &camera in &bench.cameras {
-            for &n in &bench.sizes {
-                let rs: Vec<&GateRun> = runs
-                    .iter()
-                    .filter(|r| r.robot == br.name && r.camera == camera && r.n == n)
-                    .collect();
-                if rs.is_empty() {
-                    continue;
-                }
-                let count = |f: &dyn Fn(&GateRun) -> bool| rs.iter().filter(|r| f(r)).count();
-                summary.push(GateSummary {
-                    robot: br.name.clone(),
-                    camera,
-                    n,
-                    runs: rs.len(),
-                    failed: count(&|r| r.failed.is_some()),
-                    far: count(&|r| r.far()),
-                    far_accepted: count(&|r| r.far() && r.accepted()),
-                    near: count(&|r| r.near()),
-                    near_refused: count(&|r| r.near() && !r.accepted()),
-                });
+    let summary = groups(bench, &runs, |r| (&r.robot, r.camera, r.n))
+        .into_iter()
+        .map(|(robot, camera, n, rs)| {
+            let count = |f: &dyn Fn(&GateRun) -> bool| rs.iter().filter(|r| f(r)).count();
+            GateSummary {
+                robot,
+                camera,
+                n,
+                runs: rs.len(),
+                failed: count(&|r| r.failed.is_some()),
+                far: count(&|r| r.far()),
+                far_accepted: count(&|r| r.far() && r.accepted()),
+                near: count(&|r| r.near()),
+                near_refused: count(&|r| r.near() && !r.accepted()),
             }
-        }
-    }
+        })
+        .collect();
     Ok(GateReport { runs, summary })
 }
 

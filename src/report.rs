@@ -64,6 +64,9 @@ pub struct CalibrationResult {
     /// The basin check: how close the best other basin the starts reached came.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub runner_up: Option<BasinReport>,
+    /// The free-space check, where the depth images were at hand when the result was made.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub free_space: Option<FreeSpaceReport>,
     /// Why the result was refused (empty: it was not). A refused result is never written
     /// where an accepted one goes.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -77,6 +80,18 @@ pub struct BasinReport {
     pub score_ratio: f64,
     pub distance_mm: f64,
     pub angle_deg: f64,
+}
+
+/// The free-space check: per configuration, the fraction of the robot's model points at the
+/// estimate that the camera saw through (measured depth behind the point by more than
+/// `tolerance_m` + `noise` · z²), and the worst of them. Near zero where the robot is where
+/// the estimate puts it.
+#[derive(Clone, Debug, Serialize, serde::Deserialize, PartialEq)]
+pub struct FreeSpaceReport {
+    pub seen_through: Vec<f64>,
+    pub worst: f64,
+    pub tolerance_m: f64,
+    pub noise: f64,
 }
 
 /// One estimated (or stored) parameter of the extended model, for people.
@@ -202,6 +217,7 @@ impl CalibrationResult {
                 distance_mm: r.distance_mm,
                 angle_deg: r.angle_deg,
             }),
+            free_space: None,
             refused: Vec::new(),
         }
     }

@@ -35,6 +35,14 @@ pub struct Args {
     /// segmentation (how many runs far off are accepted, how many close ones refused).
     #[arg(long)]
     pub gates: bool,
+    /// Instead: motion segmentation on this many short sessions per `[bench]` cell (half spread
+    /// over the workspace, half overlapping), each mask against the sim's true one, each session
+    /// calibrated from motion masks and gated.
+    #[arg(long)]
+    pub motion_sessions: Option<usize>,
+    /// With --motion-sessions: configurations per session.
+    #[arg(long, default_value_t = 5)]
+    pub session_size: usize,
 }
 
 pub fn run(a: Args) -> Result<(), HydraError> {
@@ -70,6 +78,24 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         mesh_points: cfg.robot.mesh_points,
         pipeline: pipeline(&cfg),
     };
+    if let Some(sessions) = a.motion_sessions {
+        let report = crate::sim::motion_bench::run(
+            &sections,
+            &protocol,
+            &cfg.session.gates,
+            crate::sim::motion_bench::Protocol {
+                sessions,
+                configurations: a.session_size,
+            },
+            cfg.seed,
+            |s| eprintln!("bench: {s}"),
+        )?;
+        print!("{}", report.table());
+        if let Some(out) = a.output {
+            write_json(&out, &report)?;
+        }
+        return Ok(());
+    }
     if a.gates {
         let report =
             crate::sim::gate_bench::run(&sections, &protocol, &cfg.session.gates, cfg.seed, |s| {

@@ -3,6 +3,7 @@
 
 pub mod band;
 pub mod error;
+pub mod free_space;
 pub mod images;
 pub mod points;
 

@@ -4,10 +4,13 @@
 use drivers::{Capture, Recording};
 use rayon::prelude::*;
 
+use nalgebra::Isometry3;
+
 use crate::error::HydraError;
+use crate::observe::free_space::{self, Tolerance};
 use crate::observe::Mask;
 use crate::pipeline::configurations::{
-    configurations, joint_values, masked_configurations, Observed,
+    configurations, joint_values, masked_configurations_with_depth, Observed,
 };
 use crate::pipeline::decode::{decode, DecodedFrame, Inputs};
 use crate::pipeline::error::InputError;
@@ -17,7 +20,7 @@ use crate::pipeline::prepare::select;
 use crate::pipeline::settings::Settings;
 use crate::pipeline::stages::Stages;
 use crate::register::{register_with, Configuration};
-use crate::report::CalibrationResult;
+use crate::report::{CalibrationResult, FreeSpaceReport};
 use crate::rng::{stream, Rng};
 use crate::robot::RobotModel;
 
@@ -33,16 +36,21 @@ pub fn calibrate_recording(
     let caps = select(rec, selection)?;
     if caps.iter().all(|c| c.mask.is_some()) {
         // Each capture decoded and observed in one pass; nothing else needs its images.
-        let configs = masked_configurations(
+        let (configs, frames): (Vec<_>, Vec<_>) = masked_configurations_with_depth(
             model,
             &caps,
             s.observe,
             &s.camera.joint_states,
             &rec.source,
             seed,
-        )?;
+        )?
+        .into_iter()
+        .unzip();
         stages.lap("observe");
-        return finish(s, model, &caps, &configs, &rec.source, seed, stages);
+        let mut result = finish(s, model, &caps, &configs, &rec.source, seed, stages)?;
+        let frames: Vec<&DecodedFrame> = frames.iter().collect();
+        result.free_space = Some(free_space(&result.transform(), &configs, &frames));
+        return Ok(result);
     }
     // Masks to compute: the motion background needs every frame of the session.
     let all: Vec<&Capture> = rec.captures.iter().collect();
@@ -104,7 +112,33 @@ pub fn calibrate(
         .collect();
     let configs = configurations(model, &observed, s.observe, inputs.source, seed)?;
     stages.lap("observe");
-    finish(s, model, &caps, &configs, inputs.source, seed, stages)
+    let mut result = finish(s, model, &caps, &configs, inputs.source, seed, stages)?;
+    let frames: Vec<&DecodedFrame> = inputs.selected.iter().map(|&p| &inputs.frames[p]).collect();
+    result.free_space = Some(free_space(&result.transform(), &configs, &frames));
+    Ok(result)
+}
+
+/// The free-space check of the estimate `t` on the frames `configs` were observed from (in
+/// order).
+fn free_space(
+    t: &Isometry3<f64>,
+    configs: &[Configuration],
+    frames: &[&DecodedFrame],
+) -> FreeSpaceReport {
+    let tol = Tolerance::default();
+    let seen_through: Vec<f64> = configs
+        .par_iter()
+        .zip(frames)
+        .map(|(c, f)| {
+            free_space::seen_through(&c.model_points, t, &f.intrinsics, &f.depth, &tol).fraction()
+        })
+        .collect();
+    FreeSpaceReport {
+        worst: seen_through.iter().copied().fold(0.0, f64::max),
+        seen_through,
+        tolerance_m: tol.tolerance_m,
+        noise: tol.noise,
+    }
 }
 
 /// The registration of `configs` (observed from `caps`) and the result with its provenance.

@@ -89,21 +89,40 @@ pub fn masked_configurations(
     source: &str,
     seed: u64,
 ) -> Result<Vec<Configuration>, HydraError> {
+    Ok(
+        masked_configurations_with_depth(model, caps, params, joint_topic, source, seed)?
+            .into_iter()
+            .map(|(c, _)| c)
+            .collect(),
+    )
+}
+
+/// As `masked_configurations`, each with its decoded depth and camera (mask dropped), for
+/// checks of the result against the images.
+pub fn masked_configurations_with_depth(
+    model: &RobotModel,
+    caps: &[&Capture],
+    params: &ObserveParams,
+    joint_topic: &str,
+    source: &str,
+    seed: u64,
+) -> Result<Vec<(Configuration, DecodedFrame)>, HydraError> {
     let joints = joint_values(model, caps, joint_topic, source)?;
     caps.par_iter()
         .zip(&joints)
         .map(|(c, q)| {
-            let frame = decode(c, source)?;
-            let mask = frame.mask.as_ref().ok_or_else(|| InputError::NoMask {
+            let mut frame = decode(c, source)?;
+            let mask = frame.mask.take().ok_or_else(|| InputError::NoMask {
                 what: what(source, c),
             })?;
             let o = Observed {
                 capture: c,
                 frame: &frame,
-                mask,
+                mask: &mask,
                 joints: q,
             };
-            observed_configuration(model, &o, params, source, seed)
+            let config = observed_configuration(model, &o, params, source, seed)?;
+            Ok((config, frame))
         })
         .collect()
 }

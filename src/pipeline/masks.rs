@@ -108,6 +108,29 @@ impl Selected<'_> {
     }
 }
 
+/// Motion masks of every frame of `inputs` (the background comes from every frame of the
+/// session, not only the selected ones), regions out of the robot's reach (joint values
+/// `joints` of the selected configurations) dropped.
+pub fn motion_stage(
+    s: &Settings,
+    model: &RobotModel,
+    inputs: &Inputs,
+    joints: &[Vec<f64>],
+) -> Result<Vec<Mask>, HydraError> {
+    let all: Vec<&DepthMap> = inputs.frames.iter().map(|f| &f.depth).collect();
+    if all.len() < 3 {
+        return Err(SegmentError::TooFewFrames {
+            recording: inputs.source.to_string(),
+            frames: all.len(),
+        }
+        .into());
+    }
+    let mut motion = motion_masks(&all, &s.segment.motion_params(s.observe.z_max));
+    let intrinsics: Vec<_> = inputs.frames.iter().map(|f| f.intrinsics.clone()).collect();
+    keep_within_reach(&mut motion, &all, &intrinsics, reach(model, joints));
+    Ok(motion)
+}
+
 /// Masks of the selected configurations of `inputs` (joint values `joints`).
 pub fn masks(
     s: &Settings,
@@ -117,18 +140,7 @@ pub fn masks(
     seed: u64,
 ) -> Result<Vec<Mask>, HydraError> {
     let seg = s.segment;
-    // The background comes from every frame of the session, not only the selected ones.
-    let all: Vec<&DepthMap> = inputs.frames.iter().map(|f| &f.depth).collect();
-    if all.len() < 3 {
-        return Err(SegmentError::TooFewFrames {
-            recording: inputs.source.to_string(),
-            frames: all.len(),
-        }
-        .into());
-    }
-    let mut motion = motion_masks(&all, &seg.motion_params(s.observe.z_max));
-    let intrinsics: Vec<_> = inputs.frames.iter().map(|f| f.intrinsics.clone()).collect();
-    keep_within_reach(&mut motion, &all, &intrinsics, reach(model, joints));
+    let motion = motion_stage(s, model, inputs, joints)?;
     let sel = Selected {
         s,
         model,
@@ -155,7 +167,7 @@ pub fn masks(
         if round > 0 {
             theta = sel.estimate(&masks, None)?;
         }
-        masks = inputs
+        let next: Vec<Mask> = inputs
             .selected
             .iter()
             .zip(joints)
@@ -172,6 +184,16 @@ pub fn masks(
                 )
             })
             .collect();
+        // A rendered robot that covers nothing measured is no mask: the estimate is far off.
+        // Keep the masks that made it; the final estimate and the gates judge it.
+        if let Some(k) = next.iter().position(|m| m.count() == 0) {
+            tracing::warn!(
+                "segment: at the estimate of round {round} the robot covers nothing measured in {}; keeping the previous masks",
+                what(inputs.source, sel.caps[k])
+            );
+            break;
+        }
+        masks = next;
     }
     Ok(masks)
 }

@@ -35,6 +35,9 @@ pub struct SegmentConfig {
     /// Motion: in front of the background by more than motion_threshold + motion_noise · z².
     pub motion_threshold: f64,
     pub motion_noise: f64,
+    /// Motion: frames that must agree on a pixel's background depth (the farthest such depth;
+    /// values at odds with their own neighbourhood do not count).
+    pub motion_support: usize,
     /// Motion: opening size (px).
     pub motion_open: usize,
     /// Motion: regions below this fraction of the largest are dropped.
@@ -54,6 +57,7 @@ impl Default for SegmentConfig {
             method: SegmentMethod::Topic,
             motion_threshold: m.threshold,
             motion_noise: m.noise,
+            motion_support: m.support,
             motion_open: m.open,
             motion_min_region: m.min_region,
             model_tolerance: 0.02,
@@ -68,14 +72,17 @@ impl SegmentConfig {
         motion::MotionParams {
             threshold: self.motion_threshold,
             noise: self.motion_noise,
+            support: self.motion_support,
             open: self.motion_open,
             min_region: self.motion_min_region,
             z_max,
-            ..Default::default()
         }
     }
 
     pub fn validate(&self) -> Result<(), String> {
+        if self.motion_support == 0 {
+            return Err("`segment.motion_support` must be at least 1 frame".into());
+        }
         if self.method == SegmentMethod::Sam2 && !self.sam2.configured() {
             return Err(
                 "`segment.method` `sam2` needs `segment.sam2.encoder` and `segment.sam2.decoder`"

@@ -5,6 +5,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::report::CalibrationResult;
 
+/// The free-space gate's default (see `hydra bench --motion-sessions` and `--gates`: results
+/// within 5 mm stay far below it, results 150 mm off are far above it).
+pub const MAX_SEEN_THROUGH: f64 = 0.25;
+
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Gates {
@@ -20,6 +24,10 @@ pub struct Gates {
     /// score at least this many times worse than the chosen one (truncated point-to-point
     /// score); closer, the data do not tell the answers apart and the result is refused.
     pub min_runner_up_ratio: f64,
+    /// The free-space check: at most this fraction of the robot's model points at the estimate
+    /// may lie where the camera saw through them (worst configuration). Masks made from an
+    /// estimate agree with it whatever it is; the depth behind a misplaced robot does not.
+    pub max_seen_through: f64,
 }
 
 impl Default for Gates {
@@ -32,6 +40,7 @@ impl Default for Gates {
             max_change_mm: 200.0,
             max_change_deg: 20.0,
             min_runner_up_ratio: 1.2,
+            max_seen_through: MAX_SEEN_THROUGH,
         }
     }
 }
@@ -70,6 +79,21 @@ impl Gates {
                 why.push(format!(
                     "another answer {:.0} mm / {:.1} deg away fits almost as well (score ratio {:.2} < {:.2}): the data do not single out one basin",
                     b.distance_mm, b.angle_deg, b.score_ratio, self.min_runner_up_ratio
+                ));
+            }
+        }
+        if let Some(f) = &r.free_space {
+            if f.worst.is_nan() || f.worst > self.max_seen_through {
+                let (k, _) = f
+                    .seen_through
+                    .iter()
+                    .enumerate()
+                    .fold((0, f64::MIN), |b, (k, &v)| if v > b.1 { (k, v) } else { b });
+                why.push(format!(
+                    "the camera sees through {:.0} % of the robot at this estimate in configuration {} (limit {:.0} %): the robot is not where the result puts it",
+                    f.worst * 100.0,
+                    r.configurations_used.get(k).copied().unwrap_or(k),
+                    self.max_seen_through * 100.0
                 ));
             }
         }

@@ -176,6 +176,41 @@ pub fn random_configuration(robot: &Robot, margin: f64, rng: &mut Rng) -> Vec<f6
         .expect("names come from the robot")
 }
 
+/// Joint values near `centre`: each actuated joint moved by up to ±`spread` (rad or m) and
+/// kept inside its limits less `margin` as `random_configuration` keeps it; mimic joints
+/// derived.
+pub fn near_configuration(
+    robot: &Robot,
+    centre: &[f64],
+    spread: f64,
+    margin: f64,
+    rng: &mut Rng,
+) -> Vec<f64> {
+    let names = robot.actuated_joints();
+    let pos: Vec<f64> = robot
+        .joints
+        .iter()
+        .zip(centre)
+        .filter(|(j, _)| j.is_actuated())
+        .map(|(j, &c)| {
+            let (lo, hi) = (
+                j.lower.max(-std::f64::consts::PI),
+                j.upper.min(std::f64::consts::PI),
+            );
+            let m = if j.kind == JointKind::Prismatic {
+                0.0
+            } else {
+                margin.min((hi - lo) / 4.0)
+            };
+            let v = c + (2.0 * rng.uniform() - 1.0) * spread;
+            v.clamp(lo + m, (hi - m).max(lo + m))
+        })
+        .collect();
+    robot
+        .joint_values(&names, &pos, "simulation")
+        .expect("names come from the robot")
+}
+
 #[derive(Clone)]
 pub struct Cell {
     pub robot: Robot,
@@ -461,6 +496,21 @@ impl Cell {
         t0: f64,
         rng: &mut Rng,
     ) -> Result<(Recording, Vec<Vec<f64>>), String> {
+        let margin = self.joint_margin;
+        self.session_with(n, t0, rng, |robot, rng| {
+            random_configuration(robot, margin, rng)
+        })
+    }
+
+    /// `n` configurations from `draw` that stand above the floor and the camera sees well,
+    /// in time order.
+    pub fn session_with(
+        &self,
+        n: usize,
+        t0: f64,
+        rng: &mut Rng,
+        mut draw: impl FnMut(&Robot, &mut Rng) -> Vec<f64>,
+    ) -> Result<(Recording, Vec<Vec<f64>>), String> {
         let mut captures = Vec::new();
         let mut qs: Vec<Vec<f64>> = Vec::new();
         let mut tries = 0;
@@ -473,7 +523,7 @@ impl Cell {
                     captures.len()
                 ));
             }
-            let q = random_configuration(&self.robot, self.joint_margin, rng);
+            let q = draw(&self.robot, rng);
             if !self.above_floor(&q) {
                 continue;
             }

@@ -34,6 +34,8 @@ pub struct GateRun {
     pub translation_error_mm: Option<f64>,
     pub rotation_error_deg: Option<f64>,
     /// Why the gates refused the result (empty: accepted).
+    /// The free-space check's worst configuration (fraction of the robot seen through).
+    pub seen_through: Option<f64>,
     pub refused: Vec<String>,
     /// Why no result was made, if none was.
     pub failed: Option<String>,
@@ -132,6 +134,7 @@ pub fn run(
                             configurations: selected.clone(),
                             translation_error_mm: None,
                             rotation_error_deg: None,
+                            seen_through: None,
                             refused: Vec::new(),
                             failed: None,
                         };
@@ -145,6 +148,7 @@ pub fn run(
                                 );
                                 r.rotation_error_deg =
                                     Some(est.rotation.angle_to(&truth.rotation).to_degrees());
+                                r.seen_through = result.free_space.as_ref().map(|f| f.worst);
                                 r.refused = gates.check(&result, None);
                             }
                             Err(e) => r.failed = Some(e.to_string()),

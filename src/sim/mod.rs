@@ -7,6 +7,7 @@ pub mod cell;
 pub mod devices;
 pub mod gate_bench;
 pub mod job;
+pub mod motion_bench;
 pub mod plot;
 pub mod protocol;
 pub mod record;

@@ -264,3 +264,86 @@ fn motion_segmentation_on_the_real_recording_agrees_with_sam2_masks() {
     );
     assert!(without.stage_seconds.iter().any(|(s, _)| s == "segment"));
 }
+
+#[test]
+fn motion_segmentation_of_short_real_sessions_finds_the_robot_in_every_configuration() {
+    // Sessions of five configurations of the real recording, each alone (its background from
+    // its own five frames, as a five-configuration session has it): every configuration's
+    // motion mask holds part of the robot as the recording's SAM 2 masks have it (not all of
+    // each mask is: a second arm behind the xArm moves too), and each session calibrates from
+    // motion masks alone to a result whose reported stddev covers its distance from the
+    // full-set calibration.
+    let cfg = config();
+    let model = hydra::pipeline::load_robot(&cfg.robot).unwrap();
+    // Read with the masks (the recording's own), segmented without them.
+    let s = hydra::commands::pipeline(&cfg);
+    let rec = read_recording(&s, cfg.recording.path.as_ref().unwrap(), &model.robot).unwrap();
+    let full = iso(&run(&cfg, &OfflineOptions::default()).unwrap());
+    let seg = hydra::segment::SegmentConfig {
+        method: hydra::segment::SegmentMethod::Motion,
+        ..cfg.segment.clone()
+    };
+    let mut motion = hydra::commands::pipeline(&cfg);
+    motion.segment = &seg;
+    for session in [
+        [0, 1, 2, 3, 4],
+        [5, 6, 7, 8, 9],
+        [0, 2, 4, 6, 8],
+        [1, 3, 5, 7, 9],
+    ] {
+        let caps: Vec<&drivers::Capture> = session.iter().map(|&i| &rec.captures[i]).collect();
+        let mut frames = hydra::pipeline::decode_all(&caps, &rec.source).unwrap();
+        let truth: Vec<hydra::observe::Mask> =
+            frames.iter_mut().map(|f| f.mask.take().unwrap()).collect();
+        let selected: Vec<usize> = (0..caps.len()).collect();
+        let inputs = hydra::pipeline::Inputs {
+            source: &rec.source,
+            captures: &caps,
+            frames: &frames,
+            selected: &selected,
+        };
+        let joints =
+            hydra::pipeline::joint_values(&model, &caps, &cfg.camera.joint_states, "real").unwrap();
+        let masks =
+            hydra::pipeline::masks::motion_stage(&motion, &model, &inputs, &joints).unwrap();
+        for ((m, t), &i) in masks.iter().zip(&truth).zip(&session) {
+            assert_eq!((m.width, m.height), (t.width, t.height));
+            let on = m
+                .data
+                .iter()
+                .zip(&t.data)
+                .filter(|(a, b)| **a && **b)
+                .count();
+            assert!(
+                on >= 1000,
+                "session {session:?} configuration {i}: {on} of {} motion-mask pixels on the robot",
+                m.count()
+            );
+        }
+        let mut short = rec.clone();
+        short.captures = caps
+            .iter()
+            .map(|c| {
+                let mut c = (*c).clone();
+                c.mask = None;
+                c
+            })
+            .collect();
+        let r = hydra::pipeline::calibrate_recording(
+            &motion,
+            &model,
+            &short,
+            None,
+            0,
+            hydra::pipeline::Stages::new(),
+        )
+        .unwrap();
+        let (dt, dr) = difference(&iso(&r), &full);
+        let sigma = nalgebra::Vector3::from(r.stddev_mm).norm();
+        assert!(
+            dt <= 3.0 * sigma,
+            "session {session:?}: {dt:.1} mm / {dr:.2} deg from the full set, stddev {:?} mm",
+            r.stddev_mm
+        );
+    }
+}

@@ -188,3 +188,54 @@ fn offline_refuses_a_wrong_result_says_why_and_keeps_the_earlier_one() {
         + (t[2][3].as_f64().unwrap() - reference.translation.z).abs();
     assert!(far > 0.01, "this run was expected to be wrong: {t}");
 }
+
+#[test]
+fn the_free_space_check_refuses_a_robot_put_where_the_camera_sees_through_it() {
+    let (cfg, rec, cell) = biased_session(&[0.0; 7]);
+    let good = calibrate(&cfg, &rec);
+    let f = good
+        .free_space
+        .as_ref()
+        .expect("checked on the frames it came from");
+    assert_eq!(f.seen_through.len(), rec.captures.len());
+    assert!(f.worst < 0.05, "{f:?}");
+    assert!(cfg.session.gates.check(&good, None).is_empty());
+
+    // The robot 150 mm and 8 deg from where it is: the camera sees through much of it in
+    // every configuration, whatever masks such an estimate would make.
+    let model = hydra::pipeline::load_robot(&cfg.robot).unwrap();
+    let joints = hydra::pipeline::joint_values(
+        &model,
+        &rec.captures.iter().collect::<Vec<_>>(),
+        &cfg.camera.joint_states,
+        "sim",
+    )
+    .unwrap();
+    let wrong = cell.t_base_camera
+        * Isometry3::new(
+            nalgebra::Vector3::new(0.1, -0.1, 0.05),
+            nalgebra::Vector3::new(0.0, 8f64.to_radians(), 0.0),
+        );
+    let tol = hydra::observe::free_space::Tolerance::default();
+    for (c, q) in rec.captures.iter().zip(&joints) {
+        let frame = hydra::pipeline::decode(c, "sim").unwrap();
+        let (pts, _) = model.posed(q);
+        let at = |t: &Isometry3<f64>| {
+            hydra::observe::free_space::seen_through(&pts, t, &frame.intrinsics, &frame.depth, &tol)
+                .fraction()
+        };
+        let (truth, off) = (at(&cell.t_base_camera), at(&wrong));
+        assert!(truth < 0.05, "configuration {}: {truth}", c.index);
+        assert!(off > 0.25, "configuration {}: {off}", c.index);
+    }
+
+    let mut bad = good.clone();
+    bad.free_space.as_mut().unwrap().seen_through[3] = 0.4;
+    bad.free_space.as_mut().unwrap().worst = 0.4;
+    let why = cfg.session.gates.check(&bad, None);
+    assert_eq!(why.len(), 1, "{why:?}");
+    assert!(
+        why[0].contains("sees through 40 %") && why[0].contains("configuration 3"),
+        "{why:?}"
+    );
+}

@@ -411,6 +411,11 @@ impl BagWriter {
         r.map_err(|e| Error::file(&self.path, e))
     }
 
+    /// Messages written so far.
+    pub fn messages(&self) -> u32 {
+        self.seq
+    }
+
     /// Writes the summary, flushes and syncs the file (an error, e.g. a full disk, is
     /// returned, never a truncated bag), then renames it into place.
     pub fn finish(mut self) -> Result<(), Error> {

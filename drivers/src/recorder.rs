@@ -55,14 +55,17 @@ impl Recorder {
         }
     }
 
-    /// Stops recording and moves the bag into place.
-    pub fn finish(self) -> Result<(), Error> {
+    /// Stops recording and moves the bag into place; `false` when nothing was recorded (a
+    /// session aborted before anything arrived): then no file is left.
+    pub fn finish(self) -> Result<bool, Error> {
         let w = self.writer.lock().expect("writer lock").take();
         if let Some(e) = self.error.lock().expect("error lock").take() {
             return Err(e);
         }
         match w {
-            Some(w) => w.finish(),
+            // Dropped unfinished: its temporary file goes with it.
+            Some(w) if w.messages() == 0 => Ok(false),
+            Some(w) => w.finish().map(|()| true),
             None => Err(Error::Other("recorder already finished".into())),
         }
     }

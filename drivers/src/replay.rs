@@ -45,14 +45,23 @@ pub async fn replay_bag(node: &Arc<Node>, bag: &Bag, speed: Speed) -> Result<usi
         return Ok(0);
     };
     let start = tokio::time::Instant::now();
+    // One publisher entity per topic (rmw layout: its own GID and sequence).
+    let mut entities = std::collections::HashMap::new();
     for (t, topic, ty, data) in &all {
         wait_until(start, t0, *t, speed).await;
         let key = node.layout.key(topic, ty)?;
-        node.session()
+        let mut put = node
+            .session()
             .put(key.clone(), data.to_vec())
-            .congestion_control(zenoh::qos::CongestionControl::Block)
-            .await
-            .map_err(|e| zerr(&format!("put `{key}`"), e))?;
+            .congestion_control(zenoh::qos::CongestionControl::Block);
+        if let Some(e) = entities
+            .entry(*topic)
+            .or_insert_with(|| node.entity())
+            .as_ref()
+        {
+            put = put.attachment(zenoh::bytes::ZBytes::from(e.next().encode()));
+        }
+        put.await.map_err(|e| zerr(&format!("put `{key}`"), e))?;
     }
     Ok(all.len())
 }

@@ -220,7 +220,11 @@ pub async fn calibrate_cell(
     }
     // What follows the result is kept if it can be, and said if it cannot: the result stands.
     let bag = match recorder.map(|r| r.finish()) {
-        Some(Ok(())) => Some(bag),
+        Some(Ok(true)) => Some(bag),
+        Some(Ok(false)) => {
+            warnings.push("the session bag recorded nothing and was not kept".into());
+            None
+        }
         Some(Err(e)) => {
             warnings.push(format!("the session bag was not kept: {e}"));
             None

@@ -206,7 +206,7 @@ async fn replayed_recording_arrives_exactly_and_the_recorder_writes_it_back() {
         .unwrap();
     // Let the last messages land.
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    rec.finish().unwrap();
+    assert!(rec.finish().unwrap(), "messages were recorded");
     let again = Bag::open(&out).unwrap();
     let mut total = 0;
     for (name, t) in &bag.topics {
@@ -347,7 +347,7 @@ async fn offline_on_a_recorded_sim_node_session_finds_the_truth() {
         tokio::time::sleep(Duration::from_millis(1500)).await;
         visited += 1;
     }
-    rec.finish().unwrap();
+    assert!(rec.finish().unwrap(), "messages were recorded");
     let r = run(
         &cfg,
         &OfflineOptions {
@@ -440,4 +440,110 @@ async fn replay_drivers_yield_the_recorded_frames_and_joint_states() {
     )
     .await;
     assert!(e.unwrap_err().to_string().contains("cannot move"));
+}
+
+/// What Hydra puts in the rmw layout, checked by a peer written with the official zenoh Python
+/// binding at the zenoh crate's version (tests/peers/rmw_peer.py; installed into
+/// target/peers by tests/setup-peers.sh): every sample of every topic (the sim node's and
+/// /tf_static) carries rmw_zenoh's attachment, each publisher its own GID and consecutive
+/// sequence numbers; a service called as rmw_zenoh clients call it (ALL_COMPLETE, with the
+/// client's attachment) answers, echoing the request's sequence number and GID.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
+    use drivers::msg::{Header, RosMessage, TransformStamped};
+    use drivers::TransformSink;
+    let peers = root().join("target/peers");
+    assert!(
+        peers.join("zenoh").is_dir(),
+        "the zenoh Python binding is missing: run `bash tests/setup-peers.sh`"
+    );
+    let cfg = sim_config();
+    let port = free_port();
+    let settings = rmw(port, true);
+    let _sim = hydra::cell::sim_node::start(&served_cell(&cfg), &settings, 2)
+        .await
+        .unwrap();
+    let node = Node::open(&rmw(port, false), "hydra_tf").await.unwrap();
+    let tf = drivers::ros_zenoh::ZenohTfSink::new(&node).await.unwrap();
+    let action = &topics(&cfg).robot(vec!["joint1".into()]).action;
+    let key = node.layout.pattern(
+        &format!("{action}/_action/cancel_goal"),
+        drivers::ros_zenoh::robot::CANCEL_GOAL,
+    );
+    let request: String = drivers::action::CancelGoalRequest::default()
+        .encode()
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
+    let child = std::process::Command::new("python3")
+        .env("PYTHONPATH", &peers)
+        .arg(root().join("tests/peers/rmw_peer.py"))
+        .args([
+            port.to_string(),
+            settings.domain_id.to_string(),
+            key,
+            request,
+            "4".into(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // /tf_static while the peer listens (a result, published as `hydra calibrate` does).
+    for k in 0..4 {
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        tf.publish_static(&[TransformStamped {
+            header: Header {
+                stamp: drivers::msg::Time::now(),
+                frame_id: "link_base".into(),
+            },
+            child_frame_id: format!("camera_{k}"),
+            ..Default::default()
+        }])
+        .await
+        .unwrap();
+    }
+    let out = tokio::task::spawn_blocking(move || child.wait_with_output())
+        .await
+        .unwrap()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let topics = report["topics"].as_object().unwrap();
+    for t in ["joint_states", "tf_static", "image_raw", "camera_info"] {
+        assert!(
+            topics.keys().any(|k| k.contains(t)),
+            "the peer saw no `{t}`: {report}"
+        );
+    }
+    assert_eq!(report["service"]["replies"], 1, "{report}");
+    assert_eq!(report["service"]["sequence"], 41, "{report}");
+}
+
+/// A recording that got nothing (a session aborted before any message arrived) leaves no
+/// file, not an empty bag.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_recorder_that_recorded_nothing_leaves_no_file() {
+    let port = free_port();
+    let node = Node::open(&ZenohSettings::loopback(port, true), "hydra_test")
+        .await
+        .unwrap();
+    let dir = tmp("empty-recording");
+    let out = dir.join("session.mcap");
+    let topics = vec![(
+        "/nobody_publishes_this".to_string(),
+        "sensor_msgs/msg/JointState".to_string(),
+    )];
+    let rec = drivers::recorder::Recorder::start(&node, &topics, &out)
+        .await
+        .unwrap();
+    assert!(!rec.finish().unwrap());
+    assert!(!out.exists());
+    assert_eq!(
+        std::fs::read_dir(&dir).unwrap().count(),
+        0,
+        "no temporary left"
+    );
 }

@@ -1,8 +1,9 @@
 //! A ROS 2 participant over zenoh: typed publish, subscribe, service call and service,
 //! in the configured key layout, with rmw_zenoh's attachment where that layout needs it.
 
+use std::collections::HashMap;
 use std::future::Future;
-use std::sync::atomic::{AtomicI64, Ordering};
+use std::sync::atomic::{AtomicI64, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -21,9 +22,55 @@ pub(crate) fn zerr(what: &str, e: impl std::fmt::Display) -> Error {
 pub struct Node {
     session: Session,
     pub layout: Layout,
+    /// Seeds the GIDs of this session's entities.
+    zid: String,
+    next_entity: AtomicU64,
+    /// One client entity per service called (its GID and request sequence persist).
+    clients: Mutex<HashMap<String, Arc<Entity>>>,
+    keep: Mutex<Vec<Box<dyn std::any::Any + Send + Sync>>>,
+}
+
+/// One rmw_zenoh entity that puts or queries (a publisher, a service client): its own GID and
+/// sequence counter, as rmw_zenoh's docs/design.md ("Publishers", "Service Clients") gives
+/// every entity; a subscriber counts lost messages per publisher GID from the sequence.
+pub struct Entity {
     gid: [u8; 16],
     seq: AtomicI64,
-    keep: Mutex<Vec<Box<dyn std::any::Any + Send + Sync>>>,
+}
+
+impl Entity {
+    /// The attachment of this entity's next put or get: sequence numbers start at 1.
+    pub fn next(&self) -> Attachment {
+        Attachment {
+            sequence: self.seq.fetch_add(1, Ordering::Relaxed) + 1,
+            timestamp_ns: Time::now().nanos(),
+            gid: self.gid,
+        }
+    }
+
+    pub fn gid(&self) -> [u8; 16] {
+        self.gid
+    }
+}
+
+/// A 16-byte GID from the session's id and an entity number (FNV-1a, then two SplitMix64
+/// rounds): distinct per entity and session, stable for the entity's life.
+fn gid(zid: &str, entity: u64) -> [u8; 16] {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in zid.bytes() {
+        h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    let mix = |mut z: u64| {
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    };
+    let a = mix(h ^ entity.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    let b = mix(a ^ 0x6a09_e667_f3bc_c908);
+    let mut g = [0u8; 16];
+    g[..8].copy_from_slice(&a.to_le_bytes());
+    g[8..].copy_from_slice(&b.to_le_bytes());
+    g
 }
 
 /// Undeclares what it holds when dropped.
@@ -43,10 +90,6 @@ impl Node {
             .await
             .map_err(|e| zerr("open", e))?;
         let zid = session.zid().to_string();
-        let mut gid = [0u8; 16];
-        for (i, b) in zid.bytes().enumerate() {
-            gid[i % 16] ^= b.wrapping_add(i as u8);
-        }
         let layout = Layout::new(
             &settings.layout,
             &settings.namespace,
@@ -56,8 +99,9 @@ impl Node {
         let node = Arc::new(Self {
             session,
             layout,
-            gid,
-            seq: AtomicI64::new(0),
+            zid: zid.clone(),
+            next_entity: AtomicU64::new(1),
+            clients: Mutex::new(HashMap::new()),
             keep: Mutex::new(Vec::new()),
         });
         if node.layout.is_rmw() {
@@ -94,19 +138,31 @@ impl Node {
         &self.session
     }
 
-    /// rmw layout: the attachment of the next put, get or reply.
-    fn attachment(&self) -> Option<ZBytes> {
+    /// rmw layout: a new entity (its own GID and sequence); none in the bridge layout, whose
+    /// peers want no attachment.
+    pub fn entity(&self) -> Option<Arc<Entity>> {
         if !self.layout.is_rmw() {
             return None;
         }
-        Some(ZBytes::from(
-            Attachment {
-                sequence: self.seq.fetch_add(1, Ordering::Relaxed) + 1,
-                timestamp_ns: Time::now().nanos(),
-                gid: self.gid,
-            }
-            .encode(),
-        ))
+        let id = self.next_entity.fetch_add(1, Ordering::Relaxed);
+        Some(Arc::new(Entity {
+            gid: gid(&self.zid, id),
+            seq: AtomicI64::new(0),
+        }))
+    }
+
+    /// The client entity for `service` (made on the first call).
+    fn client(&self, service: &str) -> Option<Arc<Entity>> {
+        if !self.layout.is_rmw() {
+            return None;
+        }
+        let mut c = self.clients.lock().expect("clients lock");
+        if let Some(e) = c.get(service) {
+            return Some(e.clone());
+        }
+        let e = self.entity()?;
+        c.insert(service.to_string(), e.clone());
+        Some(e)
     }
 
     pub async fn publisher<T: RosMessage>(
@@ -122,7 +178,7 @@ impl Node {
             .await
             .map_err(|e| zerr(&format!("publisher `{key}`"), e))?;
         Ok(Publisher {
-            node: self.clone(),
+            entity: self.entity(),
             inner: p,
             key,
             _t: std::marker::PhantomData,
@@ -174,8 +230,13 @@ impl Node {
             .get(key.clone())
             .payload(req.encode())
             .timeout(timeout);
-        if let Some(a) = self.attachment() {
-            get = get.attachment(a);
+        if let Some(e) = self.client(service) {
+            // rmw layout: as rmw_zenoh's clients ask, every complete queryable, with the
+            // client's attachment (docs/design.md, "Service Clients"); the bridge's queryables
+            // are reached with zenoh's default target.
+            get = get
+                .target(zenoh::query::QueryTarget::AllComplete)
+                .attachment(ZBytes::from(e.next().encode()));
         }
         let asked = std::time::Instant::now();
         let replies = get.await.map_err(|e| zerr(&format!("call `{key}`"), e))?;
@@ -288,30 +349,54 @@ impl Node {
         let key = self.layout.pattern(service, srv_type);
         let rt = tokio::runtime::Handle::current();
         let handler = Arc::new(handler);
-        let weak = Arc::downgrade(self);
+        let rmw = self.layout.is_rmw();
         let name = service.to_string();
+        // Complete, so that rmw_zenoh clients' ALL_COMPLETE queries reach it (docs/design.md,
+        // "Service Servers").
         let q = self
             .session
             .declare_queryable(key.clone())
+            .complete(true)
             .callback(move |query| {
                 let handler = handler.clone();
-                let weak = weak.clone();
                 let name = name.clone();
                 rt.spawn(async move {
+                    // The reply echoes the request's sequence number and client GID, which is
+                    // how an rmw_zenoh client matches it to its request; a request without
+                    // them cannot be answered so.
+                    let request = query
+                        .attachment()
+                        .map(|a| Attachment::decode(&a.to_bytes()));
+                    let echo = match (rmw, request) {
+                        (false, _) => Ok(None),
+                        (true, Some(Ok(a))) => Ok(Some(a)),
+                        (true, Some(Err(e))) => Err(e),
+                        (true, None) => Err(Error::Other(
+                            "request without the rmw attachment (sequence number, client GID)"
+                                .into(),
+                        )),
+                    };
                     let bytes = query
                         .payload()
                         .map(|p| p.to_bytes().into_owned())
                         .unwrap_or_default();
-                    let out = match Req::decode(&bytes) {
-                        Ok(req) => handler(req).await,
+                    let out = match echo {
+                        Ok(echo) => match Req::decode(&bytes) {
+                            Ok(req) => handler(req).await.map(|r| (r, echo)),
+                            Err(e) => Err(e),
+                        },
                         Err(e) => Err(e),
                     };
-                    let Some(node) = weak.upgrade() else { return };
                     let r = match out {
-                        Ok(resp) => {
+                        Ok((resp, echo)) => {
                             let mut b = query.reply(query.key_expr().clone(), resp.encode());
-                            if let Some(a) = node.attachment() {
-                                b = b.attachment(a);
+                            if let Some(a) = echo {
+                                let reply = Attachment {
+                                    sequence: a.sequence,
+                                    timestamp_ns: Time::now().nanos(),
+                                    gid: a.gid,
+                                };
+                                b = b.attachment(ZBytes::from(reply.encode()));
                             }
                             b.await
                         }
@@ -332,7 +417,7 @@ impl Node {
 }
 
 pub struct Publisher<T> {
-    node: Arc<Node>,
+    entity: Option<Arc<Entity>>,
     inner: zenoh::pubsub::Publisher<'static>,
     key: String,
     _t: std::marker::PhantomData<fn(T)>,
@@ -341,9 +426,36 @@ pub struct Publisher<T> {
 impl<T: RosMessage> Publisher<T> {
     pub async fn put(&self, msg: &T) -> Result<(), Error> {
         let mut p = self.inner.put(msg.encode());
-        if let Some(a) = self.node.attachment() {
-            p = p.attachment(a);
+        if let Some(e) = &self.entity {
+            p = p.attachment(ZBytes::from(e.next().encode()));
         }
         p.await.map_err(|e| zerr(&format!("put `{}`", self.key), e))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_entity_of_every_session_has_its_own_gid() {
+        let mut seen = std::collections::HashSet::new();
+        for zid in ["a1b2c3", "a1b2c4", "ffffffffffffffffffffffffffffffff"] {
+            for id in 1..2000 {
+                assert!(seen.insert(gid(zid, id)), "{zid} {id}");
+            }
+        }
+        assert_eq!(gid("a1b2c3", 7), gid("a1b2c3", 7));
+    }
+
+    #[test]
+    fn an_entity_numbers_its_puts_from_one() {
+        let e = Entity {
+            gid: gid("z", 1),
+            seq: AtomicI64::new(0),
+        };
+        let (a, b) = (e.next(), e.next());
+        assert_eq!((a.sequence, b.sequence), (1, 2));
+        assert_eq!(a.gid, e.gid());
     }
 }

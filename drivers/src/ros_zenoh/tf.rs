@@ -10,7 +10,7 @@ use zenoh_ext::{
     HistoryConfig,
 };
 
-use super::node::{zerr, Node};
+use super::node::{zerr, Entity, Node};
 use crate::msg::{RosMessage, TfMessage, TransformStamped};
 use crate::{Error, TransformSink};
 
@@ -18,6 +18,9 @@ pub const TF_STATIC: &str = "/tf_static";
 
 pub struct ZenohTfSink {
     publisher: AdvancedPublisher<'static>,
+    /// rmw layout: the publisher's GID and sequence (rmw_zenoh's subscriptions drop samples
+    /// without them).
+    entity: Option<Arc<Entity>>,
     key: String,
     /// Everything published so far: tf_static's latest message must carry all of them.
     all: tokio::sync::Mutex<Vec<TransformStamped>>,
@@ -35,6 +38,7 @@ impl ZenohTfSink {
             .map_err(|e| zerr(&format!("tf_static publisher `{key}`"), e))?;
         Ok(Self {
             publisher,
+            entity: node.entity(),
             key,
             all: tokio::sync::Mutex::new(Vec::new()),
         })
@@ -52,9 +56,11 @@ impl TransformSink for ZenohTfSink {
         let msg = TfMessage {
             transforms: all.clone(),
         };
-        self.publisher
-            .put(msg.encode())
-            .await
+        let mut put = self.publisher.put(msg.encode());
+        if let Some(e) = &self.entity {
+            put = put.attachment(zenoh::bytes::ZBytes::from(e.next().encode()));
+        }
+        put.await
             .map_err(|e| zerr(&format!("put `{}`", self.key), e))
     }
 }

@@ -83,7 +83,8 @@ impl Gates {
             }
         }
         if let Some(f) = &r.free_space {
-            if f.worst.is_nan() || f.worst > self.max_seen_through {
+            if f.worst.is_nan() || self.max_seen_through.is_nan() || f.worst > self.max_seen_through
+            {
                 let (k, _) = f
                     .seen_through
                     .iter()

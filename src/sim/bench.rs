@@ -14,6 +14,7 @@ use crate::pipeline::{masked_configurations, Settings};
 use crate::register::{register_with, Configuration, Registration};
 use crate::rng::{stream, Rng};
 use crate::robot::{link_meshes, Robot, RobotModel};
+use crate::segment::{SegmentConfig, SegmentMethod};
 use crate::sim::cell::{Cell, SimConfig};
 use crate::sim::protocol::{BenchConfig, BenchRobot};
 use crate::sim::sensor::{CameraModel, Sensor};
@@ -205,6 +206,58 @@ pub struct BenchSections<'a> {
     pub sim: &'a SimConfig,
     pub mesh_points: usize,
     pub pipeline: Settings<'a>,
+}
+
+/// One cell of the protocol, drawn as `hydra bench` draws it, with the stream it was drawn
+/// from (what a bench draws next, sessions, subsets, comes from there).
+pub(crate) struct BenchCell<'a> {
+    pub robot: &'a str,
+    pub model: &'a RobotModel,
+    pub camera: CameraModel,
+    pub pose: usize,
+    pub cell: Cell,
+    pub rng: Rng,
+}
+
+/// Calls `f` on every (robot, camera, pose) cell of `bench` in the protocol's order.
+pub(crate) fn for_each_cell(
+    c: &BenchSections,
+    bench: &BenchConfig,
+    seed: u64,
+    mut f: impl FnMut(BenchCell) -> Result<(), HydraError>,
+) -> Result<(), HydraError> {
+    if bench.robots.is_empty() {
+        return Err(HydraError::Sim("[bench] lists no robots".into()));
+    }
+    for br in &bench.robots {
+        let robot = bench_robot(br)?;
+        let meshes = link_meshes(&robot)?;
+        let model = RobotModel::load(robot.clone(), c.mesh_points)?;
+        for &camera in &bench.cameras {
+            for pose in 0..bench.poses {
+                let mut rng = cell_rng(seed, &br.name, camera, pose);
+                let cell = Cell::new(robot.clone(), meshes.clone(), c.sim, camera, &mut rng)
+                    .map_err(HydraError::Sim)?;
+                f(BenchCell {
+                    robot: &br.name,
+                    model: &model,
+                    camera,
+                    pose,
+                    cell,
+                    rng,
+                })?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The pipeline's segment settings with motion masks instead (the gate and motion benches).
+pub(crate) fn motion_segment(c: &BenchSections) -> SegmentConfig {
+    SegmentConfig {
+        method: SegmentMethod::Motion,
+        ..c.pipeline.segment.clone()
+    }
 }
 
 pub fn run(

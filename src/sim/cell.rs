@@ -11,7 +11,7 @@ use drivers::{Capture, ImageData, Recording};
 use crate::camera::Intrinsics;
 use crate::render::{render, Frame, Scene};
 use crate::rng::Rng;
-use crate::robot::{JointKind, Robot, TriMesh};
+use crate::robot::{Joint, JointKind, Robot, TriMesh};
 use crate::sim::scene::{add_box, add_floor, add_robot, CLUTTER, OTHER_ROBOT, ROBOT};
 use crate::sim::sensor::{CameraModel, Sensor, Zed, D435};
 
@@ -150,6 +150,22 @@ fn uniform(rng: &mut Rng, r: [f64; 2]) -> f64 {
     r[0] + rng.uniform() * (r[1] - r[0])
 }
 
+/// Where a joint's simulated values are drawn: its limits (within ±π) less `margin` on each
+/// side (revolute; at most a quarter of the range), the whole range for a prismatic joint; as
+/// (lowest value, width).
+fn drawn_range(j: &Joint, margin: f64) -> (f64, f64) {
+    let (lo, hi) = (
+        j.lower.max(-std::f64::consts::PI),
+        j.upper.min(std::f64::consts::PI),
+    );
+    let m = if j.kind == JointKind::Prismatic {
+        0.0
+    } else {
+        margin.min((hi - lo) / 4.0)
+    };
+    (lo + m, (hi - lo - 2.0 * m).max(0.0))
+}
+
 /// Joint values for every joint of the tree: actuated joints uniform inside their limits less a
 /// margin (continuous and very wide joints within ±π), mimic joints derived.
 pub fn random_configuration(robot: &Robot, margin: f64, rng: &mut Rng) -> Vec<f64> {
@@ -159,16 +175,8 @@ pub fn random_configuration(robot: &Robot, margin: f64, rng: &mut Rng) -> Vec<f6
         .iter()
         .filter(|j| j.is_actuated())
         .map(|j| {
-            let (lo, hi) = (
-                j.lower.max(-std::f64::consts::PI),
-                j.upper.min(std::f64::consts::PI),
-            );
-            let m = if j.kind == JointKind::Prismatic {
-                0.0
-            } else {
-                margin.min((hi - lo) / 4.0)
-            };
-            lo + m + rng.uniform() * (hi - lo - 2.0 * m).max(0.0)
+            let (lo, width) = drawn_range(j, margin);
+            lo + rng.uniform() * width
         })
         .collect();
     robot
@@ -193,17 +201,8 @@ pub fn near_configuration(
         .zip(centre)
         .filter(|(j, _)| j.is_actuated())
         .map(|(j, &c)| {
-            let (lo, hi) = (
-                j.lower.max(-std::f64::consts::PI),
-                j.upper.min(std::f64::consts::PI),
-            );
-            let m = if j.kind == JointKind::Prismatic {
-                0.0
-            } else {
-                margin.min((hi - lo) / 4.0)
-            };
-            let v = c + (2.0 * rng.uniform() - 1.0) * spread;
-            v.clamp(lo + m, (hi - m).max(lo + m))
+            let (lo, width) = drawn_range(j, margin);
+            (c + (2.0 * rng.uniform() - 1.0) * spread).clamp(lo, lo + width)
         })
         .collect();
     robot

@@ -6,15 +6,14 @@
 //! runs close to it (within 5 mm and 0.3 deg) and how many of those were refused.
 
 use drivers::Capture;
+use nalgebra::Isometry3;
 use serde::Serialize;
 
 use crate::error::HydraError;
 use crate::pipeline::{calibrate, decode_all, Inputs, Stages};
-use crate::robot::{link_meshes, RobotModel};
-use crate::segment::{SegmentConfig, SegmentMethod};
+use crate::report::CalibrationResult;
 use crate::session::gates::Gates;
-use crate::sim::bench::{bench_robot, cell_rng, groups, BenchSections};
-use crate::sim::cell::Cell;
+use crate::sim::bench::{for_each_cell, groups, motion_segment, BenchCell, BenchSections};
 use crate::sim::protocol::BenchConfig;
 use crate::sim::sensor::CameraModel;
 
@@ -22,6 +21,26 @@ pub const FAR_MM: f64 = 10.0;
 pub const FAR_DEG: f64 = 1.0;
 pub const NEAR_MM: f64 = 5.0;
 pub const NEAR_DEG: f64 = 0.3;
+
+/// A result judged against the truth and by the gates (no previous result).
+pub(crate) struct Verdict {
+    pub translation_error_mm: f64,
+    pub rotation_error_deg: f64,
+    pub seen_through: Option<f64>,
+    pub refused: Vec<String>,
+}
+
+impl Verdict {
+    pub fn of(result: &CalibrationResult, truth: &Isometry3<f64>, gates: &Gates) -> Self {
+        let est = result.transform();
+        Self {
+            translation_error_mm: (est.translation.vector - truth.translation.vector).norm() * 1e3,
+            rotation_error_deg: est.rotation.angle_to(&truth.rotation).to_degrees(),
+            seen_through: result.free_space.as_ref().map(|f| f.worst),
+            refused: gates.check(result, None),
+        }
+    }
+}
 
 #[derive(Clone, Debug, Serialize)]
 pub struct GateRun {
@@ -87,78 +106,66 @@ pub fn run(
     seed: u64,
     mut progress: impl FnMut(&str),
 ) -> Result<GateReport, HydraError> {
-    if bench.robots.is_empty() {
-        return Err(HydraError::Sim("[bench] lists no robots".into()));
-    }
-    let segment = SegmentConfig {
-        method: SegmentMethod::Motion,
-        ..c.pipeline.segment.clone()
-    };
+    let segment = motion_segment(c);
     let mut s = c.pipeline;
     s.segment = &segment;
     let mut runs = Vec::new();
-    for br in &bench.robots {
-        let robot = bench_robot(br)?;
-        let meshes = link_meshes(&robot)?;
-        let model = RobotModel::load(robot.clone(), c.mesh_points)?;
-        for &camera in &bench.cameras {
-            for pose in 0..bench.poses {
-                // The cells of `hydra bench` (same streams), here without their masks.
-                let mut rng = cell_rng(seed, &br.name, camera, pose);
-                let cell = Cell::new(robot.clone(), meshes.clone(), c.sim, camera, &mut rng)
-                    .map_err(HydraError::Sim)?;
-                let (mut rec, _) = cell
-                    .session(bench.configurations, 1.7e9, &mut rng)
-                    .map_err(HydraError::Sim)?;
-                rec.captures.iter_mut().for_each(|c| c.mask = None);
-                let caps: Vec<&Capture> = rec.captures.iter().collect();
-                let frames = decode_all(&caps, &rec.source)?;
-                for &n in &bench.sizes {
-                    if n > caps.len() {
-                        continue;
+    for_each_cell(c, bench, seed, |b| {
+        let BenchCell {
+            robot,
+            model,
+            camera,
+            pose,
+            cell,
+            mut rng,
+        } = b;
+        // The cells of `hydra bench` (same streams), here without their masks.
+        let (mut rec, _) = cell
+            .session(bench.configurations, 1.7e9, &mut rng)
+            .map_err(HydraError::Sim)?;
+        rec.captures.iter_mut().for_each(|c| c.mask = None);
+        let caps: Vec<&Capture> = rec.captures.iter().collect();
+        let frames = decode_all(&caps, &rec.source)?;
+        for &n in &bench.sizes {
+            if n > caps.len() {
+                continue;
+            }
+            progress(&format!("{robot} {camera} pose {pose} N={n}"));
+            for _ in 0..bench.subsets {
+                let selected = rng.subset(caps.len(), n);
+                let inputs = Inputs {
+                    source: &rec.source,
+                    captures: &caps,
+                    frames: &frames,
+                    selected: &selected,
+                };
+                let mut r = GateRun {
+                    robot: robot.to_string(),
+                    camera,
+                    pose,
+                    n,
+                    configurations: selected.clone(),
+                    translation_error_mm: None,
+                    rotation_error_deg: None,
+                    seen_through: None,
+                    refused: Vec::new(),
+                    failed: None,
+                };
+                match calibrate(&s, model, &inputs, seed, Stages::new()) {
+                    Ok(result) => {
+                        let v = Verdict::of(&result, &cell.t_base_camera, gates);
+                        r.translation_error_mm = Some(v.translation_error_mm);
+                        r.rotation_error_deg = Some(v.rotation_error_deg);
+                        r.seen_through = v.seen_through;
+                        r.refused = v.refused;
                     }
-                    progress(&format!("{} {} pose {} N={}", br.name, camera, pose, n));
-                    for _ in 0..bench.subsets {
-                        let selected = rng.subset(caps.len(), n);
-                        let inputs = Inputs {
-                            source: &rec.source,
-                            captures: &caps,
-                            frames: &frames,
-                            selected: &selected,
-                        };
-                        let mut r = GateRun {
-                            robot: br.name.clone(),
-                            camera,
-                            pose,
-                            n,
-                            configurations: selected.clone(),
-                            translation_error_mm: None,
-                            rotation_error_deg: None,
-                            seen_through: None,
-                            refused: Vec::new(),
-                            failed: None,
-                        };
-                        match calibrate(&s, &model, &inputs, seed, Stages::new()) {
-                            Ok(result) => {
-                                let est = result.transform();
-                                let truth = cell.t_base_camera;
-                                r.translation_error_mm = Some(
-                                    (est.translation.vector - truth.translation.vector).norm()
-                                        * 1e3,
-                                );
-                                r.rotation_error_deg =
-                                    Some(est.rotation.angle_to(&truth.rotation).to_degrees());
-                                r.seen_through = result.free_space.as_ref().map(|f| f.worst);
-                                r.refused = gates.check(&result, None);
-                            }
-                            Err(e) => r.failed = Some(e.to_string()),
-                        }
-                        runs.push(r);
-                    }
+                    Err(e) => r.failed = Some(e.to_string()),
                 }
+                runs.push(r);
             }
         }
-    }
+        Ok(())
+    })?;
     let summary = groups(bench, &runs, |r| (&r.robot, r.camera, r.n))
         .into_iter()
         .map(|(robot, camera, n, rs)| {

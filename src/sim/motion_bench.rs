@@ -13,12 +13,10 @@ use crate::error::HydraError;
 use crate::observe::Mask;
 use crate::pipeline::masks::motion_stage;
 use crate::pipeline::{calibrate, decode_all, joint_values, Inputs, Stages};
-use crate::robot::{link_meshes, RobotModel};
-use crate::segment::{SegmentConfig, SegmentMethod};
 use crate::session::gates::Gates;
-use crate::sim::bench::{bench_robot, cell_rng, BenchSections};
-use crate::sim::cell::{near_configuration, Cell};
-use crate::sim::gate_bench::{FAR_DEG, FAR_MM};
+use crate::sim::bench::{for_each_cell, motion_segment, BenchCell, BenchSections};
+use crate::sim::cell::near_configuration;
+use crate::sim::gate_bench::{Verdict, FAR_DEG, FAR_MM};
 use crate::sim::protocol::BenchConfig;
 use crate::sim::sensor::CameraModel;
 
@@ -131,106 +129,94 @@ pub fn run(
     seed: u64,
     mut progress: impl FnMut(&str),
 ) -> Result<SessionReport, HydraError> {
-    if bench.robots.is_empty() {
-        return Err(HydraError::Sim("[bench] lists no robots".into()));
-    }
     if protocol.configurations < 3 {
         return Err(HydraError::Sim(
             "motion segmentation needs sessions of at least 3 configurations".into(),
         ));
     }
-    let segment = SegmentConfig {
-        method: SegmentMethod::Motion,
-        ..c.pipeline.segment.clone()
-    };
+    let segment = motion_segment(c);
     let mut s = c.pipeline;
     s.segment = &segment;
     let mut runs = Vec::new();
-    for br in &bench.robots {
-        let robot = bench_robot(br)?;
-        let meshes = link_meshes(&robot)?;
-        let model = RobotModel::load(robot.clone(), c.mesh_points)?;
-        for &camera in &bench.cameras {
-            for pose in 0..bench.poses {
-                let mut rng = cell_rng(seed, &br.name, camera, pose);
-                let cell = Cell::new(robot.clone(), meshes.clone(), c.sim, camera, &mut rng)
-                    .map_err(HydraError::Sim)?;
-                progress(&format!("{} {} pose {}", br.name, camera, pose));
-                for k in 0..protocol.sessions {
-                    let kind = if k % 2 == 0 {
-                        Kind::Spread
-                    } else {
-                        Kind::Overlapping
-                    };
-                    let (rec, _) = match kind {
-                        Kind::Spread => cell.session(protocol.configurations, 1.7e9, &mut rng),
-                        Kind::Overlapping => {
-                            let centre = cell.seen_configuration(cell.joint_margin, &mut rng);
-                            let margin = cell.joint_margin;
-                            cell.session_with(protocol.configurations, 1.7e9, &mut rng, |r, g| {
-                                near_configuration(r, &centre, OVERLAP_RAD, margin, g)
-                            })
-                        }
-                    }
-                    .map_err(HydraError::Sim)?;
-                    let caps: Vec<&Capture> = rec.captures.iter().collect();
-                    let mut frames = decode_all(&caps, &rec.source)?;
-                    let truth: Vec<Mask> = frames
-                        .iter_mut()
-                        .map(|f| f.mask.take())
-                        .collect::<Option<_>>()
-                        .ok_or_else(|| {
-                            HydraError::Sim("the sim made a frame without mask".into())
-                        })?;
-                    let selected: Vec<usize> = (0..caps.len()).collect();
-                    let inputs = Inputs {
-                        source: &rec.source,
-                        captures: &caps,
-                        frames: &frames,
-                        selected: &selected,
-                    };
-                    let mut r = SessionRun {
-                        robot: br.name.clone(),
-                        camera,
-                        pose,
-                        kind,
-                        masks: Vec::new(),
-                        segment_failed: None,
-                        translation_error_mm: None,
-                        rotation_error_deg: None,
-                        seen_through: None,
-                        refused: Vec::new(),
-                        failed: None,
-                    };
-                    let joints = joint_values(&model, &caps, &s.camera.joint_states, &rec.source)?;
-                    match motion_stage(&s, &model, &inputs, &joints) {
-                        Ok(ms) => {
-                            r.masks = ms
-                                .iter()
-                                .zip(&truth)
-                                .map(|(m, t)| MaskScore::of(m, t))
-                                .collect()
-                        }
-                        Err(e) => r.segment_failed = Some(e.to_string()),
-                    }
-                    match calibrate(&s, &model, &inputs, seed, Stages::new()) {
-                        Ok(result) => {
-                            let est = result.transform();
-                            let t = cell.t_base_camera;
-                            r.translation_error_mm =
-                                Some((est.translation.vector - t.translation.vector).norm() * 1e3);
-                            r.rotation_error_deg =
-                                Some(est.rotation.angle_to(&t.rotation).to_degrees());
-                            r.seen_through = result.free_space.as_ref().map(|f| f.worst);
-                            r.refused = gates.check(&result, None);
-                        }
-                        Err(e) => r.failed = Some(e.to_string()),
-                    }
-                    runs.push(r);
+    for_each_cell(c, bench, seed, |b| {
+        let BenchCell {
+            robot,
+            model,
+            camera,
+            pose,
+            cell,
+            mut rng,
+        } = b;
+        progress(&format!("{robot} {camera} pose {pose}"));
+        for k in 0..protocol.sessions {
+            let kind = if k % 2 == 0 {
+                Kind::Spread
+            } else {
+                Kind::Overlapping
+            };
+            let (rec, _) = match kind {
+                Kind::Spread => cell.session(protocol.configurations, 1.7e9, &mut rng),
+                Kind::Overlapping => {
+                    let centre = cell.seen_configuration(cell.joint_margin, &mut rng);
+                    let margin = cell.joint_margin;
+                    cell.session_with(protocol.configurations, 1.7e9, &mut rng, |r, g| {
+                        near_configuration(r, &centre, OVERLAP_RAD, margin, g)
+                    })
                 }
             }
+            .map_err(HydraError::Sim)?;
+            let caps: Vec<&Capture> = rec.captures.iter().collect();
+            let mut frames = decode_all(&caps, &rec.source)?;
+            let truth: Vec<Mask> = frames
+                .iter_mut()
+                .map(|f| f.mask.take())
+                .collect::<Option<_>>()
+                .ok_or_else(|| HydraError::Sim("the sim made a frame without mask".into()))?;
+            let selected: Vec<usize> = (0..caps.len()).collect();
+            let inputs = Inputs {
+                source: &rec.source,
+                captures: &caps,
+                frames: &frames,
+                selected: &selected,
+            };
+            let mut r = SessionRun {
+                robot: robot.to_string(),
+                camera,
+                pose,
+                kind,
+                masks: Vec::new(),
+                segment_failed: None,
+                translation_error_mm: None,
+                rotation_error_deg: None,
+                seen_through: None,
+                refused: Vec::new(),
+                failed: None,
+            };
+            let joints = joint_values(model, &caps, &s.camera.joint_states, &rec.source)?;
+            match motion_stage(&s, model, &inputs, &joints) {
+                Ok(ms) => {
+                    r.masks = ms
+                        .iter()
+                        .zip(&truth)
+                        .map(|(m, t)| MaskScore::of(m, t))
+                        .collect()
+                }
+                Err(e) => r.segment_failed = Some(e.to_string()),
+            }
+            match calibrate(&s, model, &inputs, seed, Stages::new()) {
+                Ok(result) => {
+                    let v = Verdict::of(&result, &cell.t_base_camera, gates);
+                    r.translation_error_mm = Some(v.translation_error_mm);
+                    r.rotation_error_deg = Some(v.rotation_error_deg);
+                    r.seen_through = v.seen_through;
+                    r.refused = v.refused;
+                }
+                Err(e) => r.failed = Some(e.to_string()),
+            }
+            runs.push(r);
         }
-    }
+        Ok(())
+    })?;
     let mut summary = Vec::new();
     for br in &bench.robots {
         for &camera in &bench.cameras {

@@ -410,7 +410,13 @@ async fn fault_with(
 ) {
     let dir = tmp(name);
     std::fs::write(dir.join("result.json"), b"{\"previous\": true}").unwrap();
-    let (sim, cfg) = served(5, &dir).await;
+    let (sim, mut cfg) = served(5, &dir).await;
+    if !at_rest {
+        // Slower moves, so that the move a fault is injected into is still under way when the
+        // fault is noticed, even on a loaded machine (noticing stale joint states takes
+        // `stale_after` and the scheduler's delays; a move at the default speed can end first).
+        cfg.session.speed /= 3.0;
+    }
     let robot = sim.robot.clone();
     let (_tx, rx) = tokio::sync::watch::channel(false);
     let t = tokio::spawn(async move {

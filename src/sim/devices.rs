@@ -13,7 +13,7 @@ use tokio::task::JoinHandle;
 use tokio::time::Instant;
 
 use crate::rng::Rng;
-use crate::sim::cell::{Cell, OPTICAL_FRAME, T0};
+use crate::sim::cell::{Cell, OPTICAL_FRAME};
 
 /// Joint states are published at this rate.
 pub const RATE_HZ: f64 = 100.0;
@@ -68,11 +68,15 @@ struct Inner {
     rng: Mutex<Rng>,
     tx: watch::Sender<JointState>,
     start: Instant,
+    /// The wall clock at `start`: every stamp of the live simulated cell is the wall clock
+    /// (as its action server's, tf's and the recorder's are), advanced by the monotonic clock.
+    start_wall: Time,
 }
 
 impl Inner {
     fn stamp(&self, now: Instant) -> Time {
-        Time::from_nanos(((T0 + (now - self.start).as_secs_f64()) * 1e9) as i64)
+        let elapsed = (now - self.start).as_nanos().min(i64::MAX as u128) as i64;
+        Time::from_nanos(self.start_wall.nanos().saturating_add(elapsed))
     }
 
     /// Advances the trajectory to `now` and publishes what the encoders report.
@@ -164,6 +168,7 @@ impl SimRobot {
             rng: Mutex::new(Rng::new(seed)),
             tx: watch::channel(JointState::default()).0,
             start: Instant::now(),
+            start_wall: Time::now(),
             scene: RwLock::new(cell.clone()),
             faults: Faults::default(),
             cell: cell.clone(),

@@ -267,6 +267,13 @@ async fn rmw_zenoh_layout_end_to_end() {
         .await
         .unwrap();
     let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
+    // The simulated cell stamps with the wall clock, as its action server, tf and the
+    // recorder do (issue 12: it used 1.7e9 s + elapsed).
+    let lag = (drivers::msg::Time::now().nanos() - js.header.stamp.nanos()) as f64 * 1e-9;
+    assert!(
+        (0.0..2.0).contains(&lag),
+        "joint state stamped {lag} s before now"
+    );
     let q = js.positions_of(&joints).unwrap();
     let goal = nearby(&sim.cell.robot, &q, 0.05);
     assert_eq!(

@@ -59,7 +59,7 @@ pub async fn replay_bag(node: &Arc<Node>, bag: &Bag, speed: Speed) -> Result<usi
             .or_insert_with(|| node.entity())
             .as_ref()
         {
-            put = put.attachment(zenoh::bytes::ZBytes::from(e.next().encode()));
+            put = put.attachment(e.attachment());
         }
         put.await.map_err(|e| zerr(&format!("put `{key}`"), e))?;
     }

@@ -1,6 +1,6 @@
 //! `hydra bench`: the paper's Monte Carlo protocol on simulated cells, against ground truth.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::commands::{pipeline, write_json, Common};
 use crate::error::HydraError;
@@ -62,11 +62,7 @@ pub fn run(a: Args) -> Result<(), HydraError> {
             },
             |s| eprintln!("bench: {s}"),
         )?;
-        print!("{}", report.table());
-        if let Some(out) = a.output {
-            write_json(&out, &report)?;
-        }
-        return Ok(());
+        return emit(&report.table(), a.output.as_deref(), &report);
     }
     let protocol = if a.small {
         cfg.bench.small()
@@ -90,30 +86,32 @@ pub fn run(a: Args) -> Result<(), HydraError> {
             cfg.seed,
             |s| eprintln!("bench: {s}"),
         )?;
-        print!("{}", report.table());
-        if let Some(out) = a.output {
-            write_json(&out, &report)?;
-        }
-        return Ok(());
+        return emit(&report.table(), a.output.as_deref(), &report);
     }
     if a.gates {
         let report =
             crate::sim::gate_bench::run(&sections, &protocol, &cfg.session.gates, cfg.seed, |s| {
                 eprintln!("bench: {s}")
             })?;
-        print!("{}", report.table());
-        if let Some(out) = a.output {
-            write_json(&out, &report)?;
-        }
-        return Ok(());
+        return emit(&report.table(), a.output.as_deref(), &report);
     }
     let report = bench::run(&sections, &protocol, cfg.seed, |s| eprintln!("bench: {s}"))?;
-    print!("{}", report.table());
-    if let Some(out) = a.output {
-        write_json(&out, &report)?;
-    }
+    emit(&report.table(), a.output.as_deref(), &report)?;
     if let Some(p) = a.plot {
         crate::sim::plot::write(&p, &report)?;
+    }
+    Ok(())
+}
+
+/// Prints a bench's table and writes its numbers as JSON where asked.
+fn emit(
+    table: &str,
+    output: Option<&Path>,
+    report: &impl serde::Serialize,
+) -> Result<(), HydraError> {
+    print!("{table}");
+    if let Some(out) = output {
+        write_json(out, report)?;
     }
     Ok(())
 }

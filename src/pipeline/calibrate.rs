@@ -47,10 +47,17 @@ pub fn calibrate_recording(
         .into_iter()
         .unzip();
         stages.lap("observe");
-        let mut result = finish(s, model, &caps, &configs, &rec.source, seed, stages)?;
         let frames: Vec<&DecodedFrame> = frames.iter().collect();
-        result.free_space = Some(free_space(&result.transform(), &configs, &frames));
-        return Ok(result);
+        return finish(
+            s,
+            model,
+            &caps,
+            &configs,
+            &frames,
+            &rec.source,
+            seed,
+            stages,
+        );
     }
     // Masks to compute: the motion background needs every frame of the session.
     let all: Vec<&Capture> = rec.captures.iter().collect();
@@ -112,10 +119,17 @@ pub fn calibrate(
         .collect();
     let configs = configurations(model, &observed, s.observe, inputs.source, seed)?;
     stages.lap("observe");
-    let mut result = finish(s, model, &caps, &configs, inputs.source, seed, stages)?;
     let frames: Vec<&DecodedFrame> = inputs.selected.iter().map(|&p| &inputs.frames[p]).collect();
-    result.free_space = Some(free_space(&result.transform(), &configs, &frames));
-    Ok(result)
+    finish(
+        s,
+        model,
+        &caps,
+        &configs,
+        &frames,
+        inputs.source,
+        seed,
+        stages,
+    )
 }
 
 /// The free-space check of the estimate `t` on the frames `configs` were observed from (in
@@ -141,12 +155,15 @@ fn free_space(
     }
 }
 
-/// The registration of `configs` (observed from `caps`) and the result with its provenance.
+/// The registration of `configs` (observed from `caps`, whose decoded `frames` they come
+/// from) and the result with its provenance and the free-space check.
+#[allow(clippy::too_many_arguments)]
 fn finish(
     s: &Settings,
     model: &RobotModel,
     caps: &[&Capture],
     configs: &[Configuration],
+    frames: &[&DecodedFrame],
     source: &str,
     seed: u64,
     mut stages: Stages,
@@ -182,5 +199,6 @@ fn finish(
         seed,
     );
     result.model = reg.extension.as_ref().map(|f| report(&model.robot, f));
+    result.free_space = Some(free_space(&result.transform(), configs, frames));
     Ok(result)
 }

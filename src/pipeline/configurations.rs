@@ -90,9 +90,9 @@ pub fn masked_configurations(
     seed: u64,
 ) -> Result<Vec<Configuration>, HydraError> {
     Ok(
-        masked_configurations_with_depth(model, caps, params, joint_topic, source, seed)?
+        masked(model, caps, params, joint_topic, source, seed, |_| ())?
             .into_iter()
-            .map(|(c, _)| c)
+            .map(|(c, ())| c)
             .collect(),
     )
 }
@@ -107,6 +107,20 @@ pub fn masked_configurations_with_depth(
     source: &str,
     seed: u64,
 ) -> Result<Vec<(Configuration, DecodedFrame)>, HydraError> {
+    masked(model, caps, params, joint_topic, source, seed, |f| f)
+}
+
+/// Each capture decoded, observed and posed; `keep` says what of its decoded frame (mask
+/// taken) outlives the pass.
+fn masked<T: Send>(
+    model: &RobotModel,
+    caps: &[&Capture],
+    params: &ObserveParams,
+    joint_topic: &str,
+    source: &str,
+    seed: u64,
+    keep: impl Fn(DecodedFrame) -> T + Sync,
+) -> Result<Vec<(Configuration, T)>, HydraError> {
     let joints = joint_values(model, caps, joint_topic, source)?;
     caps.par_iter()
         .zip(&joints)
@@ -122,7 +136,7 @@ pub fn masked_configurations_with_depth(
                 joints: q,
             };
             let config = observed_configuration(model, &o, params, source, seed)?;
-            Ok((config, frame))
+            Ok((config, keep(frame)))
         })
         .collect()
 }

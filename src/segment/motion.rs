@@ -51,10 +51,10 @@ fn reliable(d: &DepthMap, p: &MotionParams) -> Vec<bool> {
 /// the mean of those; NaN where none is. The scene stands still and only the robot moves, so
 /// whatever is farther is what stands behind it: with few configurations, or the robot over
 /// the same pixels in most of them, a frame or two that see past it are all there is.
-pub fn background(depths: &[&DepthMap], p: &MotionParams) -> Vec<f64> {
+/// `ok` holds each frame's `reliable` map.
+pub fn background(depths: &[&DepthMap], ok: &[Vec<bool>], p: &MotionParams) -> Vec<f64> {
     let n = depths.first().map_or(0, |d| d.z.len());
     let need = p.support.max(1);
-    let ok: Vec<Vec<bool>> = depths.par_iter().map(|d| reliable(d, p)).collect();
     let mut bg = vec![f64::NAN; n];
     bg.par_chunks_mut(4096).enumerate().for_each(|(c, chunk)| {
         let mut v: Vec<f64> = Vec::with_capacity(depths.len());
@@ -64,7 +64,7 @@ pub fn background(depths: &[&DepthMap], p: &MotionParams) -> Vec<f64> {
             v.extend(
                 depths
                     .iter()
-                    .zip(&ok)
+                    .zip(ok)
                     .filter(|(_, ok)| ok[i])
                     .map(|(d, _)| d.z[i] as f64),
             );
@@ -158,10 +158,12 @@ impl Default for MotionParams {
 
 /// One mask per frame: what is clearly in front of the static background.
 pub fn motion_masks(depths: &[&DepthMap], p: &MotionParams) -> Vec<Mask> {
-    let bg = background(depths, p);
+    let ok: Vec<Vec<bool>> = depths.par_iter().map(|d| reliable(d, p)).collect();
+    let bg = background(depths, &ok, p);
     depths
         .iter()
-        .map(|d| {
+        .zip(&ok)
+        .map(|(d, ok)| {
             let raw = Mask {
                 width: d.width,
                 height: d.height,
@@ -169,8 +171,8 @@ pub fn motion_masks(depths: &[&DepthMap], p: &MotionParams) -> Vec<Mask> {
                     .z
                     .iter()
                     .zip(&bg)
-                    .zip(reliable(d, p))
-                    .map(|((&z, &b), ok)| {
+                    .zip(ok)
+                    .map(|((&z, &b), &ok)| {
                         let z = z as f64;
                         ok && z <= p.z_max && b.is_finite() && b - z > tolerance(p, b)
                     })

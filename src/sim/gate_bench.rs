@@ -22,23 +22,62 @@ pub const FAR_DEG: f64 = 1.0;
 pub const NEAR_MM: f64 = 5.0;
 pub const NEAR_DEG: f64 = 0.3;
 
-/// A result judged against the truth and by the gates (no previous result).
-pub(crate) struct Verdict {
-    pub translation_error_mm: f64,
-    pub rotation_error_deg: f64,
+/// A calibration judged against the truth and by the gates (no previous result).
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Outcome {
+    /// Errors against the truth (none when the calibration failed).
+    pub translation_error_mm: Option<f64>,
+    pub rotation_error_deg: Option<f64>,
+    /// The free-space check's worst configuration (fraction of the robot seen through).
     pub seen_through: Option<f64>,
+    /// Why the gates refused the result (empty: accepted).
     pub refused: Vec<String>,
+    /// Why no result was made, if none was.
+    pub failed: Option<String>,
 }
 
-impl Verdict {
-    pub fn of(result: &CalibrationResult, truth: &Isometry3<f64>, gates: &Gates) -> Self {
-        let est = result.transform();
-        Self {
-            translation_error_mm: (est.translation.vector - truth.translation.vector).norm() * 1e3,
-            rotation_error_deg: est.rotation.angle_to(&truth.rotation).to_degrees(),
-            seen_through: result.free_space.as_ref().map(|f| f.worst),
-            refused: gates.check(result, None),
+impl Outcome {
+    pub fn of(
+        result: Result<CalibrationResult, HydraError>,
+        truth: &Isometry3<f64>,
+        gates: &Gates,
+    ) -> Self {
+        match result {
+            Ok(result) => {
+                let est = result.transform();
+                Self {
+                    translation_error_mm: Some(
+                        (est.translation.vector - truth.translation.vector).norm() * 1e3,
+                    ),
+                    rotation_error_deg: Some(est.rotation.angle_to(&truth.rotation).to_degrees()),
+                    seen_through: result.free_space.as_ref().map(|f| f.worst),
+                    refused: gates.check(&result, None),
+                    failed: None,
+                }
+            }
+            Err(e) => Self {
+                failed: Some(e.to_string()),
+                ..Self::default()
+            },
         }
+    }
+
+    pub fn far(&self) -> bool {
+        match (self.translation_error_mm, self.rotation_error_deg) {
+            (Some(t), Some(r)) => t > FAR_MM || r > FAR_DEG,
+            _ => false,
+        }
+    }
+
+    pub fn near(&self) -> bool {
+        match (self.translation_error_mm, self.rotation_error_deg) {
+            (Some(t), Some(r)) => t <= NEAR_MM && r <= NEAR_DEG,
+            _ => false,
+        }
+    }
+
+    pub fn accepted(&self) -> bool {
+        self.failed.is_none() && self.refused.is_empty()
     }
 }
 
@@ -49,35 +88,8 @@ pub struct GateRun {
     pub pose: usize,
     pub n: usize,
     pub configurations: Vec<usize>,
-    /// Errors against the truth (none when the calibration failed).
-    pub translation_error_mm: Option<f64>,
-    pub rotation_error_deg: Option<f64>,
-    /// Why the gates refused the result (empty: accepted).
-    /// The free-space check's worst configuration (fraction of the robot seen through).
-    pub seen_through: Option<f64>,
-    pub refused: Vec<String>,
-    /// Why no result was made, if none was.
-    pub failed: Option<String>,
-}
-
-impl GateRun {
-    fn far(&self) -> bool {
-        match (self.translation_error_mm, self.rotation_error_deg) {
-            (Some(t), Some(r)) => t > FAR_MM || r > FAR_DEG,
-            _ => false,
-        }
-    }
-
-    fn near(&self) -> bool {
-        match (self.translation_error_mm, self.rotation_error_deg) {
-            (Some(t), Some(r)) => t <= NEAR_MM && r <= NEAR_DEG,
-            _ => false,
-        }
-    }
-
-    fn accepted(&self) -> bool {
-        self.failed.is_none() && self.refused.is_empty()
-    }
+    #[serde(flatten)]
+    pub outcome: Outcome,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -139,28 +151,15 @@ pub fn run(
                     frames: &frames,
                     selected: &selected,
                 };
-                let mut r = GateRun {
+                let result = calibrate(&s, model, &inputs, seed, Stages::new());
+                let r = GateRun {
                     robot: robot.to_string(),
                     camera,
                     pose,
                     n,
                     configurations: selected.clone(),
-                    translation_error_mm: None,
-                    rotation_error_deg: None,
-                    seen_through: None,
-                    refused: Vec::new(),
-                    failed: None,
+                    outcome: Outcome::of(result, &cell.t_base_camera, gates),
                 };
-                match calibrate(&s, model, &inputs, seed, Stages::new()) {
-                    Ok(result) => {
-                        let v = Verdict::of(&result, &cell.t_base_camera, gates);
-                        r.translation_error_mm = Some(v.translation_error_mm);
-                        r.rotation_error_deg = Some(v.rotation_error_deg);
-                        r.seen_through = v.seen_through;
-                        r.refused = v.refused;
-                    }
-                    Err(e) => r.failed = Some(e.to_string()),
-                }
                 runs.push(r);
             }
         }
@@ -169,7 +168,7 @@ pub fn run(
     let summary = groups(bench, &runs, |r| (&r.robot, r.camera, r.n))
         .into_iter()
         .map(|(robot, camera, n, rs)| {
-            let count = |f: &dyn Fn(&GateRun) -> bool| rs.iter().filter(|r| f(r)).count();
+            let count = |f: &dyn Fn(&Outcome) -> bool| rs.iter().filter(|r| f(&r.outcome)).count();
             GateSummary {
                 robot,
                 camera,

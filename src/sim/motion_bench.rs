@@ -16,7 +16,7 @@ use crate::pipeline::{calibrate, decode_all, joint_values, Inputs, Stages};
 use crate::session::gates::Gates;
 use crate::sim::bench::{for_each_cell, motion_segment, BenchCell, BenchSections};
 use crate::sim::cell::near_configuration;
-use crate::sim::gate_bench::{Verdict, FAR_DEG, FAR_MM};
+use crate::sim::gate_bench::{Outcome, FAR_DEG, FAR_MM};
 use crate::sim::protocol::BenchConfig;
 use crate::sim::sensor::CameraModel;
 
@@ -81,12 +81,8 @@ pub struct SessionRun {
     pub masks: Vec<MaskScore>,
     /// Why the motion stage made no masks, if it made none.
     pub segment_failed: Option<String>,
-    pub translation_error_mm: Option<f64>,
-    pub rotation_error_deg: Option<f64>,
-    /// The free-space check's worst configuration (fraction of the robot seen through).
-    pub seen_through: Option<f64>,
-    pub refused: Vec<String>,
-    pub failed: Option<String>,
+    #[serde(flatten)]
+    pub outcome: Outcome,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -186,11 +182,7 @@ pub fn run(
                 kind,
                 masks: Vec::new(),
                 segment_failed: None,
-                translation_error_mm: None,
-                rotation_error_deg: None,
-                seen_through: None,
-                refused: Vec::new(),
-                failed: None,
+                outcome: Outcome::default(),
             };
             let joints = joint_values(model, &caps, &s.camera.joint_states, &rec.source)?;
             match motion_stage(&s, model, &inputs, &joints) {
@@ -203,16 +195,11 @@ pub fn run(
                 }
                 Err(e) => r.segment_failed = Some(e.to_string()),
             }
-            match calibrate(&s, model, &inputs, seed, Stages::new()) {
-                Ok(result) => {
-                    let v = Verdict::of(&result, &cell.t_base_camera, gates);
-                    r.translation_error_mm = Some(v.translation_error_mm);
-                    r.rotation_error_deg = Some(v.rotation_error_deg);
-                    r.seen_through = v.seen_through;
-                    r.refused = v.refused;
-                }
-                Err(e) => r.failed = Some(e.to_string()),
-            }
+            r.outcome = Outcome::of(
+                calibrate(&s, model, &inputs, seed, Stages::new()),
+                &cell.t_base_camera,
+                gates,
+            );
             runs.push(r);
         }
         Ok(())
@@ -229,10 +216,6 @@ pub fn run(
                     continue;
                 }
                 let scores: Vec<&MaskScore> = rs.iter().flat_map(|r| &r.masks).collect();
-                let far = |r: &&&SessionRun| match (r.translation_error_mm, r.rotation_error_deg) {
-                    (Some(t), Some(d)) => t > FAR_MM || d > FAR_DEG,
-                    _ => false,
-                };
                 summary.push(SessionSummary {
                     robot: br.name.clone(),
                     camera,
@@ -252,14 +235,15 @@ pub fn run(
                     median_precision: median(scores.iter().map(|m| m.precision).collect())
                         .unwrap_or(0.0),
                     median_recall: median(scores.iter().map(|m| m.recall).collect()).unwrap_or(0.0),
-                    calibration_failed: rs.iter().filter(|r| r.failed.is_some()).count(),
+                    calibration_failed: rs.iter().filter(|r| r.outcome.failed.is_some()).count(),
                     median_error_mm: median(
-                        rs.iter().filter_map(|r| r.translation_error_mm).collect(),
+                        rs.iter()
+                            .filter_map(|r| r.outcome.translation_error_mm)
+                            .collect(),
                     ),
                     far_accepted: rs
                         .iter()
-                        .filter(far)
-                        .filter(|r| r.refused.is_empty())
+                        .filter(|r| r.outcome.far() && r.outcome.accepted())
                         .count(),
                 });
             }

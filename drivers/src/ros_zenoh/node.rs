@@ -48,8 +48,9 @@ impl Entity {
         }
     }
 
-    pub fn gid(&self) -> [u8; 16] {
-        self.gid
+    /// `next`, encoded for a put or get.
+    pub fn attachment(&self) -> ZBytes {
+        ZBytes::from(self.next().encode())
     }
 }
 
@@ -236,7 +237,7 @@ impl Node {
             // are reached with zenoh's default target.
             get = get
                 .target(zenoh::query::QueryTarget::AllComplete)
-                .attachment(ZBytes::from(e.next().encode()));
+                .attachment(e.attachment());
         }
         let asked = std::time::Instant::now();
         let replies = get.await.map_err(|e| zerr(&format!("call `{key}`"), e))?;
@@ -380,13 +381,12 @@ impl Node {
                         .payload()
                         .map(|p| p.to_bytes().into_owned())
                         .unwrap_or_default();
-                    let out = match echo {
-                        Ok(echo) => match Req::decode(&bytes) {
-                            Ok(req) => handler(req).await.map(|r| (r, echo)),
-                            Err(e) => Err(e),
-                        },
-                        Err(e) => Err(e),
-                    };
+                    let out = async {
+                        let echo = echo?;
+                        let resp = handler(Req::decode(&bytes)?).await?;
+                        Ok::<_, Error>((resp, echo))
+                    }
+                    .await;
                     let r = match out {
                         Ok((resp, echo)) => {
                             let mut b = query.reply(query.key_expr().clone(), resp.encode());
@@ -427,7 +427,7 @@ impl<T: RosMessage> Publisher<T> {
     pub async fn put(&self, msg: &T) -> Result<(), Error> {
         let mut p = self.inner.put(msg.encode());
         if let Some(e) = &self.entity {
-            p = p.attachment(ZBytes::from(e.next().encode()));
+            p = p.attachment(e.attachment());
         }
         p.await.map_err(|e| zerr(&format!("put `{}`", self.key), e))
     }
@@ -456,6 +456,6 @@ mod tests {
         };
         let (a, b) = (e.next(), e.next());
         assert_eq!((a.sequence, b.sequence), (1, 2));
-        assert_eq!(a.gid, e.gid());
+        assert_eq!(a.gid, e.gid);
     }
 }

@@ -58,7 +58,7 @@ impl TransformSink for ZenohTfSink {
         };
         let mut put = self.publisher.put(msg.encode());
         if let Some(e) = &self.entity {
-            put = put.attachment(zenoh::bytes::ZBytes::from(e.next().encode()));
+            put = put.attachment(e.attachment());
         }
         put.await
             .map_err(|e| zerr(&format!("put `{}`", self.key), e))

@@ -454,7 +454,8 @@ async fn replay_drivers_yield_the_recorded_frames_and_joint_states() {
 /// target/peers by tests/setup-peers.sh): every sample of every topic (the sim node's and
 /// /tf_static) carries rmw_zenoh's attachment, each publisher its own GID and consecutive
 /// sequence numbers; a service called as rmw_zenoh clients call it (ALL_COMPLETE, with the
-/// client's attachment) answers, echoing the request's sequence number and GID.
+/// client's attachment) answers, echoing the request's sequence number and GID, and answers a
+/// request without the attachment with an error.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
     use drivers::msg::{Header, RosMessage, TransformStamped};
@@ -527,6 +528,8 @@ async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
     }
     assert_eq!(report["service"]["replies"], 1, "{report}");
     assert_eq!(report["service"]["sequence"], 41, "{report}");
+    let bare = report["service"]["without_attachment"][0].as_str().unwrap();
+    assert!(bare.contains("without the rmw attachment"), "{report}");
 }
 
 /// A recording that got nothing (a session aborted before any message arrived) leaves no

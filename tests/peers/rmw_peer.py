@@ -7,7 +7,7 @@ implementation Hydra did not write. It follows rmw_zenoh's docs/design.md:
   consecutive samples of one publisher are numbered n, n+1, ...
 - "Service Clients": a request is a get with target ALL_COMPLETE and the client's attachment;
   "Service Servers": the queryable is complete and the reply's attachment echoes the request's
-  sequence number and client GID.
+  sequence number and client GID; a request without the attachment gets an error reply.
 
 Usage: rmw_peer.py PORT DOMAIN SERVICE_KEY REQUEST_HEX SECONDS
 Prints a JSON report on stdout; exits 1 listing what failed.
@@ -101,6 +101,23 @@ def main():
                 f"{service_key} reply echoes sequence {a[0]} GID {a[2]}, "
                 f"not the request's 41 {client_gid.hex()}"
             )
+    # A request without the attachment (broken input): rmw_zenoh cannot match a reply to it,
+    # so the server must say so rather than answer as if it could.
+    bare = list(
+        session.get(
+            service_key,
+            payload=bytes.fromhex(request_hex),
+            target=zenoh.QueryTarget.ALL_COMPLETE,
+            timeout=5.0,
+        )
+    )
+    errors = [r.err.payload.to_bytes().decode("utf-8", "replace") for r in bare if r.ok is None]
+    service["without_attachment"] = errors
+    if len(bare) != 1 or len(errors) != 1:
+        failures.append(
+            f"{service_key}: a request without attachment got {len(bare)} replies, "
+            f"{len(errors)} of them errors"
+        )
     session.close()
     report = {
         "topics": {k: {"samples": t["samples"], "gids": len(t["gids"])} for k, t in topics.items()},

@@ -8,6 +8,7 @@ pub mod capture;
 pub mod cdr;
 pub mod folder;
 pub mod image_data;
+pub mod interfaces;
 mod mcap_framing;
 pub mod msg;
 pub mod npy;

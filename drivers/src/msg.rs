@@ -312,6 +312,84 @@ impl RosMessage for TfMessage {
     }
 }
 
+/// diagnostic_msgs/KeyValue.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct KeyValue {
+    pub key: String,
+    pub value: String,
+}
+
+/// diagnostic_msgs/DiagnosticStatus.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DiagnosticStatus {
+    /// `diagnostic_level::OK`, `WARN`, `ERROR` or `STALE`.
+    pub level: u8,
+    pub name: String,
+    pub message: String,
+    pub hardware_id: String,
+    pub values: Vec<KeyValue>,
+}
+
+/// diagnostic_msgs/DiagnosticStatus levels.
+pub mod diagnostic_level {
+    pub const OK: u8 = 0;
+    pub const WARN: u8 = 1;
+    pub const ERROR: u8 = 2;
+    pub const STALE: u8 = 3;
+}
+
+impl DiagnosticStatus {
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
+        Ok(Self {
+            level: r.u8("status.level")?,
+            name: r.string("status.name")?,
+            message: r.string("status.message")?,
+            hardware_id: r.string("status.hardware_id")?,
+            values: r.seq("status.values", 8, |r| {
+                Ok(KeyValue {
+                    key: r.string("value.key")?,
+                    value: r.string("value.value")?,
+                })
+            })?,
+        })
+    }
+    fn write(&self, w: &mut CdrWriter) {
+        w.u8(self.level);
+        w.string(&self.name);
+        w.string(&self.message);
+        w.string(&self.hardware_id);
+        w.u32(self.values.len() as u32);
+        for v in &self.values {
+            w.string(&v.key);
+            w.string(&v.value);
+        }
+    }
+}
+
+/// diagnostic_msgs/DiagnosticArray (the `/diagnostics` topic).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DiagnosticArray {
+    pub header: Header,
+    pub status: Vec<DiagnosticStatus>,
+}
+
+impl RosMessage for DiagnosticArray {
+    const TYPE_NAME: &'static str = "diagnostic_msgs/msg/DiagnosticArray";
+    fn read(r: &mut CdrReader) -> Result<Self, Error> {
+        Ok(Self {
+            header: Header::read(r)?,
+            status: r.seq("status", 1 + 4 * 3 + 4, DiagnosticStatus::read)?,
+        })
+    }
+    fn write(&self, w: &mut CdrWriter) {
+        self.header.write(w);
+        w.u32(self.status.len() as u32);
+        for s in &self.status {
+            s.write(w);
+        }
+    }
+}
+
 /// trajectory_msgs/JointTrajectoryPoint.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct JointTrajectoryPoint {
@@ -527,6 +605,22 @@ mod tests {
                 }
                 .encode(),
             ),
+            (
+                "diag",
+                DiagnosticArray {
+                    header: header(),
+                    status: vec![DiagnosticStatus {
+                        level: diagnostic_level::WARN,
+                        name: "n".into(),
+                        values: vec![KeyValue {
+                            key: "k".into(),
+                            value: "v".into(),
+                        }],
+                        ..Default::default()
+                    }],
+                }
+                .encode(),
+            ),
         ];
         let mut rng_state = 12345u64;
         // The property is that nothing panics: decoding returns an error or a value.
@@ -539,6 +633,7 @@ mod tests {
                     TfMessage::decode(q),
                     JointTrajectory::decode(q),
                     CameraInfo::decode(q),
+                    DiagnosticArray::decode(q),
                 );
             }
             for _ in 0..200 {
@@ -553,6 +648,7 @@ mod tests {
                     TfMessage::decode(&q),
                     JointTrajectory::decode(&q),
                     CameraInfo::decode(&q),
+                    DiagnosticArray::decode(&q),
                 );
             }
         }

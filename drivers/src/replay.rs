@@ -10,6 +10,7 @@ use tokio::task::JoinHandle;
 
 use crate::bag::Bag;
 use crate::msg::{CameraInfo, CompressedImage, Image, JointState};
+use crate::ros_zenoh::keys::{EntityKind, Qos};
 use crate::ros_zenoh::node::{zerr, Node};
 use crate::{Camera, Error, Halted, ImageData, MoveOutcome, RgbdFrame, Robot, Tolerances};
 
@@ -54,11 +55,16 @@ pub async fn replay_bag(node: &Arc<Node>, bag: &Bag, speed: Speed) -> Result<usi
             .session()
             .put(key.clone(), data.to_vec())
             .congestion_control(zenoh::qos::CongestionControl::Block);
-        if let Some(e) = entities
-            .entry(*topic)
-            .or_insert_with(|| node.entity())
-            .as_ref()
-        {
+        if !entities.contains_key(topic) {
+            let qos = if topic.ends_with("tf_static") {
+                Qos::STATIC
+            } else {
+                Qos::DEFAULT
+            };
+            let e = node.entity(EntityKind::Publisher, topic, ty, qos).await?;
+            entities.insert(*topic, e);
+        }
+        if let Some(e) = entities.get(topic).and_then(|e| e.as_ref()) {
             put = put.attachment(e.attachment());
         }
         put.await.map_err(|e| zerr(&format!("put `{key}`"), e))?;

@@ -233,23 +233,11 @@ async fn replayed_recording_arrives_exactly_and_the_recorder_writes_it_back() {
     assert!(dt < 1e-6 && dr < 1e-6, "{dt} mm {dr} deg");
 }
 
-/// Settings with a type hash for every type Hydra puts (tests: no ROS 2 entity announces them).
+/// rmw layout settings: no type hashes configured (Hydra computes them).
 fn rmw(port: u16, listen: bool) -> ZenohSettings {
     let mut s = ZenohSettings::loopback(port, listen);
     s.layout = "rmw".into();
     s.domain_id = 7;
-    for t in [
-        "sensor_msgs/msg/JointState",
-        "sensor_msgs/msg/Image",
-        "sensor_msgs/msg/CompressedImage",
-        "sensor_msgs/msg/CameraInfo",
-        "tf2_msgs/msg/TFMessage",
-        "action_msgs/msg/GoalStatusArray",
-        "control_msgs/action/FollowJointTrajectory_FeedbackMessage",
-    ] {
-        s.type_hashes
-            .insert(t.into(), format!("RIHS01_{:064x}", t.len()));
-    }
     s
 }
 
@@ -287,22 +275,29 @@ async fn rmw_zenoh_layout_end_to_end() {
         .await
         .unwrap();
     cam.next_frame().await.unwrap();
-    // Without a hash, putting is refused with a message naming the type.
+    // A configured hash wins over the computed one: the sink's key carries it, and so a
+    // subscriber on the computed key does not get its message.
     let node2 = Node::open(
         &{
             let mut s = rmw(port, false);
-            s.type_hashes.clear();
+            s.type_hashes
+                .insert("tf2_msgs/msg/TFMessage".into(), "RIHS01_configured".into());
             s
         },
         "t2",
     )
     .await
     .unwrap();
-    let e = match drivers::ros_zenoh::ZenohTfSink::new(&node2).await {
-        Ok(_) => panic!("no hash, yet a publisher"),
-        Err(e) => e.to_string(),
-    };
-    assert!(e.contains("TFMessage") && e.contains("type_hashes"), "{e}");
+    assert!(node2
+        .layout
+        .key("/tf_static", "tf2_msgs/msg/TFMessage")
+        .unwrap()
+        .ends_with("/RIHS01_configured"));
+    assert!(node
+        .layout
+        .key("/tf_static", "tf2_msgs/msg/TFMessage")
+        .unwrap()
+        .ends_with(&drivers::interfaces::type_hash("tf2_msgs/msg/TFMessage").unwrap()));
 }
 
 /// The recorder on a session driven over zenoh, then `hydra offline` on that bag: the
@@ -473,6 +468,11 @@ async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
         .unwrap();
     let node = Node::open(&rmw(port, false), "hydra_tf").await.unwrap();
     let tf = drivers::ros_zenoh::ZenohTfSink::new(&node).await.unwrap();
+    // A subscription, as `hydra calibrate` has on the joint states (an MS token).
+    let _js = node
+        .subscribe::<drivers::msg::JointState>(&cfg.camera.joint_states, |_| {})
+        .await
+        .unwrap();
     let action = &topics(&cfg).robot(vec!["joint1".into()]).action;
     let key = node.layout.pattern(
         &format!("{action}/_action/cancel_goal"),
@@ -519,6 +519,7 @@ async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stdout}\n{stderr}");
     let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    eprintln!("the peer's report: {report}");
     let topics = report["topics"].as_object().unwrap();
     for t in ["joint_states", "tf_static", "image_raw", "camera_info"] {
         assert!(
@@ -526,10 +527,36 @@ async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
             "the peer saw no `{t}`: {report}"
         );
     }
+    // Every sample of every topic decoded by rosbags (Jazzy's typestore).
+    for (k, t) in topics {
+        assert_eq!(t["decoded"], t["samples"], "{k}: {report}");
+    }
     assert_eq!(report["service"]["replies"], 1, "{report}");
     assert_eq!(report["service"]["sequence"], 41, "{report}");
     let bare = report["service"]["without_attachment"][0].as_str().unwrap();
     assert!(bare.contains("without the rmw attachment"), "{report}");
+    // The graph: the sim node's and the tf node's entities, each below its node token, the
+    // type hashes equal to rosbags' for every type its Jazzy store holds.
+    let g = &report["graph"];
+    assert!(g["nodes"].as_u64().unwrap() >= 2, "{report}");
+    assert!(g["entities"]["MP"].as_u64().unwrap() >= 6, "{report}");
+    assert!(g["entities"]["SS"].as_u64().unwrap() >= 3, "{report}");
+    assert!(g["entities"]["MS"].as_u64().unwrap() >= 1, "{report}");
+    let checked: Vec<&str> = g["hashes_checked"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|v| v.as_str())
+        .collect();
+    for t in [
+        "sensor_msgs/msg/JointState",
+        "sensor_msgs/msg/Image",
+        "sensor_msgs/msg/CameraInfo",
+        "tf2_msgs/msg/TFMessage",
+        "action_msgs/msg/GoalStatusArray",
+    ] {
+        assert!(checked.contains(&t), "{t} not checked: {report}");
+    }
 }
 
 /// A recording that got nothing (a session aborted before any message arrived) leaves no
@@ -556,4 +583,146 @@ async fn a_recorder_that_recorded_nothing_leaves_no_file() {
         0,
         "no temporary left"
     );
+}
+
+/// Hydra's RIHS01 type hashes against rosbags' (tests/peers/type_hashes.py): every message type
+/// it has a definition of, against rosbags' ROS 2 Jazzy store where that holds the type (and
+/// the schema Hydra writes in bags parses to the store's fields), else rosbags' hash of Hydra's
+/// schema; services' hashes are checked against Jazzy's published ones in the unit tests.
+#[test]
+fn type_hashes_equal_rosbags() {
+    let items: Vec<serde_json::Value> = drivers::interfaces::message_types()
+        .map(|t| {
+            serde_json::json!({
+                "type": t,
+                "hash": drivers::interfaces::type_hash(t).unwrap(),
+                "schema": drivers::interfaces::schema_text(t).unwrap(),
+            })
+        })
+        .collect();
+    let mut child = std::process::Command::new("python3")
+        .env("PYTHONPATH", root().join("target/peers"))
+        .arg(root().join("tests/peers/type_hashes.py"))
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    use std::io::Write;
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(serde_json::to_string(&items).unwrap().as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    eprintln!("rosbags on the type hashes: {report}");
+    let names = |k: &str| -> Vec<String> {
+        report[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_string())
+            .collect()
+    };
+    assert!(names("by_store").contains(&"sensor_msgs/msg/JointState".to_string()));
+    assert!(names("by_schema")
+        .contains(&"control_msgs/action/FollowJointTrajectory_FeedbackMessage".to_string()));
+    // rosbags hashes `char` as FieldType CHAR, rosidl as uint8 (see the peer's note); only
+    // ServiceEventInfo (used by services' events, never published by Hydra) has one.
+    assert_eq!(
+        names("char_divergent"),
+        ["service_msgs/msg/ServiceEventInfo".to_string()]
+    );
+}
+
+/// The FollowJointTrajectory action `hydra sim-node` serves, called by a client written with
+/// the official zenoh binding and rosbags' CDR (tests/peers/action_peer.py), in both key
+/// layouts: the goal rosbags serialized is accepted and succeeds, and the arm ends there.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_independent_client_moves_the_sim_node_arm_in_both_layouts() {
+    let cfg = sim_config();
+    for layout in ["bridge", "rmw"] {
+        let port = free_port();
+        let settings = |listen: bool| {
+            let mut s = ZenohSettings::loopback(port, listen);
+            s.layout = layout.into();
+            s.domain_id = 7;
+            s
+        };
+        let sim = hydra::cell::sim_node::start(&served_cell(&cfg), &settings(true), 2)
+            .await
+            .unwrap();
+        let node = Node::open(&settings(false), "hydra_test").await.unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let joints = sim.cell.robot.actuated_joints();
+        let robot = ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints.clone()))
+            .await
+            .unwrap();
+        let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
+        let goal = nearby(&sim.cell.robot, &js.positions_of(&joints).unwrap(), 0.05);
+        let action = topics(&cfg).robot(joints.clone()).action;
+        let csv = |v: Vec<String>| v.join(",");
+        // Every topic the sim node publishes, with its type as `ros2 topic list -t` shows.
+        let c = &cfg.camera;
+        let mut published = serde_json::json!({
+            c.joint_states.clone(): "sensor_msgs/msg/JointState",
+            c.depth.clone(): "sensor_msgs/msg/Image",
+            c.camera_info.clone(): "sensor_msgs/msg/CameraInfo",
+            format!("{action}/_action/status"): "action_msgs/msg/GoalStatusArray",
+            format!("{action}/_action/feedback"):
+                "control_msgs/action/FollowJointTrajectory_FeedbackMessage",
+        });
+        if let Some(col) = &c.color {
+            published[col] = serde_json::json!(if col.ends_with("/compressed") {
+                "sensor_msgs/msg/CompressedImage"
+            } else {
+                "sensor_msgs/msg/Image"
+            });
+        }
+        let child = std::process::Command::new("python3")
+            .env("PYTHONPATH", root().join("target/peers"))
+            .arg(root().join("tests/peers/action_peer.py"))
+            .args([
+                port.to_string(),
+                layout.to_string(),
+                "7".to_string(),
+                action,
+                csv(joints.clone()),
+                csv(goal.iter().map(|g| format!("{g:.9}")).collect()),
+                published.to_string(),
+            ])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let out = tokio::task::spawn_blocking(move || child.wait_with_output())
+            .await
+            .unwrap()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{layout}: {stdout}\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        eprintln!("the action peer's report: {report}");
+        assert_eq!(report["status"], 4, "{report}");
+        // The arm is where the peer asked, by the simulation's own truth.
+        let truth = sim.robot.true_joint_values();
+        let off = truth
+            .iter()
+            .zip(&goal)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(off < 0.01, "{layout}: the arm is {off} rad from the goal");
+    }
 }

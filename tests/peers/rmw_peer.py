@@ -8,6 +8,12 @@ implementation Hydra did not write. It follows rmw_zenoh's docs/design.md:
 - "Service Clients": a request is a get with target ALL_COMPLETE and the client's attachment;
   "Service Servers": the queryable is complete and the reply's attachment echoes the request's
   sequence number and client GID; a request without the attachment gets an error reply.
+- "Graph Cache": every entity has a liveliness token
+  `@ros2_lv/<domain>/<zid>/<nid>/<id>/<MP|MS|SS|SC>/<enclave>/<ns>/<node>/<topic>/<type>/<hash>/<qos>`
+  below a node token (`NN`); the QoS field has rmw_zenoh's six `:`-separated fields, each
+  empty or a number; a publisher's GID is the XXH3-128 of its token (liveliness_utils.cpp),
+  computed here with the `xxhash` package (the reference C library); a type hash equals the
+  one rosbags computes for its ROS 2 Jazzy typestore, for every type that store holds.
 
 Usage: rmw_peer.py PORT DOMAIN SERVICE_KEY REQUEST_HEX SECONDS
 Prints a JSON report on stdout; exits 1 listing what failed.
@@ -18,7 +24,9 @@ import struct
 import sys
 import time
 
+import xxhash
 import zenoh
+from rosbags.typesys import Stores, get_typestore
 
 
 def attachment(raw):
@@ -32,6 +40,80 @@ def attachment(raw):
     return seq, ts, b[17:33].hex()
 
 
+def qos_problem(qos):
+    """Why rmw_zenoh's keyexpr_to_qos would refuse a token's QoS field, or None."""
+    parts = qos.split(":")
+    if len(parts) != 6:
+        return f"{len(parts)} fields"
+    shape = [1, 1, 2, 2, 2, 3]
+    for part, n in zip(parts, shape):
+        values = part.split(",")
+        if len(values) != n or any(v and not v.isdigit() for v in values):
+            return f"field {part!r}"
+    return None
+
+
+def ros_type(dds):
+    pkg, kind, _, name = dds.split("::")
+    return f"{pkg}/{kind}/{name[:-1]}"
+
+
+def check_graph(tokens, domain, topics, failures):
+    """The tokens against rmw_zenoh's format, the data keys and the GIDs seen."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    nodes = set()
+    entities = []
+    hashes_checked = set()
+    for key in tokens:
+        p = key.split("/")
+        if p[0] != "@ros2_lv" or p[1] != domain or len(p) not in (9, 13) or not all(p):
+            failures.append(f"token {key}: not in rmw_zenoh's format")
+            continue
+        if p[5] == "NN":
+            nodes.add((p[2], p[3]))
+            continue
+        if len(p) != 13 or p[5] not in ("MP", "MS", "SS", "SC"):
+            failures.append(f"token {key}: kind {p[5]} with {len(p)} parts")
+            continue
+        why = qos_problem(p[12])
+        if why:
+            failures.append(f"token {key}: QoS {why}")
+        entities.append(p)
+        try:
+            t = ros_type(p[10])
+        except ValueError:
+            failures.append(f"token {key}: type {p[10]}")
+            continue
+        if t in store.fielddefs:
+            want = store.hash_rihs01(t)
+            hashes_checked.add(t)
+            if p[11] != want:
+                failures.append(f"token {key}: hash of {t} is {p[11]}, rosbags says {want}")
+    for p in entities:
+        if (p[2], p[3]) not in nodes:
+            failures.append(f"token {'/'.join(p)}: no node token for zid {p[2]} node {p[3]}")
+    # Every topic put on has a publisher token whose key is the data key and whose hash is
+    # the GID of its samples.
+    publishers = {}
+    for p in entities:
+        if p[5] == "MP":
+            data_key = f"{domain}/{p[9].replace('%', '/').strip('/')}/{p[10]}/{p[11]}"
+            gid = xxhash.xxh3_128_intdigest("/".join(p).encode()).to_bytes(16, "little").hex()
+            publishers.setdefault(data_key, set()).add(gid)
+    for key, t in topics.items():
+        if key not in publishers:
+            failures.append(f"{key}: samples but no publisher token for it")
+            continue
+        for g in t["gids"]:
+            if g not in publishers[key]:
+                failures.append(f"{key}: GID {g} is not the XXH3-128 of a publisher token")
+    return {
+        "nodes": len(nodes),
+        "entities": {k: sum(1 for p in entities if p[5] == k) for k in ("MP", "MS", "SS", "SC")},
+        "hashes_checked": sorted(hashes_checked),
+    }
+
+
 def main():
     port, domain, service_key, request_hex, seconds = sys.argv[1:6]
     conf = zenoh.Config()
@@ -42,12 +124,24 @@ def main():
     session = zenoh.open(conf)
     failures = []
     topics = {}
+    store = get_typestore(Stores.ROS2_JAZZY)
 
     def on_sample(sample):
         key = str(sample.key_expr)
         a = attachment(sample.attachment)
-        t = topics.setdefault(key, {"samples": 0, "gids": set(), "last": None, "gaps": 0})
+        t = topics.setdefault(key, {"samples": 0, "gids": set(), "last": None, "gaps": 0, "decoded": 0})
         t["samples"] += 1
+        # The payload, decoded by rosbags as the key's type says.
+        try:
+            ros = ros_type(key.split("/")[-2])
+        except ValueError:
+            ros = None
+        if ros in store.fielddefs:
+            try:
+                store.deserialize_cdr(sample.payload.to_bytes(), ros)
+                t["decoded"] += 1
+            except Exception as e:  # noqa: BLE001 - any failure of the peer is a finding
+                failures.append(f"{key}: rosbags cannot decode it: {type(e).__name__}: {e}")
         if isinstance(a, str):
             failures.append(f"{key}: {a}")
             return
@@ -61,6 +155,15 @@ def main():
     sub = session.declare_subscriber(f"{domain}/**", on_sample)
     time.sleep(float(seconds))
     sub.undeclare()
+
+    tokens = [str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{domain}/**", timeout=3.0)
+              if r.ok is not None]
+    graph = check_graph(tokens, domain, topics, failures)
+    service_token = any(
+        t.split("/")[5:6] == ["SS"] and service_key.split("/")[1:-2] == t.split("/")[9].strip("%").split("%")
+        for t in tokens if len(t.split("/")) == 13)
+    if not service_token:
+        failures.append(f"{service_key}: no service server token")
 
     gids = {}
     for key, t in topics.items():
@@ -120,8 +223,10 @@ def main():
         )
     session.close()
     report = {
-        "topics": {k: {"samples": t["samples"], "gids": len(t["gids"])} for k, t in topics.items()},
+        "topics": {k: {"samples": t["samples"], "gids": len(t["gids"]), "decoded": t["decoded"]}
+                   for k, t in topics.items()},
         "service": service,
+        "graph": graph,
         "failures": failures,
     }
     print(json.dumps(report))

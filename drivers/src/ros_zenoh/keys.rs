@@ -24,8 +24,68 @@ pub enum Layout {
     /// rmw_zenoh: `<domain>/<topic>/<dds type>/<type hash>`.
     Rmw {
         domain: u32,
-        hashes: Mutex<BTreeMap<String, String>>,
+        /// `[zenoh.type_hashes]`: the user's word wins.
+        configured: BTreeMap<String, String>,
+        /// Announced by the network's entities (e.g. Humble's `TypeHashNotSupported`).
+        learnt: Mutex<BTreeMap<String, String>>,
     },
+}
+
+/// The kinds of rmw_zenoh entity Hydra announces (liveliness token kinds `MP`, `MS`, `SS`,
+/// `SC`; the node's own is `NN`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EntityKind {
+    Publisher,
+    Subscription,
+    Service,
+    Client,
+}
+
+impl EntityKind {
+    fn token(self) -> &'static str {
+        match self {
+            EntityKind::Publisher => "MP",
+            EntityKind::Subscription => "MS",
+            EntityKind::Service => "SS",
+            EntityKind::Client => "SC",
+        }
+    }
+}
+
+/// The QoS an entity offers or asks for, as far as Hydra varies it: reliable, keep-last, no
+/// deadline, lifespan or lease, automatic liveliness always.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Qos {
+    pub transient_local: bool,
+    pub depth: u32,
+}
+
+impl Qos {
+    /// Streams and services: volatile, depth 10 (rclcpp's default and services' profile).
+    pub const DEFAULT: Qos = Qos {
+        transient_local: false,
+        depth: 10,
+    };
+    /// tf2's static broadcaster and listener: transient local, depth 1.
+    pub const STATIC: Qos = Qos {
+        transient_local: true,
+        depth: 1,
+    };
+
+    /// rmw_zenoh's QoS field of a liveliness token (liveliness_utils.cpp `qos_to_keyexpr`):
+    /// `reliability:durability:history,depth:deadline s,ns:lifespan s,ns:liveliness,lease s,ns`,
+    /// a field left empty where it equals rmw_zenoh's default. Reliable, keep-last and the
+    /// infinite durations are its defaults in every release; durability and depth are written
+    /// out, since its default durability differs between releases.
+    pub fn token(&self) -> String {
+        let durability = if self.transient_local { 1 } else { 2 };
+        format!(":{durability}:,{}:,:,:,,", self.depth)
+    }
+}
+
+/// `/` -> `%`, as rmw_zenoh mangles names inside a token.
+fn mangle(name: &str) -> String {
+    name.replace('/', "%")
 }
 
 impl Layout {
@@ -38,7 +98,8 @@ impl Layout {
         if layout == "rmw" {
             Layout::Rmw {
                 domain,
-                hashes: Mutex::new(hashes.clone()),
+                configured: hashes.clone(),
+                learnt: Mutex::new(BTreeMap::new()),
             }
         } else {
             Layout::Bridge {
@@ -65,25 +126,71 @@ impl Layout {
         }
     }
 
+    /// The type hash used for `ros_type` in the rmw layout: `[zenoh.type_hashes]`, else what
+    /// the network announced, else the hash Hydra computes from the type's definition.
+    pub fn type_hash(&self, ros_type: &str) -> Result<String, Error> {
+        let Layout::Rmw {
+            configured, learnt, ..
+        } = self
+        else {
+            return Err(Error::Other("type hashes belong to the rmw layout".into()));
+        };
+        if let Some(h) = configured.get(ros_type) {
+            return Ok(h.clone());
+        }
+        if let Some(h) = learnt.lock().expect("hash lock").get(ros_type) {
+            return Ok(h.clone());
+        }
+        crate::interfaces::type_hash(ros_type).map_err(|e| {
+            Error::Other(format!(
+                "rmw layout: the type hash of `{ros_type}` is unknown ({e}): no ROS 2 entity \
+                 announced it; set it in [zenoh.type_hashes]"
+            ))
+        })
+    }
+
     /// Key to put on: in the rmw layout this needs the type's hash.
     pub fn key(&self, ros_name: &str, ros_type: &str) -> Result<String, Error> {
         match self {
             Layout::Bridge { .. } => Ok(self.name(ros_name)),
-            Layout::Rmw { domain, hashes } => {
-                let h = hashes.lock().expect("hash lock").get(ros_type).cloned();
-                let h = h.ok_or_else(|| {
-                    Error::Other(format!(
-                        "rmw layout: the type hash of `{ros_type}` (for `{ros_name}`) is unknown: \
-                         no ROS 2 entity announced it; set it in [zenoh.type_hashes]"
-                    ))
-                })?;
-                Ok(format!(
-                    "{domain}/{}/{}/{h}",
-                    self.name(ros_name),
-                    dds_type(ros_type)
-                ))
-            }
+            Layout::Rmw { domain, .. } => Ok(format!(
+                "{domain}/{}/{}/{}",
+                self.name(ros_name),
+                dds_type(ros_type),
+                self.type_hash(ros_type)?
+            )),
         }
+    }
+
+    /// rmw layout: the liveliness token of an entity (docs/design.md, "Graph Cache";
+    /// liveliness_utils.cpp): `@ros2_lv/<domain>/<zid>/<node id>/<entity id>/<kind>/<enclave>/
+    /// <namespace>/<node>/<topic>/<dds type>/<type hash>/<qos>`, names with `/` as `%`, the
+    /// root namespace and enclave as `%`. None in the bridge layout.
+    #[allow(clippy::too_many_arguments)]
+    pub fn token(
+        &self,
+        zid: &str,
+        node_id: u64,
+        entity_id: u64,
+        kind: EntityKind,
+        node: &str,
+        ros_name: &str,
+        ros_type: &str,
+        qos: Qos,
+    ) -> Result<Option<String>, Error> {
+        let Layout::Rmw { domain, .. } = self else {
+            return Ok(None);
+        };
+        let name = format!("/{}", ros_name.trim_matches('/'));
+        Ok(Some(format!(
+            "@ros2_lv/{domain}/{zid}/{node_id}/{entity_id}/{}/%/%/{}/{}/{}/{}/{}",
+            kind.token(),
+            mangle(node),
+            mangle(&name),
+            dds_type(ros_type),
+            self.type_hash(ros_type)?,
+            qos.token()
+        )))
     }
 
     pub fn is_rmw(&self) -> bool {
@@ -94,18 +201,23 @@ impl Layout {
     /// `@ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<ns>/<node>/<topic>/<type>/<hash>/<qos>`.
     /// Returns the (ROS type, hash) learnt.
     pub fn learn(&self, token: &str) -> Option<(String, String)> {
-        let Layout::Rmw { domain, hashes } = self else {
+        let Layout::Rmw { domain, learnt, .. } = self else {
             return None;
         };
         let f: Vec<&str> = token.split('/').collect();
         if f.len() < 12 || f[0] != "@ros2_lv" || f[1] != domain.to_string() {
             return None;
         }
-        if !["MP", "MS", "SS", "SC"].contains(&f[5]) || !f[11].starts_with("RIHS") {
+        // Humble's rmw_zenoh announces `TypeHashNotSupported` (and keys with it).
+        let hash = f[11];
+        let plausible = (hash.starts_with("RIHS") || hash == "TypeHashNotSupported")
+            && hash.len() <= 128
+            && hash.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_');
+        if !["MP", "MS", "SS", "SC"].contains(&f[5]) || !plausible {
             return None;
         }
         let ros = ros_type(f[10])?;
-        hashes
+        learnt
             .lock()
             .expect("hash lock")
             .insert(ros.clone(), f[11].to_string());
@@ -180,8 +292,13 @@ mod tests {
             r.pattern("/joint_states", "sensor_msgs/msg/JointState"),
             "3/joint_states/sensor_msgs::msg::dds_::JointState_/*"
         );
-        let e = r.key("/tf_static", "tf2_msgs/msg/TFMessage").unwrap_err();
-        assert!(e.to_string().contains("type hash"), "{e}");
+        // Without a configured or announced hash: the one Hydra computes (Jazzy's).
+        assert_eq!(
+            r.key("/tf_static", "tf2_msgs/msg/TFMessage").unwrap(),
+            "3/tf_static/tf2_msgs::msg::dds_::TFMessage_/RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+        );
+        let e = r.key("/x", "nobody/msg/Knows").unwrap_err();
+        assert!(e.to_string().contains("type_hashes"), "{e}");
         let tok = "@ros2_lv/3/aabb/0/11/MS/%/%/listener/%tf_static/tf2_msgs::msg::dds_::TFMessage_/RIHS01_abc/::,1:,:,:,,";
         assert_eq!(
             r.learn(tok),
@@ -197,6 +314,74 @@ mod tests {
             None
         );
         assert_eq!(r.learn("@ros2_lv/3/a"), None);
+        // Humble's rmw_zenoh has no type hashes.
+        let humble = "@ros2_lv/3/aabb/0/12/MS/%/%/ctl/%joint_states/sensor_msgs::msg::dds_::JointState_/TypeHashNotSupported/::,10:,:,:,,";
+        assert!(r.learn(humble).is_some());
+        assert_eq!(
+            r.key("/joint_states", "sensor_msgs/msg/JointState")
+                .unwrap(),
+            "3/joint_states/sensor_msgs::msg::dds_::JointState_/TypeHashNotSupported"
+        );
+        // A hash that is not one (a key separator, wildcards) teaches nothing.
+        for bad in ["RIHS01_a*", "RIHS01_$", "whatever"] {
+            let t = format!("@ros2_lv/3/a/0/1/MP/%/%/n/%t/a::msg::dds_::B_/{bad}/q");
+            assert_eq!(r.learn(&t), None, "{bad}");
+        }
+        // The user's configured hash wins over what the network says.
+        let c = Layout::new(
+            "rmw",
+            "",
+            3,
+            &BTreeMap::from([("tf2_msgs/msg/TFMessage".into(), "RIHS01_mine".into())]),
+        );
+        assert!(c.learn(tok).is_some());
+        assert!(c
+            .key("/tf_static", "tf2_msgs/msg/TFMessage")
+            .unwrap()
+            .ends_with("/RIHS01_mine"));
+    }
+
+    #[test]
+    fn tokens_in_rmw_zenohs_format() {
+        let r = Layout::new("rmw", "", 0, &BTreeMap::new());
+        let t = r
+            .token(
+                "a1b2",
+                0,
+                4,
+                EntityKind::Publisher,
+                "hydra",
+                "/arm/_action/status",
+                "action_msgs/msg/GoalStatusArray",
+                Qos::DEFAULT,
+            )
+            .unwrap()
+            .unwrap();
+        assert_eq!(
+            t,
+            "@ros2_lv/0/a1b2/0/4/MP/%/%/hydra/%arm%_action%status/action_msgs::msg::dds_::GoalStatusArray_/RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e/:2:,10:,:,:,,"
+        );
+        // Its QoS field has rmw_zenoh's 6 fields (empty = its default).
+        let qos = t.rsplit('/').next().unwrap();
+        assert_eq!(qos.split(':').count(), 6);
+        assert_eq!(Qos::STATIC.token(), ":1:,1:,:,:,,");
+        // The token teaches its own hash back; the bridge layout has no tokens.
+        assert!(r.learn(&t).is_some());
+        let b = Layout::new("bridge", "", 0, &BTreeMap::new());
+        assert_eq!(
+            b.token(
+                "a",
+                0,
+                1,
+                EntityKind::Client,
+                "n",
+                "/s",
+                "x/srv/Y",
+                Qos::DEFAULT
+            )
+            .unwrap(),
+            None
+        );
     }
 
     #[test]

@@ -10,7 +10,7 @@ use std::time::Duration;
 use zenoh::bytes::ZBytes;
 use zenoh::Session;
 
-use super::keys::{Attachment, Layout};
+use super::keys::{Attachment, EntityKind, Layout, Qos};
 use super::settings::ZenohSettings;
 use crate::msg::{RosMessage, Time};
 use crate::Error;
@@ -22,20 +22,24 @@ pub(crate) fn zerr(what: &str, e: impl std::fmt::Display) -> Error {
 pub struct Node {
     session: Session,
     pub layout: Layout,
-    /// Seeds the GIDs of this session's entities.
+    /// The session's id and the node's name, in its entities' liveliness tokens.
     zid: String,
+    name: String,
     next_entity: AtomicU64,
     /// One client entity per service called (its GID and request sequence persist).
     clients: Mutex<HashMap<String, Arc<Entity>>>,
     keep: Mutex<Vec<Box<dyn std::any::Any + Send + Sync>>>,
 }
 
-/// One rmw_zenoh entity that puts or queries (a publisher, a service client): its own GID and
-/// sequence counter, as rmw_zenoh's docs/design.md ("Publishers", "Service Clients") gives
-/// every entity; a subscriber counts lost messages per publisher GID from the sequence.
+/// One rmw_zenoh entity (publisher, subscription, service server or client): its liveliness
+/// token, held while it lives so that the ROS graph shows it (docs/design.md, "Graph Cache"),
+/// the GID rmw_zenoh derives from that token, and its own sequence counter (docs/design.md,
+/// "Publishers", "Service Clients"; a subscriber counts lost messages per publisher GID from
+/// the sequence).
 pub struct Entity {
     gid: [u8; 16],
     seq: AtomicI64,
+    _token: Option<zenoh::liveliness::LivelinessToken>,
 }
 
 impl Entity {
@@ -54,24 +58,10 @@ impl Entity {
     }
 }
 
-/// A 16-byte GID from the session's id and an entity number (FNV-1a, then two SplitMix64
-/// rounds): distinct per entity and session, stable for the entity's life.
-fn gid(zid: &str, entity: u64) -> [u8; 16] {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in zid.bytes() {
-        h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
-    }
-    let mix = |mut z: u64| {
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
-    };
-    let a = mix(h ^ entity.wrapping_mul(0x9e37_79b9_7f4a_7c15));
-    let b = mix(a ^ 0x6a09_e667_f3bc_c908);
-    let mut g = [0u8; 16];
-    g[..8].copy_from_slice(&a.to_le_bytes());
-    g[8..].copy_from_slice(&b.to_le_bytes());
-    g
+/// An entity's GID as rmw_zenoh computes it (liveliness_utils.cpp, `Entity::Entity`): the
+/// XXH3 128-bit hash of its liveliness token's key, low 64 bits first, little-endian.
+pub fn gid_of_token(token: &str) -> [u8; 16] {
+    xxhash_rust::xxh3::xxh3_128(token.as_bytes()).to_le_bytes()
 }
 
 /// Undeclares what it holds when dropped.
@@ -101,6 +91,7 @@ impl Node {
             session,
             layout,
             zid: zid.clone(),
+            name: name.to_string(),
             next_entity: AtomicU64::new(1),
             clients: Mutex::new(HashMap::new()),
             keep: Mutex::new(Vec::new()),
@@ -139,31 +130,54 @@ impl Node {
         &self.session
     }
 
-    /// rmw layout: a new entity (its own GID and sequence); none in the bridge layout, whose
-    /// peers want no attachment.
-    pub fn entity(&self) -> Option<Arc<Entity>> {
-        if !self.layout.is_rmw() {
-            return None;
-        }
+    /// rmw layout: a new entity, announced by its liveliness token (its GID derives from it);
+    /// none in the bridge layout, whose peers want neither tokens nor attachments.
+    pub async fn entity(
+        &self,
+        kind: EntityKind,
+        ros_name: &str,
+        ros_type: &str,
+        qos: Qos,
+    ) -> Result<Option<Arc<Entity>>, Error> {
         let id = self.next_entity.fetch_add(1, Ordering::Relaxed);
-        Some(Arc::new(Entity {
-            gid: gid(&self.zid, id),
+        let Some(key) = self
+            .layout
+            .token(&self.zid, 0, id, kind, &self.name, ros_name, ros_type, qos)?
+        else {
+            return Ok(None);
+        };
+        let token = self
+            .session
+            .liveliness()
+            .declare_token(key.clone())
+            .await
+            .map_err(|e| zerr(&format!("liveliness token `{key}`"), e))?;
+        Ok(Some(Arc::new(Entity {
+            gid: gid_of_token(&key),
             seq: AtomicI64::new(0),
-        }))
+            _token: Some(token),
+        })))
     }
 
     /// The client entity for `service` (made on the first call).
-    fn client(&self, service: &str) -> Option<Arc<Entity>> {
+    async fn client(&self, service: &str, srv_type: &str) -> Result<Option<Arc<Entity>>, Error> {
         if !self.layout.is_rmw() {
-            return None;
+            return Ok(None);
         }
-        let mut c = self.clients.lock().expect("clients lock");
-        if let Some(e) = c.get(service) {
-            return Some(e.clone());
+        if let Some(e) = self.clients.lock().expect("clients lock").get(service) {
+            return Ok(Some(e.clone()));
         }
-        let e = self.entity()?;
-        c.insert(service.to_string(), e.clone());
-        Some(e)
+        let e = self
+            .entity(EntityKind::Client, service, srv_type, Qos::DEFAULT)
+            .await?;
+        if let Some(e) = &e {
+            let mut c = self.clients.lock().expect("clients lock");
+            // Two first calls at once: keep the one already stored (the other's token goes).
+            return Ok(Some(
+                c.entry(service.to_string()).or_insert(e.clone()).clone(),
+            ));
+        }
+        Ok(e)
     }
 
     pub async fn publisher<T: RosMessage>(
@@ -179,7 +193,9 @@ impl Node {
             .await
             .map_err(|e| zerr(&format!("publisher `{key}`"), e))?;
         Ok(Publisher {
-            entity: self.entity(),
+            entity: self
+                .entity(EntityKind::Publisher, topic, T::TYPE_NAME, Qos::DEFAULT)
+                .await?,
             inner: p,
             key,
             _t: std::marker::PhantomData,
@@ -194,13 +210,16 @@ impl Node {
         f: impl Fn(&str, Vec<u8>) + Send + Sync + 'static,
     ) -> Result<Handle, Error> {
         let key = self.layout.pattern(topic, ros_type);
+        let entity = self
+            .entity(EntityKind::Subscription, topic, ros_type, Qos::DEFAULT)
+            .await?;
         let s = self
             .session
             .declare_subscriber(key.clone())
             .callback(move |s| f(s.key_expr().as_str(), s.payload().to_bytes().into_owned()))
             .await
             .map_err(|e| zerr(&format!("subscriber `{key}`"), e))?;
-        Ok(Handle(Box::new(s)))
+        Ok(Handle(Box::new((s, entity))))
     }
 
     /// Decoded messages on a topic; undecodable ones are logged and dropped.
@@ -231,7 +250,7 @@ impl Node {
             .get(key.clone())
             .payload(req.encode())
             .timeout(timeout);
-        if let Some(e) = self.client(service) {
+        if let Some(e) = self.client(service, srv_type).await? {
             // rmw layout: as rmw_zenoh's clients ask, every complete queryable, with the
             // client's attachment (docs/design.md, "Service Clients"); the bridge's queryables
             // are reached with zenoh's default target.
@@ -311,6 +330,41 @@ impl Node {
         }
     }
 
+    /// Queries a plain zenoh key or key expression: every reply within `timeout` (key,
+    /// payload, at most `max_bytes` each; larger and error replies are named in the errors).
+    pub async fn get_key_all(
+        &self,
+        key: &str,
+        timeout: Duration,
+        max_bytes: usize,
+    ) -> Result<(Vec<(String, Vec<u8>)>, Vec<String>), Error> {
+        let replies = self
+            .session
+            .get(key)
+            .timeout(timeout)
+            .await
+            .map_err(|e| zerr(&format!("get `{key}`"), e))?;
+        let (mut ok, mut errors) = (Vec::new(), Vec::new());
+        while let Ok(r) = replies.recv_async().await {
+            match r.result() {
+                Ok(s) if s.payload().len() > max_bytes => errors.push(format!(
+                    "`{}`: a reply of {} bytes (at most {max_bytes})",
+                    s.key_expr(),
+                    s.payload().len()
+                )),
+                Ok(s) => ok.push((
+                    s.key_expr().to_string(),
+                    s.payload().to_bytes().into_owned(),
+                )),
+                Err(e) => errors.push(format!(
+                    "`{key}`: {}",
+                    String::from_utf8_lossy(&e.payload().to_bytes())
+                )),
+            }
+        }
+        Ok((ok, errors))
+    }
+
     /// Puts raw bytes on a plain zenoh key (status, triggers).
     pub async fn put_key(&self, key: &str, bytes: Vec<u8>) -> Result<(), Error> {
         self.session
@@ -348,6 +402,9 @@ impl Node {
         Fut: Future<Output = Result<Resp, Error>> + Send + 'static,
     {
         let key = self.layout.pattern(service, srv_type);
+        let entity = self
+            .entity(EntityKind::Service, service, srv_type, Qos::DEFAULT)
+            .await?;
         let rt = tokio::runtime::Handle::current();
         let handler = Arc::new(handler);
         let rmw = self.layout.is_rmw();
@@ -412,7 +469,7 @@ impl Node {
             })
             .await
             .map_err(|e| zerr(&format!("queryable `{key}`"), e))?;
-        Ok(Handle(Box::new(q)))
+        Ok(Handle(Box::new((q, entity))))
     }
 }
 
@@ -438,21 +495,31 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_entity_of_every_session_has_its_own_gid() {
-        let mut seen = std::collections::HashSet::new();
-        for zid in ["a1b2c3", "a1b2c4", "ffffffffffffffffffffffffffffffff"] {
-            for id in 1..2000 {
-                assert!(seen.insert(gid(zid, id)), "{zid} {id}");
-            }
-        }
-        assert_eq!(gid("a1b2c3", 7), gid("a1b2c3", 7));
+    fn gids_are_rmw_zenohs_hash_of_the_token() {
+        // XXH3-128 as the reference C library (Python's `xxhash`) gives it, low half first:
+        // the empty input, and inputs in the 129-240 and > 240 byte ranges tokens fall in.
+        let empty = 0x99aa_06d3_0147_98d8_6001_c324_468d_497f_u128;
+        assert_eq!(gid_of_token(""), empty.to_le_bytes());
+        let t = "@ros2_lv/0/a1/0/1/MP/%/%/hydra/%joint_states/sensor_msgs::msg::dds_::JointState_/RIHS01_x/:2:,10:,:,:,,";
+        assert_eq!(t.len(), 103);
+        let want = 0xf899_95fa_7da3_c206_b2cb_fbe7_abee_3755_u128;
+        assert_eq!(gid_of_token(t), want.to_le_bytes());
+        let long = format!(
+            "@ros2_lv/7/0123456789abcdef0123456789abcdef/0/12/MP/%/%/hydra_sim/%arm%follow_joint_trajectory%_action%feedback/control_msgs::action::dds_::FollowJointTrajectory_FeedbackMessage_/RIHS01_{}/:2:,10:,:,:,,",
+            "0".repeat(64)
+        );
+        assert_eq!(long.len(), 264);
+        let want = 0xf70c_03a5_4dc1_6bd6_0414_a3de_dd00_3515_u128;
+        assert_eq!(gid_of_token(&long), want.to_le_bytes());
+        assert_ne!(gid_of_token(t), gid_of_token(&t.replace("/1/MP", "/2/MP")));
     }
 
     #[test]
     fn an_entity_numbers_its_puts_from_one() {
         let e = Entity {
-            gid: gid("z", 1),
+            gid: gid_of_token("t"),
             seq: AtomicI64::new(0),
+            _token: None,
         };
         let (a, b) = (e.next(), e.next());
         assert_eq!((a.sequence, b.sequence), (1, 2));

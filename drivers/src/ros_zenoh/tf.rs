@@ -10,6 +10,7 @@ use zenoh_ext::{
     HistoryConfig,
 };
 
+use super::keys::{EntityKind, Qos};
 use super::node::{zerr, Entity, Node};
 use crate::msg::{RosMessage, TfMessage, TransformStamped};
 use crate::{Error, TransformSink};
@@ -38,7 +39,14 @@ impl ZenohTfSink {
             .map_err(|e| zerr(&format!("tf_static publisher `{key}`"), e))?;
         Ok(Self {
             publisher,
-            entity: node.entity(),
+            entity: node
+                .entity(
+                    EntityKind::Publisher,
+                    TF_STATIC,
+                    TfMessage::TYPE_NAME,
+                    Qos::STATIC,
+                )
+                .await?,
             key,
             all: tokio::sync::Mutex::new(Vec::new()),
         })
@@ -69,6 +77,14 @@ impl TransformSink for ZenohTfSink {
 /// plain query for others), collected for `wait`.
 pub async fn read_static(node: &Arc<Node>, wait: Duration) -> Result<Vec<TransformStamped>, Error> {
     let key = node.layout.pattern(TF_STATIC, TfMessage::TYPE_NAME);
+    let entity = node
+        .entity(
+            EntityKind::Subscription,
+            TF_STATIC,
+            TfMessage::TYPE_NAME,
+            Qos::STATIC,
+        )
+        .await?;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
     let sub = node
         .session()
@@ -95,6 +111,6 @@ pub async fn read_static(node: &Arc<Node>, wait: Duration) -> Result<Vec<Transfo
             Err(e) => tracing::warn!("dropped a tf_static message: {e}"),
         }
     }
-    drop(sub);
+    drop((sub, entity));
     Ok(out)
 }

@@ -22,6 +22,7 @@ pub mod render;
 pub mod report;
 pub mod rng;
 pub mod robot;
+pub mod ros_files;
 pub mod segment;
 pub mod session;
 pub mod signals;

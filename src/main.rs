@@ -37,6 +37,11 @@ enum Command {
     SimNode(commands::sim_node::Args),
     /// Cross-validate on a recording: calibrate on random subsets, compare with the full set.
     Crossval(commands::crossval::Args),
+    /// Keep the stored calibration on /tf_static (systemd service: Type=notify), or
+    /// `--export` it as a URDF joint and a static_transform_publisher launch file.
+    Publish(commands::publish::Args),
+    /// Every cell's daemon: state, result age, last check (over zenoh).
+    Status(commands::status::Args),
 }
 
 fn main() -> ExitCode {
@@ -50,6 +55,8 @@ fn main() -> ExitCode {
         Command::Daemon(a) => commands::daemon::run(a),
         Command::SimNode(a) => commands::sim_node::run(a),
         Command::Crossval(a) => commands::crossval::run(a),
+        Command::Publish(a) => commands::publish::run(a),
+        Command::Status(a) => commands::status::run(a),
     };
     match done {
         Ok(()) => ExitCode::SUCCESS,

@@ -270,55 +270,57 @@ pub(crate) fn check_encoding(
     Ok(())
 }
 
-/// ros2msg schema text (rosbag2's concatenated form) of the types Hydra writes.
-pub fn schema_text(type_name: &str) -> &'static str {
-    macro_rules! with_header {
-        ($body:expr) => {
-            concat!(
-                $body,
-                "\n================================================================================\n",
-                "MSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n",
-                "================================================================================\n",
-                "MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
-            )
-        };
-    }
-    // TransformStamped's definition, with the types it uses; TFMessage embeds it.
-    macro_rules! transform_stamped {
-        () => {
-            concat!(
-                "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
-                "================================================================================\n",
-                "MSG: geometry_msgs/Transform\nVector3 translation\nQuaternion rotation\n",
-                "================================================================================\n",
-                "MSG: geometry_msgs/Vector3\nfloat64 x\nfloat64 y\nfloat64 z\n",
-                "================================================================================\n",
-                "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1"
-            )
-        };
-    }
-    match type_name {
-        "sensor_msgs/msg/JointState" => with_header!("std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort"),
-        "sensor_msgs/msg/Image" => with_header!("std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data"),
-        "sensor_msgs/msg/CompressedImage" => with_header!("std_msgs/Header header\nstring format\nuint8[] data"),
-        "sensor_msgs/msg/CameraInfo" => with_header!("std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n================================================================================\nMSG: sensor_msgs/RegionOfInterest\nuint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify"),
-        "geometry_msgs/msg/TransformStamped" => with_header!(transform_stamped!()),
-        "tf2_msgs/msg/TFMessage" => with_header!(concat!(
-            "geometry_msgs/TransformStamped[] transforms\n",
-            "================================================================================\n",
-            "MSG: geometry_msgs/TransformStamped\n",
-            transform_stamped!()
-        )),
-        _ => "",
-    }
+/// One topic of a bag being written: its channel and what the rosbag2 metadata says of it.
+struct Channel {
+    id: u16,
+    type_name: String,
+    type_hash: String,
+    transient_local: bool,
+    messages: u64,
 }
 
-/// Writes a ROS 2 bag (MCAP, profile `ros2`, CDR, zstd chunks) through a temporary file that
-/// is renamed into place by `finish`, so an existing file is never left half-written.
+/// rosbag2's infinite duration (RMW_DURATION_INFINITE) in its QoS YAML.
+const INFINITE: (u64, u64) = (9_223_372_036, 854_775_807);
+
+/// A QoS profile as rosbag2 writes `offered_qos_profiles`: the integer form of metadata
+/// version <= 8 (a channel's metadata: every rosbag2 from Humble on reads it, later ones
+/// detect it) or the names of version 9 (in the serialized metadata). The history of a
+/// publisher seen on the network is unknown, as rosbag2 records it.
+fn qos_yaml(transient_local: bool, names: bool, indent: &str) -> String {
+    let (history, reliability, durability, liveliness) = match (names, transient_local) {
+        (false, t) => ("3", "1", if t { "1" } else { "2" }, "1"),
+        (true, t) => (
+            "unknown",
+            "reliable",
+            if t { "transient_local" } else { "volatile" },
+            "automatic",
+        ),
+    };
+    let d = |name: &str| {
+        format!(
+            "{indent}  {name}:\n{indent}    sec: {}\n{indent}    nsec: {}\n",
+            INFINITE.0, INFINITE.1
+        )
+    };
+    format!(
+        "{indent}- history: {history}\n{indent}  depth: 0\n{indent}  reliability: {reliability}\n{indent}  durability: {durability}\n{}{}{indent}  liveliness: {liveliness}\n{}{indent}  avoid_ros_namespace_conventions: false",
+        d("deadline"),
+        d("lifespan"),
+        d("liveliness_lease_duration")
+    )
+}
+
+/// Writes a ROS 2 bag (MCAP, profile `ros2`, CDR, zstd chunks) as rosbag2's MCAP storage
+/// plugin does, through a temporary file that is renamed into place by `finish`, so an
+/// existing file is never left half-written. Each channel has `offered_qos_profiles` and
+/// `topic_type_hash` (RIHS01, Jazzy and later read it); `finish` adds the `rosbag2` metadata
+/// record (`serialized_metadata`, version 9, and `ROS_DISTRO`).
 pub struct BagWriter {
     /// Taken by `finish`.
     writer: Option<mcap::Writer<std::io::BufWriter<std::fs::File>>>,
-    channels: BTreeMap<String, u16>,
+    channels: BTreeMap<String, Channel>,
+    /// First and last log time.
+    span: Option<(u64, u64)>,
     seq: u32,
     path: PathBuf,
     tmp: PathBuf,
@@ -351,6 +353,7 @@ impl BagWriter {
         Ok(Self {
             writer: Some(writer),
             channels: BTreeMap::new(),
+            span: None,
             seq: 0,
             path: path.to_path_buf(),
             tmp,
@@ -370,24 +373,45 @@ impl BagWriter {
             .writer
             .as_mut()
             .ok_or_else(|| Error::file(&self.path, "the bag is already finished"))?;
-        let id = match self.channels.get(topic) {
-            Some(&id) => id,
+        let id = match self.channels.get_mut(topic) {
+            Some(c) => {
+                c.messages += 1;
+                c.id
+            }
             None => {
+                // Types Hydra does not know (test recordings) get an empty schema and hash.
+                let schema_text = crate::interfaces::schema_text(type_name).unwrap_or_default();
+                let type_hash = crate::interfaces::type_hash(type_name).unwrap_or_default();
                 let schema = writer
-                    .add_schema(type_name, "ros2msg", schema_text(type_name).as_bytes())
+                    .add_schema(type_name, "ros2msg", schema_text.as_bytes())
                     .map_err(err)?;
-                // rosbag2's durability: 1 transient local (tf_static: late joiners get it on
-                // replay), 2 volatile.
-                let durability = if topic.ends_with("tf_static") { 1 } else { 2 };
-                let md = BTreeMap::from([(
-                    "offered_qos_profiles".to_string(),
-                    format!("- history: 3\n  depth: 0\n  reliability: 1\n  durability: {durability}\n  deadline:\n    sec: 9223372036\n    nsec: 854775807\n  lifespan:\n    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions: false"),
-                )]);
+                // Transient local for tf_static: late joiners get it on replay.
+                let transient_local = topic.ends_with("tf_static");
+                let md = BTreeMap::from([
+                    (
+                        "offered_qos_profiles".to_string(),
+                        qos_yaml(transient_local, false, ""),
+                    ),
+                    ("topic_type_hash".to_string(), type_hash.clone()),
+                ]);
                 let id = writer.add_channel(schema, topic, "cdr", &md).map_err(err)?;
-                self.channels.insert(topic.to_string(), id);
+                self.channels.insert(
+                    topic.to_string(),
+                    Channel {
+                        id,
+                        type_name: type_name.to_string(),
+                        type_hash,
+                        transient_local,
+                        messages: 1,
+                    },
+                );
                 id
             }
         };
+        self.span = Some(match self.span {
+            Some((a, b)) => (a.min(log_time_ns), b.max(log_time_ns)),
+            None => (log_time_ns, log_time_ns),
+        });
         self.seq += 1;
         let header = mcap::records::MessageHeader {
             channel_id: id,
@@ -416,9 +440,57 @@ impl BagWriter {
         self.seq
     }
 
-    /// Writes the summary, flushes and syncs the file (an error, e.g. a full disk, is
-    /// returned, never a truncated bag), then renames it into place.
+    /// rosbag2's bag metadata (rosbag2_storage yaml.hpp, version 9) of what was written, as
+    /// its MCAP plugin stores it in the `rosbag2` metadata record.
+    fn serialized_metadata(&self) -> String {
+        let (start, end) = self.span.unwrap_or((0, 0));
+        let file = self
+            .path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        // YAML double-quoted scalars (topic and file names come from the outside).
+        let q = |s: &str| serde_json::to_string(s).unwrap_or_else(|_| "\"\"".into());
+        // The record holds the metadata node itself (no `rosbag2_bagfile_information` key,
+        // unlike metadata.yaml): mcap_storage.cpp `update_metadata` / `read_metadata`.
+        let mut y = String::from("version: 9\nstorage_identifier: mcap\n");
+        y += &format!("duration:\n  nanoseconds: {}\n", end - start);
+        y += &format!("starting_time:\n  nanoseconds_since_epoch: {start}\n");
+        y += &format!("message_count: {}\ntopics_with_message_count:\n", self.seq);
+        for (topic, c) in &self.channels {
+            y += &format!(
+                "  - topic_metadata:\n      name: {}\n      type: {}\n      serialization_format: cdr\n      offered_qos_profiles:\n{}\n      type_description_hash: {}\n    message_count: {}\n",
+                q(topic),
+                q(&c.type_name),
+                qos_yaml(c.transient_local, true, "        "),
+                q(&c.type_hash),
+                c.messages
+            );
+        }
+        y += "compression_format: \"\"\ncompression_mode: \"\"\n";
+        y += &format!("relative_file_paths:\n  - {}\n", q(&file));
+        y += &format!(
+            "files:\n  - path: {}\n    starting_time:\n      nanoseconds_since_epoch: {start}\n    duration:\n      nanoseconds: {}\n    message_count: {}\n",
+            q(&file),
+            end - start,
+            self.seq
+        );
+        y += "custom_data:\n  writer: hydra\nros_distro: jazzy\n";
+        y
+    }
+
+    /// Writes the rosbag2 metadata record and the summary, flushes and syncs the file (an
+    /// error, e.g. a full disk, is returned, never a truncated bag), then renames it into
+    /// place.
     pub fn finish(mut self) -> Result<(), Error> {
+        let metadata = BTreeMap::from([
+            (
+                "serialized_metadata".to_string(),
+                self.serialized_metadata(),
+            ),
+            ("ROS_DISTRO".to_string(), "jazzy".to_string()),
+        ]);
+        self.metadata("rosbag2", metadata)?;
         let err = |e: &dyn std::fmt::Display| Error::file(&self.path, e);
         let mut writer = self
             .writer

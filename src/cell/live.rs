@@ -9,6 +9,7 @@ use drivers::msg::{Time, TransformStamped};
 use drivers::ros_zenoh::{read_static, Node, ZenohCamera, ZenohRobot, ZenohSettings, ZenohTfSink};
 use drivers::TransformSink;
 
+use crate::cell::ros_outputs::RosOutputs;
 use crate::cell::settings::Topics;
 use crate::error::HydraError;
 use crate::publish::result_transform;
@@ -19,6 +20,8 @@ pub struct LiveCell {
     pub robot: ZenohRobot,
     pub camera: ZenohCamera,
     pub tf: ZenohTfSink,
+    /// The overlay and /diagnostics.
+    pub ros: Arc<RosOutputs>,
 }
 
 impl LiveCell {
@@ -35,11 +38,13 @@ impl LiveCell {
         let robot = ZenohRobot::connect(node.clone(), topics.robot(joints)).await?;
         let camera = ZenohCamera::connect(node.clone(), topics.camera()).await?;
         let tf = ZenohTfSink::new(&node).await?;
+        let ros = Arc::new(RosOutputs::new(&node, topics.cell).await?);
         Ok(Self {
             node,
             robot,
             camera,
             tf,
+            ros,
         })
     }
 

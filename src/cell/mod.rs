@@ -2,6 +2,7 @@
 //! simulated cell served over zenoh like a real one.
 
 pub mod live;
+pub mod ros_outputs;
 pub mod settings;
 pub mod sim_node;
 

@@ -47,6 +47,15 @@ pub struct CellConfig {
     pub tf_wait: f64,
     /// `hydra sim-node` and the simulated cell of `hydra calibrate`: camera frame rate.
     pub sim_fps: f64,
+    /// The cell's name, in its status keys (`hydra/<name>/status`) and diagnostics; empty:
+    /// this machine's host name.
+    pub name: String,
+    /// The overlay (the robot's outline at the result over the camera image) as
+    /// sensor_msgs/Image, after `hydra calibrate` and at the daemon's checks; empty: none.
+    pub overlay_topic: String,
+    /// diagnostic_msgs/DiagnosticArray of calibrate's result and the daemon's state; empty:
+    /// none.
+    pub diagnostics_topic: String,
 }
 
 impl Default for CellConfig {
@@ -59,6 +68,9 @@ impl Default for CellConfig {
             call_timeout: 5.0,
             tf_wait: 1.0,
             sim_fps: 5.0,
+            name: String::new(),
+            overlay_topic: "/hydra/overlay".into(),
+            diagnostics_topic: "/diagnostics".into(),
         }
     }
 }
@@ -83,12 +95,63 @@ impl CellConfig {
                 self.action
             ));
         }
+        for (k, v) in [
+            ("overlay_topic", &self.overlay_topic),
+            ("diagnostics_topic", &self.diagnostics_topic),
+        ] {
+            if !v.is_empty() && !v.starts_with('/') {
+                return Err(format!(
+                    "`cell.{k}` `{v}` must be an absolute name (or empty: not published)"
+                ));
+            }
+        }
+        if !self.name.is_empty() && !is_key_chunk(&self.name) {
+            return Err(format!(
+                "`cell.name` `{}` may hold only letters, digits, `_` and `-` (it is part of zenoh keys)",
+                self.name
+            ));
+        }
         Ok(())
+    }
+
+    /// The cell's name: `name`, else this machine's host name (other characters as `_`),
+    /// else `cell`.
+    pub fn cell_name(&self) -> String {
+        if !self.name.is_empty() {
+            return self.name.clone();
+        }
+        let host = std::fs::read_to_string("/proc/sys/kernel/hostname")
+            .or_else(|_| std::fs::read_to_string("/etc/hostname"))
+            .unwrap_or_default();
+        let host: String = host
+            .trim()
+            .chars()
+            .take(64)
+            .map(|c| {
+                if c.is_ascii_alphanumeric() || c == '-' {
+                    c
+                } else {
+                    '_'
+                }
+            })
+            .collect();
+        if host.is_empty() {
+            "cell".into()
+        } else {
+            host
+        }
     }
 
     pub fn tf_wait(&self) -> Duration {
         Duration::from_secs_f64(self.tf_wait.max(0.0))
     }
+}
+
+/// A name that is one zenoh key chunk with no special characters.
+fn is_key_chunk(s: &str) -> bool {
+    s.len() <= 64
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
 /// The live cell's topics and time limits, from `[camera]`, `[dwell]` and `[cell]`.

@@ -6,8 +6,8 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use drivers::msg::{RosMessage, TfMessage, Time};
-use drivers::recorder::Recorder;
+use drivers::msg::{DiagnosticArray, Image, RosMessage, TfMessage, Time};
+use drivers::recorder::{Recorded, Recorder};
 use nalgebra::Isometry3;
 use tokio::sync::watch;
 
@@ -51,21 +51,27 @@ pub struct CalibrateOutcome {
     pub bag: Option<PathBuf>,
 }
 
-/// Topics a session records: what it sees, and what it publishes.
+/// What a session bag records whole: joint states, camera info and tf (small messages).
 pub fn recorded_topics(cfg: &Config) -> Vec<(String, String)> {
     let c = &cfg.camera;
-    let mut t = vec![
+    vec![
         (
             c.joint_states.clone(),
             "sensor_msgs/msg/JointState".to_string(),
         ),
-        (c.depth.clone(), "sensor_msgs/msg/Image".to_string()),
         (
             c.camera_info.clone(),
             "sensor_msgs/msg/CameraInfo".to_string(),
         ),
         ("/tf_static".to_string(), TfMessage::TYPE_NAME.to_string()),
-    ];
+    ]
+}
+
+/// What a session bag records of the frames the session captured only (depth, colour): a
+/// bag of 5 poses stays a few MB instead of every frame streamed while the arm moved.
+pub fn recorded_frame_topics(cfg: &Config) -> Vec<(String, String)> {
+    let c = &cfg.camera;
+    let mut t = vec![(c.depth.clone(), "sensor_msgs/msg/Image".to_string())];
     if let Some(col) = &c.color {
         let ty = if col.ends_with("/compressed") {
             "sensor_msgs/msg/CompressedImage"
@@ -75,6 +81,39 @@ pub fn recorded_topics(cfg: &Config) -> Vec<(String, String)> {
         t.push((col.clone(), ty.to_string()));
     }
     t
+}
+
+/// Where ROS 2 users look (RViz, Foxglove, `ros2 topic echo /diagnostics`): each capture's
+/// overlay at the result (a refused one too: the outline shows what is wrong) and the verdict
+/// on `[cell] diagnostics_topic`; both also go into the session bag.
+async fn show_result(
+    cell: &LiveCell,
+    cfg: &Config,
+    model: &crate::robot::RobotModel,
+    captures: &[drivers::Capture],
+    result: &CalibrationResult,
+    refused: &[String],
+    recorder: Option<&Recorder>,
+) -> Result<(), HydraError> {
+    if cell.ros.wants_overlay() {
+        for c in captures {
+            let img = outputs::overlay(model, c, result)?;
+            cell.ros.overlay(&img).await?;
+            if let Some(r) = recorder {
+                r.write(&cfg.cell.overlay_topic, Image::TYPE_NAME, &img.encode())?;
+            }
+        }
+    }
+    let d = crate::cell::ros_outputs::result_diagnostics(&cell.ros.cell, result, refused);
+    cell.ros.diagnostics(&d).await?;
+    if let (Some(r), false) = (recorder, cfg.cell.diagnostics_topic.is_empty()) {
+        r.write(
+            &cfg.cell.diagnostics_topic,
+            DiagnosticArray::TYPE_NAME,
+            &d.encode(),
+        )?;
+    }
+    Ok(())
 }
 
 /// The plan as shown to the user before anything moves.
@@ -152,7 +191,16 @@ pub async fn calibrate_cell(
     outputs::check_writable(&dir, cfg.session.min_free_bytes())?;
     let bag = dir.join(format!("session-{tag}.mcap"));
     let recorder = if cfg.session.record {
-        Some(Recorder::start(&cell.node, &recorded_topics(cfg), &bag).await?)
+        Some(
+            Recorder::start_with_frames(
+                &cell.node,
+                &recorded_topics(cfg),
+                &recorded_frame_topics(cfg),
+                cfg.dwell.match_tolerance,
+                &bag,
+            )
+            .await?,
+        )
     } else {
         None
     };
@@ -170,7 +218,10 @@ pub async fn calibrate_cell(
         model: &model,
         planner: &planner,
         robot: &cell.robot,
-        camera: &cell.camera,
+        camera: &Recorded {
+            camera: &cell.camera,
+            recorder: recorder.as_ref(),
+        },
         stop,
         prior,
         seed,
@@ -205,12 +256,19 @@ pub async fn calibrate_cell(
                 "/tf_static",
                 TfMessage::TYPE_NAME,
                 &TfMessage {
-                    transforms: vec![t],
+                    transforms: vec![t.clone()],
                 }
                 .encode(),
             );
         }
         progress("result written and published on /tf_static");
+        let note = format!(
+            "Hydra calibration {tag}: {} -> {} as published on /tf_static",
+            t.header.frame_id, t.child_frame_id
+        );
+        if let Err(e) = crate::commands::publish::export(&dir, &t, &note) {
+            warnings.push(format!("URDF joint and launch file not written: {e}"));
+        }
     } else if let Err(e) = outputs::write_rejected(&dir, &result, &why) {
         drop(recorder);
         return Err(HydraError::Unsaved {
@@ -219,6 +277,19 @@ pub async fn calibrate_cell(
         });
     }
     // What follows the result is kept if it can be, and said if it cannot: the result stands.
+    if let Err(e) = show_result(
+        &cell,
+        cfg,
+        &model,
+        &outcome.recording.captures,
+        &result,
+        &why,
+        recorder.as_ref(),
+    )
+    .await
+    {
+        warnings.push(format!("overlay or diagnostics not published: {e}"));
+    }
     let bag = match recorder.map(|r| r.finish()) {
         Some(Ok(true)) => Some(bag),
         Some(Ok(false)) => {

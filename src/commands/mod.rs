@@ -7,8 +7,10 @@ pub mod calibrate;
 pub mod crossval;
 pub mod daemon;
 pub mod offline;
+pub mod publish;
 pub mod sim;
 pub mod sim_node;
+pub mod status;
 
 use std::path::{Path, PathBuf};
 

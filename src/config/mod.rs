@@ -81,6 +81,7 @@ impl Config {
         let mut c: Config = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
         c.resolve_paths(path.parent().unwrap_or(Path::new("")));
         c.validate().map_err(bad)?;
+        c.resolve_keys();
         Ok(c)
     }
 
@@ -92,6 +93,18 @@ impl Config {
         let bytes = drivers::read_bounded(path, 16 << 20).map_err(|e| bad(e.reason()))?;
         let text = String::from_utf8(bytes).map_err(|e| bad(format!("not UTF-8 text: {e}")))?;
         Self::from_str(&text, path)
+    }
+
+    /// The daemon's keys left empty, namespaced by the cell's name (a fleet's cells apart):
+    /// `hydra/<cell name>/status` and `hydra/<cell name>/trigger`.
+    fn resolve_keys(&mut self) {
+        let name = self.cell.cell_name();
+        if self.daemon.status_key.is_empty() {
+            self.daemon.status_key = format!("hydra/{name}/status");
+        }
+        if self.daemon.trigger_key.is_empty() {
+            self.daemon.trigger_key = format!("hydra/{name}/trigger");
+        }
     }
 
     /// Every path of the file made relative to `base` (the file's folder), once.

@@ -14,6 +14,7 @@ use drivers::{Camera, Capture, Recording, RgbdFrame, Robot};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
+use crate::cell::ros_outputs::RosOutputs;
 use crate::cell::{LiveCell, Topics};
 use crate::config::input::RobotConfig;
 use crate::daemon::check::Checker;
@@ -58,6 +59,9 @@ fn at_rest(js: &JointState, v: f64) -> bool {
 /// A wedged main loop stops the watchdog pings after this long without progress (a session's
 /// longest step is well under a minute).
 const STALLED: Duration = Duration::from_secs(120);
+
+/// The overlay of the checks is published at most this often.
+const OVERLAY_EVERY: Duration = Duration::from_secs(2);
 
 /// Runs until `stop` turns true. `on_status` sees every status published; `notifier` is
 /// systemd's (READY, WATCHDOG from a task of its own, STOPPING).
@@ -115,6 +119,42 @@ impl Heartbeat {
     }
 }
 
+/// The overlay of a checked frame at the current result, at most every `OVERLAY_EVERY`
+/// (rendering it costs a model render per frame).
+fn show_overlay(
+    ros: &Arc<RosOutputs>,
+    model: &RobotModel,
+    at: &mut Option<Instant>,
+    frame: &RgbdFrame,
+    js: &JointState,
+    r: &CalibrationResult,
+) {
+    if !ros.wants_overlay() || at.is_some_and(|t| t.elapsed() < OVERLAY_EVERY) {
+        return;
+    }
+    *at = Some(Instant::now());
+    let c = Capture {
+        index: 0,
+        stamp: frame.stamp,
+        joints: js.clone(),
+        depth: frame.depth.clone(),
+        camera_info: frame.camera_info.clone(),
+        color: frame.color.clone(),
+        mask: None,
+    };
+    match outputs::overlay(model, &c, r) {
+        Ok(img) => {
+            let ros = ros.clone();
+            tokio::spawn(async move {
+                if let Err(e) = ros.overlay(&img).await {
+                    tracing::warn!("overlay: {e}");
+                }
+            });
+        }
+        Err(e) => tracing::warn!("overlay: {e}"),
+    }
+}
+
 struct AbortOnDrop(tokio::task::JoinHandle<()>);
 
 impl Drop for AbortOnDrop {
@@ -155,6 +195,8 @@ struct Daemon<'a, F: FnMut(&Status)> {
     failures: u32,
     passive: Recording,
     idle_since: Option<Instant>,
+    /// When the last overlay was published.
+    overlay_at: Option<Instant>,
     /// A recalibration that passed the gates but could not be written yet (retried).
     unsaved: Option<CalibrationResult>,
     notifier: Notifier,
@@ -182,6 +224,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let names = planner.joint_names();
         let cell = LiveCell::connect(settings, "hydra_daemon", &c.topics, names.clone()).await?;
         let shared = Arc::new(Shared::default());
+        shared.edit(|s| s.cell = cell.ros.cell.clone());
         // Restart-safe: a recalibration cut short by a restart is done again.
         let restored: Option<Status> = drivers::read_bounded(&state_path, 16 << 20)
             .ok()
@@ -270,6 +313,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 skipped: Vec::new(),
             },
             idle_since: None,
+            overlay_at: None,
             unsaved: None,
             notifier: notifier.clone(),
             heartbeat,
@@ -296,13 +340,18 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         }
     }
 
-    /// Publishes `s` on the status key (without waiting) and shows it to `on_status`.
+    /// Publishes `s` on the status key and on /diagnostics (without waiting) and shows it to
+    /// `on_status`.
     fn announce(&mut self, s: &Status) {
         let bytes = serde_json::to_vec(s).unwrap_or_default();
         let node = self.status_node.clone();
         let key = self.c.daemon.status_key.clone();
+        let (ros, diagnostics) = (self.cell.ros.clone(), s.diagnostics());
         tokio::spawn(async move {
             let _ = node.put_key(&key, bytes).await;
+            if let Err(e) = ros.diagnostics(&diagnostics).await {
+                tracing::warn!("diagnostics: {e}");
+            }
         });
         (self.on_status)(s);
     }
@@ -441,12 +490,21 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             self.checker.set_reference(self.model, frame, &q, &t)?;
         }
         let (rc, bc) = self.checker.check(self.model, frame, &q, &t)?;
+        show_overlay(
+            &self.cell.ros,
+            self.model,
+            &mut self.overlay_at,
+            frame,
+            js,
+            r,
+        );
         let was = self.monitor.moved;
         self.monitor
             .update(Some(&rc), bc.as_ref(), &self.checker.params);
         self.shared.edit(|s| {
             s.last_robot_check = Some(rc);
             s.last_background_check = bc;
+            s.checked_at = Some(Time::now().nanos() as f64 * 1e-9);
         });
         if self.monitor.moved && !was {
             self.shared.edit(|s| s.detections += 1);

@@ -73,8 +73,9 @@ impl Default for DaemonConfig {
             idle_seconds: 10.0,
             passive_poses: 5,
             passive_min_change: 0.2,
-            status_key: "hydra/status".into(),
-            trigger_key: "hydra/trigger".into(),
+            // `hydra/<cell name>/status` and `.../trigger` when left empty (Config::load).
+            status_key: String::new(),
+            trigger_key: String::new(),
             state_file: "daemon-state.json".into(),
             operators: None,
         }

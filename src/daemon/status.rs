@@ -47,19 +47,77 @@ impl std::fmt::Display for DaemonState {
 /// Published on `status_key` and kept in the state file.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Status {
+    /// The cell's name (`[cell] name`, else the host's).
+    #[serde(default)]
+    pub cell: String,
     pub state: DaemonState,
     pub message: String,
     pub result: Option<PathBuf>,
     pub translation_m: Option<[f64; 3]>,
     pub quaternion_xyzw: Option<[f64; 4]>,
     pub stddev_mm: Option<[f64; 3]>,
+    /// When the current result was written (s since the epoch, the file's time).
+    #[serde(default)]
+    pub result_written: Option<f64>,
+    /// The camera frame the result places.
+    #[serde(default)]
+    pub camera_frame: Option<String>,
     pub last_robot_check: Option<DriftCheck>,
+    /// When the last drift check ran (s since the epoch).
+    #[serde(default)]
+    pub checked_at: Option<f64>,
     pub last_background_check: Option<DriftCheck>,
     pub detections: usize,
     /// Recalibration requests accepted (over `[daemon.operators]`).
     pub requests: usize,
     pub recalibrations: usize,
     pub stamp: f64,
+}
+
+impl Status {
+    /// As diagnostic_msgs/DiagnosticArray: OK while calibrated, WARN while there is none or a
+    /// recalibration is owed or under way, ERROR on an error, STALE while starting or stopping.
+    pub fn diagnostics(&self) -> drivers::msg::DiagnosticArray {
+        use drivers::msg::diagnostic_level as level;
+        let l = match self.state {
+            DaemonState::Calibrated => level::OK,
+            DaemonState::Uncalibrated
+            | DaemonState::Moved
+            | DaemonState::Recalibrating
+            | DaemonState::Collecting => level::WARN,
+            DaemonState::Error => level::ERROR,
+            DaemonState::Starting | DaemonState::Stopping => level::STALE,
+        };
+        let v = |x: &[f64]| {
+            x.iter()
+                .map(|a| format!("{a:.6}"))
+                .collect::<Vec<_>>()
+                .join(" ")
+        };
+        let mut values = vec![("state".to_string(), self.state.to_string())];
+        if let Some(t) = &self.translation_m {
+            values.push(("translation_m".into(), v(t)));
+        }
+        if let Some(q) = &self.quaternion_xyzw {
+            values.push(("quaternion_xyzw".into(), v(q)));
+        }
+        if let Some(s) = &self.stddev_mm {
+            values.push(("stddev_mm".into(), v(s)));
+        }
+        if let Some(c) = &self.last_robot_check {
+            values.push(("drift_mm".into(), format!("{:.3}", c.displacement_mm)));
+            values.push(("drift_matched".into(), c.matched.to_string()));
+        }
+        for (k, n) in [
+            ("detections", self.detections),
+            ("requests", self.requests),
+            ("recalibrations", self.recalibrations),
+        ] {
+            values.push((k.into(), n.to_string()));
+        }
+        let hardware = self.camera_frame.clone().unwrap_or_default();
+        crate::cell::ros_outputs::status(&self.cell, l, &self.message, &hardware, values)
+    }
 }
 
 /// The status, shared with the status queryable.
@@ -85,7 +143,14 @@ impl Shared {
     }
 
     pub fn set_result(&self, path: PathBuf, r: &CalibrationResult) {
+        let written = std::fs::metadata(&path)
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+            .map(|d| d.as_secs_f64());
         self.edit(|st| {
+            st.result_written = written;
+            st.camera_frame = Some(r.child_frame.clone());
             st.result = Some(path);
             st.translation_m = Some(r.translation_m);
             st.quaternion_xyzw = Some(r.quaternion_xyzw);

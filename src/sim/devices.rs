@@ -45,6 +45,8 @@ pub struct Faults {
     pub camera_stopped: AtomicBool,
     /// Stop (and cancel) requests fail; the arm goes on moving.
     pub stop_fails: AtomicBool,
+    /// The next goal stops the joint states as it starts (a fault exactly mid-move).
+    pub joint_states_stop_at_next_goal: AtomicBool,
 }
 
 impl Faults {
@@ -270,6 +272,13 @@ impl Robot for SimRobot {
                 start: Instant::now(),
                 duration: total,
             });
+            if inner
+                .faults
+                .joint_states_stop_at_next_goal
+                .swap(false, Ordering::SeqCst)
+            {
+                inner.faults.set(&inner.faults.joint_states_stopped, true);
+            }
             (m.stops, total)
         };
         let deadline = Instant::now() + Duration::from_secs_f64(total + tolerances.goal_time);

@@ -7,6 +7,7 @@ use std::time::Duration;
 use super::util::*;
 use super::zenoh::{free_port, unsafe_kill_term};
 use drivers::bag::Bag;
+use drivers::msg::TfMessage;
 use drivers::ros_zenoh::{Node, ZenohSettings};
 use hydra::commands::calibrate::{calibrate_cell, CalibrateOptions};
 use hydra::commands::{sim_cell as served_cell, topics};
@@ -331,9 +332,94 @@ async fn calibrate_from_a_cold_start_on_the_simulated_cell() {
     assert_eq!(result["parent_frame"], "link_base");
     assert!(dir.join("report.md").exists());
     assert!(dir.join("overlay_0.png").exists());
-    let bag = Bag::open(out.bag.as_ref().unwrap()).unwrap();
+    let bag_path = out.bag.clone().unwrap();
+    let bag = Bag::open(&bag_path).unwrap();
     assert!(bag.topics["/joint_states"].messages.len() > 100);
     assert!(bag.topics.contains_key("/tf_static"));
+    // The bag keeps the frames the session captured, not every frame streamed while the arm
+    // moved (issue 12: 127-135 MB for 5 poses before), and still calibrates offline.
+    let size = std::fs::metadata(&bag_path).unwrap().len();
+    let captures = out.session.recording.captures.len();
+    let depth_frames = bag.topics[&cfg.camera.depth].messages.len();
+    eprintln!(
+        "session bag: {:.1} MB, {depth_frames} depth frames for {captures} captures of {} frames",
+        size as f64 / 1e6,
+        cfg.session.frames
+    );
+    assert!(size < 50_000_000, "{size} bytes");
+    assert!(
+        depth_frames >= captures * cfg.session.frames
+            && depth_frames <= captures * (cfg.session.frames + 3),
+        "{depth_frames} depth frames for {captures} captures"
+    );
+    // The bag has no mask topic (live sessions segment by motion, then the model): `auto`.
+    let mut offline = cfg.clone();
+    offline.segment.method = hydra::segment::SegmentMethod::Auto;
+    let again = run(
+        &offline,
+        &OfflineOptions {
+            recording: Some(bag_path.clone()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let (dt, dr) = difference(&again.transform(), &t);
+    eprintln!("offline on the session bag: {dt:.3} mm {dr:.4} deg from the truth");
+    assert!(dt < 2.0 && dr < 0.1, "{dt} mm {dr} deg");
+    // Read by rosbags and Foxglove's mcap reader (tests/peers/bag_reader.py).
+    let report = read_bag_with_peers(&bag_path);
+    eprintln!("the bag readers' report: {report}");
+    // What was shown on the overlay and /diagnostics topics is in the bag too, and decodes.
+    let decoded = |t: &str| report["topics"][t]["decoded"].as_u64().unwrap_or(0) as usize;
+    assert_eq!(decoded(&cfg.cell.overlay_topic), captures, "{report}");
+    assert_eq!(decoded(&cfg.cell.diagnostics_topic), 1, "{report}");
+    // The files for a ROS 2 cell carry what was published on /tf_static.
+    let published = bag.decode::<TfMessage>("/tf_static").unwrap();
+    let ours = published
+        .iter()
+        .flat_map(|m| m.1.transforms.iter())
+        .rfind(|x| x.header.frame_id == "link_base")
+        .unwrap()
+        .clone();
+    let text = std::fs::read_to_string(dir.join("hydra_camera.urdf")).unwrap();
+    let robot = urdf_rs::read_from_string(&format!(
+        "<robot name=\"cell\"><link name=\"{}\"/><link name=\"{}\"/>{text}</robot>",
+        ours.header.frame_id, ours.child_frame_id
+    ))
+    .unwrap();
+    let j = &robot.joints[0];
+    assert_eq!(
+        (j.parent.link.as_str(), j.child.link.as_str()),
+        (ours.header.frame_id.as_str(), ours.child_frame_id.as_str())
+    );
+    let (xyz, rpy) = (j.origin.xyz.0, j.origin.rpy.0);
+    let from_urdf = nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(xyz[0], xyz[1], xyz[2]),
+        nalgebra::UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
+    );
+    let (dt, dr) = difference(&from_urdf, &hydra::publish::to_iso(&ours));
+    assert!(dt < 1e-3 && dr < 1e-5, "URDF joint {dt} mm {dr} deg off");
+    // The launch file's static_transform_publisher arguments, read by Python's parser.
+    let check = "import ast,sys\nt=ast.parse(open(sys.argv[1]).read())\nargs=[n for n in ast.walk(t) if isinstance(n,ast.keyword) and n.arg=='arguments'][0]\na=ast.literal_eval(args.value)\nprint(' '.join(a[i+1] for i in range(0,len(a),2) if a[i] in ('--x','--y','--z','--qx','--qy','--qz','--qw')), a[a.index('--frame-id')+1], a[a.index('--child-frame-id')+1])";
+    let o = std::process::Command::new("python3")
+        .args(["-c", check])
+        .arg(dir.join("hydra_camera.launch.py"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let words: Vec<String> = String::from_utf8_lossy(&o.stdout)
+        .split_whitespace()
+        .map(String::from)
+        .collect();
+    let v: Vec<f64> = words[..7].iter().map(|w| w.parse().unwrap()).collect();
+    let from_launch = hydra::publish::to_iso(&drivers::msg::TransformStamped {
+        translation: [v[0], v[1], v[2]],
+        rotation: [v[3], v[4], v[5], v[6]],
+        ..Default::default()
+    });
+    let (dt, dr) = difference(&from_launch, &hydra::publish::to_iso(&ours));
+    assert!(dt < 1e-3 && dr < 1e-5, "launch file {dt} mm {dr} deg off");
+    assert_eq!(words[7..], [ours.header.frame_id, ours.child_frame_id]);
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -401,7 +487,7 @@ async fn fault(
 }
 
 /// A fault injected 2.5 s into a session: the error says each of `expect`; `at_rest`: the
-/// arm is still afterwards (else the fault is injected mid-move, and the arm may go on).
+/// arm is still afterwards (else the fault takes effect mid-move, and the arm may go on).
 async fn fault_with(
     name: &str,
     inject: impl FnOnce(Arc<hydra::sim::devices::SimRobot>) + Send + 'static,
@@ -421,21 +507,6 @@ async fn fault_with(
     let (_tx, rx) = tokio::sync::watch::channel(false);
     let t = tokio::spawn(async move {
         tokio::time::sleep(Duration::from_millis(2500)).await;
-        if !at_rest {
-            // Mid-move: as a move starts (the arm at rest, then moving; moves last >= 1 s).
-            let mut last = robot.true_joint_values();
-            let mut rested = false;
-            loop {
-                tokio::time::sleep(Duration::from_millis(10)).await;
-                let now = robot.true_joint_values();
-                if now == last {
-                    rested = true;
-                } else if rested {
-                    break;
-                }
-                last = now;
-            }
-        }
         inject(robot);
     });
     let e = calibrate_cell(
@@ -495,13 +566,15 @@ async fn faults_stop_the_robot_and_keep_the_previous_result() {
         "camera stopped",
     )
     .await;
-    // A controller that does not accept the stop: nothing claims the robot stopped.
+    // A controller that does not accept the stop: nothing claims the robot stopped. The
+    // joint states stop as the next move starts (the simulated controller does it as it
+    // accepts the goal), so the fault is mid-move however loaded the machine is.
     fault_with(
         "fault-no-stop",
         |r| {
             let f = r.faults();
             f.set(&f.stop_fails, true);
-            f.set(&f.joint_states_stopped, true);
+            f.set(&f.joint_states_stop_at_next_goal, true);
         },
         &["stale", "may still be moving"],
         false,
@@ -1010,11 +1083,36 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn daemon_reports_a_silent_camera_and_recovers() {
     let Watched {
-        sim, h, tx, log, ..
+        sim,
+        h,
+        tx,
+        log,
+        cfg,
+        ..
     } = watched("daemon-camera", 10, |cfg, _| {
         cfg.daemon.policy = Policy::OnRequest
     })
     .await;
+    // Where ROS 2 users look: /diagnostics and the overlay, as a ROS node would get them.
+    let viewer = Node::open(&cfg.zenoh, "viewer").await.unwrap();
+    let diagnostics = Arc::new(Mutex::new(Vec::new()));
+    let overlays = Arc::new(Mutex::new(Vec::new()));
+    let (d, o) = (diagnostics.clone(), overlays.clone());
+    let _subs = (
+        viewer
+            .subscribe::<drivers::msg::DiagnosticArray>(&cfg.cell.diagnostics_topic, move |m| {
+                d.lock().unwrap().push(m)
+            })
+            .await
+            .unwrap(),
+        viewer
+            .subscribe::<drivers::msg::Image>(&cfg.cell.overlay_topic, move |m| {
+                o.lock().unwrap().push((m.width, m.height, m.encoding))
+            })
+            .await
+            .unwrap(),
+    );
+    tokio::time::sleep(Duration::from_secs(3)).await;
     let f = sim.robot.faults();
     f.set(&f.camera_stopped, true);
     wait_for(&log, "the camera error", Duration::from_secs(20), |s| {
@@ -1035,8 +1133,58 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
     assert!(log.lock().unwrap().iter().all(|(_, s)| s.detections == 0));
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    // `hydra status` asks every cell: this one answers with its state, result and last check.
+    let cells = hydra::commands::status::query(
+        &cfg.zenoh,
+        &["hydra/*/status".to_string()],
+        Duration::from_secs(2),
+    )
+    .await
+    .unwrap();
+    let ours = cells
+        .iter()
+        .find(|c| c.key == cfg.daemon.status_key)
+        .unwrap_or_else(|| panic!("{cells:?}"));
+    let st = ours.status.as_ref().unwrap();
+    let now = drivers::msg::Time::now().nanos() as f64 * 1e-9;
+    assert_eq!(st.cell, cfg.cell.cell_name());
+    assert!(st.result_written.is_some_and(|t| t <= now), "{st:?}");
+    assert!(st.checked_at.is_some_and(|t| now - t < 10.0), "{st:?}");
+    let table = hydra::commands::status::table(&cells, now);
+    assert!(
+        table.contains(&st.cell) && table.contains("calibrated"),
+        "{table}"
+    );
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
+    // The cell's status key is namespaced by its name (a fleet's cells apart).
+    let name = cfg.cell.cell_name();
+    assert_eq!(cfg.daemon.status_key, format!("hydra/{name}/status"));
+    let d = diagnostics.lock().unwrap();
+    let level = |l: u8, what: &str| {
+        d.iter().any(|m| {
+            m.status.len() == 1
+                && m.status[0].level == l
+                && m.status[0].message.contains(what)
+                && m.status[0].name == format!("hydra: {name} camera calibration")
+        })
+    };
+    assert!(
+        level(drivers::msg::diagnostic_level::ERROR, "camera"),
+        "no ERROR for the silent camera in {} diagnostics",
+        d.len()
+    );
+    assert!(level(drivers::msg::diagnostic_level::OK, ""), "no OK");
+    assert!(d
+        .iter()
+        .any(|m| m.status[0].values.iter().any(|kv| kv.key == "drift_mm")));
+    let o = overlays.lock().unwrap();
+    assert!(!o.is_empty(), "no overlay published");
+    assert!(
+        o.iter().all(|(w, h, e)| *w > 0 && *h > 0 && e == "rgb8"),
+        "{o:?}"
+    );
 }
 
 /// Puts on the trigger key every half second until `until` (zenoh may lose the first put of
@@ -1278,4 +1426,125 @@ fn operator_login(cfg: &Config) -> ZenohSettings {
         auth: Some(serde_json::json!({"usrpwd": {"user": "alice", "password": "wonderland"}})),
         ..Default::default()
     }
+}
+
+/// `hydra publish` keeps the stored result on /tf_static: a listener that joins after it
+/// started gets it (transient local), a new result written by a later calibration is
+/// published when it appears, a broken file keeps the last good one, and systemd hears READY
+/// and WATCHDOG.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn publish_keeps_the_stored_result_on_tf_static() {
+    let dir = tmp("publish");
+    std::fs::create_dir_all(&dir).unwrap();
+    let first = knocked(&reference(), 0.0, 0.0);
+    store_truth(&dir, &first);
+    let port = free_port();
+    let _router = Node::open(&ZenohSettings::loopback(port, true), "router")
+        .await
+        .unwrap();
+    let (notifier, notified) = notify_listener(&dir);
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    let path = dir.join("result.json");
+    let serving = {
+        let (path, settings) = (path.clone(), ZenohSettings::loopback(port, false));
+        tokio::spawn(async move {
+            hydra::commands::publish::serve(
+                &settings,
+                &path,
+                "camera_link",
+                Duration::from_millis(300),
+                &notifier,
+                rx,
+            )
+            .await
+        })
+    };
+    // What a tf2 listener started later sees.
+    let late = || async {
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        let node = Node::open(&ZenohSettings::loopback(port, false), "late")
+            .await
+            .unwrap();
+        let got = drivers::ros_zenoh::read_static(&node, Duration::from_millis(1500))
+            .await
+            .unwrap();
+        got.into_iter()
+            .find(|t| t.header.frame_id == "link_base")
+            .map(|t| hydra::publish::to_iso(&t))
+    };
+    let wait_ready = async {
+        for _ in 0..100 {
+            if notified.lock().unwrap().iter().any(|(_, m)| m == "READY=1") {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        panic!("no READY=1");
+    };
+    wait_ready.await;
+    let (dt, dr) = difference(&late().await.expect("a late joiner got no result"), &first);
+    assert!(dt < 1e-6 && dr < 1e-6, "{dt} mm {dr} deg");
+    // A new result (the camera was recalibrated): published when it appears.
+    let second = knocked(&first, 0.02, 1.0);
+    tokio::time::sleep(Duration::from_millis(1100)).await; // a new modification time
+    store_truth(&dir, &second);
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (dt, _) = difference(&late().await.unwrap(), &second);
+    assert!(
+        dt < 1e-6,
+        "the new result is not on /tf_static: {dt} mm off"
+    );
+    // A broken file: the last good result stays.
+    std::fs::write(&path, b"{ not a result").unwrap();
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let (dt, _) = difference(&late().await.unwrap(), &second);
+    assert!(dt < 1e-6, "a broken file replaced the result: {dt} mm off");
+    tx.send(true).unwrap();
+    serving.await.unwrap().unwrap();
+    let got: Vec<String> = notified
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|x| x.1.clone())
+        .collect();
+    assert!(got.iter().any(|m| m == "WATCHDOG=1"), "{got:?}");
+    assert_eq!(
+        got.last().map(String::as_str),
+        Some("STOPPING=1"),
+        "{got:?}"
+    );
+    // Without a result, it says what to do instead of publishing nothing.
+    std::fs::remove_file(&path).unwrap();
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let e = hydra::commands::publish::serve(
+        &ZenohSettings::loopback(port, false),
+        &path,
+        "camera_link",
+        Duration::from_millis(100),
+        &Notifier::from_env(),
+        rx,
+    )
+    .await
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("hydra calibrate"), "{e}");
+    // `--export`: the files for a ROS 2 cell, without the network.
+    store_truth(&dir, &second);
+    let out = dir.join("ros");
+    let (ok, stdout, stderr) = hydra_cli(&[
+        "publish",
+        "--config",
+        config_path().to_str().unwrap(),
+        "--result",
+        path.to_str().unwrap(),
+        "--export",
+        out.to_str().unwrap(),
+    ]);
+    assert!(ok, "{stdout}\n{stderr}");
+    let urdf = std::fs::read_to_string(out.join("hydra_camera.urdf")).unwrap();
+    assert!(
+        urdf.contains("<child link=\"camera_color_optical_frame\"/>"),
+        "{urdf}"
+    );
+    assert!(out.join("hydra_camera.launch.py").exists());
 }

@@ -97,6 +97,14 @@ fn simulated_session_round_trips_through_a_bag() {
         out.translation_error_mm,
         out.rotation_error_deg
     );
+    // `hydra sim --output` bags are rosbag2's too: rosbags and Foxglove's mcap read them.
+    let report = read_bag_with_peers(&bag);
+    assert!(
+        report["topics"]["/joint_states"]["decoded"]
+            .as_u64()
+            .unwrap()
+            > 0
+    );
     let truth: serde_json::Value = serde_json::from_str(
         &std::fs::read_to_string(hydra::sim::record::sidecar_path(&bag)).unwrap(),
     )

@@ -142,3 +142,28 @@ pub fn walk(d: &Path) -> Vec<PathBuf> {
     }
     out
 }
+
+/// The report of tests/peers/bag_reader.py (rosbags and Foxglove's mcap reader, installed by
+/// tests/setup-peers.sh) on the bag at `path`; panics with their findings when they refuse it.
+pub fn read_bag_with_peers(path: &Path) -> serde_json::Value {
+    let o = Command::new("python3")
+        .env("PYTHONPATH", root().join("target/peers"))
+        .arg(root().join("tests/peers/bag_reader.py"))
+        .arg(path)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "the bag readers refused {}: {stdout}\n{}",
+        path.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(
+        report["decoded"].as_u64().unwrap(),
+        report["rosbags_deserialized"].as_u64().unwrap(),
+        "{report}"
+    );
+    report
+}

@@ -535,6 +535,12 @@ async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
     assert_eq!(report["service"]["sequence"], 41, "{report}");
     let bare = report["service"]["without_attachment"][0].as_str().unwrap();
     assert!(bare.contains("without the rmw attachment"), "{report}");
+    // A late /tf_static subscriber gets the result message, which carries every transform.
+    let late = report["late_tf_static"].to_string();
+    assert!(
+        late.contains("camera_3") && late.contains("camera_0"),
+        "{report}"
+    );
     // The graph: the sim node's and the tf node's entities, each below its node token, the
     // type hashes equal to rosbags' for every type its Jazzy store holds.
     let g = &report["graph"];

@@ -14,6 +14,9 @@ implementation Hydra did not write. It follows rmw_zenoh's docs/design.md:
   empty or a number; a publisher's GID is the XXH3-128 of its token (liveliness_utils.cpp),
   computed here with the `xxhash` package (the reference C library); a type hash equals the
   one rosbags computes for its ROS 2 Jazzy typestore, for every type that store holds.
+- /tf_static is transient local: a subscription that joins after the result was published
+  (zenoh-ext's advanced subscriber detecting late publishers, as rmw_zenoh's transient-local
+  subscriptions are) still gets it, with the attachment, decoded by rosbags.
 
 Usage: rmw_peer.py PORT DOMAIN SERVICE_KEY REQUEST_HEX SECONDS
 Prints a JSON report on stdout; exits 1 listing what failed.
@@ -26,6 +29,7 @@ import time
 
 import xxhash
 import zenoh
+import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
 
 
@@ -156,6 +160,24 @@ def main():
     time.sleep(float(seconds))
     sub.undeclare()
 
+    # A late joiner on /tf_static (everything was published before it exists).
+    late = []
+
+    def on_late(sample):
+        a = attachment(sample.attachment)
+        if isinstance(a, str):
+            failures.append(f"late /tf_static sample: {a}")
+        m = store.deserialize_cdr(sample.payload.to_bytes(), "tf2_msgs/msg/TFMessage")
+        late.append([t.child_frame_id for t in m.transforms])
+
+    late_sub = zenoh.ext.declare_advanced_subscriber(
+        session, f"{domain}/tf_static/**", on_late,
+        history=zenoh.ext.HistoryConfig(detect_late_publishers=True))
+    time.sleep(2.0)
+    late_sub.undeclare()
+    if not late:
+        failures.append("a late /tf_static subscriber got nothing")
+
     tokens = [str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{domain}/**", timeout=3.0)
               if r.ok is not None]
     graph = check_graph(tokens, domain, topics, failures)
@@ -227,6 +249,7 @@ def main():
                    for k, t in topics.items()},
         "service": service,
         "graph": graph,
+        "late_tf_static": late,
         "failures": failures,
     }
     print(json.dumps(report))

@@ -31,6 +31,8 @@ pub struct SimNode {
     pub cell: Arc<Cell>,
     pub truth: Isometry3<f64>,
     _served: Vec<Served>,
+    /// Camera only: the subscription to the robot's joint states the camera follows.
+    _follows: Option<drivers::ros_zenoh::node::Handle>,
     _tf: ZenohTfSink,
     _truth: drivers::ros_zenoh::node::Handle,
 }
@@ -81,6 +83,26 @@ pub async fn start(
     settings: &ZenohSettings,
     seed: u64,
 ) -> Result<SimNode, HydraError> {
+    start_with(c, settings, seed, true).await
+}
+
+/// The simulated camera, tf and truth only: the robot is someone else's (a controller on the
+/// network publishing the joint states and serving the action); the camera renders the arm
+/// where those joint states say it is.
+pub async fn start_camera_only(
+    c: &SimCell<'_>,
+    settings: &ZenohSettings,
+    seed: u64,
+) -> Result<SimNode, HydraError> {
+    start_with(c, settings, seed, false).await
+}
+
+async fn start_with(
+    c: &SimCell<'_>,
+    settings: &ZenohSettings,
+    seed: u64,
+    robot_side: bool,
+) -> Result<SimNode, HydraError> {
     let r = c.robot;
     let robot = Robot::from_urdf_file(&r.urdf, r.root_link.as_deref(), &r.packages())?;
     let meshes = link_meshes(&robot)?;
@@ -99,10 +121,17 @@ pub async fn start(
     let camera = Arc::new(robot.camera(c.topics.cell.sim_fps, seed ^ 0x5a));
     let node = Node::open(settings, "hydra_sim").await?;
     let rt = c.topics.robot(drivers::Robot::joint_names(&*robot));
-    let served = vec![
-        serve_robot(&node, robot.clone(), &rt).await?,
-        serve_camera(&node, camera, &c.topics.camera()).await?,
-    ];
+    let mut served = vec![serve_camera(&node, camera, &c.topics.camera()).await?];
+    let mut follows = None;
+    if robot_side {
+        served.push(serve_robot(&node, robot.clone(), &rt).await?);
+    } else {
+        let r = robot.clone();
+        follows = Some(
+            node.subscribe::<drivers::msg::JointState>(&rt.joint_states, move |js| r.follow(&js))
+                .await?,
+        );
+    }
     let tf = ZenohTfSink::new(&node).await?;
     let link = &c.topics.cell.camera_link;
     tf.publish_static(&[to_msg(&optical_in_body(), link, OPTICAL_FRAME, Time::now())])
@@ -119,6 +148,7 @@ pub async fn start(
         cell,
         truth,
         _served: served,
+        _follows: follows,
         _tf: tf,
         _truth: q,
     })

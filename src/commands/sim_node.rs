@@ -1,6 +1,6 @@
 //! `hydra sim-node`: serve the simulated cell over zenoh like a real one until interrupted.
 
-use crate::cell::sim_node::start;
+use crate::cell::sim_node::{start, start_camera_only};
 use crate::cell::TRUTH_KEY;
 use crate::commands::{runtime, sim_cell, Common};
 use crate::error::HydraError;
@@ -12,6 +12,10 @@ pub struct Args {
     /// Listen on this endpoint (e.g. tcp/127.0.0.1:7447) instead of the config's `[zenoh]`.
     #[arg(long)]
     pub listen: Option<String>,
+    /// Serve only the camera (and tf, truth): the robot is a controller on the network whose
+    /// joint states the simulated camera follows.
+    #[arg(long)]
+    pub camera_only: bool,
 }
 
 pub fn run(a: Args) -> Result<(), HydraError> {
@@ -25,7 +29,11 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         settings.multicast_scouting = false;
     }
     runtime()?.block_on(async {
-        let node = start(&sim_cell(&cfg), &settings, cfg.seed).await?;
+        let node = if a.camera_only {
+            start_camera_only(&sim_cell(&cfg), &settings, cfg.seed).await?
+        } else {
+            start(&sim_cell(&cfg), &settings, cfg.seed).await?
+        };
         println!(
             "sim-node: serving the simulated cell ({} layout){}; truth on `{TRUTH_KEY}`",
             settings.layout,
@@ -36,7 +44,9 @@ pub fn run(a: Args) -> Result<(), HydraError> {
                 .unwrap_or_default(),
         );
         crate::signals::terminated().await;
-        drivers::Robot::stop(&*node.robot).await?;
+        if !a.camera_only {
+            drivers::Robot::stop(&*node.robot).await?;
+        }
         println!("sim-node: stopped");
         Ok(())
     })

@@ -188,6 +188,21 @@ impl SimRobot {
         Self { inner, task }
     }
 
+    /// Takes the joint values of `js` (by name; others kept, non-finite ones ignored) as its
+    /// state, at rest: the simulated cell following a robot that is not simulated.
+    pub fn follow(&self, js: &JointState) {
+        let mut m = self.inner.motion.lock().expect("motion lock");
+        m.trajectory = None;
+        for (k, name) in self.inner.names.iter().enumerate() {
+            if let Some(i) = js.name.iter().position(|n| n == name) {
+                if let Some(&p) = js.position.get(i).filter(|p| p.is_finite()) {
+                    m.q[k] = p;
+                    m.velocity[k] = 0.0;
+                }
+            }
+        }
+    }
+
     /// True joint values of the whole tree (what the camera sees).
     pub fn true_joint_values(&self) -> Vec<f64> {
         let q = self.inner.motion.lock().expect("motion lock").q.clone();

@@ -1548,3 +1548,117 @@ async fn publish_keeps_the_stored_result_on_tf_static() {
     );
     assert!(out.join("hydra_camera.launch.py").exists());
 }
+
+/// `hydra calibrate` in the rmw layout driving a robot it did not write: tests/peers/robot_peer.py
+/// (the official zenoh binding and rosbags' CDR, shown as Humble's rmw_zenoh shows a node:
+/// `TypeHashNotSupported`) is the controller, the simulated cell only the camera, which
+/// follows its joint states. The result lands on the truth, and the robot side's Humble
+/// /tf_static subscription gets it on its own key.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn calibrate_drives_an_independent_rmw_zenoh_robot() {
+    use std::io::BufRead;
+    let dir = tmp("calibrate-peer-robot");
+    let mut cfg = live_config(&dir);
+    let port = free_port();
+    let rmw = |listen: bool| {
+        let mut s = ZenohSettings::loopback(port, listen);
+        s.layout = "rmw".into();
+        s.domain_id = 7;
+        s
+    };
+    let sim = hydra::cell::sim_node::start_camera_only(&served_cell(&cfg), &rmw(true), 5)
+        .await
+        .unwrap();
+    let joints = sim.cell.robot.actuated_joints();
+    let start = sim
+        .cell
+        .robot
+        .actuated_values(&sim.robot.true_joint_values());
+    let csv = |v: Vec<String>| v.join(",");
+    let mut peer = std::process::Command::new("python3")
+        .env("PYTHONPATH", root().join("target/peers"))
+        .arg(root().join("tests/peers/robot_peer.py"))
+        .args([
+            port.to_string(),
+            "7".into(),
+            cfg.cell.action.clone(),
+            csv(joints.clone()),
+            csv(start.iter().map(|q| format!("{q:.9}")).collect()),
+        ])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(peer.stdout.take().unwrap()).lines();
+    let ready = lines.next().unwrap().unwrap();
+    assert_eq!(ready, "ready");
+    cfg.session.cell = hydra::cell::CellKind::Zenoh;
+    cfg.zenoh = rmw(false);
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let out = calibrate_cell(
+        &cfg,
+        &CalibrateOptions {
+            yes: true,
+            ..Default::default()
+        },
+        rx,
+        |_| false,
+        |m| eprintln!("calibrate: {m}"),
+    )
+    .await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    drop(peer.stdin.take());
+    let report: Vec<String> = lines.map_while(Result::ok).collect();
+    let status = peer.wait().unwrap();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut peer.stderr.take().unwrap(), &mut stderr).unwrap();
+    let out = out.unwrap_or_else(|e| panic!("{e}\n{report:?}\n{stderr}"));
+    assert!(status.success(), "{report:?}\n{stderr}");
+    let report: serde_json::Value = serde_json::from_str(report.last().unwrap()).unwrap();
+    eprintln!("the robot peer's report: {report}");
+    let (dt, dr) = difference(&out.result.transform(), &sim.truth);
+    eprintln!(
+        "calibrate against the independent robot: {dt:.3} mm {dr:.4} deg from the truth, {} goals",
+        report["goals"]
+    );
+    assert!(dt < 2.0 && dr < 0.1, "{dt} mm {dr} deg");
+    assert!(report["goals"].as_u64().unwrap() >= 3, "{report}");
+    // The Humble subscriber got base -> camera_link (composed with the camera's chain).
+    let want = sim.truth * hydra::publish::optical_in_body().inverse();
+    let got = report["tf_static"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .rfind(|t| t["parent"] == "link_base" && t["child"] == cfg.cell.camera_link.as_str())
+        .unwrap_or_else(|| panic!("no result on the Humble /tf_static key: {report}"));
+    let v = |k: &str| -> Vec<f64> {
+        got[k]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let (xyz, q) = (v("xyz"), v("xyzw"));
+    let at = hydra::publish::to_iso(&drivers::msg::TransformStamped {
+        translation: [xyz[0], xyz[1], xyz[2]],
+        rotation: [q[0], q[1], q[2], q[3]],
+        ..Default::default()
+    });
+    let (dt, dr) = difference(&at, &want);
+    assert!(
+        dt < 2.0 && dr < 0.1,
+        "published {dt} mm {dr} deg from the truth"
+    );
+    // Hydra's calibrate node was in the robot's graph, with the Humble hashes it learnt.
+    let seen = report["seen"].to_string();
+    assert!(
+        seen.contains("SC /joint_trajectory_controller/follow_joint_trajectory/_action/send_goal"),
+        "{report}"
+    );
+    assert!(
+        seen.contains("MP /tf_static TypeHashNotSupported"),
+        "{report}"
+    );
+}

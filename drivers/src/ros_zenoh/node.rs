@@ -244,7 +244,11 @@ impl Node {
         req: &Req,
         timeout: Duration,
     ) -> Result<Resp, Error> {
-        let key = self.layout.pattern(service, srv_type);
+        // The exact key with the server's type hash (the one its token announced, else the
+        // computed one), not a wildcard: zenoh counts a queryable complete only for queries
+        // its key includes, so an ALL_COMPLETE query on `.../*` reaches no rmw_zenoh server
+        // (found by tests/peers/robot_peer.py).
+        let key = self.layout.key(service, srv_type)?;
         let mut get = self
             .session
             .get(key.clone())

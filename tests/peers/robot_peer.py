@@ -1,0 +1,230 @@
+"""A robot as Humble's rmw_zenoh shows it on the network, written with the official zenoh
+Python binding and rosbags' CDR (neither is Hydra's code), for `hydra calibrate` to drive:
+
+- node `robot_peer`, its entities announced by liveliness tokens with the type hash
+  `TypeHashNotSupported` (Humble's rmw_zenoh has no type hashes) and keys with it;
+- `/joint_states` (sensor_msgs/JointState) at 50 Hz with rmw_zenoh's attachment (sequence
+  number, timestamp, GID = XXH3-128 of the publisher's token);
+- the FollowJointTrajectory action's send_goal, get_result and cancel_goal services
+  (complete queryables; replies echo the request's sequence number and client GID; a request
+  without the attachment is refused); a goal moves the joints along its points (linear
+  between them, in the points' times);
+- a transient-local `/tf_static` subscription (an advanced subscriber detecting late
+  publishers) that records every transform it gets, to see Hydra's result arrive on the key a
+  Humble subscriber listens on.
+
+Usage: robot_peer.py PORT DOMAIN ACTION JOINTS_CSV START_CSV
+Runs until stdin closes, then prints a JSON report; exits 1 listing what failed.
+"""
+
+import json
+import os
+import struct
+import sys
+import threading
+import time
+
+import numpy as np
+import xxhash
+import zenoh
+import zenoh.ext
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+sys.path.insert(0, os.path.dirname(__file__))
+from action_peer import CONTROL_MSGS  # noqa: E402  (the same control_msgs definitions)
+
+HASH = "TypeHashNotSupported"
+QOS = "::,10:,:,:,,"  # rmw_zenoh's defaults, depth 10
+STATIC_QOS = ":1:,1:,:,:,,"  # transient local, depth 1
+FJT = "control_msgs/action/FollowJointTrajectory"
+
+
+def dds(ros):
+    pkg, kind, name = ros.split("/")
+    return f"{pkg}::{kind}::dds_::{name}_"
+
+
+def main():
+    port, domain, action, joints, start = sys.argv[1:6]
+    joints = joints.split(",")
+    q = np.array([float(x) for x in start.split(",")])
+    store = get_typestore(Stores.ROS2_JAZZY)
+    for name, text in CONTROL_MSGS.items():
+        store.register(get_types_from_msg(text, name))
+    for name, text in {
+        "action_msgs/srv/CancelGoal_Request": "action_msgs/GoalInfo goal_info",
+        "action_msgs/srv/CancelGoal_Response": "int8 return_code\naction_msgs/GoalInfo[] goals_canceling",
+    }.items():
+        store.register(get_types_from_msg(text, name))
+    T = store.types
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    session = zenoh.open(conf)
+    zid = str(session.info.zid())
+    failures, report = [], {"goals": 0, "cancels": 0, "tf_static": []}
+    lock = threading.Lock()
+    ids = iter(range(1, 1000))
+    keep = []
+
+    def token(kind, name, ros, qos):
+        key = (f"@ros2_lv/{domain}/{zid}/0/{next(ids)}/{kind}/%/%/robot_peer/"
+               f"{name.replace('/', '%')}/{dds(ros)}/{HASH}/{qos}")
+        keep.append(session.liveliness().declare_token(key))
+        return xxhash.xxh3_128_intdigest(key.encode()).to_bytes(16, "little")
+
+    keep.append(session.liveliness().declare_token(f"@ros2_lv/{domain}/{zid}/0/0/NN/%/%/robot_peer"))
+    name = action.strip("/")
+
+    # /joint_states at 50 Hz.
+    js_gid = token("MP", "/joint_states", "sensor_msgs/msg/JointState", QOS)
+    js_pub = session.declare_publisher(f"{domain}/joint_states/{dds('sensor_msgs/msg/JointState')}/{HASH}")
+    motion = {"plan": None, "done": threading.Event(), "goal": None, "status": 4}
+    stop = threading.Event()
+
+    def publish_joints():
+        seq = 0
+        Header, Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+        while not stop.is_set():
+            now = time.time()
+            with lock:
+                plan = motion["plan"]
+                if plan is not None:
+                    t0, times, points, q0 = plan
+                    t = now - t0
+                    prev_t, prev_q = 0.0, q0
+                    target = points[-1]
+                    for ti, qi in zip(times, points):
+                        if t < ti:
+                            a = (t - prev_t) / max(ti - prev_t, 1e-9)
+                            target = prev_q + a * (qi - prev_q)
+                            break
+                        prev_t, prev_q = ti, qi
+                    q[:] = target
+                    if t >= times[-1]:
+                        motion["plan"] = None
+                        motion["done"].set()
+                moving = plan is not None
+            seq += 1
+            ns = time.time_ns()
+            m = T["sensor_msgs/msg/JointState"](
+                header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=""),
+                name=joints, position=q.copy(), velocity=np.full(len(joints), 0.1 if moving else 0.0),
+                effort=np.array([], dtype=np.float64))
+            att = struct.pack("<qq", seq, ns) + bytes([16]) + js_gid
+            js_pub.put(bytes(store.serialize_cdr(m, "sensor_msgs/msg/JointState")), attachment=att)
+            time.sleep(0.02)
+
+    def served(service, srv, handler, threaded=False):
+        token("SS", f"/{name}/_action/{service}", srv, QOS)
+        key = f"{domain}/{name}/_action/{service}/{dds(srv)}/{HASH}"
+
+        def answer(query):
+            a = query.attachment
+            b = a.to_bytes() if a is not None else b""
+            if len(b) != 33 or b[16] != 16:
+                query.reply_err("request without the rmw attachment")
+                failures.append(f"{service}: a request without a valid attachment")
+                return
+            try:
+                resp, ros = handler(query.payload.to_bytes())
+            except Exception as e:  # noqa: BLE001 - a finding, said to the client
+                failures.append(f"{service}: {type(e).__name__}: {e}")
+                query.reply_err(str(e))
+                return
+            echo = b[:8] + struct.pack("<q", time.time_ns()) + b[16:]
+            query.reply(key, bytes(store.serialize_cdr(resp, ros)), attachment=echo)
+
+        def on_query(query):
+            # A get_result waits for the move: not on zenoh's own thread.
+            if threaded:
+                threading.Thread(target=answer, args=(query,), daemon=True).start()
+            else:
+                answer(query)
+
+        keep.append(session.declare_queryable(key, on_query, complete=True))
+
+    def send_goal(payload):
+        req = store.deserialize_cdr(payload, f"{FJT}_SendGoal_Request")
+        tr = req.goal.trajectory
+        ok = list(tr.joint_names) == joints and len(tr.points) > 0
+        ns = time.time_ns()
+        stamp = T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9)
+        if ok:
+            times = [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in tr.points]
+            points = [np.array(p.positions, dtype=np.float64) for p in tr.points]
+            with lock:
+                motion["done"] = threading.Event()
+                motion["plan"] = (time.time(), times, points, q.copy())
+                motion["goal"] = bytes(req.goal_id.uuid)
+                motion["status"] = 4
+            report["goals"] += 1
+        return T[f"{FJT}_SendGoal_Response"](accepted=ok, stamp=stamp), f"{FJT}_SendGoal_Response"
+
+    def get_result(payload):
+        req = store.deserialize_cdr(payload, f"{FJT}_GetResult_Request")
+        with lock:
+            done, goal = motion["done"], motion["goal"]
+        known = goal == bytes(req.goal_id.uuid)
+        if known:
+            done.wait(60)
+        result = T[f"{FJT}_Result"](error_code=0, error_string="")
+        status = motion["status"] if known else 0
+        return T[f"{FJT}_GetResult_Response"](status=status, result=result), f"{FJT}_GetResult_Response"
+
+    def cancel_goal(payload):
+        store.deserialize_cdr(payload, "action_msgs/srv/CancelGoal_Request")
+        with lock:
+            moving = motion["plan"] is not None
+            motion["plan"] = None
+            motion["status"] = 5
+            motion["done"].set()
+        report["cancels"] += 1
+        return (T["action_msgs/srv/CancelGoal_Response"](return_code=0 if moving else 2, goals_canceling=[]),
+                "action_msgs/srv/CancelGoal_Response")
+
+    served("send_goal", f"{FJT}_SendGoal", send_goal)
+    served("get_result", f"{FJT}_GetResult", get_result, threaded=True)
+    served("cancel_goal", "action_msgs/srv/CancelGoal", cancel_goal)
+
+    # A Humble tf2 listener's /tf_static subscription.
+    token("MS", "/tf_static", "tf2_msgs/msg/TFMessage", STATIC_QOS)
+
+    def on_tf(sample):
+        a = sample.attachment
+        if a is None or len(a.to_bytes()) != 33:
+            failures.append("a /tf_static sample without the rmw attachment")
+        m = store.deserialize_cdr(sample.payload.to_bytes(), "tf2_msgs/msg/TFMessage")
+        for t in m.transforms:
+            tr, ro = t.transform.translation, t.transform.rotation
+            report["tf_static"].append({"parent": t.header.frame_id, "child": t.child_frame_id,
+                                        "xyz": [tr.x, tr.y, tr.z], "xyzw": [ro.x, ro.y, ro.z, ro.w]})
+
+    keep.append(zenoh.ext.declare_advanced_subscriber(
+        session, f"{domain}/tf_static/{dds('tf2_msgs/msg/TFMessage')}/{HASH}", on_tf,
+        history=zenoh.ext.HistoryConfig(detect_late_publishers=True)))
+
+    # The graph as this robot sees it: every entity token that comes and goes.
+    seen = set()
+
+    def on_token(sample):
+        p = str(sample.key_expr).split("/")
+        if len(p) == 13:
+            seen.add(f"{p[8]} {p[5]} {p[9].replace('%', '/')} {p[11]}")
+
+    keep.append(session.liveliness().declare_subscriber(f"@ros2_lv/{domain}/**", on_token, history=True))
+
+    threading.Thread(target=publish_joints, daemon=True).start()
+    print("ready", flush=True)
+    sys.stdin.read()
+    stop.set()
+    report["seen"] = sorted(seen)
+    session.close()
+    report["failures"] = failures
+    print(json.dumps(report))
+    sys.exit(1 if failures else 0)
+
+
+if __name__ == "__main__":
+    main()

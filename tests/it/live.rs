@@ -1549,20 +1549,26 @@ async fn publish_keeps_the_stored_result_on_tf_static() {
     assert!(out.join("hydra_camera.launch.py").exists());
 }
 
-/// `hydra calibrate` in the rmw layout driving a robot it did not write: tests/peers/robot_peer.py
-/// (the official zenoh binding and rosbags' CDR, shown as Humble's rmw_zenoh shows a node:
-/// `TypeHashNotSupported`) is the controller, the simulated cell only the camera, which
-/// follows its joint states. The result lands on the truth, and the robot side's Humble
-/// /tf_static subscription gets it on its own key.
+/// `hydra calibrate` driving a robot it did not write, in both layouts:
+/// tests/peers/robot_peer.py (the official zenoh binding and rosbags' CDR; in the rmw layout
+/// shown as Humble's rmw_zenoh shows a node, `TypeHashNotSupported`; in the bridge layout as
+/// zenoh-bridge-ros2dds shows a DDS robot) is the controller, the simulated cell only the
+/// camera, which follows its joint states. The result lands on the truth, and the robot
+/// side's /tf_static subscription gets it on its own key.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn calibrate_drives_an_independent_rmw_zenoh_robot() {
+async fn calibrate_drives_an_independent_robot_in_both_layouts() {
+    drive_an_independent_robot("rmw").await;
+    drive_an_independent_robot("bridge").await;
+}
+
+async fn drive_an_independent_robot(layout: &str) {
     use std::io::BufRead;
-    let dir = tmp("calibrate-peer-robot");
+    let dir = tmp(&format!("calibrate-peer-robot-{layout}"));
     let mut cfg = live_config(&dir);
     let port = free_port();
     let rmw = |listen: bool| {
         let mut s = ZenohSettings::loopback(port, listen);
-        s.layout = "rmw".into();
+        s.layout = layout.into();
         s.domain_id = 7;
         s
     };
@@ -1580,6 +1586,7 @@ async fn calibrate_drives_an_independent_rmw_zenoh_robot() {
         .arg(root().join("tests/peers/robot_peer.py"))
         .args([
             port.to_string(),
+            layout.into(),
             "7".into(),
             cfg.cell.action.clone(),
             csv(joints.clone()),
@@ -1619,7 +1626,7 @@ async fn calibrate_drives_an_independent_rmw_zenoh_robot() {
     eprintln!("the robot peer's report: {report}");
     let (dt, dr) = difference(&out.result.transform(), &sim.truth);
     eprintln!(
-        "calibrate against the independent robot: {dt:.3} mm {dr:.4} deg from the truth, {} goals",
+        "calibrate against the independent robot ({layout}): {dt:.3} mm {dr:.4} deg from the truth, {} goals",
         report["goals"]
     );
     assert!(dt < 2.0 && dr < 0.1, "{dt} mm {dr} deg");
@@ -1631,7 +1638,7 @@ async fn calibrate_drives_an_independent_rmw_zenoh_robot() {
         .unwrap()
         .iter()
         .rfind(|t| t["parent"] == "link_base" && t["child"] == cfg.cell.camera_link.as_str())
-        .unwrap_or_else(|| panic!("no result on the Humble /tf_static key: {report}"));
+        .unwrap_or_else(|| panic!("{layout}: no result on the robot's /tf_static key: {report}"));
     let v = |k: &str| -> Vec<f64> {
         got[k]
             .as_array()
@@ -1651,6 +1658,9 @@ async fn calibrate_drives_an_independent_rmw_zenoh_robot() {
         dt < 2.0 && dr < 0.1,
         "published {dt} mm {dr} deg from the truth"
     );
+    if layout != "rmw" {
+        return;
+    }
     // Hydra's calibrate node was in the robot's graph, with the Humble hashes it learnt.
     let seen = report["seen"].to_string();
     assert!(

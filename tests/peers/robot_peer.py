@@ -1,5 +1,7 @@
-"""A robot as Humble's rmw_zenoh shows it on the network, written with the official zenoh
-Python binding and rosbags' CDR (neither is Hydra's code), for `hydra calibrate` to drive:
+"""A robot as Humble's rmw_zenoh shows it on the network (LAYOUT `rmw`), or as
+zenoh-bridge-ros2dds shows a DDS robot (LAYOUT `bridge`: plain keys, no tokens, no
+attachments), written with the official zenoh Python binding and rosbags' CDR (neither is
+Hydra's code), for `hydra calibrate` to drive. In the rmw layout:
 
 - node `robot_peer`, its entities announced by liveliness tokens with the type hash
   `TypeHashNotSupported` (Humble's rmw_zenoh has no type hashes) and keys with it;
@@ -13,7 +15,7 @@ Python binding and rosbags' CDR (neither is Hydra's code), for `hydra calibrate`
   publishers) that records every transform it gets, to see Hydra's result arrive on the key a
   Humble subscriber listens on.
 
-Usage: robot_peer.py PORT DOMAIN ACTION JOINTS_CSV START_CSV
+Usage: robot_peer.py PORT LAYOUT DOMAIN ACTION JOINTS_CSV START_CSV
 Runs until stdin closes, then prints a JSON report; exits 1 listing what failed.
 """
 
@@ -45,7 +47,8 @@ def dds(ros):
 
 
 def main():
-    port, domain, action, joints, start = sys.argv[1:6]
+    port, layout, domain, action, joints, start = sys.argv[1:7]
+    rmw = layout == "rmw"
     joints = joints.split(",")
     q = np.array([float(x) for x in start.split(",")])
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -69,17 +72,23 @@ def main():
     keep = []
 
     def token(kind, name, ros, qos):
+        if not rmw:
+            return bytes(16)
         key = (f"@ros2_lv/{domain}/{zid}/0/{next(ids)}/{kind}/%/%/robot_peer/"
                f"{name.replace('/', '%')}/{dds(ros)}/{HASH}/{qos}")
         keep.append(session.liveliness().declare_token(key))
         return xxhash.xxh3_128_intdigest(key.encode()).to_bytes(16, "little")
 
-    keep.append(session.liveliness().declare_token(f"@ros2_lv/{domain}/{zid}/0/0/NN/%/%/robot_peer"))
+    if rmw:
+        keep.append(session.liveliness().declare_token(f"@ros2_lv/{domain}/{zid}/0/0/NN/%/%/robot_peer"))
     name = action.strip("/")
+
+    def data_key(topic, ros):
+        return f"{domain}/{topic}/{dds(ros)}/{HASH}" if rmw else topic
 
     # /joint_states at 50 Hz.
     js_gid = token("MP", "/joint_states", "sensor_msgs/msg/JointState", QOS)
-    js_pub = session.declare_publisher(f"{domain}/joint_states/{dds('sensor_msgs/msg/JointState')}/{HASH}")
+    js_pub = session.declare_publisher(data_key("joint_states", "sensor_msgs/msg/JointState"))
     motion = {"plan": None, "done": threading.Event(), "goal": None, "status": 4}
     stop = threading.Event()
 
@@ -112,18 +121,20 @@ def main():
                 header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=""),
                 name=joints, position=q.copy(), velocity=np.full(len(joints), 0.1 if moving else 0.0),
                 effort=np.array([], dtype=np.float64))
-            att = struct.pack("<qq", seq, ns) + bytes([16]) + js_gid
+            att = struct.pack("<qq", seq, ns) + bytes([16]) + js_gid if rmw else None
             js_pub.put(bytes(store.serialize_cdr(m, "sensor_msgs/msg/JointState")), attachment=att)
             time.sleep(0.02)
 
     def served(service, srv, handler, threaded=False):
         token("SS", f"/{name}/_action/{service}", srv, QOS)
-        key = f"{domain}/{name}/_action/{service}/{dds(srv)}/{HASH}"
+        key = data_key(f"{name}/_action/{service}", srv)
 
         def answer(query):
             a = query.attachment
             b = a.to_bytes() if a is not None else b""
-            if len(b) != 33 or b[16] != 16:
+            if not rmw and b:
+                failures.append(f"{service}: an attachment in the bridge layout")
+            if rmw and (len(b) != 33 or b[16] != 16):
                 query.reply_err("request without the rmw attachment")
                 failures.append(f"{service}: a request without a valid attachment")
                 return
@@ -133,7 +144,7 @@ def main():
                 failures.append(f"{service}: {type(e).__name__}: {e}")
                 query.reply_err(str(e))
                 return
-            echo = b[:8] + struct.pack("<q", time.time_ns()) + b[16:]
+            echo = b[:8] + struct.pack("<q", time.time_ns()) + b[16:] if rmw else None
             query.reply(key, bytes(store.serialize_cdr(resp, ros)), attachment=echo)
 
         def on_query(query):
@@ -193,7 +204,7 @@ def main():
 
     def on_tf(sample):
         a = sample.attachment
-        if a is None or len(a.to_bytes()) != 33:
+        if rmw and (a is None or len(a.to_bytes()) != 33):
             failures.append("a /tf_static sample without the rmw attachment")
         m = store.deserialize_cdr(sample.payload.to_bytes(), "tf2_msgs/msg/TFMessage")
         for t in m.transforms:
@@ -202,7 +213,7 @@ def main():
                                         "xyz": [tr.x, tr.y, tr.z], "xyzw": [ro.x, ro.y, ro.z, ro.w]})
 
     keep.append(zenoh.ext.declare_advanced_subscriber(
-        session, f"{domain}/tf_static/{dds('tf2_msgs/msg/TFMessage')}/{HASH}", on_tf,
+        session, data_key("tf_static", "tf2_msgs/msg/TFMessage"), on_tf,
         history=zenoh.ext.HistoryConfig(detect_late_publishers=True)))
 
     # The graph as this robot sees it: every entity token that comes and goes.
@@ -213,7 +224,8 @@ def main():
         if len(p) == 13:
             seen.add(f"{p[8]} {p[5]} {p[9].replace('%', '/')} {p[11]}")
 
-    keep.append(session.liveliness().declare_subscriber(f"@ros2_lv/{domain}/**", on_token, history=True))
+    if rmw:
+        keep.append(session.liveliness().declare_subscriber(f"@ros2_lv/{domain}/**", on_token, history=True))
 
     threading.Thread(target=publish_joints, daemon=True).start()
     print("ready", flush=True)

@@ -119,6 +119,19 @@ impl Heartbeat {
     }
 }
 
+/// A live frame and the joint state it was taken at, as a capture (no mask).
+fn capture_of(index: usize, frame: &RgbdFrame, js: &JointState) -> Capture {
+    Capture {
+        index,
+        stamp: frame.stamp,
+        joints: js.clone(),
+        depth: frame.depth.clone(),
+        camera_info: frame.camera_info.clone(),
+        color: frame.color.clone(),
+        mask: None,
+    }
+}
+
 /// The overlay of a checked frame at the current result, at most every `OVERLAY_EVERY`
 /// (rendering it costs a model render per frame).
 fn show_overlay(
@@ -133,16 +146,7 @@ fn show_overlay(
         return;
     }
     *at = Some(Instant::now());
-    let c = Capture {
-        index: 0,
-        stamp: frame.stamp,
-        joints: js.clone(),
-        depth: frame.depth.clone(),
-        camera_info: frame.camera_info.clone(),
-        color: frame.color.clone(),
-        mask: None,
-    };
-    match outputs::overlay(model, &c, r) {
+    match outputs::overlay(model, &capture_of(0, frame, js), r) {
         Ok(img) => {
             let ros = ros.clone();
             tokio::spawn(async move {
@@ -539,15 +543,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         if !far {
             return;
         }
-        self.passive.captures.push(Capture {
-            index: self.passive.captures.len(),
-            stamp: frame.stamp,
-            joints: js.clone(),
-            depth: frame.depth.clone(),
-            camera_info: frame.camera_info.clone(),
-            color: frame.color.clone(),
-            mask: None,
-        });
+        let index = self.passive.captures.len();
+        self.passive.captures.push(capture_of(index, frame, js));
         self.shared.set(
             DaemonState::Collecting,
             format!(

@@ -25,6 +25,24 @@ fn live_config(dir: &Path) -> Config {
     cfg
 }
 
+/// `hydra calibrate --yes` on `cfg`, its progress on stderr.
+async fn calibrate_confirmed(
+    cfg: &Config,
+    stop: tokio::sync::watch::Receiver<bool>,
+) -> Result<hydra::commands::calibrate::CalibrateOutcome, hydra::HydraError> {
+    calibrate_cell(
+        cfg,
+        &CalibrateOptions {
+            yes: true,
+            ..Default::default()
+        },
+        stop,
+        |_| false,
+        |m| eprintln!("calibrate: {m}"),
+    )
+    .await
+}
+
 fn model() -> hydra::robot::RobotModel {
     hydra::pipeline::load_robot(&sim_config().robot).unwrap()
 }
@@ -284,18 +302,7 @@ async fn calibrate_from_a_cold_start_on_the_simulated_cell() {
     let dir = tmp("calibrate-cold");
     let cfg = live_config(&dir);
     let (_tx, rx) = tokio::sync::watch::channel(false);
-    let out = calibrate_cell(
-        &cfg,
-        &CalibrateOptions {
-            yes: true,
-            ..Default::default()
-        },
-        rx,
-        |_| false,
-        |m| eprintln!("calibrate: {m}"),
-    )
-    .await
-    .unwrap();
+    let out = calibrate_confirmed(&cfg, rx).await.unwrap();
     let t = out.truth.unwrap();
     let (dt, dr) = difference(&out.result.transform(), &t);
     eprintln!(
@@ -1581,39 +1588,24 @@ async fn drive_an_independent_robot(layout: &str) {
         .robot
         .actuated_values(&sim.robot.true_joint_values());
     let csv = |v: Vec<String>| v.join(",");
-    let mut peer = std::process::Command::new("python3")
-        .env("PYTHONPATH", root().join("target/peers"))
-        .arg(root().join("tests/peers/robot_peer.py"))
-        .args([
+    let mut peer = spawn_peer(
+        "robot_peer.py",
+        &[
             port.to_string(),
             layout.into(),
             "7".into(),
             cfg.cell.action.clone(),
             csv(joints.clone()),
             csv(start.iter().map(|q| format!("{q:.9}")).collect()),
-        ])
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+        ],
+    );
     let mut lines = std::io::BufReader::new(peer.stdout.take().unwrap()).lines();
     let ready = lines.next().unwrap().unwrap();
     assert_eq!(ready, "ready");
     cfg.session.cell = hydra::cell::CellKind::Zenoh;
     cfg.zenoh = rmw(false);
     let (_tx, rx) = tokio::sync::watch::channel(false);
-    let out = calibrate_cell(
-        &cfg,
-        &CalibrateOptions {
-            yes: true,
-            ..Default::default()
-        },
-        rx,
-        |_| false,
-        |m| eprintln!("calibrate: {m}"),
-    )
-    .await;
+    let out = calibrate_confirmed(&cfg, rx).await;
     tokio::time::sleep(Duration::from_secs(1)).await;
     drop(peer.stdin.take());
     let report: Vec<String> = lines.map_while(Result::ok).collect();

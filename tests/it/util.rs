@@ -143,23 +143,38 @@ pub fn walk(d: &Path) -> Vec<PathBuf> {
     out
 }
 
-/// The report of tests/peers/bag_reader.py (rosbags and Foxglove's mcap reader, installed by
-/// tests/setup-peers.sh) on the bag at `path`; panics with their findings when they refuse it.
-pub fn read_bag_with_peers(path: &Path) -> serde_json::Value {
-    let o = Command::new("python3")
+/// A Python peer of tests/peers (installed into target/peers by tests/setup-peers.sh) run with
+/// `args`, its stdin, stdout and stderr piped.
+pub fn spawn_peer(script: &str, args: &[String]) -> std::process::Child {
+    Command::new("python3")
         .env("PYTHONPATH", root().join("target/peers"))
-        .arg(root().join("tests/peers/bag_reader.py"))
-        .arg(path)
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&o.stdout);
+        .arg(root().join("tests/peers").join(script))
+        .args(args)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// The JSON report a peer printed last; panics with what it said when it failed.
+pub fn peer_report(child: std::process::Child, what: &str) -> serde_json::Value {
+    let out = child.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
-        o.status.success(),
-        "the bag readers refused {}: {stdout}\n{}",
-        path.display(),
-        String::from_utf8_lossy(&o.stderr)
+        out.status.success(),
+        "{what}: {stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
     );
-    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let last = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("{what}: {e}: {stdout}"))
+}
+
+/// The report of tests/peers/bag_reader.py (rosbags and Foxglove's mcap reader) on the bag at
+/// `path`; panics with their findings when they refuse it.
+pub fn read_bag_with_peers(path: &Path) -> serde_json::Value {
+    let child = spawn_peer("bag_reader.py", &[path.display().to_string()]);
+    let report = peer_report(child, &format!("the bag readers on {}", path.display()));
     assert_eq!(
         report["decoded"].as_u64().unwrap(),
         report["rosbags_deserialized"].as_u64().unwrap(),

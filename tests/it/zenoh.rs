@@ -483,20 +483,16 @@ async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();
-    let child = std::process::Command::new("python3")
-        .env("PYTHONPATH", &peers)
-        .arg(root().join("tests/peers/rmw_peer.py"))
-        .args([
+    let child = spawn_peer(
+        "rmw_peer.py",
+        &[
             port.to_string(),
             settings.domain_id.to_string(),
             key,
             request,
             "4".into(),
-        ])
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+        ],
+    );
     // /tf_static while the peer listens (a result, published as `hydra calibrate` does).
     for k in 0..4 {
         tokio::time::sleep(Duration::from_millis(800)).await;
@@ -511,14 +507,9 @@ async fn an_independent_zenoh_peer_accepts_what_the_rmw_layout_sends() {
         .await
         .unwrap();
     }
-    let out = tokio::task::spawn_blocking(move || child.wait_with_output())
+    let report = tokio::task::spawn_blocking(move || peer_report(child, "the rmw peer"))
         .await
-        .unwrap()
         .unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stdout}\n{stderr}");
-    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     eprintln!("the peer's report: {report}");
     let topics = report["topics"].as_object().unwrap();
     for t in ["joint_states", "tf_static", "image_raw", "camera_info"] {
@@ -606,14 +597,7 @@ fn type_hashes_equal_rosbags() {
             })
         })
         .collect();
-    let mut child = std::process::Command::new("python3")
-        .env("PYTHONPATH", root().join("target/peers"))
-        .arg(root().join("tests/peers/type_hashes.py"))
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = spawn_peer("type_hashes.py", &[]);
     use std::io::Write;
     child
         .stdin
@@ -621,14 +605,7 @@ fn type_hashes_equal_rosbags() {
         .unwrap()
         .write_all(serde_json::to_string(&items).unwrap().as_bytes())
         .unwrap();
-    let out = child.wait_with_output().unwrap();
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    let report = peer_report(child, "rosbags on the type hashes");
     eprintln!("rosbags on the type hashes: {report}");
     let names = |k: &str| -> Vec<String> {
         report[k]
@@ -693,10 +670,9 @@ async fn an_independent_client_moves_the_sim_node_arm_in_both_layouts() {
                 "sensor_msgs/msg/Image"
             });
         }
-        let child = std::process::Command::new("python3")
-            .env("PYTHONPATH", root().join("target/peers"))
-            .arg(root().join("tests/peers/action_peer.py"))
-            .args([
+        let child = spawn_peer(
+            "action_peer.py",
+            &[
                 port.to_string(),
                 layout.to_string(),
                 "7".to_string(),
@@ -704,22 +680,12 @@ async fn an_independent_client_moves_the_sim_node_arm_in_both_layouts() {
                 csv(joints.clone()),
                 csv(goal.iter().map(|g| format!("{g:.9}")).collect()),
                 published.to_string(),
-            ])
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap();
-        let out = tokio::task::spawn_blocking(move || child.wait_with_output())
-            .await
-            .unwrap()
-            .unwrap();
-        let stdout = String::from_utf8_lossy(&out.stdout);
-        assert!(
-            out.status.success(),
-            "{layout}: {stdout}\n{}",
-            String::from_utf8_lossy(&out.stderr)
+            ],
         );
-        let report: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        let what = format!("the action peer ({layout})");
+        let report = tokio::task::spawn_blocking(move || peer_report(child, &what))
+            .await
+            .unwrap();
         eprintln!("the action peer's report: {report}");
         assert_eq!(report["status"], 4, "{report}");
         // The arm is where the peer asked, by the simulation's own truth.

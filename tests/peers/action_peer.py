@@ -23,39 +23,12 @@ import struct
 import sys
 import time
 
+import numpy as np
 import zenoh
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-# control_msgs (Jazzy, 5.x) and the action wrappers, as ROS 2 defines them.
-CONTROL_MSGS = {
-    "control_msgs/msg/JointTolerance": "string name\nfloat64 position\nfloat64 velocity\nfloat64 acceleration",
-    "control_msgs/msg/JointComponentTolerance":
-        "uint16 X_AXIS=1\nuint16 Y_AXIS=2\nuint16 Z_AXIS=3\nuint16 TRANSLATION=4\nuint16 ROTATION=5\n"
-        "string joint_name\nuint16 component\nfloat64 position\nfloat64 velocity\nfloat64 acceleration",
-    "control_msgs/action/FollowJointTrajectory_Goal":
-        "trajectory_msgs/JointTrajectory trajectory\n"
-        "trajectory_msgs/MultiDOFJointTrajectory multi_dof_trajectory\n"
-        "control_msgs/JointTolerance[] path_tolerance\n"
-        "control_msgs/JointComponentTolerance[] component_path_tolerance\n"
-        "control_msgs/JointTolerance[] goal_tolerance\n"
-        "control_msgs/JointComponentTolerance[] component_goal_tolerance\n"
-        "builtin_interfaces/Duration goal_time_tolerance",
-    "control_msgs/action/FollowJointTrajectory_Result": "int32 error_code\nstring error_string",
-    "control_msgs/action/FollowJointTrajectory_Feedback":
-        "std_msgs/Header header\nstring[] joint_names\ntrajectory_msgs/JointTrajectoryPoint desired\n"
-        "trajectory_msgs/JointTrajectoryPoint actual\ntrajectory_msgs/JointTrajectoryPoint error\n"
-        "string[] multi_dof_joint_names\ntrajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_desired\n"
-        "trajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_actual\n"
-        "trajectory_msgs/MultiDOFJointTrajectoryPoint multi_dof_error",
-    "control_msgs/action/FollowJointTrajectory_FeedbackMessage":
-        "unique_identifier_msgs/UUID goal_id\ncontrol_msgs/action/FollowJointTrajectory_Feedback feedback",
-    "control_msgs/action/FollowJointTrajectory_SendGoal_Request":
-        "unique_identifier_msgs/UUID goal_id\ncontrol_msgs/action/FollowJointTrajectory_Goal goal",
-    "control_msgs/action/FollowJointTrajectory_SendGoal_Response": "bool accepted\nbuiltin_interfaces/Time stamp",
-    "control_msgs/action/FollowJointTrajectory_GetResult_Request": "unique_identifier_msgs/UUID goal_id",
-    "control_msgs/action/FollowJointTrajectory_GetResult_Response":
-        "int8 status\ncontrol_msgs/action/FollowJointTrajectory_Result result",
-}
+sys.path.insert(0, os.path.dirname(__file__))
+from common import finish, open_session, typestore  # noqa: E402
+
 SUCCEEDED = 4
 
 
@@ -64,16 +37,9 @@ def main():
     topic_types = json.loads(topic_types)
     joints = joints.split(",")
     goal = [float(x) for x in goal.split(",")]
-    store = get_typestore(Stores.ROS2_JAZZY)
-    for name, text in CONTROL_MSGS.items():
-        store.register(get_types_from_msg(text, name))
+    store = typestore()
     T = store.types
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("listen/endpoints", "[]")
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_session(port)
     failures, report = [], {"layout": layout}
     rmw = layout == "rmw"
     name = action.strip("/")
@@ -145,10 +111,9 @@ def main():
                 failures.append(f"{key}: the reply does not echo the request's sequence and GID")
         return store.deserialize_cdr(oks[0].payload.to_bytes(), resp_type)
 
-    uuid = T["unique_identifier_msgs/msg/UUID"](uuid=__import__("numpy").frombuffer(os.urandom(16), dtype="uint8"))
+    uuid = T["unique_identifier_msgs/msg/UUID"](uuid=np.frombuffer(os.urandom(16), dtype="uint8"))
     Time, Dur = T["builtin_interfaces/msg/Time"], T["builtin_interfaces/msg/Duration"]
     Header = T["std_msgs/msg/Header"]
-    np = __import__("numpy")
     point = T["trajectory_msgs/msg/JointTrajectoryPoint"](
         positions=np.array(goal, dtype=np.float64), velocities=np.array([], dtype=np.float64),
         accelerations=np.array([], dtype=np.float64), effort=np.array([], dtype=np.float64),
@@ -191,9 +156,7 @@ def main():
         if n == 0:
             failures.append(f"{topic}: no sample decoded")
     session.close()
-    report["failures"] = failures
-    print(json.dumps(report))
-    sys.exit(1 if failures else 0)
+    finish(report, failures)
 
 
 if __name__ == "__main__":

@@ -27,10 +27,15 @@ import struct
 import sys
 import time
 
+import os
+
 import xxhash
 import zenoh
 import zenoh.ext
 from rosbags.typesys import Stores, get_typestore
+
+sys.path.insert(0, os.path.dirname(__file__))
+from common import finish, open_session  # noqa: E402
 
 
 def attachment(raw):
@@ -120,12 +125,7 @@ def check_graph(tokens, domain, topics, failures):
 
 def main():
     port, domain, service_key, request_hex, seconds = sys.argv[1:6]
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"peer"')
-    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("listen/endpoints", "[]")
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_session(port)
     failures = []
     topics = {}
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -250,10 +250,8 @@ def main():
         "service": service,
         "graph": graph,
         "late_tf_static": late,
-        "failures": failures,
     }
-    print(json.dumps(report))
-    sys.exit(1 if failures else 0)
+    finish(report, failures)
 
 
 if __name__ == "__main__":

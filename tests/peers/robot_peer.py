@@ -19,7 +19,6 @@ Usage: robot_peer.py PORT LAYOUT DOMAIN ACTION JOINTS_CSV START_CSV
 Runs until stdin closes, then prints a JSON report; exits 1 listing what failed.
 """
 
-import json
 import os
 import struct
 import sys
@@ -28,12 +27,10 @@ import time
 
 import numpy as np
 import xxhash
-import zenoh
 import zenoh.ext
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 sys.path.insert(0, os.path.dirname(__file__))
-from action_peer import CONTROL_MSGS  # noqa: E402  (the same control_msgs definitions)
+from common import finish, open_session, typestore  # noqa: E402
 
 HASH = "TypeHashNotSupported"
 QOS = "::,10:,:,:,,"  # rmw_zenoh's defaults, depth 10
@@ -51,20 +48,9 @@ def main():
     rmw = layout == "rmw"
     joints = joints.split(",")
     q = np.array([float(x) for x in start.split(",")])
-    store = get_typestore(Stores.ROS2_JAZZY)
-    for name, text in CONTROL_MSGS.items():
-        store.register(get_types_from_msg(text, name))
-    for name, text in {
-        "action_msgs/srv/CancelGoal_Request": "action_msgs/GoalInfo goal_info",
-        "action_msgs/srv/CancelGoal_Response": "int8 return_code\naction_msgs/GoalInfo[] goals_canceling",
-    }.items():
-        store.register(get_types_from_msg(text, name))
+    store = typestore()
     T = store.types
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_session(port, "client")
     zid = str(session.info.zid())
     failures, report = [], {"goals": 0, "cancels": 0, "tf_static": []}
     lock = threading.Lock()
@@ -233,9 +219,7 @@ def main():
     stop.set()
     report["seen"] = sorted(seen)
     session.close()
-    report["failures"] = failures
-    print(json.dumps(report))
-    sys.exit(1 if failures else 0)
+    finish(report, failures)
 
 
 if __name__ == "__main__":

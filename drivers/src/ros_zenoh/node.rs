@@ -311,14 +311,22 @@ impl Node {
         Ok(Handle(Box::new(q)))
     }
 
-    /// Queries a plain zenoh key; the first reply's payload.
-    pub async fn get_key(&self, key: &str, timeout: Duration) -> Result<Vec<u8>, Error> {
-        let replies = self
-            .session
+    /// The replies to a query on a plain zenoh key (or key expression).
+    async fn query_key(
+        &self,
+        key: &str,
+        timeout: Duration,
+    ) -> Result<zenoh::handlers::FifoChannelHandler<zenoh::query::Reply>, Error> {
+        self.session
             .get(key)
             .timeout(timeout)
             .await
-            .map_err(|e| zerr(&format!("get `{key}`"), e))?;
+            .map_err(|e| zerr(&format!("get `{key}`"), e))
+    }
+
+    /// Queries a plain zenoh key; the first reply's payload.
+    pub async fn get_key(&self, key: &str, timeout: Duration) -> Result<Vec<u8>, Error> {
+        let replies = self.query_key(key, timeout).await?;
         let r = replies.recv_async().await.map_err(|_| {
             Error::Other(format!(
                 "no reply on `{key}` within {:.1} s",
@@ -342,12 +350,7 @@ impl Node {
         timeout: Duration,
         max_bytes: usize,
     ) -> Result<(Vec<(String, Vec<u8>)>, Vec<String>), Error> {
-        let replies = self
-            .session
-            .get(key)
-            .timeout(timeout)
-            .await
-            .map_err(|e| zerr(&format!("get `{key}`"), e))?;
+        let replies = self.query_key(key, timeout).await?;
         let (mut ok, mut errors) = (Vec::new(), Vec::new());
         while let Ok(r) = replies.recv_async().await {
             match r.result() {

@@ -18,36 +18,52 @@ use crate::{Error, TransformSink};
 pub const TF_STATIC: &str = "/tf_static";
 
 pub struct ZenohTfSink {
-    publisher: AdvancedPublisher<'static>,
-    /// rmw layout: the publisher's GID and sequence (rmw_zenoh's subscriptions drop samples
-    /// without them).
-    entity: Option<Arc<Entity>>,
-    key: String,
+    node: Arc<Node>,
+    /// The publisher, its key and (rmw layout) its entity: re-made when the key changes.
+    out: tokio::sync::Mutex<Out>,
     /// Everything published so far: tf_static's latest message must carry all of them.
     all: tokio::sync::Mutex<Vec<TransformStamped>>,
 }
 
+struct Out {
+    key: String,
+    publisher: AdvancedPublisher<'static>,
+    /// rmw layout: the publisher's GID and sequence (rmw_zenoh's subscriptions drop samples
+    /// without them) and its liveliness token.
+    entity: Option<Arc<Entity>>,
+}
+
+/// A transient-local publisher on /tf_static's key now (in the rmw layout: with the type hash
+/// the network announced, else the computed one).
+async fn declare(node: &Arc<Node>) -> Result<Out, Error> {
+    let key = node.layout.key(TF_STATIC, TfMessage::TYPE_NAME)?;
+    let publisher = node
+        .session()
+        .declare_publisher(key.clone())
+        .cache(CacheConfig::default().max_samples(1))
+        .publisher_detection()
+        .await
+        .map_err(|e| zerr(&format!("tf_static publisher `{key}`"), e))?;
+    let entity = node
+        .entity(
+            EntityKind::Publisher,
+            TF_STATIC,
+            TfMessage::TYPE_NAME,
+            Qos::STATIC,
+        )
+        .await?;
+    Ok(Out {
+        key,
+        publisher,
+        entity,
+    })
+}
+
 impl ZenohTfSink {
     pub async fn new(node: &Arc<Node>) -> Result<Self, Error> {
-        let key = node.layout.key(TF_STATIC, TfMessage::TYPE_NAME)?;
-        let publisher = node
-            .session()
-            .declare_publisher(key.clone())
-            .cache(CacheConfig::default().max_samples(1))
-            .publisher_detection()
-            .await
-            .map_err(|e| zerr(&format!("tf_static publisher `{key}`"), e))?;
         Ok(Self {
-            publisher,
-            entity: node
-                .entity(
-                    EntityKind::Publisher,
-                    TF_STATIC,
-                    TfMessage::TYPE_NAME,
-                    Qos::STATIC,
-                )
-                .await?,
-            key,
+            node: node.clone(),
+            out: tokio::sync::Mutex::new(declare(node).await?),
             all: tokio::sync::Mutex::new(Vec::new()),
         })
     }
@@ -64,12 +80,18 @@ impl TransformSink for ZenohTfSink {
         let msg = TfMessage {
             transforms: all.clone(),
         };
-        let mut put = self.publisher.put(msg.encode());
-        if let Some(e) = &self.entity {
+        let mut out = self.out.lock().await;
+        // The network may have announced another type hash since (Humble's nodes:
+        // `TypeHashNotSupported`): publish where its subscribers listen.
+        if self.node.layout.key(TF_STATIC, TfMessage::TYPE_NAME)? != out.key {
+            *out = declare(&self.node).await?;
+        }
+        let mut put = out.publisher.put(msg.encode());
+        if let Some(e) = &out.entity {
             put = put.attachment(e.attachment());
         }
         put.await
-            .map_err(|e| zerr(&format!("put `{}`", self.key), e))
+            .map_err(|e| zerr(&format!("put `{}`", out.key), e))
     }
 }
 

@@ -26,8 +26,10 @@ pub enum Layout {
         domain: u32,
         /// `[zenoh.type_hashes]`: the user's word wins.
         configured: BTreeMap<String, String>,
-        /// Announced by the network's entities (e.g. Humble's `TypeHashNotSupported`).
-        learnt: Mutex<BTreeMap<String, String>>,
+        /// Announced by other sessions' subscriptions and service servers, by (topic or
+        /// service name, ROS type): where to put and call (e.g. Humble's
+        /// `TypeHashNotSupported`).
+        learnt: Mutex<BTreeMap<(String, String), String>>,
     },
 }
 
@@ -126,9 +128,10 @@ impl Layout {
         }
     }
 
-    /// The type hash used for `ros_type` in the rmw layout: `[zenoh.type_hashes]`, else what
-    /// the network announced, else the hash Hydra computes from the type's definition.
-    pub fn type_hash(&self, ros_type: &str) -> Result<String, Error> {
+    /// The type hash used for `ros_type` on `ros_name` in the rmw layout:
+    /// `[zenoh.type_hashes]`, else what a subscription or server of that name on the network
+    /// announced, else the hash Hydra computes from the type's definition.
+    pub fn type_hash(&self, ros_name: &str, ros_type: &str) -> Result<String, Error> {
         let Layout::Rmw {
             configured, learnt, ..
         } = self
@@ -138,7 +141,8 @@ impl Layout {
         if let Some(h) = configured.get(ros_type) {
             return Ok(h.clone());
         }
-        if let Some(h) = learnt.lock().expect("hash lock").get(ros_type) {
+        let at = (absolute(ros_name), ros_type.to_string());
+        if let Some(h) = learnt.lock().expect("hash lock").get(&at) {
             return Ok(h.clone());
         }
         crate::interfaces::type_hash(ros_type).map_err(|e| {
@@ -157,7 +161,7 @@ impl Layout {
                 "{domain}/{}/{}/{}",
                 self.name(ros_name),
                 dds_type(ros_type),
-                self.type_hash(ros_type)?
+                self.type_hash(ros_name, ros_type)?
             )),
         }
     }
@@ -181,14 +185,14 @@ impl Layout {
         let Layout::Rmw { domain, .. } = self else {
             return Ok(None);
         };
-        let name = format!("/{}", ros_name.trim_matches('/'));
+        let name = absolute(ros_name);
         Ok(Some(format!(
             "@ros2_lv/{domain}/{zid}/{node_id}/{entity_id}/{}/%/%/{}/{}/{}/{}/{}",
             kind.token(),
             mangle(node),
             mangle(&name),
             dds_type(ros_type),
-            self.type_hash(ros_type)?,
+            self.type_hash(ros_name, ros_type)?,
             qos.token()
         )))
     }
@@ -198,14 +202,17 @@ impl Layout {
     }
 
     /// Learns a type hash from an rmw_zenoh liveliness token
-    /// `@ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<ns>/<node>/<topic>/<type>/<hash>/<qos>`.
-    /// Returns the (ROS type, hash) learnt.
-    pub fn learn(&self, token: &str) -> Option<(String, String)> {
+    /// `@ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<ns>/<node>/<topic>/<type>/<hash>/<qos>`
+    /// of a subscription (`MS`: where to put) or service server (`SS`: where to call) of
+    /// another session than `own_zid` (Hydra's own tokens carry what it already uses; other
+    /// publishers' and clients' say nothing about where to send). Returns the (name, ROS
+    /// type, hash) learnt.
+    pub fn learn(&self, token: &str, own_zid: &str) -> Option<(String, String, String)> {
         let Layout::Rmw { domain, learnt, .. } = self else {
             return None;
         };
         let f: Vec<&str> = token.split('/').collect();
-        if f.len() < 12 || f[0] != "@ros2_lv" || f[1] != domain.to_string() {
+        if f.len() < 12 || f[0] != "@ros2_lv" || f[1] != domain.to_string() || f[2] == own_zid {
             return None;
         }
         // Humble's rmw_zenoh announces `TypeHashNotSupported` (and keys with it).
@@ -213,16 +220,22 @@ impl Layout {
         let plausible = (hash.starts_with("RIHS") || hash == "TypeHashNotSupported")
             && hash.len() <= 128
             && hash.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_');
-        if !["MP", "MS", "SS", "SC"].contains(&f[5]) || !plausible {
+        if !["MS", "SS"].contains(&f[5]) || !plausible {
             return None;
         }
         let ros = ros_type(f[10])?;
+        let name = absolute(&f[9].replace('%', "/"));
         learnt
             .lock()
             .expect("hash lock")
-            .insert(ros.clone(), f[11].to_string());
-        Some((ros, f[11].to_string()))
+            .insert((name.clone(), ros.clone()), hash.to_string());
+        Some((name, ros, hash.to_string()))
     }
+}
+
+/// `name` with one leading `/` and none trailing: `/tf_static`.
+fn absolute(name: &str) -> String {
+    format!("/{}", name.trim_matches('/'))
 }
 
 /// Inverse of `dds_type`: `sensor_msgs::msg::dds_::JointState_` -> `sensor_msgs/msg/JointState`.
@@ -301,8 +314,12 @@ mod tests {
         assert!(e.to_string().contains("type_hashes"), "{e}");
         let tok = "@ros2_lv/3/aabb/0/11/MS/%/%/listener/%tf_static/tf2_msgs::msg::dds_::TFMessage_/RIHS01_abc/::,1:,:,:,,";
         assert_eq!(
-            r.learn(tok),
-            Some(("tf2_msgs/msg/TFMessage".into(), "RIHS01_abc".into()))
+            r.learn(tok, "mine"),
+            Some((
+                "/tf_static".into(),
+                "tf2_msgs/msg/TFMessage".into(),
+                "RIHS01_abc".into()
+            ))
         );
         assert_eq!(
             r.key("/tf_static", "tf2_msgs/msg/TFMessage").unwrap(),
@@ -310,22 +327,30 @@ mod tests {
         );
         // Other domains and malformed tokens teach nothing.
         assert_eq!(
-            r.learn("@ros2_lv/4/a/0/1/MS/%/%/n/%t/a::msg::dds_::B_/RIHS01_x/q"),
+            r.learn(
+                "@ros2_lv/4/a/0/1/MS/%/%/n/%t/a::msg::dds_::B_/RIHS01_x/q",
+                "mine"
+            ),
             None
         );
-        assert_eq!(r.learn("@ros2_lv/3/a"), None);
+        assert_eq!(r.learn("@ros2_lv/3/a", "mine"), None);
         // Humble's rmw_zenoh has no type hashes.
         let humble = "@ros2_lv/3/aabb/0/12/MS/%/%/ctl/%joint_states/sensor_msgs::msg::dds_::JointState_/TypeHashNotSupported/::,10:,:,:,,";
-        assert!(r.learn(humble).is_some());
+        assert!(r.learn(humble, "mine").is_some());
         assert_eq!(
             r.key("/joint_states", "sensor_msgs/msg/JointState")
                 .unwrap(),
             "3/joint_states/sensor_msgs::msg::dds_::JointState_/TypeHashNotSupported"
         );
+        // Per name: another topic of the same type keeps the computed hash.
+        assert!(r
+            .key("/other_states", "sensor_msgs/msg/JointState")
+            .unwrap()
+            .ends_with("/RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"));
         // A hash that is not one (a key separator, wildcards) teaches nothing.
         for bad in ["RIHS01_a*", "RIHS01_$", "whatever"] {
-            let t = format!("@ros2_lv/3/a/0/1/MP/%/%/n/%t/a::msg::dds_::B_/{bad}/q");
-            assert_eq!(r.learn(&t), None, "{bad}");
+            let t = format!("@ros2_lv/3/a/0/1/MS/%/%/n/%t/a::msg::dds_::B_/{bad}/q");
+            assert_eq!(r.learn(&t, "mine"), None, "{bad}");
         }
         // The user's configured hash wins over what the network says.
         let c = Layout::new(
@@ -334,7 +359,7 @@ mod tests {
             3,
             &BTreeMap::from([("tf2_msgs/msg/TFMessage".into(), "RIHS01_mine".into())]),
         );
-        assert!(c.learn(tok).is_some());
+        assert!(c.learn(tok, "mine").is_some());
         assert!(c
             .key("/tf_static", "tf2_msgs/msg/TFMessage")
             .unwrap()
@@ -365,8 +390,12 @@ mod tests {
         let qos = t.rsplit('/').next().unwrap();
         assert_eq!(qos.split(':').count(), 6);
         assert_eq!(Qos::STATIC.token(), ":1:,1:,:,:,,");
-        // The token teaches its own hash back; the bridge layout has no tokens.
-        assert!(r.learn(&t).is_some());
+        // Publishers and one's own tokens teach nothing (they say nothing about where to
+        // send); the bridge layout has no tokens.
+        assert_eq!(r.learn(&t, "zz"), None);
+        let sub = t.replace("/MP/", "/MS/");
+        assert_eq!(r.learn(&sub, "a1b2"), None);
+        assert!(r.learn(&sub, "zz").is_some());
         let b = Layout::new("bridge", "", 0, &BTreeMap::new());
         assert_eq!(
             b.token(

@@ -99,6 +99,7 @@ impl Node {
         if node.layout.is_rmw() {
             let d = settings.domain_id;
             let weak = Arc::downgrade(&node);
+            let own = zid.clone();
             let sub = node
                 .session
                 .liveliness()
@@ -106,8 +107,8 @@ impl Node {
                 .history(true)
                 .callback(move |s| {
                     if let Some(n) = weak.upgrade() {
-                        if let Some((t, h)) = n.layout.learn(s.key_expr().as_str()) {
-                            tracing::debug!("learnt type hash {h} of {t}");
+                        if let Some((name, t, h)) = n.layout.learn(s.key_expr().as_str(), &own) {
+                            tracing::debug!("learnt type hash {h} of {t} on {name}");
                         }
                     }
                 })

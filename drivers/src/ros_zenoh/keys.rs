@@ -223,15 +223,25 @@ impl Layout {
         if !["MS", "SS"].contains(&f[5]) || !plausible {
             return None;
         }
+        if f[9].len() > MAX_NAME || f[10].len() > MAX_NAME {
+            return None;
+        }
         let ros = ros_type(f[10])?;
         let name = absolute(&f[9].replace('%', "/"));
-        learnt
-            .lock()
-            .expect("hash lock")
-            .insert((name.clone(), ros.clone()), hash.to_string());
+        let mut l = learnt.lock().expect("hash lock");
+        // Bounded: a peer announcing endless entities cannot grow it without end.
+        if l.len() >= MAX_LEARNT && !l.contains_key(&(name.clone(), ros.clone())) {
+            return None;
+        }
+        l.insert((name.clone(), ros.clone()), hash.to_string());
         Some((name, ros, hash.to_string()))
     }
 }
+
+/// Names and types learnt from tokens are at most this long (bytes) ...
+const MAX_NAME: usize = 512;
+/// ... and at most this many (name, type) pairs are learnt.
+const MAX_LEARNT: usize = 4096;
 
 /// `name` with one leading `/` and none trailing: `/tf_static`.
 fn absolute(name: &str) -> String {
@@ -352,6 +362,17 @@ mod tests {
             let t = format!("@ros2_lv/3/a/0/1/MS/%/%/n/%t/a::msg::dds_::B_/{bad}/q");
             assert_eq!(r.learn(&t, "mine"), None, "{bad}");
         }
+        // Bounded: past MAX_LEARNT pairs nothing new is learnt; over-long names are refused.
+        let many = Layout::new("rmw", "", 3, &BTreeMap::new());
+        for i in 0..MAX_LEARNT + 10 {
+            let t = format!("@ros2_lv/3/a/0/1/MS/%/%/n/%t{i}/a::msg::dds_::B_/RIHS01_x/q");
+            assert_eq!(many.learn(&t, "mine").is_some(), i < MAX_LEARNT, "{i}");
+        }
+        let long = format!(
+            "@ros2_lv/3/a/0/1/MS/%/%/n/%{}/a::msg::dds_::B_/RIHS01_x/q",
+            "t".repeat(MAX_NAME + 1)
+        );
+        assert_eq!(r.learn(&long, "mine"), None);
         // The user's configured hash wins over what the network says.
         let c = Layout::new(
             "rmw",

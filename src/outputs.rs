@@ -196,18 +196,27 @@ fn depth_as_grey(d: &Image) -> Image {
     }
 }
 
-/// Overlay PNGs `overlay_<index>.png` in `dir`.
-pub fn write_overlays(
-    dir: &Path,
+/// Each capture's overlay at `r`, in the captures' order.
+pub fn overlays(
     model: &RobotModel,
     caps: &[Capture],
     r: &CalibrationResult,
+) -> Result<Vec<Image>, HydraError> {
+    caps.iter().map(|c| overlay(model, c, r)).collect()
+}
+
+/// Overlay PNGs `overlay_<index>.png` in `dir`, `images` being `caps`' overlays.
+pub fn write_overlays(
+    dir: &Path,
+    caps: &[Capture],
+    images: &[Image],
 ) -> Result<Vec<PathBuf>, HydraError> {
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     caps.iter()
-        .map(|c| {
+        .zip(images)
+        .map(|(c, img)| {
             let p = dir.join(format!("overlay_{}.png", c.index));
-            drivers::image_data::write_png(&p, &overlay(model, c, r)?)?;
+            drivers::image_data::write_png(&p, img)?;
             Ok(p)
         })
         .collect()

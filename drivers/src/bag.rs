@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 
 use crate::cdr::CdrReader;
 use crate::msg::{Header, RosMessage};
+use crate::ros_zenoh::keys::Qos;
 use crate::Error;
 
 /// No MCAP record Hydra reads is larger: a length field claiming more is corrupt.
@@ -386,7 +387,7 @@ impl BagWriter {
                     .add_schema(type_name, "ros2msg", schema_text.as_bytes())
                     .map_err(err)?;
                 // Transient local for tf_static: late joiners get it on replay.
-                let transient_local = topic.ends_with("tf_static");
+                let transient_local = Qos::for_topic(topic).transient_local;
                 let md = BTreeMap::from([
                     (
                         "offered_qos_profiles".to_string(),

@@ -500,9 +500,20 @@ pub fn service_types() -> impl Iterator<Item = &'static str> {
     SERVICES.iter().map(|(n, _, _)| *n)
 }
 
-/// `RIHS01_<sha256>` of a message or service type Hydra uses.
+/// `RIHS01_<sha256>` of a message or service type Hydra uses (computed once per type: every
+/// put key and service call asks).
 pub fn type_hash(type_name: &str) -> Result<String, Error> {
-    type_hash_with(type_name, &Builtin)
+    static DONE: std::sync::OnceLock<std::sync::Mutex<BTreeMap<String, String>>> =
+        std::sync::OnceLock::new();
+    let done = DONE.get_or_init(Default::default);
+    if let Some(h) = done.lock().expect("hash cache").get(type_name) {
+        return Ok(h.clone());
+    }
+    let h = type_hash_with(type_name, &Builtin)?;
+    done.lock()
+        .expect("hash cache")
+        .insert(type_name.to_string(), h.clone());
+    Ok(h)
 }
 
 /// The ros2msg schema of a message type Hydra uses, as rosbag2 writes it in MCAP: the type's

@@ -20,6 +20,10 @@ impl Time {
     pub fn nanos(&self) -> i64 {
         self.sec as i64 * 1_000_000_000 + self.nanosec as i64
     }
+    /// Seconds, as a float.
+    pub fn as_secs_f64(&self) -> f64 {
+        self.nanos() as f64 * 1e-9
+    }
     /// The wall clock (ROS time without a simulated clock).
     pub fn now() -> Self {
         let d = std::time::SystemTime::now()

@@ -146,13 +146,14 @@ impl Recorder {
             }
             let tol = fr.tolerance_ns;
             for (topic, q) in fr.recent.iter_mut() {
-                q.retain(|(s, log_time, data)| {
-                    let hit = (s - stamp).abs() <= tol;
-                    if hit {
-                        out.push((topic.clone(), *log_time, data.clone()));
+                // Moved out, not copied (frames are large).
+                for (s, log_time, data) in std::mem::take(q) {
+                    if (s - stamp).abs() <= tol {
+                        out.push((topic.clone(), log_time, data));
+                    } else {
+                        q.push_back((s, log_time, data));
                     }
-                    !hit
-                });
+                }
             }
         }
         for (topic, log_time, data) in out {

@@ -56,11 +56,7 @@ pub async fn replay_bag(node: &Arc<Node>, bag: &Bag, speed: Speed) -> Result<usi
             .put(key.clone(), data.to_vec())
             .congestion_control(zenoh::qos::CongestionControl::Block);
         if !entities.contains_key(topic) {
-            let qos = if topic.ends_with("tf_static") {
-                Qos::STATIC
-            } else {
-                Qos::DEFAULT
-            };
+            let qos = Qos::for_topic(topic);
             let e = node.entity(EntityKind::Publisher, topic, ty, qos).await?;
             entities.insert(*topic, e);
         }

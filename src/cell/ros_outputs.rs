@@ -88,14 +88,17 @@ pub fn status(
     }
 }
 
+/// Numbers as a diagnostic value: `1.000000 -0.250000 ...`.
+pub fn numbers(x: &[f64]) -> String {
+    x.iter()
+        .map(|a| format!("{a:.6}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// The numbers of a result users look for first.
 pub fn result_values(r: &CalibrationResult) -> Vec<(String, String)> {
-    let v = |x: &[f64]| {
-        x.iter()
-            .map(|a| format!("{a:.6}"))
-            .collect::<Vec<_>>()
-            .join(" ")
-    };
+    let v = numbers;
     vec![
         ("parent_frame".into(), r.parent_frame.clone()),
         ("child_frame".into(), r.child_frame.clone()),

@@ -89,16 +89,14 @@ pub fn recorded_frame_topics(cfg: &Config) -> Vec<(String, String)> {
 async fn show_result(
     cell: &LiveCell,
     cfg: &Config,
-    model: &crate::robot::RobotModel,
-    captures: &[drivers::Capture],
+    overlays: &[Image],
     result: &CalibrationResult,
     refused: &[String],
     recorder: Option<&Recorder>,
 ) -> Result<(), HydraError> {
     if cell.ros.wants_overlay() {
-        for c in captures {
-            let img = outputs::overlay(model, c, result)?;
-            cell.ros.overlay(&img).await?;
+        for img in overlays {
+            cell.ros.overlay(img).await?;
             if let Some(r) = recorder {
                 r.write(&cfg.cell.overlay_topic, Image::TYPE_NAME, &img.encode())?;
             }
@@ -277,11 +275,12 @@ pub async fn calibrate_cell(
         });
     }
     // What follows the result is kept if it can be, and said if it cannot: the result stands.
+    // The overlays, rendered once: published, recorded and written as PNGs.
+    let overlays = outputs::overlays(&model, &outcome.recording.captures, &result);
     if let Err(e) = show_result(
         &cell,
         cfg,
-        &model,
-        &outcome.recording.captures,
+        overlays.as_deref().unwrap_or_default(),
         &result,
         &why,
         recorder.as_ref(),
@@ -302,7 +301,9 @@ pub async fn calibrate_cell(
         }
         None => None,
     };
-    if let Err(e) = outputs::write_overlays(&dir, &model, &outcome.recording.captures, &result) {
+    if let Err(e) = overlays
+        .and_then(|images| outputs::write_overlays(&dir, &outcome.recording.captures, &images))
+    {
         warnings.push(format!("overlays not written: {e}"));
     }
     let truth = sim.as_ref().map(|s| s.truth);

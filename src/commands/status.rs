@@ -177,7 +177,7 @@ pub fn run(a: Args) -> Result<(), HydraError> {
             .collect();
         println!("{}", serde_json::to_string_pretty(&v).unwrap_or_default());
     } else {
-        print!("{}", table(&cells, Time::now().nanos() as f64 * 1e-9));
+        print!("{}", table(&cells, Time::now().as_secs_f64()));
     }
     Ok(())
 }

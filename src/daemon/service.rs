@@ -508,7 +508,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         self.shared.edit(|s| {
             s.last_robot_check = Some(rc);
             s.last_background_check = bc;
-            s.checked_at = Some(Time::now().nanos() as f64 * 1e-9);
+            s.checked_at = Some(Time::now().as_secs_f64());
         });
         if self.monitor.moved && !was {
             self.shared.edit(|s| s.detections += 1);

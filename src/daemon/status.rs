@@ -88,12 +88,7 @@ impl Status {
             DaemonState::Error => level::ERROR,
             DaemonState::Starting | DaemonState::Stopping => level::STALE,
         };
-        let v = |x: &[f64]| {
-            x.iter()
-                .map(|a| format!("{a:.6}"))
-                .collect::<Vec<_>>()
-                .join(" ")
-        };
+        let v = crate::cell::ros_outputs::numbers;
         let mut values = vec![("state".to_string(), self.state.to_string())];
         if let Some(t) = &self.translation_m {
             values.push(("translation_m".into(), v(t)));
@@ -131,7 +126,7 @@ impl Shared {
         let mut s = self.status.lock().expect("status lock");
         s.state = state;
         s.message = message.into();
-        s.stamp = Time::now().nanos() as f64 * 1e-9;
+        s.stamp = Time::now().as_secs_f64();
     }
 
     pub fn get(&self) -> Status {

@@ -184,7 +184,7 @@ fn finish(
     } else {
         child
     };
-    let stamps: Vec<f64> = caps.iter().map(|c| c.stamp.nanos() as f64 * 1e-9).collect();
+    let stamps: Vec<f64> = caps.iter().map(|c| c.stamp.as_secs_f64()).collect();
     let total = stages.total();
     let mut result = CalibrationResult::new(
         &reg,

@@ -58,7 +58,7 @@ pub fn write_session(
     for (q, cap) in qs.iter().zip(&rec.captures) {
         // The frame is one second into the dwell that follows the move.
         let move_s = move_seconds(&cell.robot, &prev, q);
-        let start = cap.stamp.nanos() as f64 * 1e-9 - move_s - 1.0;
+        let start = cap.stamp.as_secs_f64() - move_s - 1.0;
         let steps = ((move_s + DWELL_SECONDS) * 100.0).round() as usize;
         for k in 0..steps {
             let t = start + k as f64 * 0.01;

@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use super::util::*;
-use super::zenoh::{free_port, unsafe_kill_term};
+use super::zenoh::{free_port, in_layout, unsafe_kill_term};
 use drivers::bag::Bag;
 use drivers::msg::TfMessage;
 use drivers::ros_zenoh::{Node, ZenohSettings};
@@ -1573,12 +1573,7 @@ async fn drive_an_independent_robot(layout: &str) {
     let dir = tmp(&format!("calibrate-peer-robot-{layout}"));
     let mut cfg = live_config(&dir);
     let port = free_port();
-    let rmw = |listen: bool| {
-        let mut s = ZenohSettings::loopback(port, listen);
-        s.layout = layout.into();
-        s.domain_id = 7;
-        s
-    };
+    let rmw = |listen: bool| in_layout(port, listen, layout);
     let sim = hydra::cell::sim_node::start_camera_only(&served_cell(&cfg), &rmw(true), 5)
         .await
         .unwrap();

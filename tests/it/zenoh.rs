@@ -233,12 +233,16 @@ async fn replayed_recording_arrives_exactly_and_the_recorder_writes_it_back() {
     assert!(dt < 1e-6 && dr < 1e-6, "{dt} mm {dr} deg");
 }
 
-/// rmw layout settings: no type hashes configured (Hydra computes them).
-fn rmw(port: u16, listen: bool) -> ZenohSettings {
+/// Loopback settings in `layout` on domain 7: no type hashes configured (Hydra computes them).
+pub fn in_layout(port: u16, listen: bool, layout: &str) -> ZenohSettings {
     let mut s = ZenohSettings::loopback(port, listen);
-    s.layout = "rmw".into();
+    s.layout = layout.into();
     s.domain_id = 7;
     s
+}
+
+fn rmw(port: u16, listen: bool) -> ZenohSettings {
+    in_layout(port, listen, "rmw")
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -634,12 +638,7 @@ async fn an_independent_client_moves_the_sim_node_arm_in_both_layouts() {
     let cfg = sim_config();
     for layout in ["bridge", "rmw"] {
         let port = free_port();
-        let settings = |listen: bool| {
-            let mut s = ZenohSettings::loopback(port, listen);
-            s.layout = layout.into();
-            s.domain_id = 7;
-            s
-        };
+        let settings = |listen: bool| in_layout(port, listen, layout);
         let sim = hydra::cell::sim_node::start(&served_cell(&cfg), &settings(true), 2)
             .await
             .unwrap();

@@ -74,6 +74,16 @@ impl Qos {
         depth: 1,
     };
 
+    /// What Hydra offers on a topic: /tf_static's static profile (late joiners get the last
+    /// message), the default elsewhere.
+    pub fn for_topic(topic: &str) -> Qos {
+        if topic.ends_with("tf_static") {
+            Qos::STATIC
+        } else {
+            Qos::DEFAULT
+        }
+    }
+
     /// rmw_zenoh's QoS field of a liveliness token (liveliness_utils.cpp `qos_to_keyexpr`):
     /// `reliability:durability:history,depth:deadline s,ns:lifespan s,ns:liveliness,lease s,ns`,
     /// a field left empty where it equals rmw_zenoh's default. Reliable, keep-last and the
@@ -195,6 +205,18 @@ impl Layout {
             self.type_hash(ros_name, ros_type)?,
             qos.token()
         )))
+    }
+
+    /// rmw layout: the node's own token `@ros2_lv/<domain>/<zid>/<node id>/<node id>/NN/%/%/
+    /// <node>`; None in the bridge layout.
+    pub fn node_token(&self, zid: &str, node_id: u64, node: &str) -> Option<String> {
+        let Layout::Rmw { domain, .. } = self else {
+            return None;
+        };
+        Some(format!(
+            "@ros2_lv/{domain}/{zid}/{node_id}/{node_id}/NN/%/%/{}",
+            mangle(node)
+        ))
     }
 
     pub fn is_rmw(&self) -> bool {
@@ -406,6 +428,10 @@ mod tests {
         assert_eq!(
             t,
             "@ros2_lv/0/a1b2/0/4/MP/%/%/hydra/%arm%_action%status/action_msgs::msg::dds_::GoalStatusArray_/RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e/:2:,10:,:,:,,"
+        );
+        assert_eq!(
+            r.node_token("a1b2", 0, "hydra").unwrap(),
+            "@ros2_lv/0/a1b2/0/0/NN/%/%/hydra"
         );
         // Its QoS field has rmw_zenoh's 6 fields (empty = its default).
         let qos = t.rsplit('/').next().unwrap();

@@ -96,7 +96,7 @@ impl Node {
             clients: Mutex::new(HashMap::new()),
             keep: Mutex::new(Vec::new()),
         });
-        if node.layout.is_rmw() {
+        if let Some(own_token) = node.layout.node_token(&zid, 0, name) {
             let d = settings.domain_id;
             let weak = Arc::downgrade(&node);
             let own = zid.clone();
@@ -117,7 +117,7 @@ impl Node {
             let token = node
                 .session
                 .liveliness()
-                .declare_token(format!("@ros2_lv/{d}/{zid}/0/0/NN/%/%/{name}"))
+                .declare_token(own_token)
                 .await
                 .map_err(|e| zerr("liveliness token", e))?;
             let mut k = node.keep.lock().expect("keep lock");

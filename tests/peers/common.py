@@ -3,6 +3,7 @@ typestore with control_msgs' FollowJointTrajectory (Jazzy, 5.x) as ROS 2 defines
 end of a peer (its JSON report and exit status)."""
 
 import json
+import os
 import sys
 
 import zenoh
@@ -62,7 +63,13 @@ def open_session(port, mode="peer"):
 
 
 def finish(report, failures):
-    """Prints the report (with the failures) as JSON and exits 1 when something failed."""
+    """Prints the report (with the failures) as JSON and exits 1 when something failed.
+
+    Ends the process at once (after the session was closed): the interpreter's finalisation
+    would tear down threads still inside the zenoh binding (a reply thread, a callback), which
+    aborts with "FATAL: exception not rethrown" and a failed status for a run that passed."""
     report["failures"] = failures
     print(json.dumps(report))
-    sys.exit(1 if failures else 0)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(1 if failures else 0)

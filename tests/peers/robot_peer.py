@@ -213,10 +213,14 @@ def main():
     if rmw:
         keep.append(session.liveliness().declare_subscriber(f"@ros2_lv/{domain}/**", on_token, history=True))
 
-    threading.Thread(target=publish_joints, daemon=True).start()
+    publisher = threading.Thread(target=publish_joints, daemon=True)
+    publisher.start()
     print("ready", flush=True)
     sys.stdin.read()
     stop.set()
+    publisher.join()
+    with lock:
+        motion["done"].set()
     report["seen"] = sorted(seen)
     session.close()
     finish(report, failures)

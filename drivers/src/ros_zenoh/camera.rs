@@ -30,6 +30,28 @@ struct Streams {
     depth: VecDeque<(Instant, Image)>,
     info: VecDeque<CameraInfo>,
     color: VecDeque<ImageData>,
+    /// When the newest camera_info and colour arrived (what a timeout reports).
+    info_at: Option<Instant>,
+    color_at: Option<Instant>,
+}
+
+impl Streams {
+    /// What each stream last delivered, for an error: "depth 0.2 s ago, camera_info never, ...".
+    fn arrivals(&self, color: bool) -> String {
+        let ago = |t: Option<Instant>| match t {
+            Some(t) => format!("{:.1} s ago", t.elapsed().as_secs_f64()),
+            None => "never".into(),
+        };
+        let mut s = format!(
+            "last depth {}, camera_info {}",
+            ago(self.depth.back().map(|(t, _)| *t)),
+            ago(self.info_at)
+        );
+        if color {
+            s += &format!(", colour {}", ago(self.color_at));
+        }
+        s
+    }
 }
 
 const KEEP: usize = 8;
@@ -71,7 +93,9 @@ impl ZenohCamera {
         let (s, n) = (streams.clone(), notify.clone());
         subs.push(
             node.subscribe::<CameraInfo>(&topics.camera_info, move |m| {
-                push(&mut s.lock().expect("camera lock").info, m);
+                let mut s = s.lock().expect("camera lock");
+                push(&mut s.info, m);
+                s.info_at = Some(Instant::now());
                 n.notify_waiters();
             })
             .await?,
@@ -80,16 +104,17 @@ impl ZenohCamera {
             let (s, n) = (streams.clone(), notify.clone());
             let h = if c.ends_with("/compressed") {
                 node.subscribe::<CompressedImage>(c, move |m| {
-                    push(
-                        &mut s.lock().expect("camera lock").color,
-                        ImageData::Compressed(m),
-                    );
+                    let mut s = s.lock().expect("camera lock");
+                    push(&mut s.color, ImageData::Compressed(m));
+                    s.color_at = Some(Instant::now());
                     n.notify_waiters();
                 })
                 .await?
             } else {
                 node.subscribe::<Image>(c, move |m| {
-                    push(&mut s.lock().expect("camera lock").color, ImageData::Raw(m));
+                    let mut s = s.lock().expect("camera lock");
+                    push(&mut s.color, ImageData::Raw(m));
+                    s.color_at = Some(Instant::now());
                     n.notify_waiters();
                 })
                 .await?
@@ -153,8 +178,13 @@ impl Camera for ZenohCamera {
             }
             let left = end.saturating_duration_since(Instant::now());
             if left.is_zero() || tokio::time::timeout(left, wait).await.is_err() {
+                let arrivals = self
+                    .streams
+                    .lock()
+                    .expect("camera lock")
+                    .arrivals(self.topics.color.is_some());
                 return Err(Error::Other(format!(
-                    "camera stopped: no complete frame (depth `{}`, camera_info `{}`{}) within {:.1} s",
+                    "camera stopped: no complete frame (depth `{}`, camera_info `{}`{}) within {:.1} s ({arrivals}; stamps paired within {} s)",
                     self.topics.depth,
                     self.topics.camera_info,
                     self.topics
@@ -162,7 +192,8 @@ impl Camera for ZenohCamera {
                         .as_ref()
                         .map(|c| format!(", colour `{c}`"))
                         .unwrap_or_default(),
-                    self.topics.timeout
+                    self.topics.timeout,
+                    self.topics.match_tolerance
                 )));
             }
         }

@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # Seeds for the fuzz targets, made from the repository (nothing binary is committed): the
-# configs, a URDF and a mesh's first bytes, a few CDR images, and a tiny simulated bag written
+# configs, a URDF and a mesh's first bytes, the camera files and .npy arrays of the fixtures, a few CDR images, and a tiny simulated bag written
 # by the hydra binary given as $1 (default target/debug/hydra).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 hydra=${1:-target/debug/hydra}
 out=fuzz/seeds
 rm -rf "$out"
-mkdir -p "$out"/{bag,images,robot,config,cdr}
+mkdir -p "$out"/{bag,images,robot,config,cdr,files}
 cp config/*.toml "$out/config/"
+cp tests/fixtures/camera_files/*.y*ml tests/fixtures/xarm7_realsense_folder/{joint_state_0,HT_hydra_robust}.npy "$out/files/"
+head -c 2048 tests/fixtures/xarm7_realsense_folder/depth_0.npy > "$out/files/depth-head.npy"
 cp tests/fixtures/example-robot-data/robots/xarm_description/urdf/xarm7.urdf "$out/robot/"
 head -c 3000 tests/fixtures/example-robot-data/robots/xarm_description/meshes/xarm7/visual/link1.stl > "$out/robot/stl"
 python3 - "$out/images" <<'PY'

@@ -4,11 +4,13 @@
 # into the system's Python): the official zenoh Python binding, pinned to the zenoh crate's
 # version in Cargo.lock; rosbags (CDR, the ROS 2 typestores and their RIHS01 hashes, rosbag2
 # and MCAP readers); Foxglove's mcap reader and its ROS 2 decoder; xxhash (the reference
-# xxHash library, for rmw_zenoh's GIDs). Idempotent.
+# xxHash library, for rmw_zenoh's GIDs); numpy and OpenCV (headless), which write the .npy
+# arrays and FileStorage camera files Hydra reads. Idempotent.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ZENOH="$(awk '/^name = "zenoh"$/ { getline; gsub(/version = |"/, ""); print; exit }' Cargo.lock)"
-PEERS=("eclipse-zenoh==$ZENOH" "rosbags==0.11.9" "mcap==1.6.0" "mcap-ros2-support==0.6.0" "xxhash==4.1.0")
+PEERS=("eclipse-zenoh==$ZENOH" "rosbags==0.11.9" "mcap==1.6.0" "mcap-ros2-support==0.6.0" "xxhash==4.1.0"
+       "numpy==2.4.6" "opencv-python-headless==5.1.0.95")
 DEST=target/peers
 STAMP="$DEST/.installed-$(echo "${PEERS[*]}" | tr ' =' '_-')"
 if [ -f "$STAMP" ]; then

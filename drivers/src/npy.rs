@@ -1,4 +1,5 @@
-//! NumPy `.npy` arrays (format versions 1-3, C order, little-endian f4 / f8 / u2).
+//! NumPy `.npy` arrays through npyz: format versions 1-3, f4 / f8 / u2 of either byte order,
+//! C or Fortran order, bounded before npyz allocates.
 
 use std::path::Path;
 
@@ -17,83 +18,64 @@ pub struct Npy {
     pub data: NpyData,
 }
 
+/// The largest header a `.npy` may declare (numpy writes a few hundred bytes).
+const MAX_HEADER: usize = 1 << 16;
+
 impl Npy {
     pub fn read(path: &Path) -> Result<Self, Error> {
         let bytes = crate::read_file(path)?;
         Self::parse(&bytes).map_err(|m| Error::file(path, format!("bad .npy: {m}")))
     }
 
+    /// Reads a `.npy` (format versions 1-3; little- or big-endian f4, f8, u2; C or Fortran
+    /// order, returned in C order) through npyz, after checking what npyz would trust: the
+    /// header's declared length against the file, the shape's element count against overflow
+    /// and the data's length against the shape (before anything of that size is allocated).
     pub fn parse(b: &[u8]) -> Result<Self, String> {
-        if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
-            return Err("missing the \\x93NUMPY magic".into());
+        let (header, data_start) = header_text(b)?;
+        if let Some(shape) = dict_value(header, "shape") {
+            shape_count(shape)?;
         }
-        let (hlen, start) = match b[6] {
-            1 => (u16::from_le_bytes([b[8], b[9]]) as usize, 10),
-            2 | 3 => {
-                if b.len() < 12 {
-                    return Err("truncated header".into());
-                }
-                (u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize, 12)
-            }
-            v => return Err(format!("unsupported format version {v}")),
-        };
-        let header = b.get(start..start + hlen).ok_or("truncated header")?;
-        let header = std::str::from_utf8(header).map_err(|_| "header is not text")?;
-        let descr = dict_value(header, "descr").ok_or("header has no 'descr'")?;
-        let descr = descr.trim_matches(|c| c == '\'' || c == '"');
-        let fortran = dict_value(header, "fortran_order").ok_or("header has no 'fortran_order'")?;
-        if fortran.trim() != "False" {
-            return Err("Fortran-order arrays are not supported".into());
-        }
-        let shape_s = dict_value(header, "shape").ok_or("header has no 'shape'")?;
-        let shape: Vec<usize> = shape_s
-            .trim_matches(|c| c == '(' || c == ')')
-            .split(',')
-            .map(str::trim)
-            .filter(|s| !s.is_empty())
-            .map(|s| {
-                s.parse::<usize>()
-                    .map_err(|_| format!("bad shape {shape_s}"))
-            })
+        let file = npyz::NpyFile::new(b).map_err(|e| e.to_string())?;
+        let shape: Vec<usize> = file
+            .shape()
+            .iter()
+            .map(|&d| usize::try_from(d).map_err(|_| "shape overflows".to_string()))
             .collect::<Result<_, _>>()?;
         let count = shape
             .iter()
             .try_fold(1usize, |a, &d| a.checked_mul(d))
             .ok_or("shape overflows")?;
-        let body = &b[start + hlen..];
-        let need = |size: usize| -> Result<&[u8], String> {
-            let n = count.checked_mul(size).ok_or("shape overflows")?;
-            body.get(..n).ok_or_else(|| {
-                format!(
-                    "data has {} bytes, shape {shape:?} of {descr} needs {n}",
-                    body.len()
-                )
-            })
+        let npyz::DType::Plain(ty) = file.dtype() else {
+            return Err(format!(
+                "unsupported dtype {} (supported: f4, f8, u2)",
+                file.dtype().descr()
+            ));
         };
-        let data = match descr {
-            "<f4" => NpyData::F32(
-                need(4)?
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
-                    .collect(),
-            ),
-            "<f8" => NpyData::F64(
-                need(8)?
-                    .chunks_exact(8)
-                    .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                    .collect(),
-            ),
-            "<u2" => NpyData::U16(
-                need(2)?
-                    .chunks_exact(2)
-                    .map(|c| u16::from_le_bytes(c.try_into().unwrap()))
-                    .collect(),
-            ),
-            other => {
-                return Err(format!(
-                    "unsupported dtype {other} (supported: <f4, <f8, <u2)"
-                ))
+        let size = match (ty.type_char(), ty.size_field()) {
+            (npyz::TypeChar::Float, 4 | 8) | (npyz::TypeChar::Uint, 2) => ty.size_field() as usize,
+            _ => return Err(format!("unsupported dtype {ty} (supported: f4, f8, u2)")),
+        };
+        let need = count.checked_mul(size).ok_or("shape overflows")?;
+        let body = b.len() - data_start;
+        if need > body {
+            return Err(format!(
+                "data has {body} bytes, shape {shape:?} of {ty} needs {need}"
+            ));
+        }
+        let fortran = file.order() == npyz::Order::Fortran;
+        let read = |e: std::io::Error| format!("data: {e}");
+        let data = match (ty.type_char(), size) {
+            (npyz::TypeChar::Float, 4) => {
+                NpyData::F32(c_order(file.into_vec().map_err(read)?, &shape, fortran))
             }
+            (npyz::TypeChar::Float, 8) => {
+                NpyData::F64(c_order(file.into_vec().map_err(read)?, &shape, fortran))
+            }
+            (npyz::TypeChar::Uint, 2) => {
+                NpyData::U16(c_order(file.into_vec().map_err(read)?, &shape, fortran))
+            }
+            _ => return Err(format!("unsupported dtype {ty} (supported: f4, f8, u2)")),
         };
         Ok(Self { shape, data })
     }
@@ -106,35 +88,96 @@ impl Npy {
         }
     }
 
-    /// Serialises as a version-1 `.npy` (for tests and tools).
+    /// Serialises as a C-order little-endian `.npy` through npyz (for tests and tools).
     pub fn to_bytes(&self) -> Vec<u8> {
-        let (descr, body): (&str, Vec<u8>) = match &self.data {
-            NpyData::F32(v) => ("<f4", v.iter().flat_map(|x| x.to_le_bytes()).collect()),
-            NpyData::F64(v) => ("<f8", v.iter().flat_map(|x| x.to_le_bytes()).collect()),
-            NpyData::U16(v) => ("<u2", v.iter().flat_map(|x| x.to_le_bytes()).collect()),
-        };
-        let shape = match self.shape.len() {
-            1 => format!("({},)", self.shape[0]),
-            _ => format!(
-                "({})",
-                self.shape
-                    .iter()
-                    .map(|d| d.to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
-        };
-        let mut h = format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape}, }}");
-        while (10 + h.len() + 1) % 64 != 0 {
-            h.push(' ');
+        fn write<T: npyz::AutoSerialize>(shape: &[usize], v: &[T]) -> Vec<u8> {
+            let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
+            let mut out = Vec::new();
+            use npyz::WriterBuilder;
+            let mut w = npyz::WriteOptions::new()
+                .default_dtype()
+                .shape(&shape)
+                .writer(&mut out)
+                .begin_nd()
+                .expect("writing to memory");
+            w.extend(v).expect("writing to memory");
+            w.finish().expect("writing to memory");
+            out
         }
-        h.push('\n');
-        let mut out = b"\x93NUMPY\x01\x00".to_vec();
-        out.extend_from_slice(&(h.len() as u16).to_le_bytes());
-        out.extend_from_slice(h.as_bytes());
-        out.extend_from_slice(&body);
-        out
+        match &self.data {
+            NpyData::F32(v) => write(&self.shape, v),
+            NpyData::F64(v) => write(&self.shape, v),
+            NpyData::U16(v) => write(&self.shape, v),
+        }
     }
+}
+
+/// The header text and where the data start, the header's declared length checked against the
+/// file (npyz allocates it first).
+fn header_text(b: &[u8]) -> Result<(&str, usize), String> {
+    if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
+        return Err("missing the \\x93NUMPY magic".into());
+    }
+    let (len, start) = match b[6] {
+        1 => (u16::from_le_bytes([b[8], b[9]]) as usize, 10),
+        2 | 3 if b.len() >= 12 => (u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize, 12),
+        2 | 3 => return Err("truncated header".into()),
+        v => return Err(format!("unsupported format version {v}")),
+    };
+    if len > MAX_HEADER {
+        return Err(format!("header of {len} bytes (at most {MAX_HEADER})"));
+    }
+    let h = b.get(start..start + len).ok_or("truncated header")?;
+    let text = std::str::from_utf8(h).map_err(|_| "header is not text")?;
+    Ok((text, start + len))
+}
+
+/// The element count of a shape tuple's text, checked: npyz multiplies it unchecked.
+fn shape_count(shape: &str) -> Result<u64, String> {
+    shape
+        .trim_matches(|c| c == '(' || c == ')')
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .try_fold(1u64, |a, d| match d.trim_end_matches('L').parse::<u64>() {
+            Ok(d) => a
+                .checked_mul(d)
+                .ok_or_else(|| format!("shape {shape} overflows")),
+            // Not a plain count: npyz's parser says what is wrong with it.
+            Err(_) => Ok(a),
+        })
+}
+
+/// `v` (stored in `shape`, Fortran order when `fortran`) in C order.
+fn c_order<T: Copy>(v: Vec<T>, shape: &[usize], fortran: bool) -> Vec<T> {
+    if !fortran || shape.len() < 2 {
+        return v;
+    }
+    // Fortran strides: the first axis is contiguous.
+    let mut strides = vec![1usize; shape.len()];
+    for k in 1..shape.len() {
+        strides[k] = strides[k - 1] * shape[k - 1];
+    }
+    let mut index = vec![0usize; shape.len()];
+    let mut out = Vec::with_capacity(v.len());
+    for _ in 0..v.len() {
+        out.push(
+            v[index
+                .iter()
+                .zip(&strides)
+                .map(|(i, s)| i * s)
+                .sum::<usize>()],
+        );
+        // The next C-order index: the last axis runs fastest.
+        for k in (0..shape.len()).rev() {
+            index[k] += 1;
+            if index[k] < shape[k] {
+                break;
+            }
+            index[k] = 0;
+        }
+    }
+    out
 }
 
 /// The value text of `'key': value` in the header's Python dict literal.
@@ -175,5 +218,100 @@ mod tests {
         assert!(Npy::parse(b"hello world").unwrap_err().contains("magic"));
         let bad = String::from_utf8_lossy(&b).replace("<f4", "<c8");
         assert!(Npy::parse(bad.as_bytes()).is_err());
+        let u = Npy {
+            shape: vec![2, 2],
+            data: NpyData::U16(vec![1, 2, 3, 65535]),
+        };
+        assert_eq!(Npy::parse(&u.to_bytes()).unwrap(), u);
+    }
+
+    /// A version-1 `.npy` with this header dict and data.
+    fn with_header(dict: &str, data: &[u8]) -> Vec<u8> {
+        let mut h = dict.to_string();
+        while (10 + h.len() + 1) % 64 != 0 {
+            h.push(' ');
+        }
+        h.push('\n');
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend_from_slice(&(h.len() as u16).to_le_bytes());
+        out.extend_from_slice(h.as_bytes());
+        out.extend_from_slice(data);
+        out
+    }
+
+    #[test]
+    fn byte_order_and_fortran_order() {
+        // 2 x 3, big-endian f8, Fortran order: stored column by column.
+        let stored = [0.0f64, 3.0, 1.0, 4.0, 2.0, 5.0];
+        let data: Vec<u8> = stored.iter().flat_map(|x| x.to_be_bytes()).collect();
+        let b = with_header(
+            "{'descr': '>f8', 'fortran_order': True, 'shape': (2, 3), }",
+            &data,
+        );
+        let n = Npy::parse(&b).unwrap();
+        assert_eq!(n.shape, vec![2, 3]);
+        assert_eq!(n.data, NpyData::F64(vec![0.0, 1.0, 2.0, 3.0, 4.0, 5.0]));
+        // 2 x 2 x 2 Fortran: element (i, j, k) at i + 2 j + 4 k.
+        let stored: Vec<u16> = (0..8).collect();
+        let data: Vec<u8> = stored.iter().flat_map(|x| x.to_le_bytes()).collect();
+        let b = with_header(
+            "{'descr': '<u2', 'fortran_order': True, 'shape': (2, 2, 2), }",
+            &data,
+        );
+        let NpyData::U16(v) = Npy::parse(&b).unwrap().data else {
+            panic!("u2")
+        };
+        assert_eq!(v, vec![0, 4, 2, 6, 1, 5, 3, 7]);
+    }
+
+    #[test]
+    fn hostile_headers_are_errors_before_any_allocation() {
+        let cases: &[(&str, usize, &str)] = &[
+            // Shape whose element count overflows (npyz would multiply it unchecked).
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (4294967296, 4294967296), }",
+                0,
+                "overflows",
+            ),
+            // Size vs payload: a 1e9-element array in 16 bytes.
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (1000000000,), }",
+                16,
+                "needs 4000000000",
+            ),
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (3, -1), }",
+                0,
+                "",
+            ),
+            (
+                "{'descr': '|O', 'fortran_order': False, 'shape': (1,), }",
+                8,
+                "dtype",
+            ),
+            (
+                "{'descr': '<i4', 'fortran_order': False, 'shape': (1,), }",
+                4,
+                "dtype",
+            ),
+            ("{'descr': '<f4', 'shape': (1,), }", 4, "fortran_order"),
+            (
+                "{'descr': '<f4', 'fortran_order': False, 'shape': (1,",
+                4,
+                "",
+            ),
+        ];
+        for (dict, n, want) in cases {
+            let e = Npy::parse(&with_header(dict, &vec![0; *n])).unwrap_err();
+            assert!(e.contains(want), "{dict}: {e}");
+        }
+        // A header that claims 4 GiB (version 2: u32 length) in a 20-byte file.
+        let mut b = b"\x93NUMPY\x02\x00".to_vec();
+        b.extend_from_slice(&u32::MAX.to_le_bytes());
+        b.extend_from_slice(b"{'descr'");
+        let e = Npy::parse(&b).unwrap_err();
+        assert!(e.contains("header of 4294967295 bytes"), "{e}");
+        let e = Npy::parse(b"\x93NUMPY\x09\x00\x00\x00").unwrap_err();
+        assert!(e.contains("version 9"), "{e}");
     }
 }

@@ -626,3 +626,51 @@ fn the_shipped_cell_config_loads_and_moves_nothing_by_default() {
         .unwrap()
         .ends_with("config/tls/ca.pem"));
 }
+
+/// .npy arrays written by numpy (versions 1-3, both byte orders, C and Fortran order) and
+/// camera files written by OpenCV's FileStorage read back as what their writers hold.
+#[test]
+fn files_written_by_numpy_and_opencv_read_back_equal() {
+    use drivers::npy::Npy;
+    let dir = tmp("file-writers");
+    let child = spawn_peer("file_writers.py", &[dir.display().to_string()]);
+    let report = peer_report(child, "numpy / OpenCV writers");
+    let nums = |v: &serde_json::Value| -> Vec<f64> {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    let arrays = report["npy"].as_array().unwrap();
+    assert!(arrays.len() >= 37, "{report}");
+    for a in arrays {
+        let f = a["file"].as_str().unwrap();
+        let n = Npy::read(&dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        let shape: Vec<usize> = nums(&a["shape"]).iter().map(|&d| d as usize).collect();
+        assert_eq!(n.shape, shape, "{f}");
+        let (got, want) = (n.to_f64(), nums(&a["values"]));
+        assert_eq!(got.len(), want.len(), "{f}");
+        // serde_json reads decimal text to within an ulp (no `float_roundtrip`).
+        if let Some(i) = (0..got.len()).find(|&i| (got[i] - want[i]).abs() > 1e-15 * want[i].abs())
+        {
+            panic!("{f}: element {i} is {} (numpy wrote {})", got[i], want[i]);
+        }
+    }
+    for y in report["yaml"].as_array().unwrap() {
+        let f = y["file"].as_str().unwrap();
+        let ci =
+            drivers::yaml::read_camera_info(&dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+        assert_eq!((ci.width, ci.height), (640, 480), "{f}");
+        assert_eq!(ci.k.to_vec(), nums(&y["k"]), "{f}");
+        assert_eq!(ci.d, nums(&y["d"]), "{f}");
+        assert_eq!(ci.distortion_model, y["model"].as_str().unwrap(), "{f}");
+    }
+    eprintln!(
+        "read back {} arrays written by numpy {} and {} camera files by OpenCV {}",
+        arrays.len(),
+        report["numpy"],
+        report["yaml"].as_array().unwrap().len(),
+        report["opencv"]
+    );
+}

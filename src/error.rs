@@ -60,6 +60,9 @@ pub enum HydraError {
     /// The live cell: unreachable, incomplete, or motion not allowed.
     #[error("{0}")]
     Cell(String),
+    /// A picture that could not be drawn.
+    #[error("plot {0}")]
+    Plot(String),
 }
 
 impl HydraError {

@@ -16,6 +16,7 @@ pub mod observe;
 pub mod outputs;
 pub mod pipeline;
 pub mod plan;
+pub mod plot;
 pub mod publish;
 pub mod register;
 pub mod render;

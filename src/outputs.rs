@@ -1,6 +1,7 @@
 //! What a calibration leaves on disk: the result (atomic; the previous one kept in
 //! `history/`), a rejected result beside it when the gates fail, overlay PNGs (the posed
-//! robot's outline at the result over each captured image) and a short report.
+//! robot's outline at the result over each captured image), the report's pictures and a short
+//! report linking them.
 
 use std::path::{Path, PathBuf};
 
@@ -220,6 +221,34 @@ pub fn write_overlays(
             Ok(p)
         })
         .collect()
+}
+
+/// The report's pictures in `dir`: `residuals.png` (each configuration's residual and inlier
+/// share) and `poses_top.png` (the robot's poses and the camera seen from above).
+pub fn write_pictures(
+    dir: &Path,
+    model: &RobotModel,
+    caps: &[Capture],
+    r: &CalibrationResult,
+) -> Result<Vec<PathBuf>, HydraError> {
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let residuals = dir.join("residuals.png");
+    crate::plot::session::residuals(&residuals, r)?;
+    let poses: Vec<crate::plot::session::Pose> = caps
+        .iter()
+        .map(|c| {
+            let what = format!("configuration {}", c.index);
+            Ok(crate::plot::session::Pose {
+                index: c.index,
+                q: model
+                    .robot
+                    .joint_values(&c.joints.name, &c.joints.position, &what)?,
+            })
+        })
+        .collect::<Result<_, HydraError>>()?;
+    let top = dir.join("poses_top.png");
+    crate::plot::session::top_view(&top, &model.robot, &poses, &r.transform())?;
+    Ok(vec![residuals, top])
 }
 
 /// A short Markdown report.

@@ -98,7 +98,7 @@ pub fn run(a: Args) -> Result<(), HydraError> {
     let report = bench::run(&sections, &protocol, cfg.seed, |s| eprintln!("bench: {s}"))?;
     emit(&report.table(), a.output.as_deref(), &report)?;
     if let Some(p) = a.plot {
-        crate::sim::plot::write(&p, &report)?;
+        crate::plot::bench::write(&p, &report)?;
     }
     Ok(())
 }

@@ -49,6 +49,8 @@ pub struct CalibrateOutcome {
     /// The simulated cell's truth (`session.cell = "sim"`).
     pub truth: Option<Isometry3<f64>>,
     pub bag: Option<PathBuf>,
+    /// The report's pictures (residuals, poses from above), where they were written.
+    pub pictures: Vec<PathBuf>,
 }
 
 /// What a session bag records whole: joint states, camera info and tf (small messages).
@@ -301,11 +303,23 @@ pub async fn calibrate_cell(
         }
         None => None,
     };
-    if let Err(e) = overlays
+    let overlay_files = match overlays
         .and_then(|images| outputs::write_overlays(&dir, &outcome.recording.captures, &images))
     {
-        warnings.push(format!("overlays not written: {e}"));
-    }
+        Ok(files) => files,
+        Err(e) => {
+            warnings.push(format!("overlays not written: {e}"));
+            Vec::new()
+        }
+    };
+    let pictures = match outputs::write_pictures(&dir, &model, &outcome.recording.captures, &result)
+    {
+        Ok(files) => files,
+        Err(e) => {
+            warnings.push(format!("pictures not written: {e}"));
+            Vec::new()
+        }
+    };
     let truth = sim.as_ref().map(|s| s.truth);
     let mut lines = vec![
         "# Hydra calibration report".to_string(),
@@ -345,8 +359,39 @@ pub async fn calibrate_cell(
         ));
     }
     lines.extend(warnings.iter().map(|w| format!("- warning: {w}")));
-    if let Err(e) = outputs::write_report(&dir, &lines) {
-        warnings.push(format!("report not written: {e}"));
+    let name = |p: &PathBuf| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default()
+    };
+    for (p, what) in pictures.iter().zip([
+        "Residuals per configuration",
+        "Robot poses and camera from above",
+    ]) {
+        lines.push(String::new());
+        lines.push(format!("## {what}"));
+        lines.push(String::new());
+        lines.push(format!("![{what}]({})", name(p)));
+    }
+    if !overlay_files.is_empty() {
+        lines.push(String::new());
+        lines.push("## Overlays (the robot at the result over each capture)".into());
+        lines.push(String::new());
+        for p in &overlay_files {
+            lines.push(format!("![{}]({})", name(p), name(p)));
+        }
+    }
+    match outputs::write_report(&dir, &lines) {
+        Ok(p) => progress(&format!(
+            "report {} with its pictures {}",
+            p.display(),
+            pictures
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )),
+        Err(e) => warnings.push(format!("report not written: {e}")),
     }
     for w in &warnings {
         progress(w);
@@ -359,6 +404,7 @@ pub async fn calibrate_cell(
         dir,
         truth,
         bag,
+        pictures,
     })
 }
 
@@ -406,6 +452,10 @@ pub fn run(a: Args) -> Result<(), HydraError> {
             );
         }
         println!("outputs in {}", out.dir.display());
+        println!("report: {}", out.dir.join("report.md").display());
+        for p in &out.pictures {
+            println!("picture: {}", p.display());
+        }
         if out.rejected_because.is_empty() {
             Ok(())
         } else {

@@ -135,6 +135,22 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
+/// The `p` quantile (0..1) of `v`, interpolated linearly between order statistics (numpy's
+/// default); NaN for no values.
+pub fn percentile(v: &[f64], p: f64) -> f64 {
+    let mut v: Vec<f64> = v.iter().copied().filter(|x| !x.is_nan()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let at = p.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (i, f) = (at.floor() as usize, at.fract());
+    match v.get(i + 1) {
+        Some(next) => v[i] + f * (next - v[i]),
+        None => v[i],
+    }
+}
+
 /// A `[bench]` robot's URDF tree.
 pub(crate) fn bench_robot(br: &BenchRobot) -> Result<Robot, HydraError> {
     let packages = br

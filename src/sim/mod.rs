@@ -8,7 +8,6 @@ pub mod devices;
 pub mod gate_bench;
 pub mod job;
 pub mod motion_bench;
-pub mod plot;
 pub mod protocol;
 pub mod record;
 pub mod scene;

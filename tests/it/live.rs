@@ -337,8 +337,24 @@ async fn calibrate_from_a_cold_start_on_the_simulated_cell() {
     let result: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
     assert_eq!(result["parent_frame"], "link_base");
-    assert!(dir.join("report.md").exists());
     assert!(dir.join("overlay_0.png").exists());
+    // The report links its pictures, which decode to their sizes with something drawn.
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for (file, size) in [
+        ("residuals.png", hydra::plot::session::RESIDUALS_SIZE),
+        ("poses_top.png", hydra::plot::session::TOP_VIEW_SIZE),
+        ("overlay_0.png", (0, 0)),
+    ] {
+        assert!(report.contains(&format!("]({file})")), "{file}: {report}");
+        if size.0 > 0 {
+            assert_picture(
+                &dir.join(file),
+                size,
+                out.session.recording.captures.len().min(2),
+            );
+        }
+    }
+    assert_eq!(out.pictures.len(), 2);
     let bag_path = out.bag.clone().unwrap();
     let bag = Bag::open(&bag_path).unwrap();
     assert!(bag.topics["/joint_states"].messages.len() > 100);

@@ -149,9 +149,8 @@ fn small_benchmark_preset() {
         .table()
         .contains("success = translation error <= 10 mm"));
     let png = tmp("plot").join("bench.png");
-    hydra::sim::plot::write(&png, &report).unwrap();
-    let img = image::open(&png).unwrap();
-    assert_eq!((img.width(), img.height()), (1000, 420));
+    hydra::plot::bench::write(&png, &report).unwrap();
+    assert_picture(&png, hydra::plot::bench::SIZE, 1);
 }
 
 #[tokio::test(start_paused = true)]

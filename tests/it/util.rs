@@ -182,3 +182,36 @@ pub fn read_bag_with_peers(path: &Path) -> serde_json::Value {
     );
     report
 }
+
+/// A plot at `path` decodes to `size`, has text (dark pixels) in its title band and its axes'
+/// label bands, and at least `series` of the palette's colours drawn in quantity.
+pub fn assert_picture(path: &Path, size: (u32, u32), series: usize) {
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgb8();
+    assert_eq!(img.dimensions(), size, "{}", path.display());
+    let (w, h) = size;
+    let dark = |x0: u32, y0: u32, x1: u32, y1: u32| {
+        (y0..y1)
+            .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0.iter().all(|&c| c < 90))
+            .count()
+    };
+    assert!(dark(0, 0, w, 40) > 200, "{}: no title", path.display());
+    // Tick labels and the axis title along the bottom and the left.
+    assert!(
+        dark(0, h - 80, w, h) > 500,
+        "{}: no x axis labels",
+        path.display()
+    );
+    assert!(
+        dark(0, 40, 90, h - 80) > 500,
+        "{}: no y axis labels",
+        path.display()
+    );
+    let drawn = hydra::plot::PALETTE
+        .iter()
+        .filter(|c| img.pixels().filter(|p| p.0 == [c.0, c.1, c.2]).count() > 150)
+        .count();
+    assert!(drawn >= series, "{}: {drawn} series drawn", path.display());
+}

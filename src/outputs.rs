@@ -224,13 +224,14 @@ pub fn write_overlays(
 }
 
 /// The report's pictures in `dir`: `residuals.png` (each configuration's residual and inlier
-/// share) and `poses_top.png` (the robot's poses and the camera seen from above).
+/// share) and `poses_top.png` (the robot's poses and the camera seen from above), each with
+/// its title.
 pub fn write_pictures(
     dir: &Path,
     model: &RobotModel,
     caps: &[Capture],
     r: &CalibrationResult,
-) -> Result<Vec<PathBuf>, HydraError> {
+) -> Result<Vec<(PathBuf, &'static str)>, HydraError> {
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let residuals = dir.join("residuals.png");
     crate::plot::session::residuals(&residuals, r)?;
@@ -248,7 +249,10 @@ pub fn write_pictures(
         .collect::<Result<_, HydraError>>()?;
     let top = dir.join("poses_top.png");
     crate::plot::session::top_view(&top, &model.robot, &poses, &r.transform())?;
-    Ok(vec![residuals, top])
+    Ok(vec![
+        (residuals, "Residuals per configuration"),
+        (top, "Robot poses and camera from above"),
+    ])
 }
 
 /// A short Markdown report.

@@ -33,9 +33,7 @@ impl Npy {
     /// and the data's length against the shape (before anything of that size is allocated).
     pub fn parse(b: &[u8]) -> Result<Self, String> {
         let (header, data_start) = header_text(b)?;
-        if let Some(shape) = dict_value(header, "shape") {
-            shape_count(shape)?;
-        }
+        check_tuples(header)?;
         let file = npyz::NpyFile::new(b).map_err(|e| e.to_string())?;
         let shape: Vec<usize> = file
             .shape()
@@ -132,20 +130,23 @@ fn header_text(b: &[u8]) -> Result<(&str, usize), String> {
     Ok((text, start + len))
 }
 
-/// The element count of a shape tuple's text, checked: npyz multiplies it unchecked.
-fn shape_count(shape: &str) -> Result<u64, String> {
-    shape
-        .trim_matches(|c| c == '(' || c == ')')
-        .split(',')
-        .map(str::trim)
-        .filter(|s| !s.is_empty())
-        .try_fold(1u64, |a, d| match d.trim_end_matches('L').parse::<u64>() {
-            Ok(d) => a
-                .checked_mul(d)
-                .ok_or_else(|| format!("shape {shape} overflows")),
-            // Not a plain count: npyz's parser says what is wrong with it.
-            Err(_) => Ok(a),
-        })
+/// Every tuple of the header (the shape, and any inside a string or a dtype that might hide
+/// it from a simple scan) must have an element count that fits: npyz multiplies the shape
+/// unchecked (a panic with overflow checks, a wrong count without).
+fn check_tuples(header: &str) -> Result<(), String> {
+    for (i, _) in header.match_indices('(') {
+        let Some(end) = header[i..].find(')') else {
+            continue;
+        };
+        let tuple = &header[i + 1..i + end];
+        tuple
+            .split(',')
+            .map(str::trim)
+            .filter_map(|d| d.trim_end_matches('L').parse::<u64>().ok())
+            .try_fold(1u64, |a, d| a.checked_mul(d))
+            .ok_or_else(|| format!("shape ({tuple}) overflows"))?;
+    }
+    Ok(())
 }
 
 /// `v` (stored in `shape`, Fortran order when `fortran`) in C order.
@@ -180,23 +181,6 @@ fn c_order<T: Copy>(v: Vec<T>, shape: &[usize], fortran: bool) -> Vec<T> {
     out
 }
 
-/// The value text of `'key': value` in the header's Python dict literal.
-fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
-    let at = header
-        .find(&format!("'{key}'"))
-        .or_else(|| header.find(&format!("\"{key}\"")))?;
-    let rest = header[at + key.len() + 2..]
-        .trim_start()
-        .strip_prefix(':')?
-        .trim_start();
-    let end = if rest.starts_with('(') {
-        rest.find(')')? + 1
-    } else {
-        rest.find([',', '}'])?
-    };
-    Some(&rest[..end])
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -223,6 +207,25 @@ mod tests {
             data: NpyData::U16(vec![1, 2, 3, 65535]),
         };
         assert_eq!(Npy::parse(&u.to_bytes()).unwrap(), u);
+    }
+
+    #[test]
+    fn a_broken_file_is_an_error_naming_it() {
+        let dir = std::env::temp_dir().join(format!("hydra-npy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("depth_3.npy");
+        let a = Npy {
+            shape: vec![4, 4],
+            data: NpyData::F32(vec![1.0; 16]),
+        };
+        let b = a.to_bytes();
+        std::fs::write(&p, &b[..b.len() - 5]).unwrap();
+        let e = Npy::read(&p).unwrap_err().to_string();
+        assert!(e.contains("depth_3.npy") && e.contains("needs 64"), "{e}");
+        std::fs::write(&p, b"not numpy at all").unwrap();
+        let e = Npy::read(&p).unwrap_err().to_string();
+        assert!(e.contains("depth_3.npy") && e.contains("magic"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// A version-1 `.npy` with this header dict and data.
@@ -283,6 +286,12 @@ mod tests {
                 "{'descr': '<f4', 'fortran_order': False, 'shape': (3, -1), }",
                 0,
                 "",
+            ),
+            // The shape behind a decoy in a string (what a scan for the first 'shape' sees).
+            (
+                "{'descr': '<f4', 'x': \"'shape': (1,)\", 'fortran_order': False, 'shape': (4294967296, 4294967296), }",
+                0,
+                "overflows",
             ),
             (
                 "{'descr': '|O', 'fortran_order': False, 'shape': (1,), }",

@@ -309,7 +309,12 @@ fn kalibr(root: &Node) -> Result<CameraInfo, String> {
     let cams: Vec<String> = m
         .keys()
         .filter_map(|k| match untagged(k) {
-            Yaml::Value(Scalar::String(s)) if s.starts_with("cam") => Some(s.to_string()),
+            Yaml::Value(Scalar::String(s))
+                if s.strip_prefix("cam")
+                    .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit())) =>
+            {
+                Some(s.to_string())
+            }
             _ => None,
         })
         .collect();

@@ -364,10 +364,7 @@ pub async fn calibrate_cell(
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default()
     };
-    for (p, what) in pictures.iter().zip([
-        "Residuals per configuration",
-        "Robot poses and camera from above",
-    ]) {
+    for (p, what) in &pictures {
         lines.push(String::new());
         lines.push(format!("## {what}"));
         lines.push(String::new());
@@ -387,7 +384,7 @@ pub async fn calibrate_cell(
             p.display(),
             pictures
                 .iter()
-                .map(|p| p.display().to_string())
+                .map(|p| p.0.display().to_string())
                 .collect::<Vec<_>>()
                 .join(", ")
         )),
@@ -404,7 +401,7 @@ pub async fn calibrate_cell(
         dir,
         truth,
         bag,
-        pictures,
+        pictures: pictures.into_iter().map(|p| p.0).collect(),
     })
 }
 

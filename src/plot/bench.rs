@@ -108,11 +108,28 @@ fn success_panel(area: &Area, xs: &Ns, all: &[Series]) -> Result<(), String> {
         chart
             .draw_series(LineSeries::new(pts.clone(), c.stroke_width(3)))
             .map_err(err)?;
+        // Earlier series' markers larger: where rates coincide (all at 100 %) each shows.
+        let r = 4 + 3 * (all.len() - 1 - i) as i32;
         chart
-            .draw_series(pts.iter().map(|p| Circle::new(*p, 5, c.filled())))
+            .draw_series(pts.iter().map(|p| Circle::new(*p, r, c.filled())))
             .map_err(err)?;
     }
     Ok(())
+}
+
+/// A tick label of a log axis: 1, 2 and 5 times a power of ten, with as many decimals as it
+/// needs; the other ticks (grid lines of the decade) unlabelled.
+fn log_label(v: f64) -> String {
+    if !(v > 0.0) {
+        return String::new();
+    }
+    let e = v.log10().floor();
+    let m = v / 10f64.powf(e);
+    if [1.0, 2.0, 5.0, 10.0].iter().any(|k| (m - k).abs() < 1e-6) {
+        format!("{v:.*}", (-e).max(0.0) as usize)
+    } else {
+        String::new()
+    }
 }
 
 /// An error panel: the median per N as a line, the band up to the 90th percentile shaded.
@@ -121,6 +138,7 @@ fn error_panel<Y>(
     (title, unit): (&str, &str),
     xs: &Ns,
     ys: Y,
+    log: bool,
     all: &[Series],
     pick: fn(&Stats) -> (f64, f64),
 ) -> Result<(), String>
@@ -142,6 +160,15 @@ where
         .x_desc("configurations N")
         .y_desc(format!("error ({unit}): median, band to 90th pct."))
         .x_label_formatter(&|v| xs.label(v))
+        .y_label_formatter(&|v| {
+            if log {
+                log_label(*v)
+            } else {
+                // Ticks as printed by a person: 0.3, not 0.30000000000000004.
+                let t = format!("{v:.4}");
+                t.trim_end_matches('0').trim_end_matches('.').to_string()
+            }
+        })
         .label_style((FONT, 15))
         .axis_desc_style((FONT, 16))
         .draw()
@@ -198,9 +225,17 @@ fn draw_errors(
     let hi = v.iter().copied().fold(0.0, f64::max);
     if lo > 0.0 && hi / lo >= 10.0 {
         let r = (lo / 1.5)..(hi * 1.5);
-        error_panel(area, labels, xs, r.log_scale(), all, pick)
+        error_panel(area, labels, xs, r.log_scale(), true, all, pick)
     } else {
-        error_panel(area, labels, xs, 0.0..(hi * 1.15).max(1e-3), all, pick)
+        error_panel(
+            area,
+            labels,
+            xs,
+            0.0..(hi * 1.15).max(1e-3),
+            false,
+            all,
+            pick,
+        )
     }
 }
 
@@ -314,6 +349,11 @@ mod tests {
             let n = img.pixels().filter(|p| p.0 == [c.0, c.1, c.2]).count();
             assert!(n > 300, "{c:?}: {n} pixels");
         }
+        assert_eq!(log_label(0.02), "0.02");
+        assert_eq!(log_label(0.5), "0.5");
+        assert_eq!(log_label(10.0), "10");
+        assert_eq!(log_label(0.30000000000000004), "");
+        assert_eq!(log_label(3.0), "");
         let s = series(&report);
         assert_eq!(s.len(), 2);
         assert_eq!(s[0].points.len(), 3);

@@ -5,6 +5,7 @@
 use std::ops::Range;
 use std::path::Path;
 
+use plotters::coord::combinators::BindKeyPoints;
 use plotters::coord::ranged1d::{AsRangedCoord, ValueFormatter};
 use plotters::prelude::*;
 
@@ -92,7 +93,7 @@ fn success_panel(area: &Area, xs: &Ns, all: &[Series]) -> Result<(), String> {
         .map_err(err)?;
     chart
         .configure_mesh()
-        .light_line_style(WHITE)
+        .light_line_style(RGBColor(235, 235, 235))
         .x_labels((xs.hi - xs.lo + 3) as usize)
         .x_desc("configurations N")
         .y_desc("runs within the criterion (%)")
@@ -132,6 +133,27 @@ fn log_label(v: f64) -> String {
     }
 }
 
+/// Ticks of a log axis over `r`: 1, 2 and 5 times the powers of ten (labelled), and the other
+/// multiples (grid lines only).
+fn log_ticks(r: &Range<f64>) -> (Vec<f64>, Vec<f64>) {
+    let (mut bold, mut light) = (Vec::new(), Vec::new());
+    let first = r.start.log10().floor() as i32;
+    let last = r.end.log10().ceil() as i32;
+    for e in first..=last {
+        for m in 1..10 {
+            let v = f64::from(m) * 10f64.powi(e);
+            if r.contains(&v) {
+                if matches!(m, 1 | 2 | 5) {
+                    bold.push(v);
+                } else {
+                    light.push(v);
+                }
+            }
+        }
+    }
+    (bold, light)
+}
+
 /// An error panel: the median per N as a line, the band up to the 90th percentile shaded.
 fn error_panel<Y>(
     area: &Area,
@@ -155,7 +177,7 @@ where
         .map_err(err)?;
     chart
         .configure_mesh()
-        .light_line_style(WHITE)
+        .light_line_style(RGBColor(235, 235, 235))
         .x_labels((xs.hi - xs.lo + 3) as usize)
         .x_desc("configurations N")
         .y_desc(format!("error ({unit}): median, band to 90th pct."))
@@ -225,7 +247,10 @@ fn draw_errors(
     let hi = v.iter().copied().fold(0.0, f64::max);
     if lo > 0.0 && hi / lo >= 10.0 {
         let r = (lo / 1.5)..(hi * 1.5);
-        error_panel(area, labels, xs, r.log_scale(), true, all, pick)
+        // The ticks set here: plotters' own log ticks leave out the lowest decade.
+        let (bold, light) = log_ticks(&r);
+        let ys = r.log_scale().with_key_points(bold).with_light_points(light);
+        error_panel(area, labels, xs, ys, true, all, pick)
     } else {
         error_panel(
             area,
@@ -354,6 +379,9 @@ mod tests {
         assert_eq!(log_label(10.0), "10");
         assert_eq!(log_label(0.30000000000000004), "");
         assert_eq!(log_label(3.0), "");
+        let (bold, light) = log_ticks(&(0.27..12.0));
+        assert_eq!(bold, vec![0.5, 1.0, 2.0, 5.0, 10.0]);
+        assert_eq!(light.len(), 12);
         let s = series(&report);
         assert_eq!(s.len(), 2);
         assert_eq!(s[0].points.len(), 3);

@@ -121,7 +121,7 @@ fn success_panel(area: &Area, xs: &Ns, all: &[Series]) -> Result<(), String> {
 /// A tick label of a log axis: 1, 2 and 5 times a power of ten, with as many decimals as it
 /// needs; the other ticks (grid lines of the decade) unlabelled.
 fn log_label(v: f64) -> String {
-    if !(v > 0.0) {
+    if v.is_nan() || v <= 0.0 {
         return String::new();
     }
     let e = v.log10().floor();

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Builds the fuzz targets and runs each for $1 seconds (default 20) from fresh seeds, with
-# libFuzzer's memory limits: a panic, an abort or an allocation past them fails the run.
+# libFuzzer's memory limits and a 30 s limit per input: a panic, an abort, an allocation past
+# them or an input that takes longer fails the run.
 # Needs cargo-fuzz (`cargo install cargo-fuzz --locked`); the stable toolchain, no sanitizer.
 set -euo pipefail
 cd "$(dirname "$0")"
@@ -16,5 +17,5 @@ for t in cdr images config robot bag files; do
   case $t in robot) len=65536 ;; bag) len=300000 ;; config | files) len=8192 ;; esac
   echo "fuzz $t: ${seconds} s"
   cargo fuzz run -s none "$t" "$corpus" -- -max_total_time="$seconds" \
-    -rss_limit_mb=2048 -malloc_limit_mb=1024 -max_len="$len" 2>&1 | tail -n 3
+    -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=30 -max_len="$len" 2>&1 | tail -n 3
 done

@@ -33,6 +33,7 @@ impl Npy {
     /// and the data's length against the shape (before anything of that size is allocated).
     pub fn parse(b: &[u8]) -> Result<Self, String> {
         let (header, data_start) = header_text(b)?;
+        check_nesting(header)?;
         check_tuples(header)?;
         let file = npyz::NpyFile::new(b).map_err(|e| e.to_string())?;
         let shape: Vec<usize> = file
@@ -130,6 +131,33 @@ fn header_text(b: &[u8]) -> Result<(&str, usize), String> {
     Ok((text, start + len))
 }
 
+/// Brackets nest at most this deep in a header Hydra reads: the dict, and in it the shape's
+/// tuple (structured dtypes, which Hydra does not read, nest a list of tuples of tuples).
+const MAX_NESTING: usize = 4;
+
+/// Refuses a header nested deeper than `MAX_NESTING` (outside quoted strings): npyz's parser
+/// for it (py_literal's pest grammar) backtracks exponentially on nested lists (`[1,[1,...`
+/// 100 deep ran for minutes under the fuzzer).
+fn check_nesting(header: &str) -> Result<(), String> {
+    let (mut depth, mut quote) = (0usize, None);
+    for c in header.chars() {
+        match (quote, c) {
+            (Some(q), c) if c == q => quote = None,
+            (Some(_), _) => {}
+            (None, '\'' | '"') => quote = Some(c),
+            (None, '(' | '[' | '{') => {
+                depth += 1;
+                if depth > MAX_NESTING {
+                    return Err(format!("header nested deeper than {MAX_NESTING} brackets"));
+                }
+            }
+            (None, ')' | ']' | '}') => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
 /// Every tuple of the header (the shape, and any inside a string or a dtype that might hide
 /// it from a simple scan) must have an element count that fits: npyz multiplies the shape
 /// unchecked (a panic with overflow checks, a wrong count without).
@@ -207,6 +235,30 @@ mod tests {
             data: NpyData::U16(vec![1, 2, 3, 65535]),
         };
         assert_eq!(Npy::parse(&u.to_bytes()).unwrap(), u);
+    }
+
+    /// What npyz's header parser (py_literal, a pest grammar) takes exponential time on:
+    /// nested lists; and long flat headers, which it takes in linear time.
+    #[test]
+    fn nested_headers_are_refused_before_the_literal_parser() {
+        for (unit, n) in [("[1,", 100usize), ("(", 50), ("{1:", 50)] {
+            let dict = format!(
+                "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}1,), }}",
+                unit.repeat(n)
+            );
+            let t = std::time::Instant::now();
+            let e = Npy::parse(&with_header(&dict, &[0; 4])).unwrap_err();
+            assert!(e.contains("nested"), "{unit}: {e}");
+            assert!(t.elapsed() < std::time::Duration::from_secs(1), "{unit}");
+        }
+        // Wide at the allowed depth: a value or an error, quickly.
+        let wide = format!(
+            "{{'descr': '<f4', 'fortran_order': False, 'shape': (1,), 'x': [{}], }}",
+            "[1, [2]], ".repeat(300)
+        );
+        let t = std::time::Instant::now();
+        let _ = Npy::parse(&with_header(&wide, &[0; 4]));
+        assert!(t.elapsed() < std::time::Duration::from_secs(1));
     }
 
     #[test]

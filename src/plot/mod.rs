@@ -105,7 +105,19 @@ pub fn legend(
         (FONT, 18).into_font(),
     ))
     .map_err(err)?;
-    for (i, (name, c)) in entries.iter().enumerate() {
+    // As many entries as fit; the rest counted.
+    let fit = ((area.dim_in_pixel().1 as i32 - 90) / 26).max(1) as usize;
+    if entries.len() > fit {
+        let more = format!("... and {} more", entries.len() + 1 - fit);
+        area.draw(&Text::new(
+            more,
+            (10, 60 + 26 * (fit as i32 - 1)),
+            text.clone(),
+        ))
+        .map_err(err)?;
+    }
+    let shown = if entries.len() > fit { fit - 1 } else { fit };
+    for (i, (name, c)) in entries.iter().take(shown).enumerate() {
         let y = 60 + 26 * i as i32;
         area.draw(&Rectangle::new([(10, y), (34, y + 14)], c.filled()))
             .map_err(err)?;

@@ -290,3 +290,41 @@ pub fn top_view(
         legend(&side, "poses", &entries)
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Forty configurations (more than the legend holds) and an empty report: pictures, no
+    /// error.
+    #[test]
+    fn many_poses_and_no_configurations_still_draw() {
+        let xml = r#"<robot name="r"><link name="a"/><link name="b"/>
+            <joint name="j" type="revolute"><parent link="a"/><child link="b"/>
+            <origin xyz="0.3 0 0.2"/><axis xyz="0 0 1"/>
+            <limit lower="-3" upper="3" effort="1" velocity="1"/></joint></robot>"#;
+        let robot = Robot::from_urdf_str(
+            xml,
+            Path::new("/t.urdf"),
+            None,
+            &std::collections::HashMap::new(),
+        )
+        .unwrap();
+        let poses: Vec<Pose> = (0..40)
+            .map(|i| Pose {
+                index: i,
+                q: robot
+                    .joint_values(&["j".into()], &[i as f64 * 0.1], "t")
+                    .unwrap(),
+            })
+            .collect();
+        let dir = std::env::temp_dir().join(format!("hydra-session-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cam = Isometry3::translation(1.0, 0.5, 0.8);
+        top_view(&dir.join("top.png"), &robot, &poses, &cam).unwrap();
+        let img = image::open(dir.join("top.png")).unwrap();
+        assert_eq!((img.width(), img.height()), TOP_VIEW_SIZE);
+        top_view(&dir.join("none.png"), &robot, &[], &cam).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -245,20 +245,52 @@ fn rmw(port: u16, listen: bool) -> ZenohSettings {
     in_layout(port, listen, "rmw")
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn rmw_zenoh_layout_end_to_end() {
-    let cfg = sim_config();
+/// A sim node (seed 2) serving on a fresh port in `layout`, a client node on it, the robot it
+/// serves, and that robot's first joint state.
+struct Served {
+    port: u16,
+    sim: hydra::cell::sim_node::SimNode,
+    node: std::sync::Arc<Node>,
+    joints: Vec<String>,
+    robot: ZenohRobot,
+    js: drivers::msg::JointState,
+}
+
+async fn served_robot(cfg: &Config, layout: &str) -> Served {
     let port = free_port();
-    let sim = hydra::cell::sim_node::start(&served_cell(&cfg), &rmw(port, true), 2)
+    let sim = hydra::cell::sim_node::start(&served_cell(cfg), &in_layout(port, true, layout), 2)
         .await
         .unwrap();
-    let node = Node::open(&rmw(port, false), "hydra_test").await.unwrap();
+    let node = Node::open(&in_layout(port, false, layout), "hydra_test")
+        .await
+        .unwrap();
     tokio::time::sleep(Duration::from_millis(300)).await;
     let joints = sim.cell.robot.actuated_joints();
-    let robot = ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints.clone()))
+    let robot = ZenohRobot::connect(node.clone(), topics(cfg).robot(joints.clone()))
         .await
         .unwrap();
     let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
+    Served {
+        port,
+        sim,
+        node,
+        joints,
+        robot,
+        js,
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rmw_zenoh_layout_end_to_end() {
+    let cfg = sim_config();
+    let Served {
+        port,
+        sim,
+        node,
+        joints,
+        robot,
+        js,
+    } = served_robot(&cfg, "rmw").await;
     // The simulated cell stamps with the wall clock, as its action server, tf and the
     // recorder do (issue 12: it used 1.7e9 s + elapsed).
     let lag = (drivers::msg::Time::now().nanos() - js.header.stamp.nanos()) as f64 * 1e-9;
@@ -637,18 +669,14 @@ fn type_hashes_equal_rosbags() {
 async fn an_independent_client_moves_the_sim_node_arm_in_both_layouts() {
     let cfg = sim_config();
     for layout in ["bridge", "rmw"] {
-        let port = free_port();
-        let settings = |listen: bool| in_layout(port, listen, layout);
-        let sim = hydra::cell::sim_node::start(&served_cell(&cfg), &settings(true), 2)
-            .await
-            .unwrap();
-        let node = Node::open(&settings(false), "hydra_test").await.unwrap();
-        tokio::time::sleep(Duration::from_millis(300)).await;
-        let joints = sim.cell.robot.actuated_joints();
-        let robot = ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints.clone()))
-            .await
-            .unwrap();
-        let js = robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
+        let Served {
+            port,
+            sim,
+            node: _node,
+            joints,
+            robot: _robot,
+            js,
+        } = served_robot(&cfg, layout).await;
         let goal = nearby(&sim.cell.robot, &js.positions_of(&joints).unwrap(), 0.05);
         let action = topics(&cfg).robot(joints.clone()).action;
         let csv = |v: Vec<String>| v.join(",");

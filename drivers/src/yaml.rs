@@ -63,30 +63,29 @@ fn lookup<'a, 'y>(y: &'a Yaml<'y>, key: &str, depth: usize) -> Option<&'a Yaml<'
 }
 
 impl<'a, 'y> Node<'a, 'y> {
+    /// The path of `key` below this node.
+    fn child_path(&self, key: &str) -> String {
+        if self.path.is_empty() {
+            key.to_string()
+        } else {
+            format!("{}.{key}", self.path)
+        }
+    }
+
     /// The first of `keys` that `self` holds.
     fn get(&self, keys: &[&str]) -> Option<Node<'a, 'y>> {
         keys.iter().find_map(|k| {
             lookup(self.y, k, 0).map(|y| Node {
                 y,
-                path: if self.path.is_empty() {
-                    k.to_string()
-                } else {
-                    format!("{}.{k}", self.path)
-                },
+                path: self.child_path(k),
             })
         })
     }
 
     /// The first of `keys`, or an error naming the first.
     fn need(&self, keys: &[&str]) -> Result<Node<'a, 'y>, String> {
-        self.get(keys).ok_or_else(|| {
-            let p = if self.path.is_empty() {
-                keys[0].to_string()
-            } else {
-                format!("{}.{}", self.path, keys[0])
-            };
-            format!("missing field `{p}`")
-        })
+        self.get(keys)
+            .ok_or_else(|| format!("missing field `{}`", self.child_path(keys[0])))
     }
 
     /// `f` of the first of `keys`, None when none is there.

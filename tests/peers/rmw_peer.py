@@ -173,10 +173,24 @@ def main():
     late_sub = zenoh.ext.declare_advanced_subscriber(
         session, f"{domain}/tf_static/**", on_late,
         history=zenoh.ext.HistoryConfig(detect_late_publishers=True))
-    time.sleep(2.0)
+    # The history query is answered by the publisher's cache; under load (CI runs the tests
+    # side by side on two cores) that can take longer than a fixed pause, so wait for the
+    # last result (or 15 s) instead of sleeping a guess.
+    start = time.time()
+    end = start + 15.0
+    while time.time() < end and not any(
+            "camera_3" in frames for frames in list(late)):
+        time.sleep(0.05)
+    late_after = round(time.time() - start, 3)
     late_sub.undeclare()
     if not late:
-        failures.append("a late /tf_static subscriber got nothing")
+        # Say whether the publisher's cache answers a plain query, to tell a lost history
+        # query from a cache that holds nothing.
+        direct = [str(r.ok.key_expr) if r.ok is not None else f"error {r.err.payload.to_string()}"
+                  for r in session.get(f"{domain}/tf_static/**/@adv/**", timeout=5.0,
+                                      accept_replies=zenoh.ReplyKeyExpr.ANY)]
+        failures.append(f"a late /tf_static subscriber got nothing in {late_after} s; "
+                        f"a direct query of the caches got {direct}")
 
     tokens = [str(r.ok.key_expr) for r in session.liveliness().get(f"@ros2_lv/{domain}/**", timeout=3.0)
               if r.ok is not None]
@@ -250,6 +264,7 @@ def main():
         "service": service,
         "graph": graph,
         "late_tf_static": late,
+        "late_after_s": late_after,
     }
     finish(report, failures)
 

@@ -6,7 +6,7 @@ use std::collections::BTreeSet;
 use crate::bag::{check_encoding, BagScan};
 use crate::image_data::ImageData;
 use crate::msg::{CameraInfo, CompressedImage, Image, JointState, RosMessage, Time};
-use crate::Error;
+use crate::{Error, RgbdFrame};
 
 /// Which topics of a ROS 2 bag hold what.
 #[derive(Clone, Debug)]
@@ -70,6 +70,15 @@ pub struct Recording {
 pub struct Dwell {
     pub start_ns: i64,
     pub end_ns: i64,
+}
+
+impl Dwell {
+    /// Whether a frame stamped `t` shows the robot at this dwell: taken after the robot had
+    /// rested `min_rest`, and before the dwell ended (give or take `match_tolerance`).
+    pub fn holds(&self, t: i64, p: &DwellParams) -> bool {
+        t >= self.start_ns + (p.min_rest * 1e9) as i64
+            && t <= self.end_ns + (p.match_tolerance * 1e9) as i64
+    }
 }
 
 /// Splits joint states (in stamp order) into dwells: runs of samples with small velocity and
@@ -181,7 +190,6 @@ impl Recording {
         let refs: Vec<(i64, &JointState)> = states.iter().map(|(t, m)| (*t, m)).collect();
         let dwells = find_dwells(&refs, p);
         let tol = (p.match_tolerance * 1e9) as i64;
-        let rest = (p.min_rest * 1e9) as i64;
         // Which messages make each capture: (stamp, depth, colour, mask, info, joints).
         struct Pick<'a> {
             t: i64,
@@ -194,10 +202,7 @@ impl Recording {
         let mut chosen = Vec::new();
         let mut skipped = Vec::new();
         for (di, d) in dwells.iter().enumerate() {
-            let Some(&(t, depth)) = depths
-                .iter()
-                .find(|(t, _)| *t >= d.start_ns + rest && *t <= d.end_ns + tol)
-            else {
+            let Some(&(t, depth)) = depths.iter().find(|(t, _)| d.holds(*t, p)) else {
                 continue; // a dwell without a camera frame is not an observed configuration
             };
             let when = format!("dwell {di} (frame at {:.3} s)", t as f64 * 1e-9);
@@ -278,6 +283,72 @@ impl Recording {
     }
 }
 
+impl Recording {
+    /// Captures from RGB-D frames in time order (a RealSense recording) and the robot's joint
+    /// states from a second source (stamp in ns, message), matched by time: per dwell, the
+    /// first frame it holds (the rule of `read_bag`). Frames outside every dwell, or in a dwell
+    /// that already has its frame, are dropped as they arrive, so memory holds one frame per
+    /// configuration however long the recording.
+    pub fn from_frames(
+        source: &str,
+        joint_topic: &str,
+        states: Vec<(i64, JointState)>,
+        frames: impl Iterator<Item = Result<RgbdFrame, Error>>,
+        p: &DwellParams,
+    ) -> Result<Self, Error> {
+        let states = by_stamp(states);
+        if states.is_empty() {
+            return Err(Error::topic(joint_topic, "has no messages"));
+        }
+        let refs: Vec<(i64, &JointState)> = states.iter().map(|(t, m)| (*t, m)).collect();
+        let dwells = find_dwells(&refs, p);
+        let tol = (p.match_tolerance * 1e9) as i64;
+        let mut taken: Vec<Option<RgbdFrame>> = vec![None; dwells.len()];
+        let (mut first, mut last, mut count) = (i64::MAX, i64::MIN, 0usize);
+        for f in frames {
+            let f = f?;
+            let t = f.stamp.nanos();
+            count += 1;
+            (first, last) = (first.min(t), last.max(t));
+            let i = dwells.partition_point(|d| d.end_ns + tol < t);
+            if let Some(d) = dwells.get(i) {
+                if d.holds(t, p) && taken[i].is_none() {
+                    taken[i] = Some(f);
+                }
+            }
+        }
+        let span = |a: i64, b: i64| format!("{:.3} .. {:.3} s", a as f64 * 1e-9, b as f64 * 1e-9);
+        let mut captures = Vec::new();
+        for f in taken.into_iter().flatten() {
+            let (_, joints) = nearest(&states, f.stamp.nanos()).expect("non-empty");
+            captures.push(Capture {
+                index: captures.len(),
+                stamp: f.stamp,
+                joints: joints.clone(),
+                depth: f.depth,
+                camera_info: f.camera_info,
+                color: f.color,
+                mask: None,
+            });
+        }
+        let mut skipped = Vec::new();
+        if captures.is_empty() && count > 0 {
+            // Two clocks that never meet: say so with both spans.
+            skipped.push(format!(
+                "no frame fell in a dwell: frames {}, joint states {} ({} dwells)",
+                span(first, last),
+                span(states[0].0, states[states.len() - 1].0),
+                dwells.len()
+            ));
+        }
+        Ok(Self {
+            source: source.to_string(),
+            captures,
+            skipped,
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -319,6 +390,57 @@ mod tests {
         );
         assert_eq!(d[1].start_ns, 100 * s);
         assert!(d.len() > 3, "creep must break the dwell: {d:?}");
+    }
+
+    fn frame(t: i64) -> RgbdFrame {
+        RgbdFrame {
+            stamp: Time::from_nanos(t),
+            frame_id: "cam".into(),
+            depth: Image::default(),
+            color: None,
+            camera_info: CameraInfo::default(),
+        }
+    }
+
+    #[test]
+    fn frames_from_a_second_source_are_matched_to_dwells_by_time() {
+        let s = 10_000_000; // 10 ms
+        let mut v = Vec::new();
+        for i in 0..100 {
+            v.push((i * s, js(0.0, 0.0))); // rest 0..0.99 s
+        }
+        for i in 100..150 {
+            v.push((i * s, js((i - 100) as f64 * 0.01, 1.0))); // moving
+        }
+        for i in 150..250 {
+            v.push((i * s, js(0.5, 0.0))); // rest 1.5..2.49 s
+        }
+        let p = DwellParams::default();
+        // 30 fps throughout: too early in the first dwell, in it, moving, in the second.
+        let frames = (0..75).map(|k| Ok(frame(k * 33_333_333)));
+        let r = Recording::from_frames("x.bag", "/joint_states", v.clone(), frames, &p).unwrap();
+        assert_eq!(r.captures.len(), 2, "{:?}", r.skipped);
+        let t0 = r.captures[0].stamp.nanos();
+        assert!((500_000_000..=534_000_000).contains(&t0), "{t0}");
+        assert_eq!(r.captures[0].joints.position, vec![0.0]);
+        let t1 = r.captures[1].stamp.nanos();
+        assert!((2_000_000_000..=2_034_000_000).contains(&t1), "{t1}");
+        assert_eq!(r.captures[1].joints.position, vec![0.5]);
+        // Frames on another clock (the camera's own): none lands, and the reason says so.
+        let far = (0..75).map(|k| Ok(frame(1_000_000_000_000 + k * 33_333_333)));
+        let r = Recording::from_frames("x.bag", "/joint_states", v.clone(), far, &p).unwrap();
+        assert!(r.captures.is_empty());
+        assert!(
+            r.skipped[0].contains("no frame fell in a dwell"),
+            "{:?}",
+            r.skipped
+        );
+        // A failing frame source fails the whole read; no joint states is an error.
+        let bad = [Err(Error::Other("truncated".into()))].into_iter();
+        let e = Recording::from_frames("x.bag", "/js", v, bad, &p).unwrap_err();
+        assert!(e.to_string().contains("truncated"));
+        let e = Recording::from_frames("x.bag", "/js", vec![], std::iter::empty(), &p).unwrap_err();
+        assert!(e.to_string().contains("/js"));
     }
 
     #[test]

@@ -6,9 +6,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use drivers::msg::{Time, TransformStamped};
-use drivers::ros_zenoh::{read_static, Node, ZenohCamera, ZenohRobot, ZenohSettings, ZenohTfSink};
+use drivers::ros_zenoh::{read_static, Node, ZenohRobot, ZenohSettings, ZenohTfSink};
 use drivers::TransformSink;
 
+use crate::cell::camera::CellCamera;
 use crate::cell::ros_outputs::RosOutputs;
 use crate::cell::settings::Topics;
 use crate::error::HydraError;
@@ -18,7 +19,7 @@ use crate::report::CalibrationResult;
 pub struct LiveCell {
     pub node: Arc<Node>,
     pub robot: ZenohRobot,
-    pub camera: ZenohCamera,
+    pub camera: CellCamera,
     pub tf: ZenohTfSink,
     /// The overlay and /diagnostics.
     pub ros: Arc<RosOutputs>,
@@ -36,7 +37,7 @@ impl LiveCell {
         // Let the routes to the cell settle before subscribing.
         tokio::time::sleep(Duration::from_millis(200)).await;
         let robot = ZenohRobot::connect(node.clone(), topics.robot(joints)).await?;
-        let camera = ZenohCamera::connect(node.clone(), topics.camera()).await?;
+        let camera = CellCamera::connect(node.clone(), topics).await?;
         let tf = ZenohTfSink::new(&node).await?;
         let ros = Arc::new(RosOutputs::new(&node, topics.cell).await?);
         Ok(Self {

@@ -1,6 +1,7 @@
 //! The live cell: its settings and topics, the connection every live command uses, and the
 //! simulated cell served over zenoh like a real one.
 
+pub mod camera;
 pub mod live;
 pub mod ros_outputs;
 pub mod settings;

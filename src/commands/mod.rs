@@ -53,6 +53,7 @@ pub fn pipeline(cfg: &Config) -> Settings<'_> {
         segment: &cfg.segment,
         registration: &cfg.registration,
         model: &cfg.model,
+        joint_states: cfg.recording.joint_states.as_deref(),
     }
 }
 

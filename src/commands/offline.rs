@@ -15,6 +15,10 @@ pub struct Args {
     /// Recording to use instead of the config's `[recording] path`.
     #[arg(long)]
     pub recording: Option<PathBuf>,
+    /// The robot's joint states beside a RealSense recording (a ROS 2 bag with the
+    /// `camera.joint_states` topic), instead of the config's `[recording] joint_states`.
+    #[arg(long)]
+    pub joint_states: Option<PathBuf>,
     /// Configurations to use, 0-based in time order (default: all).
     #[arg(long, value_delimiter = ',')]
     pub configurations: Option<Vec<usize>>,
@@ -40,7 +44,10 @@ pub fn calibrate(
 }
 
 pub fn run(a: Args) -> Result<(), HydraError> {
-    let cfg = a.common.load()?;
+    let mut cfg = a.common.load()?;
+    if a.joint_states.is_some() {
+        cfg.recording.joint_states = a.joint_states.clone();
+    }
     let mut result = calibrate(&cfg, a.recording.as_deref(), a.configurations.as_deref())?;
     // The session's quality gates and the basin check (no previous result to compare with).
     result.refused = cfg.session.gates.check(&result, None);

@@ -39,8 +39,11 @@ impl RobotConfig {
 #[derive(Clone, Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RecordingConfig {
-    /// A ROS 2 bag (`.mcap`) or a roboreg sample folder.
+    /// A ROS 2 bag (`.mcap`), a roboreg sample folder, or a RealSense recording (`.bag`).
     pub path: Option<PathBuf>,
+    /// The robot's joint states beside a RealSense recording (which has none): a ROS 2 bag
+    /// with the `camera.joint_states` topic, matched to the frames by time.
+    pub joint_states: Option<PathBuf>,
 }
 
 /// `[camera]`: the topics of the camera and the robot (bags and the live cell alike).
@@ -56,6 +59,27 @@ pub struct CameraConfig {
     pub mask: Option<String>,
     /// roboreg folder layout.
     pub folder: drivers::folder::FolderPatterns,
+    /// Where a live session's frames come from: `zenoh` (the camera driver's topics above) or
+    /// `realsense` (a RealSense on this machine through librealsense; needs the `realsense`
+    /// build feature).
+    pub driver: CameraDriver,
+    /// `driver = "realsense"`: the camera's serial number (default: the first one found).
+    pub realsense_serial: Option<String>,
+    /// `driver = "realsense"`: a RealSense recording (.bag) played back in real time instead of
+    /// a camera.
+    pub realsense_bag: Option<PathBuf>,
+    /// `driver = "realsense"`: depth and colour size (px) and rate (frames/s).
+    pub realsense_size: [usize; 2],
+    pub realsense_fps: usize,
+}
+
+/// `[camera] driver`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CameraDriver {
+    #[default]
+    Zenoh,
+    Realsense,
 }
 
 impl Default for CameraConfig {
@@ -67,6 +91,11 @@ impl Default for CameraConfig {
             color: Some("/camera/camera/color/image_raw/compressed".into()),
             mask: Some("/camera/camera/color/robot_mask".into()),
             folder: drivers::folder::FolderPatterns::default(),
+            driver: CameraDriver::Zenoh,
+            realsense_serial: None,
+            realsense_bag: None,
+            realsense_size: [1280, 720],
+            realsense_fps: 30,
         }
     }
 }

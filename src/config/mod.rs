@@ -116,7 +116,14 @@ impl Config {
         };
         at(&mut self.robot.urdf);
         self.robot.packages.values_mut().for_each(at);
-        if let Some(p) = &mut self.recording.path {
+        for p in [
+            &mut self.recording.path,
+            &mut self.recording.joint_states,
+            &mut self.camera.realsense_bag,
+        ]
+        .into_iter()
+        .flatten()
+        {
             at(p);
         }
         if let Some(p) = &mut self.output {

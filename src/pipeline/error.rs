@@ -25,6 +25,10 @@ pub enum InputError {
         recording: String,
         skipped: Vec<String>,
     },
+    #[error("{recording} is a RealSense recording, which holds no joint states: pass --joint-states or set [recording] joint_states to a ROS 2 bag with `{topic}`")]
+    NoJointStateSource { recording: String, topic: String },
+    #[error("{recording} is a RealSense recording: this hydra was built without the `realsense` feature (cargo build --release --features realsense, with librealsense2 installed)")]
+    RealSenseNotBuilt { recording: String },
     #[error("subset size {size} must be between 3 and {count}")]
     SubsetSize { size: usize, count: usize },
     #[error("{what}: no mask")]

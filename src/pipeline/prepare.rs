@@ -45,6 +45,9 @@ pub fn read_recording(s: &Settings, path: &Path, robot: &Robot) -> Result<Record
             masks,
         )?);
     }
+    if drivers::realsense::is_rosbag1(path) {
+        return read_realsense(s, path);
+    }
     let bag = BagScan::scan(path)?;
     let mask = match method {
         SegmentMethod::Topic => {
@@ -67,6 +70,45 @@ pub fn read_recording(s: &Settings, path: &Path, robot: &Robot) -> Result<Record
         mask,
     };
     Ok(Recording::read_bag(&bag, &topics, s.dwell)?)
+}
+
+/// A RealSense recording (played back by librealsense as fast as it is read) with the joint
+/// states of a second bag, matched by time: one frame per dwell.
+fn read_realsense(s: &Settings, path: &Path) -> Result<Recording, HydraError> {
+    let recording = path.display().to_string();
+    let topic = &s.camera.joint_states;
+    let joints = s
+        .joint_states
+        .ok_or_else(|| InputError::NoJointStateSource {
+            recording: recording.clone(),
+            topic: topic.clone(),
+        })?;
+    let states = BagScan::scan(joints)?
+        .decode_small::<drivers::msg::JointState>(topic)
+        .map_err(|e| drivers::Error::Other(format!("{}: {e}", joints.display())))?;
+    #[cfg(feature = "realsense")]
+    {
+        use drivers::realsense::bag::BagPlayback;
+        let mut playback = BagPlayback::open(path, false, "camera_color_optical_frame")?;
+        let timeout = std::time::Duration::from_secs(10);
+        let frames = std::iter::from_fn(|| playback.next_frame(timeout).transpose());
+        let rec = Recording::from_frames(&recording, topic, states, frames, s.dwell)?;
+        let st = playback.stats();
+        tracing::info!(
+            "{recording}: {} framesets over {:.1} s, {} left out (depth and colour apart), depth unit {:?} m; {} configurations",
+            st.framesets,
+            st.duration,
+            st.unpaired,
+            st.depth_unit,
+            rec.captures.len()
+        );
+        Ok(rec)
+    }
+    #[cfg(not(feature = "realsense"))]
+    {
+        let _ = states;
+        Err(InputError::RealSenseNotBuilt { recording }.into())
+    }
 }
 
 /// Picks configurations by index (0-based, time order); all when `sel` is `None`.

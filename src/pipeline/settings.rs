@@ -18,4 +18,7 @@ pub struct Settings<'a> {
     pub registration: &'a RegisterParams,
     /// What is estimated besides T_base_camera.
     pub model: &'a ModelParams,
+    /// Where the joint states are when the recording has none (a RealSense .bag): a ROS 2
+    /// bag with the `camera.joint_states` topic.
+    pub joint_states: Option<&'a std::path::Path>,
 }

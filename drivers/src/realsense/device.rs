@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use realsense_rust::config::Config;
 use realsense_rust::context::Context;
-use realsense_rust::frame::{ColorFrame, DepthFrame, FrameEx};
-use realsense_rust::kind::{Rs2DistortionModel, Rs2Format, Rs2StreamKind};
+use realsense_rust::frame::{ColorFrame, CompositeFrame, DepthFrame, FrameEx};
+use realsense_rust::kind::{Rs2DistortionModel, Rs2Format, Rs2StreamKind, Rs2TimestampDomain};
 use realsense_rust::pipeline::InactivePipeline;
 use realsense_rust::processing_blocks::align::Align;
 use tokio::sync::watch;
@@ -16,8 +16,19 @@ use super::convert::{camera_info, color_image, depth_image, ColorFormat, Distort
 use crate::msg::{Header, Time};
 use crate::{Camera, Error, ImageData, RgbdFrame};
 
+/// Where the frames come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum RealSenseSource {
+    /// The camera with this serial number, or the first one found.
+    Device { serial: Option<String> },
+    /// A recording (RealSense Viewer, `rs-record`) played back in real time, as a camera
+    /// would deliver it.
+    Bag(std::path::PathBuf),
+}
+
 #[derive(Clone, Debug)]
 pub struct RealSenseSettings {
+    pub source: RealSenseSource,
     pub width: usize,
     pub height: usize,
     pub fps: usize,
@@ -39,7 +50,7 @@ impl Drop for RealSenseCamera {
     }
 }
 
-fn rs(e: impl std::fmt::Display) -> Error {
+pub(super) fn rs(e: impl std::fmt::Display) -> Error {
     Error::Other(format!("RealSense: {e}"))
 }
 
@@ -49,8 +60,33 @@ fn grab(
     frame_id: &str,
 ) -> Result<RgbdFrame, Error> {
     let frames = pipeline.wait(Some(Duration::from_secs(2))).map_err(rs)?;
+    Ok(aligned_frame(frames, align, frame_id)?.frame)
+}
+
+/// A frameset aligned to colour by librealsense and converted, with what the conversion saw.
+pub(super) struct Aligned {
+    pub frame: RgbdFrame,
+    /// Colour stamp minus depth stamp (ms).
+    pub color_minus_depth_ms: f64,
+    pub domain: Rs2TimestampDomain,
+    pub depth_unit: f32,
+    /// Time in librealsense's align block, and in the conversion to ROS images (s).
+    pub align_seconds: f64,
+    pub convert_seconds: f64,
+}
+
+/// Depth aligned to colour by librealsense's align block, both converted to ROS images (depth
+/// in the frame's own depth unit), the colour stream's intrinsics and distortion model as the
+/// camera info; stamped with the depth frame's time.
+pub(super) fn aligned_frame(
+    frames: CompositeFrame,
+    align: &mut Align,
+    frame_id: &str,
+) -> Result<Aligned, Error> {
+    let started = std::time::Instant::now();
     align.queue(frames).map_err(rs)?;
     let aligned = align.wait(Duration::from_secs(2)).map_err(rs)?;
+    let align_seconds = started.elapsed().as_secs_f64();
     let depth = aligned
         .frames_of_type::<DepthFrame>()
         .pop()
@@ -64,12 +100,23 @@ fn grab(
         stamp,
         frame_id: frame_id.to_string(),
     };
-    let (w, h) = (depth.width(), depth.height());
-    // SAFETY: a Z16 frame holds w*h u16 values with the frame's stride (w*2 after alignment).
-    let z: Vec<u16> = unsafe {
-        let p = depth.get_data() as *const std::os::raw::c_void as *const u16;
-        std::slice::from_raw_parts(p, w * h).to_vec()
+    let (w, h, stride) = (depth.width(), depth.height(), depth.stride());
+    if depth.stream_profile().format() != Rs2Format::Z16 || stride < w * 2 {
+        return Err(rs(format!(
+            "depth frame {w}x{h} in {:?} with stride {stride}: Z16 expected",
+            depth.stream_profile().format()
+        )));
+    }
+    // SAFETY: a Z16 frame holds `stride * height` bytes, each row's first w*2 the values.
+    let raw: &[u8] = unsafe {
+        let p = depth.get_data() as *const std::os::raw::c_void as *const u8;
+        std::slice::from_raw_parts(p, stride * h)
     };
+    let z: Vec<u16> = raw
+        .chunks_exact(stride)
+        .flat_map(|row| row[..w * 2].chunks_exact(2))
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect();
     let units = depth.depth_units().map_err(rs)?;
     let depth_img = depth_image(header.clone(), w as u32, h as u32, &z, units)?;
     let format = match color.stream_profile().format() {
@@ -108,68 +155,85 @@ fn grab(
         model,
         d.coeffs.map(|c| c as f64),
     );
-    Ok(RgbdFrame {
-        stamp,
-        frame_id: frame_id.to_string(),
-        depth: depth_img,
-        color: Some(ImageData::Raw(color_img)),
-        camera_info: info,
+    Ok(Aligned {
+        align_seconds,
+        convert_seconds: started.elapsed().as_secs_f64() - align_seconds,
+        color_minus_depth_ms: color.timestamp() - depth.timestamp(),
+        domain: depth.timestamp_domain(),
+        depth_unit: units,
+        frame: RgbdFrame {
+            stamp,
+            frame_id: frame_id.to_string(),
+            depth: depth_img,
+            color: Some(ImageData::Raw(color_img)),
+            camera_info: info,
+        },
     })
 }
 
 impl RealSenseCamera {
-    /// Opens the first camera with depth and colour at the given size, depth aligned to colour.
+    /// Opens the camera (or plays the recording back), depth and colour at the given size,
+    /// depth aligned to colour, frames grabbed on a thread of their own.
     pub fn open(s: &RealSenseSettings) -> Result<Self, Error> {
-        let context = Context::new().map_err(rs)?;
-        let pipeline = InactivePipeline::try_from(&context).map_err(rs)?;
-        let mut config = Config::new();
-        config
-            .enable_stream(
-                Rs2StreamKind::Depth,
-                None,
-                s.width,
-                s.height,
-                Rs2Format::Z16,
-                s.fps,
-            )
-            .map_err(rs)?
-            .enable_stream(
-                Rs2StreamKind::Color,
-                None,
-                s.width,
-                s.height,
-                Rs2Format::Rgb8,
-                s.fps,
-            )
-            .map_err(rs)?;
-        let mut pipeline = pipeline.start(Some(config)).map_err(rs)?;
         let (tx, rx) = watch::channel(None);
         let stop = Arc::new(Mutex::new(false));
         let st = stop.clone();
         let frame_id = s.frame_id.clone();
-        // librealsense's processing blocks are not Send: the aligner lives on the capture
-        // thread, which reports whether it could make one before the first frame.
+        let settings = s.clone();
+        // librealsense's pipelines and processing blocks are not Send: they live on the
+        // capture thread, which reports whether it could start before the first frame.
         let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         std::thread::Builder::new()
             .name("realsense".into())
-            .spawn(move || {
-                let mut align = match Align::new(Rs2StreamKind::Color, 1) {
-                    Ok(a) => {
-                        let _ = ready_tx.send(Ok(()));
-                        a
+            .spawn(move || match &settings.source {
+                RealSenseSource::Device { serial } => {
+                    let started = start_device(&settings, serial.as_deref())
+                        .and_then(|p| Ok((p, Align::new(Rs2StreamKind::Color, 1).map_err(rs)?)));
+                    let (mut pipeline, mut align) = match started {
+                        Ok(x) => {
+                            let _ = ready_tx.send(Ok(()));
+                            x
+                        }
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return;
+                        }
+                    };
+                    while !*st.lock().expect("stop lock") {
+                        let f =
+                            grab(&mut pipeline, &mut align, &frame_id).map_err(|e| e.to_string());
+                        if tx.send(Some(f)).is_err() {
+                            break;
+                        }
                     }
-                    Err(e) => {
-                        let _ = ready_tx.send(Err(rs(e)));
-                        return;
-                    }
-                };
-                while !*st.lock().expect("stop lock") {
-                    let f = grab(&mut pipeline, &mut align, &frame_id).map_err(|e| e.to_string());
-                    if tx.send(Some(f)).is_err() {
-                        break;
+                    pipeline.stop();
+                }
+                RealSenseSource::Bag(path) => {
+                    let mut playback = match super::bag::BagPlayback::open(path, true, &frame_id) {
+                        Ok(p) => {
+                            let _ = ready_tx.send(Ok(()));
+                            p
+                        }
+                        Err(e) => {
+                            let _ = ready_tx.send(Err(e));
+                            return;
+                        }
+                    };
+                    let wait = Duration::from_secs_f64(settings.timeout.max(0.1));
+                    while !*st.lock().expect("stop lock") {
+                        let f = match playback.next_frame(wait) {
+                            Ok(Some(f)) => Ok(f),
+                            Ok(None) => {
+                                Err(format!("RealSense recording {}: ended", path.display()))
+                            }
+                            Err(e) => Err(e.to_string()),
+                        };
+                        let end = f.is_err();
+                        if tx.send(Some(f)).is_err() || end {
+                            break;
+                        }
                     }
                 }
-                pipeline.stop();
             })
             .map_err(rs)?;
         ready_rx
@@ -181,6 +245,41 @@ impl RealSenseCamera {
             stop,
         })
     }
+}
+
+/// The device's pipeline started with depth (Z16) and colour (RGB8) at the settings' size.
+fn start_device(
+    s: &RealSenseSettings,
+    serial: Option<&str>,
+) -> Result<realsense_rust::pipeline::ActivePipeline, Error> {
+    let context = Context::new().map_err(rs)?;
+    let pipeline = InactivePipeline::try_from(&context).map_err(rs)?;
+    let mut config = Config::new();
+    if let Some(serial) = serial {
+        let c =
+            std::ffi::CString::new(serial).map_err(|_| rs("a serial number with a NUL byte"))?;
+        config.enable_device_from_serial(&c).map_err(rs)?;
+    }
+    config
+        .enable_stream(
+            Rs2StreamKind::Depth,
+            None,
+            s.width,
+            s.height,
+            Rs2Format::Z16,
+            s.fps,
+        )
+        .map_err(rs)?
+        .enable_stream(
+            Rs2StreamKind::Color,
+            None,
+            s.width,
+            s.height,
+            Rs2Format::Rgb8,
+            s.fps,
+        )
+        .map_err(rs)?;
+    pipeline.start(Some(config)).map_err(rs)
 }
 
 impl Camera for RealSenseCamera {

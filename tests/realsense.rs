@@ -10,6 +10,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use drivers::realsense::bag::BagPlayback;
+use drivers::realsense::convert::AlignMethod;
 use hydra::config::Config;
 use hydra::segment::SegmentMethod;
 use nalgebra::{Isometry3, Matrix4, Rotation3, Translation3, UnitQuaternion};
@@ -121,7 +122,13 @@ fn a_realsense_bag_plays_back_as_recorded_and_calibrates() {
     let g = generate(&dir, 3, 0.0001);
     let rec = &g.recorded;
 
-    let mut playback = BagPlayback::open(&g.bag, false, "camera_color_optical_frame").unwrap();
+    let mut playback = BagPlayback::open(
+        &g.bag,
+        false,
+        AlignMethod::Librealsense,
+        "camera_color_optical_frame",
+    )
+    .unwrap();
     let stamps: Vec<f64> = rec["stamps_ms"]
         .as_array()
         .unwrap()
@@ -180,6 +187,16 @@ fn a_realsense_bag_plays_back_as_recorded_and_calibrates() {
     // the robot, and the result sits 2-4 mm along the optical axis (README). Bound: that, not
     // the sim's own 0.1-0.5 mm; a wrong unit, intrinsics or extrinsics is tens of mm.
     assert!(dt < 6.0 && dr < 0.2, "{dt} mm {dr} deg");
+    // Hydra's own alignment (nearest depth sample per colour pixel) has no such bias: within
+    // the figures of the same session read from its ROS 2 bag (README: 0.1-0.5 mm).
+    cfg.camera.realsense_align = AlignMethod::Centres;
+    let c = hydra::commands::offline::calibrate(&cfg, Some(&g.bag), None)
+        .unwrap()
+        .transform();
+    let ct = (c.translation.vector - g.truth.translation.vector).norm() * 1e3;
+    let cr = c.rotation.angle_to(&g.truth.rotation).to_degrees();
+    eprintln!("with realsense_align = \"centres\": {ct:.2} mm, {cr:.3} deg from the truth");
+    assert!(ct < 1.5 && cr < 0.1, "{ct} mm {cr} deg");
 
     // Without the second source the error says what to pass.
     let mut bare = sim_config();
@@ -218,7 +235,7 @@ fn truncated_and_foreign_bags_are_refused_clearly() {
         (&foreign, "/file_version"),
         (&not_a_bag, ""),
     ] {
-        let e = BagPlayback::open(path, false, "cam")
+        let e = BagPlayback::open(path, false, AlignMethod::Librealsense, "cam")
             .err()
             .unwrap()
             .to_string();

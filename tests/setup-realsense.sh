@@ -15,10 +15,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 VERSION="2.56.5.9235"
 DEST="$PWD/target/realsense"
-if ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0; then
-    if command -v apt-get >/dev/null && [ "$(id -u)" = 0 ]; then
-        (apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null 2>&1 \
-            || (apt-get update -qq && apt-get install -y --no-install-recommends libusb-1.0-0 >/dev/null))
+have_libusb() {
+    { ldconfig -p 2>/dev/null || /sbin/ldconfig -p 2>/dev/null; } | grep -q libusb-1.0.so.0
+}
+if ! have_libusb; then
+    sudo=""; [ "$(id -u)" = 0 ] || sudo="sudo"
+    if command -v apt-get >/dev/null && { [ -z "$sudo" ] || command -v sudo >/dev/null; }; then
+        ($sudo apt-get install -y -qq --no-install-recommends libusb-1.0-0 >/dev/null 2>&1 \
+            || ($sudo apt-get update -qq && $sudo apt-get install -y -qq --no-install-recommends libusb-1.0-0 >/dev/null))
     else
         echo "librealsense needs libusb-1.0 (Debian: apt install libusb-1.0-0)" >&2
         exit 1

@@ -2,11 +2,12 @@
 //! fast as it goes and prints frames per second through the device path (feature `realsense`):
 //!
 //!     cargo run --release -p drivers --features realsense --example realsense_probe
-//!     cargo run --release -p drivers --features realsense --example realsense_probe -- --bag F.bag
+//!     cargo run --release -p drivers --features realsense --example realsense_probe -- --bag F.bag [--centres]
 
 use std::time::{Duration, Instant};
 
 use drivers::realsense::bag::BagPlayback;
+use drivers::realsense::convert::AlignMethod;
 use drivers::realsense::device::{RealSenseCamera, RealSenseSettings, RealSenseSource};
 use drivers::Camera;
 
@@ -27,6 +28,7 @@ fn main() {
         fps: 30,
         frame_id: "camera_color_optical_frame".into(),
         timeout: 3.0,
+        align: AlignMethod::Librealsense,
     };
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_time()
@@ -49,7 +51,12 @@ fn main() {
 
 /// Every frame of a recording through playback, align and conversion, as fast as it goes.
 fn bench(path: &std::path::Path) {
-    let mut p = match BagPlayback::open(path, false, "camera_color_optical_frame") {
+    let align = if std::env::args().any(|a| a == "--centres") {
+        AlignMethod::Centres
+    } else {
+        AlignMethod::Librealsense
+    };
+    let mut p = match BagPlayback::open(path, false, align, "camera_color_optical_frame") {
         Ok(p) => p,
         Err(e) => {
             eprintln!("{e}");

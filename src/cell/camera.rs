@@ -45,6 +45,7 @@ impl CellCamera {
                     fps: c.realsense_fps,
                     frame_id: REALSENSE_OPTICAL_FRAME.into(),
                     timeout: topics.cell.frame_timeout,
+                    align: c.realsense_align,
                 };
                 // Opening waits for librealsense (USB enumeration, the file's index).
                 let cam = tokio::task::spawn_blocking(move || RealSenseCamera::open(&s))

@@ -71,6 +71,10 @@ pub struct CameraConfig {
     /// `driver = "realsense"`: depth and colour size (px) and rate (frames/s).
     pub realsense_size: [usize; 2],
     pub realsense_fps: usize,
+    /// How a RealSense camera's or recording's depth is brought onto the colour image:
+    /// `librealsense` (its align block, as realsense-ros does) or `centres` (pixel centre to
+    /// pixel centre; undistorted streams only). README, "RealSense".
+    pub realsense_align: drivers::realsense::convert::AlignMethod,
 }
 
 /// `[camera] driver`.
@@ -96,6 +100,7 @@ impl Default for CameraConfig {
             realsense_bag: None,
             realsense_size: [1280, 720],
             realsense_fps: 30,
+            realsense_align: Default::default(),
         }
     }
 }

@@ -89,7 +89,12 @@ fn read_realsense(s: &Settings, path: &Path) -> Result<Recording, HydraError> {
     #[cfg(feature = "realsense")]
     {
         use drivers::realsense::bag::BagPlayback;
-        let mut playback = BagPlayback::open(path, false, "camera_color_optical_frame")?;
+        let mut playback = BagPlayback::open(
+            path,
+            false,
+            s.camera.realsense_align,
+            crate::cell::camera::REALSENSE_OPTICAL_FRAME,
+        )?;
         let timeout = std::time::Duration::from_secs(10);
         let frames = std::iter::from_fn(|| playback.next_frame(timeout).transpose());
         let rec = Recording::from_frames(&recording, topic, states, frames, s.dwell)?;

@@ -17,6 +17,7 @@ use realsense_rust::kind::{Rs2StreamKind, Rs2TimestampDomain};
 use realsense_rust::processing_blocks::align::Align;
 use realsense_sys as sys;
 
+use super::convert::AlignMethod;
 use super::device::{aligned_frame, rs};
 use super::is_rosbag1;
 use crate::{Error, RgbdFrame};
@@ -72,6 +73,7 @@ impl Drop for Handles {
 pub struct BagPlayback {
     path: PathBuf,
     align: Align,
+    method: AlignMethod,
     /// The started pipeline's streams (realsense-rust's copy; it owns the profile).
     profile: realsense_rust::pipeline::PipelineProfile,
     handles: Handles,
@@ -118,7 +120,12 @@ fn non_null<T>(path: &Path, what: &str, p: *mut T) -> Result<NonNull<T>, Error> 
 
 impl BagPlayback {
     /// Opens a recording for playback of every stream it holds (depth and colour needed).
-    pub fn open(path: &Path, real_time: bool, frame_id: &str) -> Result<Self, Error> {
+    pub fn open(
+        path: &Path,
+        real_time: bool,
+        align: AlignMethod,
+        frame_id: &str,
+    ) -> Result<Self, Error> {
         crate::regular_file(path)?;
         if !is_rosbag1(path) {
             return Err(Error::Other(format!(
@@ -199,6 +206,7 @@ impl BagPlayback {
             Ok(Self {
                 path: path.to_path_buf(),
                 align: Align::new(Rs2StreamKind::Color, 1).map_err(rs)?,
+                method: align,
                 profile,
                 handles,
                 frame_id: frame_id.to_string(),
@@ -249,10 +257,15 @@ impl BagPlayback {
                     continue;
                 };
                 self.stats.framesets += 1;
-                let a = aligned_frame(CompositeFrame::from(frame), &mut self.align, &self.frame_id)
-                    .map_err(|e| {
-                        Error::Other(format!("RealSense recording {}: {e}", self.path.display()))
-                    })?;
+                let a = aligned_frame(
+                    CompositeFrame::from(frame),
+                    &mut self.align,
+                    self.method,
+                    &self.frame_id,
+                )
+                .map_err(|e| {
+                    Error::Other(format!("RealSense recording {}: {e}", self.path.display()))
+                })?;
                 if a.domain == Rs2TimestampDomain::HardwareClock {
                     return Err(Error::Other(format!(
                         "RealSense recording {}: frames stamped by the camera's own clock \

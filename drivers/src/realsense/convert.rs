@@ -125,6 +125,141 @@ pub fn color_image(
     })
 }
 
+/// How depth is brought onto the colour image.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AlignMethod {
+    /// librealsense's align block: each depth pixel's footprint spread over the colour pixels
+    /// it covers, the nearest depth kept where footprints overlap (as realsense-ros does).
+    #[default]
+    Librealsense,
+    /// `align_depth_centres`: pixel centre to pixel centre, nothing taken from a neighbour.
+    Centres,
+}
+
+/// A stream's pinhole intrinsics (px); streams with distortion are not accepted here.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pinhole {
+    pub width: usize,
+    pub height: usize,
+    pub fx: f64,
+    pub fy: f64,
+    pub ppx: f64,
+    pub ppy: f64,
+}
+
+/// Depth (Z16 counts of the depth stream) resampled onto the colour image by nearest depth
+/// sample: each depth pixel's centre deprojected with the depth intrinsics, moved by the
+/// depth-to-colour extrinsics (`rotation` column-major, as librealsense gives it; `p_colour =
+/// R p_depth + t`, `t` in counts), projected, and stored at the colour pixel it falls in (the
+/// nearer wins where two fall in one: an occlusion); then every colour pixel left empty takes
+/// the sample whose projected centre is nearest, within half a depth pixel's size on the colour
+/// image (so a pixel between samples of two surfaces takes the one it is closer to, not the
+/// nearer depth). Stored as depth along the colour camera's axis; 0 = none.
+///
+/// librealsense's align block instead spreads every depth pixel over its footprint and keeps the
+/// *nearest depth* where footprints overlap, so slanted and curved surfaces read near and
+/// foreground silhouettes grow when the depth imager is the coarser one (a D435's is): measured
+/// 2-3 mm on the robot, a 2-4 mm calibration error along the optical axis (README, "RealSense").
+pub fn align_depth_centres(
+    z16: &[u16],
+    depth: &Pinhole,
+    rotation: [f32; 9],
+    translation: [f32; 3],
+    color: &Pinhole,
+) -> Result<Vec<u16>, Error> {
+    let n = depth.width * depth.height;
+    let ok = |p: &Pinhole| {
+        p.width > 0
+            && p.height > 0
+            && [p.fx, p.fy].iter().all(|f| f.is_finite() && *f > 0.0)
+            && p.ppx.is_finite()
+            && p.ppy.is_finite()
+    };
+    if z16.len() != n || !ok(depth) || !ok(color) {
+        return Err(Error::Other(format!(
+            "RealSense align: {} depth values for {depth:?}, colour {color:?}",
+            z16.len()
+        )));
+    }
+    let r = rotation.map(|v| v as f64);
+    let t = translation.map(|v| v as f64);
+    let (cw, ch) = (color.width, color.height);
+    // Pass 1: each sample at the colour pixel its centre falls in, with where the centre is.
+    let mut splat = vec![0u16; cw * ch];
+    let mut centre = vec![(0f32, 0f32); cw * ch];
+    for (i, &count) in z16.iter().enumerate() {
+        if count == 0 {
+            continue;
+        }
+        let (u, v) = ((i % depth.width) as f64, (i / depth.width) as f64);
+        let z = count as f64;
+        let p = [
+            (u - depth.ppx) / depth.fx * z,
+            (v - depth.ppy) / depth.fy * z,
+            z,
+        ];
+        // Column-major: column j holds R[.][j].
+        let q = [
+            r[0] * p[0] + r[3] * p[1] + r[6] * p[2] + t[0],
+            r[1] * p[0] + r[4] * p[1] + r[7] * p[2] + t[1],
+            r[2] * p[0] + r[5] * p[1] + r[8] * p[2] + t[2],
+        ];
+        let zc = q[2].round();
+        if !(1.0..=u16::MAX as f64).contains(&zc) {
+            continue;
+        }
+        let (uc, vc) = (
+            color.fx * q[0] / q[2] + color.ppx,
+            color.fy * q[1] / q[2] + color.ppy,
+        );
+        let (x, y) = (uc.round(), vc.round());
+        if !(0.0..cw as f64).contains(&x) || !(0.0..ch as f64).contains(&y) {
+            continue;
+        }
+        let k = y as usize * cw + x as usize;
+        if splat[k] == 0 || (zc as u16) < splat[k] {
+            splat[k] = zc as u16;
+            centre[k] = (uc as f32, vc as f32);
+        }
+    }
+    // Pass 2: empty pixels take the nearest centre among the samples around them.
+    let (hx, hy) = (0.5 * color.fx / depth.fx, 0.5 * color.fy / depth.fy);
+    let reach = hx.max(hy).ceil().min(8.0) as isize;
+    let mut out = splat.clone();
+    for y in 0..ch {
+        for x in 0..cw {
+            let k = y * cw + x;
+            if splat[k] != 0 {
+                continue;
+            }
+            let mut best = (f32::INFINITY, 0u16);
+            for dy in -reach..=reach {
+                for dx in -reach..=reach {
+                    let (nx, ny) = (x as isize + dx, y as isize + dy);
+                    if nx < 0 || ny < 0 || nx >= cw as isize || ny >= ch as isize {
+                        continue;
+                    }
+                    let j = ny as usize * cw + nx as usize;
+                    if splat[j] == 0 {
+                        continue;
+                    }
+                    let (ex, ey) = (centre[j].0 - x as f32, centre[j].1 - y as f32);
+                    if ex.abs() > hx as f32 || ey.abs() > hy as f32 {
+                        continue; // outside that sample's footprint
+                    }
+                    let d2 = ex * ex + ey * ey;
+                    if d2 < best.0 {
+                        best = (d2, splat[j]);
+                    }
+                }
+            }
+            out[k] = best.1;
+        }
+    }
+    Ok(out)
+}
+
 /// librealsense distortion models.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Distortion {
@@ -203,6 +338,93 @@ mod tests {
         assert_eq!(y.data, vec![100, 100, 100, 200, 200, 200]);
         assert!(color_image(h.clone(), 2, 2, 6, ColorFormat::Rgb8, &[0; 8]).is_err());
         assert!(color_image(h, 3, 1, 6, ColorFormat::Yuyv, &[0; 6]).is_err());
+    }
+
+    #[test]
+    fn centre_alignment_moves_by_the_extrinsics_and_chooses_by_position() {
+        // A depth imager half the colour one's resolution: each depth pixel covers 2 x 2
+        // colour pixels.
+        let depth = Pinhole {
+            width: 4,
+            height: 3,
+            fx: 2.0,
+            fy: 2.0,
+            ppx: 1.5,
+            ppy: 1.0,
+        };
+        let color = Pinhole {
+            width: 8,
+            height: 6,
+            fx: 4.0,
+            fy: 4.0,
+            ppx: 3.5,
+            ppy: 2.5,
+        };
+        let id = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let filled = |o: &[u16]| -> Vec<(usize, usize, u16)> {
+            o.iter()
+                .enumerate()
+                .filter(|(_, &v)| v != 0)
+                .map(|(i, &v)| (i % 8, i / 8, v))
+                .collect()
+        };
+        // One sample at depth pixel (2, 1), 1000 counts away: centre at colour (4.5, 2.5),
+        // footprint 3.5..5.5 x 1.5..3.5: the colour pixels x 4..5, y 2..3.
+        let mut z = vec![0u16; 12];
+        z[4 + 2] = 1000;
+        let out = align_depth_centres(&z, &depth, id, [0.0; 3], &color).unwrap();
+        let f = filled(&out);
+        let want: Vec<(usize, usize, u16)> = (2..=3)
+            .flat_map(|y| (4..=5).map(move |x| (x, y, 1000)))
+            .collect();
+        assert_eq!(f, want);
+        // 500 counts along the colour camera's -x moves it 2 colour px left.
+        let out = align_depth_centres(&z, &depth, id, [-500.0, 0.0, 0.0], &color).unwrap();
+        let g = filled(&out);
+        assert_eq!(
+            g.iter().map(|p| p.0).min(),
+            f.iter().map(|p| p.0 - 2).min(),
+            "{g:?}"
+        );
+        // A rotation about y (column-major) stores the depth along the colour camera's axis.
+        let (c, s) = (0.1f32.cos(), 0.1f32.sin());
+        let ry = [c, 0.0, -s, 0.0, 1.0, 0.0, s, 0.0, c];
+        let out = align_depth_centres(&z, &depth, ry, [0.0; 3], &color).unwrap();
+        let x = (2.0 - 1.5) / 2.0 * 1000.0;
+        let zc = (-(0.1f64.sin()) * x + 0.1f64.cos() * 1000.0).round() as u16;
+        assert!(filled(&out).iter().all(|p| p.2 == zc));
+        // A slanted surface: two neighbours 1000 and 1010 counts; every colour pixel takes the
+        // nearer centre, not the nearer depth, so each value keeps its own side.
+        let mut ramp = vec![0u16; 12];
+        ramp[4 + 1] = 1000;
+        ramp[4 + 2] = 1010;
+        let out = align_depth_centres(&ramp, &depth, id, [0.0; 3], &color).unwrap();
+        let r = filled(&out);
+        let left: Vec<u16> = r
+            .iter()
+            .filter(|p| p.0 <= 3 && p.1 == 2)
+            .map(|p| p.2)
+            .collect();
+        let right: Vec<u16> = r
+            .iter()
+            .filter(|p| p.0 >= 5 && p.1 == 2)
+            .map(|p| p.2)
+            .collect();
+        assert!(left.iter().all(|&v| v == 1000) && !left.is_empty(), "{r:?}");
+        assert!(
+            right.iter().all(|&v| v == 1010) && !right.is_empty(),
+            "{r:?}"
+        );
+        // An occluder (20 % nearer) keeps its own footprint, no more.
+        let mut occ = ramp.clone();
+        occ[4 + 2] = 800;
+        let out = align_depth_centres(&occ, &depth, id, [0.0; 3], &color).unwrap();
+        let o = filled(&out);
+        assert!(o.iter().filter(|p| p.0 >= 4).all(|p| p.2 == 800), "{o:?}");
+        // Sizes that do not match are an error, not a panic.
+        assert!(align_depth_centres(&z[..5], &depth, id, [0.0; 3], &color).is_err());
+        let bad = Pinhole { fx: 0.0, ..depth };
+        assert!(align_depth_centres(&z, &bad, id, [0.0; 3], &color).is_err());
     }
 
     #[test]

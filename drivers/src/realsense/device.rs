@@ -12,7 +12,10 @@ use realsense_rust::pipeline::InactivePipeline;
 use realsense_rust::processing_blocks::align::Align;
 use tokio::sync::watch;
 
-use super::convert::{camera_info, color_image, depth_image, ColorFormat, Distortion};
+use super::convert::{
+    align_depth_centres, camera_info, color_image, depth_image, AlignMethod, ColorFormat,
+    Distortion, Pinhole,
+};
 use crate::msg::{Header, Time};
 use crate::{Camera, Error, ImageData, RgbdFrame};
 
@@ -36,6 +39,7 @@ pub struct RealSenseSettings {
     pub frame_id: String,
     /// No frame for this long: the camera stopped (s).
     pub timeout: f64,
+    pub align: AlignMethod,
 }
 
 pub struct RealSenseCamera {
@@ -57,10 +61,56 @@ pub(super) fn rs(e: impl std::fmt::Display) -> Error {
 fn grab(
     pipeline: &mut realsense_rust::pipeline::ActivePipeline,
     align: &mut Align,
+    method: AlignMethod,
     frame_id: &str,
 ) -> Result<RgbdFrame, Error> {
     let frames = pipeline.wait(Some(Duration::from_secs(2))).map_err(rs)?;
-    Ok(aligned_frame(frames, align, frame_id)?.frame)
+    Ok(aligned_frame(frames, align, method, frame_id)?.frame)
+}
+
+/// A Z16 frame's values, row by row (rows may be padded to `stride` bytes).
+fn z16_values(depth: &DepthFrame) -> Result<Vec<u16>, Error> {
+    let (w, h, stride) = (depth.width(), depth.height(), depth.stride());
+    if depth.stream_profile().format() != Rs2Format::Z16 || stride < w * 2 {
+        return Err(rs(format!(
+            "depth frame {w}x{h} in {:?} with stride {stride}: Z16 expected",
+            depth.stream_profile().format()
+        )));
+    }
+    // SAFETY: a Z16 frame holds `stride * height` bytes, each row's first w*2 the values.
+    let raw: &[u8] = unsafe {
+        let p = depth.get_data() as *const std::os::raw::c_void as *const u8;
+        std::slice::from_raw_parts(p, stride * h)
+    };
+    Ok(raw
+        .chunks_exact(stride)
+        .flat_map(|row| row[..w * 2].chunks_exact(2))
+        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+        .collect())
+}
+
+/// A stream's intrinsics for pixel-centre alignment, which takes undistorted streams only.
+fn pinhole(
+    p: &realsense_rust::stream_profile::StreamProfile,
+    what: &str,
+) -> Result<Pinhole, Error> {
+    let i = p.intrinsics().map_err(rs)?;
+    let d = i.distortion();
+    if d.coeffs.iter().any(|c| *c != 0.0) {
+        return Err(rs(format!(
+            "the {what} stream has distortion ({:?} {:?}): pixel-centre alignment takes \
+             undistorted streams; use realsense_align = \"librealsense\"",
+            d.model, d.coeffs
+        )));
+    }
+    Ok(Pinhole {
+        width: i.width(),
+        height: i.height(),
+        fx: i.fx() as f64,
+        fy: i.fy() as f64,
+        ppx: i.ppx() as f64,
+        ppy: i.ppy() as f64,
+    })
 }
 
 /// A frameset aligned to colour by librealsense and converted, with what the conversion saw.
@@ -81,17 +131,22 @@ pub(super) struct Aligned {
 pub(super) fn aligned_frame(
     frames: CompositeFrame,
     align: &mut Align,
+    method: AlignMethod,
     frame_id: &str,
 ) -> Result<Aligned, Error> {
     let started = std::time::Instant::now();
-    align.queue(frames).map_err(rs)?;
-    let aligned = align.wait(Duration::from_secs(2)).map_err(rs)?;
-    let align_seconds = started.elapsed().as_secs_f64();
-    let depth = aligned
+    let frames = match method {
+        AlignMethod::Librealsense => {
+            align.queue(frames).map_err(rs)?;
+            align.wait(Duration::from_secs(2)).map_err(rs)?
+        }
+        AlignMethod::Centres => frames,
+    };
+    let depth = frames
         .frames_of_type::<DepthFrame>()
         .pop()
         .ok_or_else(|| rs("no depth frame"))?;
-    let color = aligned
+    let color = frames
         .frames_of_type::<ColorFrame>()
         .pop()
         .ok_or_else(|| rs("no colour frame"))?;
@@ -100,24 +155,21 @@ pub(super) fn aligned_frame(
         stamp,
         frame_id: frame_id.to_string(),
     };
-    let (w, h, stride) = (depth.width(), depth.height(), depth.stride());
-    if depth.stream_profile().format() != Rs2Format::Z16 || stride < w * 2 {
-        return Err(rs(format!(
-            "depth frame {w}x{h} in {:?} with stride {stride}: Z16 expected",
-            depth.stream_profile().format()
-        )));
-    }
-    // SAFETY: a Z16 frame holds `stride * height` bytes, each row's first w*2 the values.
-    let raw: &[u8] = unsafe {
-        let p = depth.get_data() as *const std::os::raw::c_void as *const u8;
-        std::slice::from_raw_parts(p, stride * h)
-    };
-    let z: Vec<u16> = raw
-        .chunks_exact(stride)
-        .flat_map(|row| row[..w * 2].chunks_exact(2))
-        .map(|b| u16::from_le_bytes([b[0], b[1]]))
-        .collect();
+    let z = z16_values(&depth)?;
     let units = depth.depth_units().map_err(rs)?;
+    let (w, h, z) = match method {
+        AlignMethod::Librealsense => (depth.width(), depth.height(), z),
+        AlignMethod::Centres => {
+            let dp = depth.stream_profile();
+            let cp = color.stream_profile();
+            let (di, ci) = (pinhole(dp, "depth")?, pinhole(cp, "colour")?);
+            let ex = dp.extrinsics(cp).map_err(rs)?;
+            let t = ex.translation().map(|m| m / units);
+            let z = align_depth_centres(&z, &di, ex.rotation(), t, &ci)?;
+            (ci.width, ci.height, z)
+        }
+    };
+    let align_seconds = started.elapsed().as_secs_f64();
     let depth_img = depth_image(header.clone(), w as u32, h as u32, &z, units)?;
     let format = match color.stream_profile().format() {
         Rs2Format::Rgb8 => ColorFormat::Rgb8,
@@ -200,8 +252,8 @@ impl RealSenseCamera {
                         }
                     };
                     while !*st.lock().expect("stop lock") {
-                        let f =
-                            grab(&mut pipeline, &mut align, &frame_id).map_err(|e| e.to_string());
+                        let f = grab(&mut pipeline, &mut align, settings.align, &frame_id)
+                            .map_err(|e| e.to_string());
                         if tx.send(Some(f)).is_err() {
                             break;
                         }
@@ -209,7 +261,12 @@ impl RealSenseCamera {
                     pipeline.stop();
                 }
                 RealSenseSource::Bag(path) => {
-                    let mut playback = match super::bag::BagPlayback::open(path, true, &frame_id) {
+                    let mut playback = match super::bag::BagPlayback::open(
+                        path,
+                        true,
+                        settings.align,
+                        &frame_id,
+                    ) {
                         Ok(p) => {
                             let _ = ready_tx.send(Ok(()));
                             p

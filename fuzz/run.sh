@@ -9,7 +9,7 @@ seconds=${1:-20}
 export RUSTC_BOOTSTRAP=1
 cargo fuzz build -s none
 bash seeds.sh "${HYDRA_BIN:-target/debug/hydra}"
-for t in cdr images config robot bag files; do
+for t in cdr images config robot bag files align; do
   corpus=corpus/$t
   mkdir -p "$corpus"
   cp -n seeds/$t/* "$corpus/" 2>/dev/null || true

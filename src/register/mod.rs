@@ -8,6 +8,7 @@ pub mod covariance;
 pub mod error;
 pub mod estimate;
 pub mod extended;
+pub mod handeye;
 pub mod icp;
 pub mod kabsch;
 pub mod kdtree;

@@ -15,6 +15,7 @@ pub mod kdtree;
 pub mod matching;
 pub mod model;
 pub mod multistart;
+pub mod multiview;
 pub mod objective;
 pub mod params;
 pub mod result;

@@ -1,0 +1,360 @@
+//! Eye-in-hand refinement: views of a static scene from a camera on a robot link, made to agree
+//! with each other through the one unknown X = T_link_camera (issue 14; DESIGN.md "Eye-in-hand").
+//! View k's points land in the base frame as Θ_k o with Θ_k = T_base_link(θ_k) X. Each
+//! iteration matches each view's points to the nearest point of the *other* views (mapped with
+//! the current X) and takes one robust Gauss-Newton step on X. A match of o (view k) with m
+//! (view j, normal n) has the core's point-to-plane residual b = n·(Θ_j m - Θ_k o)
+//! (`residual(Θ_k, o, Θ_j m, n)`), and since both ends move with X (perturbed on the right,
+//! Θ exp(δ) = T_base_link X exp(δ)), its row is the difference of the core's two rows,
+//! a = `jacobian_row(R(Θ_k), o, n)` - `jacobian_row(R(Θ_j), m, n)` (eqs. 8-10; holding the
+//! other views fixed instead converges to a wrong X). Huber weights from the MAD scale
+//! (eqs. 12-13).
+
+use nalgebra::{Isometry3, Point3, Vector3};
+
+use crate::register::kdtree::KdTree;
+use crate::register::objective::{jacobian_row, residual, NormalEquations};
+use crate::register::robust::{huber_weight, mad_sigma, HUBER_K};
+use crate::register::se3::exp_se3;
+use crate::voxel::{centroid, Grid};
+
+/// Points with their unit normals.
+type Surface = (Vec<Point3<f64>>, Vec<Vector3<f64>>);
+
+/// One view: where the link was (forward kinematics) and what the camera saw.
+#[derive(Clone, Debug)]
+pub struct View {
+    /// T_base_link at the view.
+    pub link: Isometry3<f64>,
+    /// Points and their unit normals, camera frame.
+    pub points: Vec<Point3<f64>>,
+    pub normals: Vec<Vector3<f64>>,
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct MultiViewParams {
+    /// Matches farther apart are not the same surface (m).
+    pub max_distance: f64,
+    pub max_iterations: usize,
+    /// Stop when the step is below this (rad and m, the twist's norm).
+    pub tolerance: f64,
+    /// The MAD scale never goes below this (m): the sensor's noise floor.
+    pub sigma_floor: f64,
+    /// Each view, as the others' target, is averaged over cubes of this edge (m): matching raw
+    /// noisy points to the nearest raw point of another view picks partners whose noise hides
+    /// the misalignment (the error grew with the noise, 1 mm of error per mm of noise).
+    pub target_voxel: f64,
+}
+
+impl Default for MultiViewParams {
+    fn default() -> Self {
+        Self {
+            max_distance: 0.05,
+            max_iterations: 60,
+            tolerance: 1e-7,
+            sigma_floor: 2e-4,
+            target_voxel: 0.01,
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct MultiViewFit {
+    /// T_link_camera.
+    pub x: Isometry3<f64>,
+    pub iterations: usize,
+    /// Robust scale of the last iteration's residuals (m).
+    pub sigma: f64,
+    /// Matched points in the last iteration.
+    pub matches: usize,
+    /// Smallest over largest eigenvalue of the last normal equations: near 0 when the views
+    /// leave a direction of X free (motions about one axis).
+    pub conditioning: f64,
+}
+
+/// Why the views do not determine X.
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum MultiViewError {
+    #[error("eye-in-hand refinement needs at least 2 views with points, got {0}")]
+    TooFewViews(usize),
+    #[error("view {view}: {points} points but {normals} normals")]
+    Mismatched {
+        view: usize,
+        points: usize,
+        normals: usize,
+    },
+    #[error(
+        "the views overlap nowhere within {max_distance} m at the current estimate: no matches"
+    )]
+    NoOverlap { max_distance: f64 },
+    #[error("the normal equations are singular: the views leave X undetermined")]
+    Singular,
+}
+
+/// X refined from `x0` so that the views agree on one scene.
+pub fn refine_eye_in_hand(
+    views: &[View],
+    x0: &Isometry3<f64>,
+    p: &MultiViewParams,
+) -> Result<MultiViewFit, MultiViewError> {
+    let used: Vec<usize> = (0..views.len())
+        .filter(|&k| !views[k].points.is_empty())
+        .collect();
+    if used.len() < 2 {
+        return Err(MultiViewError::TooFewViews(used.len()));
+    }
+    for (k, v) in views.iter().enumerate() {
+        if v.points.len() != v.normals.len() {
+            return Err(MultiViewError::Mismatched {
+                view: k,
+                points: v.points.len(),
+                normals: v.normals.len(),
+            });
+        }
+    }
+    // Targets: each view averaged per cube (camera frame, so once for all iterations).
+    let grid = Grid {
+        size: p.target_voxel,
+        phase: Vector3::zeros(),
+    };
+    let targets: Vec<Surface> = views
+        .iter()
+        .map(|v| {
+            grid.cells(&v.points, &[])
+                .iter()
+                .filter_map(|c| {
+                    let n: Vector3<f64> = c.iter().map(|&i| v.normals[i]).sum();
+                    (n.norm() > 1e-9).then(|| (centroid(&v.points, c), n.normalize()))
+                })
+                .unzip()
+        })
+        .collect();
+    let mut x = *x0;
+    let mut fit = None;
+    for it in 1..=p.max_iterations {
+        // The scene at the current X: each view's targets in the base frame.
+        let world: Vec<Surface> = views
+            .iter()
+            .zip(&targets)
+            .map(|(v, (pts, nrm))| {
+                let t = v.link * x;
+                (
+                    pts.iter().map(|q| t * q).collect(),
+                    nrm.iter().map(|n| t.rotation * n).collect(),
+                )
+            })
+            .collect();
+        let trees: Vec<KdTree> = world.iter().map(|(pts, _)| KdTree::new(pts)).collect();
+        // Matches: each point of view k to the nearest point of any other view.
+        let mut matches = Vec::new();
+        for &k in &used {
+            let theta = views[k].link * x;
+            for o in &views[k].points {
+                let w = theta * o;
+                let best = used
+                    .iter()
+                    .filter(|&&j| j != k)
+                    .filter_map(|&j| {
+                        trees[j]
+                            .nearest_within(&w, p.max_distance)
+                            .map(|(i, d2)| (d2, j, i))
+                    })
+                    .min_by(|a, b| a.0.total_cmp(&b.0));
+                if let Some((_, j, i)) = best {
+                    let (m, n) = (world[j].0[i], world[j].1[i]);
+                    let other = views[j].link * x;
+                    matches.push((theta, *o, m, n, other, targets[j].0[i]));
+                }
+            }
+        }
+        if matches.is_empty() {
+            return Err(MultiViewError::NoOverlap {
+                max_distance: p.max_distance,
+            });
+        }
+        let b: Vec<f64> = matches
+            .iter()
+            .map(|(t, o, m, n, _, _)| residual(t, o, m, n))
+            .collect();
+        let sigma = mad_sigma(&b, p.sigma_floor);
+        let mut ne = NormalEquations::default();
+        for ((t, o, _, n, tj, mj), &bi) in matches.iter().zip(&b) {
+            let a = jacobian_row(&t.rotation, o, n) - jacobian_row(&tj.rotation, mj, n);
+            ne.add(&a, bi, huber_weight(bi, HUBER_K * sigma));
+        }
+        let delta = ne.solve().ok_or(MultiViewError::Singular)?;
+        x *= exp_se3(&delta);
+        let e = ne.h.symmetric_eigen().eigenvalues;
+        let (lo, hi) = e
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+        fit = Some(MultiViewFit {
+            x,
+            iterations: it,
+            sigma,
+            matches: matches.len(),
+            conditioning: lo.max(0.0) / hi.max(1e-300),
+        });
+        if delta.norm() < p.tolerance {
+            break;
+        }
+    }
+    fit.ok_or(MultiViewError::TooFewViews(0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+    use nalgebra::{Translation3, UnitQuaternion, Vector6};
+
+    /// A static scene with surfaces facing every way: floor, two walls, a box and a ball.
+    fn scene(r: &mut Rng) -> Vec<(Point3<f64>, Vector3<f64>)> {
+        let mut s = Vec::new();
+        for _ in 0..6000 {
+            let (u, v) = (r.uniform(), r.uniform());
+            s.push((Point3::new(u * 1.2 - 0.2, v * 1.2 - 0.6, 0.0), Vector3::z()));
+            s.push((Point3::new(1.0, u * 1.2 - 0.6, v * 0.8), -Vector3::x()));
+            s.push((Point3::new(u * 1.2 - 0.2, 0.6, v * 0.8), -Vector3::y()));
+        }
+        let c = Point3::new(0.6, -0.1, 0.15);
+        for _ in 0..3000 {
+            let d = Vector3::new(r.normal(), r.normal(), r.normal()).normalize();
+            s.push((c + d * 0.15, d));
+            let (u, v) = (r.uniform() * 0.2, r.uniform() * 0.2);
+            s.push((Point3::new(0.3 + u, 0.2 + v, 0.25), Vector3::z()));
+            s.push((Point3::new(0.3, 0.2 + u, v * 1.25), -Vector3::x()));
+        }
+        s
+    }
+
+    /// What a camera at `cam` (T_base_camera) sees: points in front of it, facing it, within
+    /// its field of view, with depth noise along the ray.
+    fn view(
+        s: &[(Point3<f64>, Vector3<f64>)],
+        link: Isometry3<f64>,
+        x: &Isometry3<f64>,
+        noise: f64,
+        r: &mut Rng,
+    ) -> View {
+        let cam = link * x;
+        let inv = cam.inverse();
+        let (mut points, mut normals) = (Vec::new(), Vec::new());
+        for (p, n) in s {
+            let q = inv * p;
+            let nc = inv.rotation * n;
+            if q.z < 0.2 || q.x.abs() > 0.6 * q.z || q.y.abs() > 0.45 * q.z {
+                continue;
+            }
+            if nc.dot(&q.coords) >= 0.0 {
+                continue; // facing away
+            }
+            let ray = q.coords.normalize();
+            points.push(q + ray * r.normal() * noise);
+            normals.push(nc);
+        }
+        View {
+            link,
+            points,
+            normals,
+        }
+    }
+
+    /// Link poses looking at the scene from around it, turning about several axes.
+    fn links(r: &mut Rng, n: usize, one_axis: bool) -> Vec<Isometry3<f64>> {
+        (0..n)
+            .map(|k| {
+                let a = -0.5 + k as f64 / n as f64;
+                let tilt = if one_axis {
+                    0.0
+                } else {
+                    0.25 * (r.uniform() - 0.5)
+                };
+                let rot = UnitQuaternion::from_euler_angles(std::f64::consts::PI + tilt, tilt, a)
+                    * UnitQuaternion::from_euler_angles(0.0, -0.5, 0.0);
+                let eye = Point3::new(0.4, 0.0, 1.1) + Vector3::new(-a.sin(), a.cos(), 0.0) * 0.1;
+                Isometry3::from_parts(Translation3::from(eye.coords), rot)
+            })
+            .collect()
+    }
+
+    fn x_true() -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::new(0.05, -0.03, 0.08),
+            UnitQuaternion::from_euler_angles(0.05, -0.08, 0.3),
+        )
+    }
+
+    #[test]
+    fn views_of_one_scene_pull_a_perturbed_x_back() {
+        let mut r = Rng::new(5);
+        let s = scene(&mut r);
+        let x = x_true();
+        let views: Vec<View> = links(&mut r, 9, false)
+            .into_iter()
+            .map(|l| view(&s, l, &x, 1e-3, &mut r))
+            .collect();
+        assert!(views.iter().all(|v| v.points.len() > 1000));
+        // 8 mm and 1.5 deg off.
+        let off = exp_se3(&Vector6::new(0.015, -0.02, 0.01, 0.006, -0.004, 0.003));
+        let fit = refine_eye_in_hand(&views, &(x * off), &MultiViewParams::default()).unwrap();
+        let dt = (fit.x.translation.vector - x.translation.vector).norm() * 1e3;
+        let dr = fit.x.rotation.angle_to(&x.rotation).to_degrees();
+        assert!(
+            dt < 1.0 && dr < 0.1,
+            "{dt} mm {dr} deg after {} iterations",
+            fit.iterations
+        );
+        assert!(fit.sigma < 3e-3, "{}", fit.sigma);
+        assert!(fit.conditioning > 1e-3, "{}", fit.conditioning);
+    }
+
+    /// Turning only about one axis leaves X's translation along it free: the views agree
+    /// whatever it is, and the conditioning says so.
+    #[test]
+    fn motion_about_one_axis_shows_in_the_conditioning() {
+        let mut r = Rng::new(6);
+        let s = scene(&mut r);
+        let x = x_true();
+        let views: Vec<View> = links(&mut r, 6, true)
+            .into_iter()
+            .map(|l| view(&s, l, &x, 1e-3, &mut r))
+            .collect();
+        let p = MultiViewParams {
+            max_iterations: 3,
+            ..Default::default()
+        };
+        let fit = refine_eye_in_hand(&views, &x, &p).unwrap();
+        assert!(fit.conditioning < 1e-5, "{}", fit.conditioning);
+    }
+
+    #[test]
+    fn broken_inputs_are_errors() {
+        let v = View {
+            link: Isometry3::identity(),
+            points: vec![Point3::origin()],
+            normals: vec![],
+        };
+        let p = MultiViewParams::default();
+        let e =
+            refine_eye_in_hand(std::slice::from_ref(&v), &Isometry3::identity(), &p).unwrap_err();
+        assert_eq!(e, MultiViewError::TooFewViews(1));
+        let e = refine_eye_in_hand(&[v.clone(), v], &Isometry3::identity(), &p).unwrap_err();
+        assert!(
+            matches!(e, MultiViewError::Mismatched { view: 0, .. }),
+            "{e}"
+        );
+        // Two views of points 1 m apart: nothing overlaps.
+        let a = View {
+            link: Isometry3::identity(),
+            points: vec![Point3::new(0.0, 0.0, 1.0)],
+            normals: vec![Vector3::z()],
+        };
+        let b = View {
+            link: Isometry3::translation(1.0, 0.0, 0.0),
+            ..a.clone()
+        };
+        let e = refine_eye_in_hand(&[a, b], &Isometry3::identity(), &p).unwrap_err();
+        assert!(matches!(e, MultiViewError::NoOverlap { .. }), "{e}");
+    }
+}

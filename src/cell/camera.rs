@@ -17,9 +17,6 @@ pub enum CellCamera {
     RealSense(drivers::realsense::device::RealSenseCamera),
 }
 
-/// The optical frame RealSense images are in (realsense-ros names it so too).
-pub const REALSENSE_OPTICAL_FRAME: &str = "camera_color_optical_frame";
-
 impl CellCamera {
     pub async fn connect(node: Arc<Node>, topics: &Topics<'_>) -> Result<Self, HydraError> {
         let c = topics.camera;
@@ -43,7 +40,7 @@ impl CellCamera {
                     width: c.realsense_size[0],
                     height: c.realsense_size[1],
                     fps: c.realsense_fps,
-                    frame_id: REALSENSE_OPTICAL_FRAME.into(),
+                    frame_id: drivers::realsense::OPTICAL_FRAME.into(),
                     timeout: topics.cell.frame_timeout,
                     align: c.realsense_align,
                 };

@@ -93,18 +93,18 @@ fn read_realsense(s: &Settings, path: &Path) -> Result<Recording, HydraError> {
             path,
             false,
             s.camera.realsense_align,
-            crate::cell::camera::REALSENSE_OPTICAL_FRAME,
+            drivers::realsense::OPTICAL_FRAME,
         )?;
         let timeout = std::time::Duration::from_secs(10);
         let frames = std::iter::from_fn(|| playback.next_frame(timeout).transpose());
         let rec = Recording::from_frames(&recording, topic, states, frames, s.dwell)?;
         let st = playback.stats();
         tracing::info!(
-            "{recording}: {} framesets over {:.1} s, {} left out (depth and colour apart), depth unit {:?} m; {} configurations",
+            "{recording}: {} framesets over {:.1} s, {} left out (depth and colour apart), depth unit {} m; {} configurations",
             st.framesets,
             st.duration,
             st.unpaired,
-            st.depth_unit,
+            st.depth_unit.map_or("unknown".into(), |u| u.to_string()),
             rec.captures.len()
         );
         Ok(rec)

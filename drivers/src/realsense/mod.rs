@@ -5,6 +5,10 @@
 #[cfg(feature = "realsense")]
 pub mod bag;
 
+/// The optical frame RealSense colour images (and depth aligned to them) are in, as
+/// realsense-ros names it.
+pub const OPTICAL_FRAME: &str = "camera_color_optical_frame";
+
 /// The first bytes of a ROS 1 bag (format 2.0), which RealSense recordings are.
 pub const BAG_MAGIC: &[u8] = b"#ROSBAG V2.0\n";
 

@@ -5,6 +5,7 @@ pub mod band;
 pub mod error;
 pub mod free_space;
 pub mod images;
+pub mod normals;
 pub mod points;
 
 pub use error::ObserveError;

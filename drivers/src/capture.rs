@@ -76,8 +76,12 @@ impl Dwell {
     /// Whether a frame stamped `t` shows the robot at this dwell: taken after the robot had
     /// rested `min_rest`, and before the dwell ended (give or take `match_tolerance`).
     pub fn holds(&self, t: i64, p: &DwellParams) -> bool {
-        t >= self.start_ns + (p.min_rest * 1e9) as i64
-            && t <= self.end_ns + (p.match_tolerance * 1e9) as i64
+        t >= self.start_ns + (p.min_rest * 1e9) as i64 && t <= self.last_ns(p)
+    }
+
+    /// The last moment a frame still shows this dwell (its end plus `match_tolerance`).
+    fn last_ns(&self, p: &DwellParams) -> i64 {
+        self.end_ns + (p.match_tolerance * 1e9) as i64
     }
 }
 
@@ -302,7 +306,6 @@ impl Recording {
         }
         let refs: Vec<(i64, &JointState)> = states.iter().map(|(t, m)| (*t, m)).collect();
         let dwells = find_dwells(&refs, p);
-        let tol = (p.match_tolerance * 1e9) as i64;
         let mut taken: Vec<Option<RgbdFrame>> = vec![None; dwells.len()];
         let (mut first, mut last, mut count) = (i64::MAX, i64::MIN, 0usize);
         for f in frames {
@@ -310,7 +313,7 @@ impl Recording {
             let t = f.stamp.nanos();
             count += 1;
             (first, last) = (first.min(t), last.max(t));
-            let i = dwells.partition_point(|d| d.end_ns + tol < t);
+            let i = dwells.partition_point(|d| d.last_ns(p) < t);
             if let Some(d) = dwells.get(i) {
                 if d.holds(t, p) && taken[i].is_none() {
                     taken[i] = Some(f);

@@ -172,13 +172,14 @@ impl BagPlayback {
             let device = call(path, "device", |e| {
                 sys::rs2_pipeline_profile_get_device(profile.as_ptr(), e)
             });
+            // Owned by `handles` before anything else can fail, so it is freed on every path.
+            handles.device = device.as_ref().ok().and_then(|d| NonNull::new(*d));
             // realsense-rust's PipelineProfile takes the profile over (and frees it).
             let profile =
                 realsense_rust::pipeline::PipelineProfile::try_from(profile).map_err(|e| {
                     Error::Other(format!("RealSense recording {}: {e}", path.display()))
                 })?;
             let device = non_null(path, "device", device?)?;
-            handles.device = Some(device);
             call(path, "real-time setting", |e| {
                 sys::rs2_playback_device_set_real_time(device.as_ptr(), real_time as i32, e)
             })?;
@@ -219,7 +220,7 @@ impl BagPlayback {
         }
     }
 
-    /// The recorded streams: (kind, width, height, fps) as librealsense reports them.
+    /// The recorded streams ("kind format fps"), as librealsense reports them.
     pub fn streams(&self) -> Vec<String> {
         self.profile
             .streams()

@@ -113,21 +113,24 @@ fn pinhole(
     })
 }
 
-/// A frameset aligned to colour by librealsense and converted, with what the conversion saw.
+/// A frameset with depth brought onto colour (by `AlignMethod`) and converted, with what the
+/// conversion saw.
 pub(super) struct Aligned {
     pub frame: RgbdFrame,
     /// Colour stamp minus depth stamp (ms).
     pub color_minus_depth_ms: f64,
     pub domain: Rs2TimestampDomain,
     pub depth_unit: f32,
-    /// Time in librealsense's align block, and in the conversion to ROS images (s).
+    /// Time bringing depth onto colour (either method, depth values read included), and in
+    /// the rest of the conversion to ROS images (s).
     pub align_seconds: f64,
     pub convert_seconds: f64,
 }
 
-/// Depth aligned to colour by librealsense's align block, both converted to ROS images (depth
-/// in the frame's own depth unit), the colour stream's intrinsics and distortion model as the
-/// camera info; stamped with the depth frame's time.
+/// Depth brought onto colour (librealsense's align block, or `align_depth_centres` from the
+/// streams' intrinsics and extrinsics), both converted to ROS images (depth in the frame's own
+/// depth unit), the colour stream's intrinsics and distortion model as the camera info;
+/// stamped with the depth frame's time.
 pub(super) fn aligned_frame(
     frames: CompositeFrame,
     align: &mut Align,
@@ -241,15 +244,8 @@ impl RealSenseCamera {
                 RealSenseSource::Device { serial } => {
                     let started = start_device(&settings, serial.as_deref())
                         .and_then(|p| Ok((p, Align::new(Rs2StreamKind::Color, 1).map_err(rs)?)));
-                    let (mut pipeline, mut align) = match started {
-                        Ok(x) => {
-                            let _ = ready_tx.send(Ok(()));
-                            x
-                        }
-                        Err(e) => {
-                            let _ = ready_tx.send(Err(e));
-                            return;
-                        }
+                    let Some((mut pipeline, mut align)) = report_start(started, &ready_tx) else {
+                        return;
                     };
                     while !*st.lock().expect("stop lock") {
                         let f = grab(&mut pipeline, &mut align, settings.align, &frame_id)
@@ -261,20 +257,10 @@ impl RealSenseCamera {
                     pipeline.stop();
                 }
                 RealSenseSource::Bag(path) => {
-                    let mut playback = match super::bag::BagPlayback::open(
-                        path,
-                        true,
-                        settings.align,
-                        &frame_id,
-                    ) {
-                        Ok(p) => {
-                            let _ = ready_tx.send(Ok(()));
-                            p
-                        }
-                        Err(e) => {
-                            let _ = ready_tx.send(Err(e));
-                            return;
-                        }
+                    let opened =
+                        super::bag::BagPlayback::open(path, true, settings.align, &frame_id);
+                    let Some(mut playback) = report_start(opened, &ready_tx) else {
+                        return;
                     };
                     let wait = Duration::from_secs_f64(settings.timeout.max(0.1));
                     while !*st.lock().expect("stop lock") {
@@ -301,6 +287,23 @@ impl RealSenseCamera {
             timeout: Duration::from_secs_f64(s.timeout),
             stop,
         })
+    }
+}
+
+/// Tells `open` whether the capture thread could start; the started value, if it could.
+fn report_start<T>(
+    started: Result<T, Error>,
+    ready: &std::sync::mpsc::Sender<Result<(), Error>>,
+) -> Option<T> {
+    match started {
+        Ok(v) => {
+            let _ = ready.send(Ok(()));
+            Some(v)
+        }
+        Err(e) => {
+            let _ = ready.send(Err(e));
+            None
+        }
     }
 }
 

@@ -7,7 +7,7 @@
 //! need rotations about at least two non-parallel axes: about one axis the rotation about it
 //! and the translation along it are free, and the motions are refused with that reason.
 
-use nalgebra::{Isometry3, Matrix3, Point3, Translation3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3};
 
 use crate::register::kabsch::kabsch;
 
@@ -73,16 +73,27 @@ fn axis_spread(axes: &[Vector3<f64>]) -> (f64, Vector3<f64>) {
     ((l2 / l1.max(1e-300)).sqrt().atan().to_degrees(), main)
 }
 
+/// One pair's translation equation (R_A - I) t_X = R_X t_B - t_A, as (R_A - I, R_X t_B - t_A).
+fn translation_equation(
+    a: &Isometry3<f64>,
+    b: &Isometry3<f64>,
+    r_x: &UnitQuaternion<f64>,
+) -> (Matrix3<f64>, Vector3<f64>) {
+    (
+        a.rotation.to_rotation_matrix().into_inner() - Matrix3::identity(),
+        r_x * b.translation.vector - a.translation.vector,
+    )
+}
+
 /// X with A_i X = X B_i for the pairs (A_i, B_i), least squares in rotation, then translation.
 pub fn solve_ax_xb(
     pairs: &[(Isometry3<f64>, Isometry3<f64>)],
     limits: &HandEyeLimits,
 ) -> Result<HandEye, HandEyeError> {
     let min = limits.min_rotation_deg.to_radians();
-    let rotating: Vec<(Vector3<f64>, Vector3<f64>)> = pairs
+    let rotating: Vec<&(Isometry3<f64>, Isometry3<f64>)> = pairs
         .iter()
-        .map(|(a, b)| (a.rotation.scaled_axis(), b.rotation.scaled_axis()))
-        .filter(|(a, b)| a.norm() >= min && b.norm() >= min)
+        .filter(|(a, b)| a.rotation.angle() >= min && b.rotation.angle() >= min)
         .collect();
     let too_few = || HandEyeError::TooFewRotations {
         usable: rotating.len(),
@@ -92,7 +103,10 @@ pub fn solve_ax_xb(
     if rotating.len() < 2 {
         return Err(too_few());
     }
-    let axes: Vec<Vector3<f64>> = rotating.iter().map(|(a, _)| a.normalize()).collect();
+    let axes: Vec<Vector3<f64>> = rotating
+        .iter()
+        .map(|(a, _)| a.rotation.scaled_axis().normalize())
+        .collect();
     let (spread_deg, axis) = axis_spread(&axes);
     let one_axis = HandEyeError::OneAxis {
         spread_deg,
@@ -107,8 +121,9 @@ pub fn solve_ax_xb(
     let (b_pts, a_pts): (Vec<Point3<f64>>, Vec<Point3<f64>>) = rotating
         .iter()
         .flat_map(|(a, b)| {
+            let (a, b) = (a.rotation.scaled_axis(), b.rotation.scaled_axis());
             [
-                (Point3::from(*b), Point3::from(*a)),
+                (Point3::from(b), Point3::from(a)),
                 (Point3::from(-b), Point3::from(-a)),
             ]
         })
@@ -117,23 +132,21 @@ pub fn solve_ax_xb(
     // (R_A - I) t_X = R_X t_B - t_A, stacked: normal equations of the 3n x 3 system.
     let (mut ata, mut atb) = (Matrix3::zeros(), Vector3::zeros());
     for (a, b) in pairs {
-        let m = a.rotation.to_rotation_matrix().into_inner() - Matrix3::identity();
-        let rhs = r_x * b.translation.vector - a.translation.vector;
+        let (m, rhs) = translation_equation(a, b, &r_x);
         ata += m.transpose() * m;
         atb += m.transpose() * rhs;
     }
     let t_x = ata.try_inverse().ok_or_else(too_few)? * atb;
     let x = Isometry3::from_parts(Translation3::from(t_x), r_x);
-    let rot_sq: f64 = pairs
+    let rot_sq: f64 = rotating
         .iter()
-        .filter(|(a, b)| a.rotation.angle() >= min && b.rotation.angle() >= min)
         .map(|(a, b)| (a.rotation * r_x).angle_to(&(r_x * b.rotation)).powi(2))
         .sum();
     let tr_sq: f64 = pairs
         .iter()
         .map(|(a, b)| {
-            let m = a.rotation.to_rotation_matrix().into_inner() - Matrix3::identity();
-            (m * t_x - (r_x * b.translation.vector - a.translation.vector)).norm_squared()
+            let (m, rhs) = translation_equation(a, b, &r_x);
+            (m * t_x - rhs).norm_squared()
         })
         .sum();
     Ok(HandEye {

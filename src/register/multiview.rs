@@ -130,14 +130,15 @@ pub fn refine_eye_in_hand(
         })
         .collect();
     let mut x = *x0;
-    let mut fit = None;
-    for it in 1..=p.max_iterations {
-        // The scene at the current X: each view's targets in the base frame.
-        let world: Vec<Surface> = views
+    let mut last = None;
+    // At least one step, whatever `max_iterations` says.
+    for it in 1..=p.max_iterations.max(1) {
+        // Each view's camera pose at the current X, and its targets in the base frame.
+        let thetas: Vec<Isometry3<f64>> = views.iter().map(|v| v.link * x).collect();
+        let world: Vec<Surface> = thetas
             .iter()
             .zip(&targets)
-            .map(|(v, (pts, nrm))| {
-                let t = v.link * x;
+            .map(|(t, (pts, nrm))| {
                 (
                     pts.iter().map(|q| t * q).collect(),
                     nrm.iter().map(|n| t.rotation * n).collect(),
@@ -148,7 +149,7 @@ pub fn refine_eye_in_hand(
         // Matches: each point of view k to the nearest point of any other view.
         let mut matches = Vec::new();
         for &k in &used {
-            let theta = views[k].link * x;
+            let theta = thetas[k];
             for o in &views[k].points {
                 let w = theta * o;
                 let best = used
@@ -162,8 +163,7 @@ pub fn refine_eye_in_hand(
                     .min_by(|a, b| a.0.total_cmp(&b.0));
                 if let Some((_, j, i)) = best {
                     let (m, n) = (world[j].0[i], world[j].1[i]);
-                    let other = views[j].link * x;
-                    matches.push((theta, *o, m, n, other, targets[j].0[i]));
+                    matches.push((theta, *o, m, n, thetas[j], targets[j].0[i]));
                 }
             }
         }
@@ -184,22 +184,24 @@ pub fn refine_eye_in_hand(
         }
         let delta = ne.solve().ok_or(MultiViewError::Singular)?;
         x *= exp_se3(&delta);
-        let e = ne.h.symmetric_eigen().eigenvalues;
-        let (lo, hi) = e
-            .iter()
-            .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
-        fit = Some(MultiViewFit {
-            x,
-            iterations: it,
-            sigma,
-            matches: matches.len(),
-            conditioning: lo.max(0.0) / hi.max(1e-300),
-        });
+        last = Some((it, sigma, matches.len(), ne));
         if delta.norm() < p.tolerance {
             break;
         }
     }
-    fit.ok_or(MultiViewError::TooFewViews(0))
+    let (iterations, sigma, matches, ne) = last.expect("at least one iteration ran");
+    // The conditioning of the last step's normal equations, once.
+    let e = ne.h.symmetric_eigen().eigenvalues;
+    let (lo, hi) = e
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+    Ok(MultiViewFit {
+        x,
+        iterations,
+        sigma,
+        matches,
+        conditioning: lo.max(0.0) / hi.max(1e-300),
+    })
 }
 
 #[cfg(test)]

@@ -31,6 +31,9 @@ pub enum HydraError {
     Input(#[from] InputError),
     #[error(transparent)]
     Segment(#[from] SegmentError),
+    /// Eye-in-hand views that do not determine T_link_camera.
+    #[error("eye-in-hand: {0}")]
+    EyeInHand(#[from] crate::register::eye_in_hand::EyeInHandError),
     #[error(transparent)]
     Plan(#[from] PlanError),
     #[error(transparent)]

@@ -74,6 +74,13 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         mesh_points: cfg.robot.mesh_points,
         pipeline: pipeline(&cfg),
     };
+    if cfg.camera.mount.link().is_some() {
+        // Each bench robot's camera goes on its `flange_link`.
+        let report = crate::sim::eye_in_hand_bench::run(&sections, &protocol, cfg.seed, |s| {
+            eprintln!("bench: {s}")
+        })?;
+        return emit(&report.table(), a.output.as_deref(), &report);
+    }
     if let Some(sessions) = a.motion_sessions {
         let report = crate::sim::motion_bench::run(
             &sections,

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use crate::commands::{pipeline, write_json, Common};
 use crate::config::Config;
 use crate::error::HydraError;
+use crate::pipeline::eye_in_hand::calibrate_eye_in_hand;
 use crate::pipeline::{calibrate_recording, load_robot, read_recording, recording_path, Stages};
 use crate::report::CalibrationResult;
 
@@ -48,14 +49,38 @@ pub fn run(a: Args) -> Result<(), HydraError> {
     if a.joint_states.is_some() {
         cfg.recording.joint_states = a.joint_states.clone();
     }
+    let out = a.output.clone().or_else(|| cfg.output.clone());
+    if let Some(link) = cfg.camera.mount.link() {
+        let mut stages = Stages::new();
+        let s = pipeline(&cfg);
+        let model = load_robot(&cfg.robot)?;
+        stages.lap("robot");
+        let path = recording_path(&cfg.recording, a.recording.as_deref())?;
+        let rec = read_recording(&s, &path, &model.robot)?;
+        stages.lap("recording");
+        let mut result =
+            calibrate_eye_in_hand(&s, &model, &rec, a.configurations.as_deref(), link, stages)?;
+        result.refused = cfg.session.gates.check_eye_in_hand(&result);
+        print!("{}", result.summary());
+        return keep(out, &result, result.refused.clone());
+    }
     let mut result = calibrate(&cfg, a.recording.as_deref(), a.configurations.as_deref())?;
     // The session's quality gates and the basin check (no previous result to compare with).
     result.refused = cfg.session.gates.check(&result, None);
     print!("{}", result.summary());
-    let out = a.output.or_else(|| cfg.output.clone());
-    if result.refused.is_empty() {
+    keep(out, &result, result.refused.clone())
+}
+
+/// Writes an accepted result to `out`; a refused one beside it (never over an accepted one),
+/// and says why.
+fn keep(
+    out: Option<PathBuf>,
+    result: &impl serde::Serialize,
+    refused: Vec<String>,
+) -> Result<(), HydraError> {
+    if refused.is_empty() {
         if let Some(out) = out {
-            write_json(&out, &result)?;
+            write_json(&out, result)?;
             println!("result written to {}", out.display());
         }
         return Ok(());
@@ -65,9 +90,9 @@ pub fn run(a: Args) -> Result<(), HydraError> {
     let written = match out {
         Some(out) => {
             crate::report::replaceable(&out).map_err(|e| HydraError::io(&out, e))?;
-            let refused = refused_path(&out);
-            match write_json(&refused, &result) {
-                Ok(()) => Some(refused),
+            let path = refused_path(&out);
+            match write_json(&path, result) {
+                Ok(()) => Some(path),
                 Err(e) => {
                     eprintln!("hydra: the refused result could not be kept: {e}");
                     None
@@ -77,7 +102,7 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         None => None,
     };
     Err(HydraError::Refused {
-        why: result.refused,
+        why: refused,
         written,
     })
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use crate::commands::{pipeline, Common};
 use crate::error::HydraError;
-use crate::sim::job::run_sim;
+use crate::sim::job::{run_sim, run_sim_eye_in_hand};
 use crate::sim::record::sidecar_path;
 use crate::sim::sensor::CameraModel;
 
@@ -23,6 +23,27 @@ pub struct Args {
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
     let camera = a.camera.unwrap_or(cfg.sim.camera);
+    if let Some(link) = cfg.camera.mount.link() {
+        let out = run_sim_eye_in_hand(
+            &cfg.robot,
+            &cfg.sim,
+            &pipeline(&cfg),
+            camera,
+            link,
+            a.output.as_deref(),
+            cfg.seed,
+        )?;
+        print!("{}", out.result.summary());
+        println!(
+            "error against the simulated truth: {:.2} mm, {:.3} deg; classic AX = XB {:.2} mm, {:.3} deg (rendering {:.0} ms)",
+            out.translation_error_mm,
+            out.rotation_error_deg,
+            out.classic_translation_error_mm,
+            out.classic_rotation_error_deg,
+            out.render_seconds * 1e3
+        );
+        return Ok(());
+    }
     let out = run_sim(
         &cfg.robot,
         &cfg.sim,

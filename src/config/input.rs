@@ -75,6 +75,49 @@ pub struct CameraConfig {
     /// `librealsense` (its align block, as realsense-ros does) or `centres` (pixel centre to
     /// pixel centre; undistorted streams only). README, "RealSense".
     pub realsense_align: drivers::realsense::convert::AlignMethod,
+    /// Where the camera is: `fixed` in the cell (the unknown is T_base_camera) or
+    /// `link:<name>` on a robot link (eye-in-hand: the unknown is T_link_camera).
+    pub mount: Mount,
+}
+
+/// `[camera] mount`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum Mount {
+    #[default]
+    Fixed,
+    Link(String),
+}
+
+impl Mount {
+    /// The link of an eye-in-hand camera.
+    pub fn link(&self) -> Option<&str> {
+        match self {
+            Mount::Fixed => None,
+            Mount::Link(l) => Some(l),
+        }
+    }
+}
+
+impl std::str::FromStr for Mount {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.strip_prefix("link:") {
+            None if s == "fixed" => Ok(Mount::Fixed),
+            Some(l) if !l.trim().is_empty() && l.len() <= 256 && l.trim() == l => {
+                Ok(Mount::Link(l.to_string()))
+            }
+            _ => Err(format!(
+                "`camera.mount` is {s:?}: must be \"fixed\" or \"link:<link name>\""
+            )),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Mount {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
 }
 
 /// `[camera] driver`.
@@ -101,6 +144,7 @@ impl Default for CameraConfig {
             realsense_size: [1280, 720],
             realsense_fps: 30,
             realsense_align: Default::default(),
+            mount: Mount::Fixed,
         }
     }
 }

@@ -31,6 +31,8 @@ pub enum InputError {
     RealSenseNotBuilt { recording: String },
     #[error("subset size {size} must be between 3 and {count}")]
     SubsetSize { size: usize, count: usize },
+    #[error("`camera.mount` names link `{link}`, which the robot does not have (links: {})", links.join(", "))]
+    NoMountLink { link: String, links: Vec<String> },
     #[error("{what}: no mask")]
     NoMask { what: String },
     #[error("{what}: no valid depth inside the mask band ({band_pixels} band pixels, z range {z_min}..{z_max} m)")]

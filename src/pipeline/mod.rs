@@ -7,6 +7,7 @@ pub mod calibrate;
 pub mod configurations;
 pub mod decode;
 pub mod error;
+pub mod eye_in_hand;
 pub mod masks;
 pub mod model;
 pub mod prepare;

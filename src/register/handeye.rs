@@ -73,6 +73,33 @@ fn axis_spread(axes: &[Vector3<f64>]) -> (f64, Vector3<f64>) {
     ((l2 / l1.max(1e-300)).sqrt().atan().to_degrees(), main)
 }
 
+/// Whether the link motions `a` (A = T_L(k)⁻¹ T_L(j)) turn about axes spread widely enough
+/// for AX = XB, before any image is looked at: the spread of their axes (deg), or why not.
+pub fn check_motions(a: &[Isometry3<f64>], limits: &HandEyeLimits) -> Result<f64, HandEyeError> {
+    let min = limits.min_rotation_deg.to_radians();
+    let axes: Vec<Vector3<f64>> = a
+        .iter()
+        .filter(|a| a.rotation.angle() >= min)
+        .map(|a| a.rotation.scaled_axis().normalize())
+        .collect();
+    if axes.len() < 2 {
+        return Err(HandEyeError::TooFewRotations {
+            usable: axes.len(),
+            given: a.len(),
+            min_rotation_deg: limits.min_rotation_deg,
+        });
+    }
+    let (spread_deg, axis) = axis_spread(&axes);
+    if spread_deg < limits.min_spread_deg {
+        return Err(HandEyeError::OneAxis {
+            spread_deg,
+            min_spread_deg: limits.min_spread_deg,
+            axis,
+        });
+    }
+    Ok(spread_deg)
+}
+
 /// One pair's translation equation (R_A - I) t_X = R_X t_B - t_A, as (R_A - I, R_X t_B - t_A).
 fn translation_equation(
     a: &Isometry3<f64>,

@@ -10,8 +10,11 @@
 //! other views fixed instead converges to a wrong X). Huber weights from the MAD scale
 //! (eqs. 12-13).
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Matrix6, Point3, Vector3, Vector6};
 
+use rayon::prelude::*;
+
+use crate::register::covariance::{block_rotate, psd_max};
 use crate::register::kdtree::KdTree;
 use crate::register::objective::{jacobian_row, residual, NormalEquations};
 use crate::register::robust::{huber_weight, mad_sigma, HUBER_K};
@@ -19,7 +22,23 @@ use crate::register::se3::exp_se3;
 use crate::voxel::{centroid, Grid};
 
 /// Points with their unit normals.
-type Surface = (Vec<Point3<f64>>, Vec<Vector3<f64>>);
+pub type Surface = (Vec<Point3<f64>>, Vec<Vector3<f64>>);
+
+/// `points` averaged over the cubes of edge `size` they fall in, each with its points' mean
+/// normal (cubes whose normals cancel are left out).
+pub fn voxel_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], size: f64) -> Surface {
+    let grid = Grid {
+        size,
+        phase: Vector3::zeros(),
+    };
+    grid.cells(points, &[])
+        .iter()
+        .filter_map(|c| {
+            let n: Vector3<f64> = c.iter().filter_map(|&i| normals.get(i)).sum();
+            (n.norm() > 1e-9).then(|| (centroid(points, c), n.normalize()))
+        })
+        .unzip()
+}
 
 /// One view: where the link was (forward kinematics) and what the camera saw.
 #[derive(Clone, Debug)]
@@ -44,6 +63,9 @@ pub struct MultiViewParams {
     /// noisy points to the nearest raw point of another view picks partners whose noise hides
     /// the misalignment (the error grew with the noise, 1 mm of error per mm of noise).
     pub target_voxel: f64,
+    /// Each view is matched against the views it overlaps most at the start, this many
+    /// (0 = all others).
+    pub partners: usize,
 }
 
 impl Default for MultiViewParams {
@@ -54,6 +76,7 @@ impl Default for MultiViewParams {
             tolerance: 1e-7,
             sigma_floor: 2e-4,
             target_voxel: 0.01,
+            partners: 4,
         }
     }
 }
@@ -70,6 +93,10 @@ pub struct MultiViewFit {
     /// Smallest over largest eigenvalue of the last normal equations: near 0 when the views
     /// leave a direction of X free (motions about one axis).
     pub conditioning: f64,
+    /// Covariance of X (rotation rad², translation m²; the link's frame): in every direction
+    /// the larger of (JᵀWJ)⁻¹σ² and a sandwich estimate clustered by pair of views (the
+    /// points of one view against another share that view's depth and pose errors).
+    pub covariance: Matrix6<f64>,
 }
 
 /// Why the views do not determine X.
@@ -113,83 +140,76 @@ pub fn refine_eye_in_hand(
         }
     }
     // Targets: each view averaged per cube (camera frame, so once for all iterations).
-    let grid = Grid {
-        size: p.target_voxel,
-        phase: Vector3::zeros(),
-    };
     let targets: Vec<Surface> = views
         .iter()
-        .map(|v| {
-            grid.cells(&v.points, &[])
-                .iter()
-                .filter_map(|c| {
-                    let n: Vector3<f64> = c.iter().map(|&i| v.normals[i]).sum();
-                    (n.norm() > 1e-9).then(|| (centroid(&v.points, c), n.normalize()))
-                })
-                .unzip()
-        })
+        .map(|v| voxel_surface(&v.points, &v.normals, p.target_voxel))
         .collect();
+    let partners = partners(views, &used, &targets, x0, p);
     let mut x = *x0;
     let mut last = None;
     // At least one step, whatever `max_iterations` says.
-    for it in 1..=p.max_iterations.max(1) {
+    // Outer rounds re-match; inner Gauss-Newton steps on fixed matches (both ends moving).
+    let mut iterations = 0;
+    for _round in 0..p.max_iterations.max(1) {
         // Each view's camera pose at the current X, and its targets in the base frame.
         let thetas: Vec<Isometry3<f64>> = views.iter().map(|v| v.link * x).collect();
-        let world: Vec<Surface> = thetas
+        let world: Vec<Vec<Point3<f64>>> = thetas
             .iter()
             .zip(&targets)
-            .map(|(t, (pts, nrm))| {
-                (
-                    pts.iter().map(|q| t * q).collect(),
-                    nrm.iter().map(|n| t.rotation * n).collect(),
-                )
+            .map(|(t, (pts, _))| pts.iter().map(|q| t * q).collect())
+            .collect();
+        let trees: Vec<KdTree> = world.iter().map(|pts| KdTree::new(pts)).collect();
+        // Matches (view k, point, view j, target): each point of view k to the nearest point
+        // of its partner views.
+        let matches: Vec<(usize, Point3<f64>, usize, usize)> = used
+            .par_iter()
+            .zip(&partners)
+            .flat_map_iter(|(&k, others)| {
+                let theta = thetas[k];
+                let trees = &trees;
+                views[k].points.iter().filter_map(move |o| {
+                    let w = theta * o;
+                    let (_, j, i) = others
+                        .iter()
+                        .filter_map(|&j| {
+                            trees[j]
+                                .nearest_within(&w, p.max_distance)
+                                .map(|(i, d2)| (d2, j, i))
+                        })
+                        .min_by(|a, b| a.0.total_cmp(&b.0))?;
+                    Some((k, *o, j, i))
+                })
             })
             .collect();
-        let trees: Vec<KdTree> = world.iter().map(|(pts, _)| KdTree::new(pts)).collect();
-        // Matches: each point of view k to the nearest point of any other view.
-        let mut matches = Vec::new();
-        for &k in &used {
-            let theta = thetas[k];
-            for o in &views[k].points {
-                let w = theta * o;
-                let best = used
-                    .iter()
-                    .filter(|&&j| j != k)
-                    .filter_map(|&j| {
-                        trees[j]
-                            .nearest_within(&w, p.max_distance)
-                            .map(|(i, d2)| (d2, j, i))
-                    })
-                    .min_by(|a, b| a.0.total_cmp(&b.0));
-                if let Some((_, j, i)) = best {
-                    let (m, n) = (world[j].0[i], world[j].1[i]);
-                    matches.push((theta, *o, m, n, thetas[j], targets[j].0[i]));
-                }
-            }
-        }
         if matches.is_empty() {
             return Err(MultiViewError::NoOverlap {
                 max_distance: p.max_distance,
             });
         }
-        let b: Vec<f64> = matches
-            .iter()
-            .map(|(t, o, m, n, _, _)| residual(t, o, m, n))
-            .collect();
-        let sigma = mad_sigma(&b, p.sigma_floor);
-        let mut ne = NormalEquations::default();
-        for ((t, o, _, n, tj, mj), &bi) in matches.iter().zip(&b) {
-            let a = jacobian_row(&t.rotation, o, n) - jacobian_row(&tj.rotation, mj, n);
-            ne.add(&a, bi, huber_weight(bi, HUBER_K * sigma));
+        let mut first = None;
+        for inner in 0..INNER_STEPS {
+            iterations += 1;
+            let thetas: Vec<Isometry3<f64>> = views.iter().map(|v| v.link * x).collect();
+            let step = gauss_newton_step(&matches, &thetas, &targets, views.len(), p.sigma_floor);
+            let (delta, ne, per_view, clusters, sigma) = step.ok_or(MultiViewError::Singular)?;
+            let at = x;
+            x *= exp_se3(&delta);
+            last = Some((iterations, sigma, matches.len(), ne, per_view, clusters, at));
+            if inner == 0 {
+                first = Some(delta.norm());
+            }
+            if delta.norm() < p.tolerance {
+                break;
+            }
         }
-        let delta = ne.solve().ok_or(MultiViewError::Singular)?;
-        x *= exp_se3(&delta);
-        last = Some((it, sigma, matches.len(), ne));
-        if delta.norm() < p.tolerance {
+        // Re-matching moved X by less than the tolerance: converged.
+        if first.is_some_and(|d| d < p.tolerance) {
             break;
         }
     }
-    let (iterations, sigma, matches, ne) = last.expect("at least one iteration ran");
+    let (iterations, sigma, matches, ne, per_view, clusters, at) =
+        last.expect("at least one iteration ran");
+    let covariance = covariance(&ne, &per_view, &clusters, sigma, &at);
     // The conditioning of the last step's normal equations, once.
     let e = ne.h.symmetric_eigen().eigenvalues;
     let (lo, hi) = e
@@ -201,7 +221,146 @@ pub fn refine_eye_in_hand(
         sigma,
         matches,
         conditioning: lo.max(0.0) / hi.max(1e-300),
+        covariance,
     })
+}
+
+/// Gauss-Newton steps on one set of matches before re-matching.
+const INNER_STEPS: usize = 4;
+
+/// A step, its normal equations (all matches, and per source view), the per-pair gradient
+/// sums and the MAD scale.
+type Step = (
+    Vector6<f64>,
+    NormalEquations,
+    Vec<NormalEquations>,
+    std::collections::BTreeMap<usize, Vector6<f64>>,
+    f64,
+);
+
+/// One robust Gauss-Newton step of X on fixed matches (view k, point o, view j, target i) at
+/// the camera poses `thetas`: the step, its normal equations, the per-pair gradient sums
+/// (for the covariance) and the MAD scale.
+fn gauss_newton_step(
+    matches: &[(usize, Point3<f64>, usize, usize)],
+    thetas: &[Isometry3<f64>],
+    targets: &[Surface],
+    n_views: usize,
+    sigma_floor: f64,
+) -> Option<Step> {
+    let ends = |(k, o, j, i): &(usize, Point3<f64>, usize, usize)| {
+        let (tk, tj) = (&thetas[*k], &thetas[*j]);
+        let (mj, nj) = (targets[*j].0[*i], targets[*j].1[*i]);
+        (tk, *o, tj, mj, tj.rotation * nj)
+    };
+    let b: Vec<f64> = matches
+        .iter()
+        .map(|m| {
+            let (tk, o, tj, mj, n) = ends(m);
+            residual(tk, &o, &(tj * mj), &n)
+        })
+        .collect();
+    let sigma = mad_sigma(&b, sigma_floor);
+    let kappa = HUBER_K * sigma;
+    let mut per_view = vec![NormalEquations::default(); n_views];
+    let mut clusters: std::collections::BTreeMap<usize, Vector6<f64>> = Default::default();
+    for (m, &bi) in matches.iter().zip(&b) {
+        let (tk, o, tj, mj, n) = ends(m);
+        let a = jacobian_row(&tk.rotation, &o, &n) - jacobian_row(&tj.rotation, &mj, &n);
+        let w = huber_weight(bi, kappa);
+        per_view[m.0].add(&a, bi, w);
+        *clusters
+            .entry(m.0 * n_views + m.2)
+            .or_insert_with(Vector6::zeros) += a * (w * bi);
+    }
+    let ne = per_view
+        .iter()
+        .fold(NormalEquations::default(), |acc, v| acc + *v);
+    let delta = ne.solve()?;
+    Some((delta, ne, per_view, clusters, sigma))
+}
+
+/// For each used view, the other views it shares most of the scene with at `x0`: how many of
+/// its targets lie within `max_distance` of each other view's, the best `p.partners`.
+fn partners(
+    views: &[View],
+    used: &[usize],
+    targets: &[Surface],
+    x0: &Isometry3<f64>,
+    p: &MultiViewParams,
+) -> Vec<Vec<usize>> {
+    if p.partners == 0 || p.partners + 1 >= used.len() {
+        return used
+            .iter()
+            .map(|&k| used.iter().copied().filter(|&j| j != k).collect())
+            .collect();
+    }
+    let world: Vec<Vec<Point3<f64>>> = views
+        .iter()
+        .zip(targets)
+        .map(|(v, t)| t.0.iter().map(|q| v.link * x0 * q).collect())
+        .collect();
+    let trees: Vec<KdTree> = world.iter().map(|w| KdTree::new(w)).collect();
+    used.par_iter()
+        .map(|&k| {
+            let mut shared: Vec<(usize, usize)> = used
+                .iter()
+                .filter(|&&j| j != k)
+                .map(|&j| {
+                    let n = world[k]
+                        .iter()
+                        .filter(|q| trees[j].nearest_within(q, p.max_distance).is_some())
+                        .count();
+                    (n, j)
+                })
+                .collect();
+            // Most shared first; ties by index.
+            shared.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+            shared
+                .into_iter()
+                .take(p.partners)
+                .map(|(_, j)| j)
+                .collect()
+        })
+        .collect()
+}
+
+/// The covariance of X from the last normal equations, in the link's frame (the step perturbs
+/// X on the right, in the camera's frame): in every direction the largest of (JᵀWJ)⁻¹σ², the
+/// sandwich clustered by pair of views, and the spread of the single views' own optima (one
+/// Gauss-Newton step on each view's matches: depth bias and pose errors shared by a view's
+/// points move it as a whole, as in the core's covariance).
+fn covariance(
+    ne: &NormalEquations,
+    per_view: &[NormalEquations],
+    clusters: &std::collections::BTreeMap<usize, Vector6<f64>>,
+    sigma: f64,
+    x: &Isometry3<f64>,
+) -> Matrix6<f64> {
+    let Some(h_inv) = ne.h.try_inverse() else {
+        return Matrix6::from_diagonal_element(f64::INFINITY);
+    };
+    let g = clusters.len() as f64;
+    let meat = clusters
+        .values()
+        .fold(Matrix6::zeros(), |acc, s| acc + s * s.transpose())
+        * (g / (g - 1.0).max(1.0));
+    let r = x.rotation.to_rotation_matrix().into_inner();
+    let independent = block_rotate(&r, &(h_inv * sigma * sigma));
+    let pairs = block_rotate(&r, &(h_inv * meat * h_inv));
+    let used: Vec<&NormalEquations> = per_view.iter().filter(|v| v.h.trace() > 0.0).collect();
+    let mut sys = Matrix6::zeros();
+    for v in &used {
+        if let Some(d) = v.solve_damped(1e-6 * v.h.trace() / 6.0) {
+            sys += d * d.transpose();
+        }
+    }
+    sys /= (used.len() as f64 - 1.0).max(1.0);
+    let meat_sys = used
+        .iter()
+        .fold(Matrix6::zeros(), |acc, v| acc + v.h * sys * v.h);
+    let views = block_rotate(&r, &(h_inv * meat_sys * h_inv));
+    psd_max(&psd_max(&pairs, &independent), &views)
 }
 
 #[cfg(test)]

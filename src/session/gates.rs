@@ -3,11 +3,17 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::report::eye_in_hand::EyeInHandResult;
 use crate::report::CalibrationResult;
 
 /// The free-space gate's default (see `hydra bench --motion-sessions` and `--gates`: results
 /// within 5 mm stay far below it, results 150 mm off are far above it).
 pub const MAX_SEEN_THROUGH: f64 = 0.25;
+
+/// Smallest over largest eigenvalue of an eye-in-hand fit's normal equations below which a
+/// direction of X counts as undetermined (measured: 1e-2 to 3e-2 for 9 well-spread sim poses;
+/// rotations about one axis give below 1e-5).
+pub const MIN_EYE_IN_HAND_CONDITIONING: f64 = 1e-4;
 
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
@@ -46,6 +52,40 @@ impl Default for Gates {
 }
 
 impl Gates {
+    /// Why stddevs (mm, deg per axis) above the limits fail; NaN stddevs fail too.
+    fn stddev_gate(&self, mm: &[f64; 3], deg: &[f64; 3]) -> Option<String> {
+        let sm = mm.iter().copied().fold(0.0, f64::max);
+        let sd = deg.iter().copied().fold(0.0, f64::max);
+        (sm.is_nan() || sd.is_nan() || sm > self.max_stddev_mm || sd > self.max_stddev_deg).then(
+            || {
+                format!(
+                    "stddev {sm:.2} mm / {sd:.3} deg above {} mm / {} deg",
+                    self.max_stddev_mm, self.max_stddev_deg
+                )
+            },
+        )
+    }
+
+    /// The gates that apply to an eye-in-hand result: its stddev, the views' disagreement
+    /// (robust scale against `max_residual_rms_m`) and the conditioning of X.
+    pub fn check_eye_in_hand(&self, r: &EyeInHandResult) -> Vec<String> {
+        let mut why = Vec::new();
+        why.extend(self.stddev_gate(&r.stddev_mm, &r.stddev_deg));
+        if r.sigma_m.is_nan() || r.sigma_m > self.max_residual_rms_m {
+            why.push(format!(
+                "the views disagree by {:.4} m (robust scale) > {:.4} m",
+                r.sigma_m, self.max_residual_rms_m
+            ));
+        }
+        if r.conditioning.is_nan() || r.conditioning < MIN_EYE_IN_HAND_CONDITIONING {
+            why.push(format!(
+                "the views leave a direction of T_link_camera nearly free (conditioning {:.1e} < {:.0e}): add poses that turn the camera about other axes",
+                r.conditioning, MIN_EYE_IN_HAND_CONDITIONING
+            ));
+        }
+        why
+    }
+
     /// The reasons the result fails, empty when it passes.
     pub fn check(
         &self,
@@ -65,15 +105,7 @@ impl Gates {
                 r.metrics.residual_rms_m, self.max_residual_rms_m
             ));
         }
-        let sm = r.stddev_mm.iter().copied().fold(0.0, f64::max);
-        let sd = r.stddev_deg.iter().copied().fold(0.0, f64::max);
-        // NaN stddevs fail too.
-        if sm.is_nan() || sd.is_nan() || sm > self.max_stddev_mm || sd > self.max_stddev_deg {
-            why.push(format!(
-                "stddev {sm:.2} mm / {sd:.3} deg above {} mm / {} deg",
-                self.max_stddev_mm, self.max_stddev_deg
-            ));
-        }
+        why.extend(self.stddev_gate(&r.stddev_mm, &r.stddev_deg));
         if let Some(b) = &r.runner_up {
             if b.score_ratio.is_nan() || b.score_ratio < self.min_runner_up_ratio {
                 why.push(format!(

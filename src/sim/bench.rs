@@ -122,7 +122,7 @@ fn model_errors(reg: &Registration, cell: &Cell) -> ModelErrors {
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
@@ -228,6 +228,8 @@ pub struct BenchSections<'a> {
 /// from (what a bench draws next, sessions, subsets, comes from there).
 pub(crate) struct BenchCell<'a> {
     pub robot: &'a str,
+    /// The `[bench]` robot's flange link (where an eye-in-hand camera goes).
+    pub flange_link: &'a str,
     pub model: &'a RobotModel,
     pub camera: CameraModel,
     pub pose: usize,
@@ -256,6 +258,7 @@ pub(crate) fn for_each_cell(
                     .map_err(HydraError::Sim)?;
                 f(BenchCell {
                     robot: &br.name,
+                    flange_link: &br.flange_link,
                     model: &model,
                     camera,
                     pose,

@@ -52,6 +52,57 @@ pub struct SimConfig {
     pub joint_offset_random_deg: f64,
     pub d435: D435,
     pub zed: Zed,
+    /// The cell when `[camera] mount` puts the camera on a link.
+    pub eye_in_hand: EyeInHandSim,
+}
+
+/// `[sim.eye_in_hand]`: a camera on a robot link looking at a table-top scene.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EyeInHandSim {
+    /// The camera's distance from the link's origin (m), drawn per cell ...
+    pub offset: [f64; 2],
+    /// ... and how far its optical axis tilts from the link's z axis (deg, at most).
+    pub tilt_deg: f64,
+    /// Boxes on the floor around `scene_centre` (m), within `scene_radius` of it.
+    pub scene_boxes: usize,
+    pub scene_centre: [f64; 3],
+    pub scene_radius: f64,
+    /// A pose is a view when the camera is this far from the scene's centre (m) ...
+    pub view_distance: [f64; 2],
+    /// ... its optical axis within this angle of the centre (deg) ...
+    pub aim_deg: f64,
+    /// ... and the robot covers at most this fraction of the image.
+    pub max_robot_fraction: f64,
+}
+
+impl Default for EyeInHandSim {
+    fn default() -> Self {
+        Self {
+            offset: [0.05, 0.10],
+            tilt_deg: 15.0,
+            scene_boxes: 9,
+            scene_centre: [0.55, 0.0, 0.0],
+            scene_radius: 0.35,
+            view_distance: [0.4, 0.8],
+            aim_deg: 20.0,
+            max_robot_fraction: 0.1,
+        }
+    }
+}
+
+/// Where the simulated camera is: fixed in the base frame, or on a link.
+#[derive(Clone, Debug)]
+pub enum SimMount {
+    Fixed,
+    Link {
+        /// Index of the link in the robot, and its name.
+        link: usize,
+        name: String,
+        /// Ground truth: T_link_camera.
+        x: Isometry3<f64>,
+        view: EyeInHandSim,
+    },
 }
 
 impl Default for SimConfig {
@@ -76,6 +127,7 @@ impl Default for SimConfig {
             joint_offset_random_deg: 0.0,
             d435: D435::default(),
             zed: Zed::default(),
+            eye_in_hand: EyeInHandSim::default(),
         }
     }
 }
@@ -226,6 +278,8 @@ pub struct Cell {
     /// are added to the reported values, so a calibration should find `-joint_offsets`.
     pub joint_offsets: Vec<f64>,
     pub joint_margin: f64,
+    /// Fixed (at `t_base_camera`) or on a link.
+    pub mount: SimMount,
 }
 
 impl Cell {
@@ -300,7 +354,104 @@ impl Cell {
             encoder_noise: sim.encoder_noise,
             joint_offsets,
             joint_margin: sim.joint_margin,
+            mount: SimMount::Fixed,
         })
+    }
+
+    /// The same robot and sensor with the camera on link `link` (T_link_camera drawn from
+    /// `sim.eye_in_hand`) and a table-top scene of boxes for it to look at, besides the floor
+    /// and the second robot (`t_base_camera` is then meaningless).
+    pub fn on_link(mut self, link: &str, sim: &SimConfig, rng: &mut Rng) -> Result<Self, String> {
+        let e = &sim.eye_in_hand;
+        let index = self.robot.link_index(link).ok_or_else(|| {
+            format!("the robot has no link `{link}` to mount the simulated camera on")
+        })?;
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        let valid = ok(e.offset[0])
+            && e.offset[0] <= e.offset[1]
+            && e.offset[1] <= 1.0
+            && ok(e.view_distance[0])
+            && e.view_distance[0] < e.view_distance[1]
+            && ok(e.tilt_deg)
+            && ok(e.aim_deg)
+            && ok(e.scene_radius)
+            && e.scene_boxes <= 100;
+        if !valid {
+            return Err("`sim.eye_in_hand`: offset and view_distance need 0 <= low <= high (offset <= 1 m), tilt_deg, aim_deg and scene_radius >= 0, at most 100 scene_boxes".into());
+        }
+        // The camera beside the flange looking out along the link's z axis, tilted.
+        let r = uniform(rng, e.offset);
+        let phi = rng.uniform() * std::f64::consts::TAU;
+        let along = r * (0.3 + 0.4 * rng.uniform());
+        let side = (r * r - along * along).max(0.0).sqrt();
+        let t = Vector3::new(side * phi.cos(), side * phi.sin(), along);
+        let tilt_axis = Vector3::new(rng.normal(), rng.normal(), 0.0);
+        let tilt = UnitQuaternion::from_scaled_axis(
+            tilt_axis.try_normalize(1e-9).unwrap_or(Vector3::x())
+                * (rng.uniform() * e.tilt_deg).to_radians(),
+        );
+        let roll = UnitQuaternion::from_axis_angle(
+            &Vector3::z_axis(),
+            rng.uniform() * std::f64::consts::TAU,
+        );
+        let x = Isometry3::from_parts(Translation3::from(t), tilt * roll);
+        let centre = Point3::from(e.scene_centre);
+        for _ in 0..e.scene_boxes {
+            let a = rng.uniform() * std::f64::consts::TAU;
+            let d = e.scene_radius * rng.uniform().sqrt();
+            let size = Vector3::new(
+                0.06 + rng.uniform() * 0.18,
+                0.06 + rng.uniform() * 0.18,
+                0.04 + rng.uniform() * 0.25,
+            );
+            // Some lie tilted (against another box, a wedge): faces facing every way.
+            let lean = if rng.uniform() < 0.4 {
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), (rng.uniform() - 0.5) * 0.9)
+            } else {
+                UnitQuaternion::identity()
+            };
+            let pose = Isometry3::from_parts(
+                Translation3::new(
+                    centre.x + d * a.cos(),
+                    centre.y + d * a.sin(),
+                    centre.z + size.z / 2.0,
+                ),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.uniform() * 3.0) * lean,
+            );
+            add_box(&mut self.background, &pose, &size, CLUTTER);
+        }
+        self.mount = SimMount::Link {
+            link: index,
+            name: link.to_string(),
+            x,
+            view: e.clone(),
+        };
+        Ok(self)
+    }
+
+    /// The camera's pose (optical frame in the base frame) with the robot at true joint values
+    /// `q`.
+    pub fn camera_pose(&self, q: &[f64]) -> Isometry3<f64> {
+        match &self.mount {
+            SimMount::Fixed => self.t_base_camera,
+            SimMount::Link { link, x, .. } => self.robot.link_poses(q)[*link] * x,
+        }
+    }
+
+    /// Whether a camera on a link would look at the scene from `q` (forward kinematics only:
+    /// distance and aim), always for a fixed camera.
+    fn aims_at_scene(&self, q: &[f64]) -> bool {
+        let SimMount::Link { view, .. } = &self.mount else {
+            return true;
+        };
+        let cam = self.camera_pose(q);
+        let to = Point3::from(view.scene_centre) - Point3::from(cam.translation.vector);
+        let d = to.norm();
+        let axis = cam.rotation * Vector3::z();
+        cam.translation.vector.z > 0.1
+            && d >= view.view_distance[0]
+            && d <= view.view_distance[1]
+            && axis.angle(&to) <= view.aim_deg.to_radians()
     }
 
     /// Everything in the cell with the robot at joint values `q` (all joints).
@@ -319,7 +470,7 @@ impl Cell {
 
     /// The exact frame at joint values `q`.
     pub fn render(&self, q: &[f64]) -> Frame {
-        render(&self.scene(q), &self.t_base_camera, &self.camera)
+        render(&self.scene(q), &self.camera_pose(q), &self.camera)
     }
 
     /// Whether the robot at `q` stays above the floor.
@@ -334,6 +485,9 @@ impl Cell {
 
     /// A capture at true joint values `q`, or `None` if the robot is too little in view.
     pub fn capture(&self, q: &[f64], index: usize, stamp: Time, rng: &mut Rng) -> Option<Capture> {
+        if !self.aims_at_scene(q) {
+            return None;
+        }
         let frame = self.render(q);
         if !self.in_view(&frame) {
             return None;
@@ -345,6 +499,16 @@ impl Cell {
     fn in_view(&self, frame: &Frame) -> bool {
         let (w, h) = (frame.width, frame.height);
         let robot_px = frame.object.iter().filter(|&&o| o == ROBOT).count();
+        if let SimMount::Link { view, .. } = &self.mount {
+            // A view of the scene: boxes fill a good part of it, the robot little, nothing
+            // close enough to blind the camera.
+            let clutter = frame.object.iter().filter(|&&o| o == CLUTTER).count();
+            let near = frame.depth.iter().filter(|&&z| z > 0.0 && z < 0.2).count();
+            let n = (w * h) as f64;
+            return clutter as f64 >= 0.1 * n
+                && (robot_px as f64) <= view.max_robot_fraction * n
+                && (near as f64) < 0.01 * n;
+        }
         let border = (0..w * h)
             .filter(|&i| {
                 frame.object[i] == ROBOT
@@ -359,7 +523,7 @@ impl Cell {
     pub fn seen_configuration(&self, margin: f64, rng: &mut Rng) -> Vec<f64> {
         loop {
             let q = random_configuration(&self.robot, margin, rng);
-            if self.above_floor(&q) && self.in_view(&self.render(&q)) {
+            if self.above_floor(&q) && self.aims_at_scene(&q) && self.in_view(&self.render(&q)) {
                 return q;
             }
         }
@@ -496,9 +660,25 @@ impl Cell {
         rng: &mut Rng,
     ) -> Result<(Recording, Vec<Vec<f64>>), String> {
         let margin = self.joint_margin;
+        if matches!(self.mount, SimMount::Link { .. }) {
+            return self.session_with(n, t0, rng, |_, rng| self.aimed_configuration(rng));
+        }
         self.session_with(n, t0, rng, |robot, rng| {
             random_configuration(robot, margin, rng)
         })
+    }
+
+    /// A random configuration from which a camera on a link looks at the scene (forward
+    /// kinematics only; the last one drawn when none of 20000 does).
+    pub fn aimed_configuration(&self, rng: &mut Rng) -> Vec<f64> {
+        let mut q = random_configuration(&self.robot, self.joint_margin, rng);
+        for _ in 0..20000 {
+            if self.aims_at_scene(&q) && self.above_floor(&q) {
+                break;
+            }
+            q = random_configuration(&self.robot, self.joint_margin, rng);
+        }
+        q
     }
 
     /// `n` configurations from `draw` that stand above the floor and the camera sees well,

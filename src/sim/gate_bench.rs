@@ -130,6 +130,7 @@ pub fn run(
             pose,
             cell,
             mut rng,
+            ..
         } = b;
         // The cells of `hydra bench` (same streams), here without their masks.
         let (mut rec, _) = cell

@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod cell;
 pub mod devices;
+pub mod eye_in_hand_bench;
 pub mod gate_bench;
 pub mod job;
 pub mod motion_bench;

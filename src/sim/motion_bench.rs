@@ -142,6 +142,7 @@ pub fn run(
             pose,
             cell,
             mut rng,
+            ..
         } = b;
         progress(&format!("{robot} {camera} pose {pose}"));
         for k in 0..protocol.sessions {

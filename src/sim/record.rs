@@ -14,7 +14,7 @@ use crate::config::input::CameraConfig;
 use crate::error::HydraError;
 use crate::report::{matrix_rows, write_atomic};
 use crate::rng::Rng;
-use crate::sim::cell::{move_seconds, Cell, DWELL_SECONDS, OPTICAL_FRAME};
+use crate::sim::cell::{move_seconds, Cell, SimMount, DWELL_SECONDS, OPTICAL_FRAME};
 use crate::sim::sensor::CameraModel;
 
 #[derive(Serialize)]
@@ -28,10 +28,17 @@ pub struct Truth {
 }
 
 pub fn truth(cell: &Cell, camera: CameraModel, n: usize) -> Truth {
+    let (parent_frame, t) = match &cell.mount {
+        SimMount::Fixed => (
+            cell.robot.links[cell.robot.root].name.clone(),
+            cell.t_base_camera,
+        ),
+        SimMount::Link { name, x, .. } => (name.clone(), *x),
+    };
     Truth {
-        parent_frame: cell.robot.links[cell.robot.root].name.clone(),
+        parent_frame,
         child_frame: OPTICAL_FRAME.into(),
-        t_parent_child: matrix_rows(&cell.t_base_camera),
+        t_parent_child: matrix_rows(&t),
         camera,
         configurations: n,
     }

@@ -3,6 +3,7 @@
 
 mod util;
 
+mod eye_in_hand;
 mod inputs;
 mod layering;
 mod live;

@@ -1,5 +1,7 @@
 //! The result file (JSON, written atomically) and the summary printed for people.
 
+pub mod eye_in_hand;
+
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
@@ -136,11 +138,21 @@ impl ModelReport {
     }
 }
 
-fn stddevs(c: &Matrix6<f64>) -> ([f64; 3], [f64; 3]) {
+pub(crate) fn stddevs(c: &Matrix6<f64>) -> ([f64; 3], [f64; 3]) {
     let s = |i: usize| c[(i, i)].max(0.0).sqrt();
     (
         [s(3) * 1e3, s(4) * 1e3, s(5) * 1e3],
         [s(0).to_degrees(), s(1).to_degrees(), s(2).to_degrees()],
+    )
+}
+
+/// A pose from a result's translation (m) and quaternion (x, y, z, w).
+pub fn isometry(t: &[f64; 3], q: &[f64; 4]) -> Isometry3<f64> {
+    let [x, y, z] = *t;
+    let [qx, qy, qz, qw] = *q;
+    Isometry3::from_parts(
+        nalgebra::Translation3::new(x, y, z),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)),
     )
 }
 
@@ -238,12 +250,7 @@ impl CalibrationResult {
 
     /// `T_parent_child` as an isometry.
     pub fn transform(&self) -> Isometry3<f64> {
-        let [x, y, z] = self.translation_m;
-        let [qx, qy, qz, qw] = self.quaternion_xyzw;
-        Isometry3::from_parts(
-            nalgebra::Translation3::new(x, y, z),
-            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(qw, qx, qy, qz)),
-        )
+        isometry(&self.translation_m, &self.quaternion_xyzw)
     }
 
     pub fn to_json(&self) -> String {

@@ -1,0 +1,181 @@
+//! Eye-in-hand calibration of a recording (`[camera] mount = "link:<name>"`): each
+//! configuration's depth image becomes a view of the static scene (points with normals), the
+//! link's pose comes from forward kinematics, and `register::eye_in_hand` finds T_link_camera
+//! without a prior. The robot's own surface, seen through that estimate, is then left out of
+//! every view (it moves with the joints, not with the scene) and X refined again.
+
+use drivers::{Capture, Recording};
+use nalgebra::{Isometry3, Point3};
+use rayon::prelude::*;
+
+use crate::error::HydraError;
+use crate::observe::normals::points_with_normals;
+use crate::pipeline::calibrate::decode_all;
+use crate::pipeline::configurations::joint_values;
+use crate::pipeline::decode::DecodedFrame;
+use crate::pipeline::error::InputError;
+use crate::pipeline::prepare::select;
+use crate::pipeline::settings::Settings;
+use crate::pipeline::stages::Stages;
+use crate::register::eye_in_hand::{solve, EyeInHandFit, EyeInHandParams};
+use crate::register::kdtree::KdTree;
+use crate::register::multiview::View;
+use crate::report::eye_in_hand::EyeInHandResult;
+use crate::robot::RobotModel;
+
+/// About this many pixels per view become points (every k-th row and column).
+const POINTS_PER_VIEW: usize = 80_000;
+/// A pixel whose neighbour's depth differs by more than this fraction has no normal.
+const MAX_JUMP: f64 = 0.02;
+/// Points this close to the robot's surface, posed at the estimate, are the robot's (m).
+const ROBOT_MARGIN: f64 = 0.02;
+
+/// Each frame's view: points with normals in the camera frame within the depth range, at the
+/// link's pose.
+pub fn views(frames: &[DecodedFrame], links: &[Isometry3<f64>], z_range: (f64, f64)) -> Vec<View> {
+    frames
+        .par_iter()
+        .zip(links)
+        .map(|(f, link)| {
+            let (w, h) = (f.depth.width, f.depth.height);
+            let step = (((w * h) as f64 / POINTS_PER_VIEW as f64).sqrt().floor() as usize).max(1);
+            let (pts, nrm) = points_with_normals(&f.depth, &f.intrinsics, step, MAX_JUMP);
+            let (points, normals) = pts
+                .into_iter()
+                .zip(nrm)
+                .filter(|(p, _)| p.z >= z_range.0 && p.z <= z_range.1)
+                .unzip();
+            View {
+                link: *link,
+                points,
+                normals,
+            }
+        })
+        .collect()
+}
+
+/// Each view without the points within `ROBOT_MARGIN` of the robot's model at joint values
+/// `joints`, seen through X; and how many were left out.
+fn without_robot(
+    model: &RobotModel,
+    views: &[View],
+    joints: &[Vec<f64>],
+    x: &Isometry3<f64>,
+) -> (Vec<View>, usize) {
+    let out: Vec<(View, usize)> = views
+        .par_iter()
+        .zip(joints)
+        .map(|(v, q)| {
+            let to_camera = (v.link * x).inverse();
+            let robot: Vec<Point3<f64>> = model.posed(q).0.iter().map(|p| to_camera * p).collect();
+            let tree = KdTree::new(&robot);
+            let keep: Vec<bool> = v
+                .points
+                .iter()
+                .map(|p| tree.nearest_within(p, ROBOT_MARGIN).is_none())
+                .collect();
+            let removed = keep.iter().filter(|&&k| !k).count();
+            let pick = |i: usize| keep[i];
+            let points = (0..v.points.len())
+                .filter(|&i| pick(i))
+                .map(|i| v.points[i])
+                .collect();
+            let normals = (0..v.normals.len())
+                .filter(|&i| pick(i))
+                .map(|i| v.normals[i])
+                .collect();
+            (
+                View {
+                    link: v.link,
+                    points,
+                    normals,
+                },
+                removed,
+            )
+        })
+        .collect();
+    let removed = out.iter().map(|(_, r)| r).sum();
+    (out.into_iter().map(|(v, _)| v).collect(), removed)
+}
+
+/// The views of a recording's captures from a camera on link `link`, and each capture's
+/// joint values (all joints).
+pub fn prepare(
+    s: &Settings,
+    model: &RobotModel,
+    caps: &[&Capture],
+    source: &str,
+    link: &str,
+) -> Result<(Vec<View>, Vec<Vec<f64>>), HydraError> {
+    let index = model
+        .robot
+        .link_index(link)
+        .ok_or_else(|| InputError::NoMountLink {
+            link: link.to_string(),
+            links: model.robot.links.iter().map(|l| l.name.clone()).collect(),
+        })?;
+    let joints = joint_values(model, caps, &s.camera.joint_states, source)?;
+    let frames = decode_all(caps, source)?;
+    let links: Vec<Isometry3<f64>> = joints
+        .iter()
+        .map(|q| model.robot.link_poses(q)[index])
+        .collect();
+    Ok((
+        views(&frames, &links, (s.observe.z_min, s.observe.z_max)),
+        joints,
+    ))
+}
+
+/// X from `views` (at joint values `joints`): the prior-free solve, then the robot's own
+/// surface seen through it left out and X refined again. The fit, the points per view that
+/// stayed, and how many were the robot's.
+pub fn solve_views(
+    model: &RobotModel,
+    views: &[View],
+    joints: &[Vec<f64>],
+) -> Result<(EyeInHandFit, Vec<usize>, usize), HydraError> {
+    let p = EyeInHandParams::default();
+    // What the refinement left out (for the report).
+    let left_out = std::sync::Mutex::new((Vec::new(), 0));
+    let fit = solve(views, &p, &|v, x| {
+        let (kept, removed) = without_robot(model, v, joints, x);
+        if let Ok(mut l) = left_out.lock() {
+            *l = (kept.iter().map(|v| v.points.len()).collect(), removed);
+        }
+        kept
+    })?;
+    let (points, removed) = left_out.into_inner().unwrap_or_default();
+    Ok((fit, points, removed))
+}
+
+/// Calibrates a camera on link `link` from the configurations `selection` of a recording.
+pub fn calibrate_eye_in_hand(
+    s: &Settings,
+    model: &RobotModel,
+    rec: &Recording,
+    selection: Option<&[usize]>,
+    link: &str,
+    mut stages: Stages,
+) -> Result<EyeInHandResult, HydraError> {
+    let caps: Vec<&Capture> = select(rec, selection)?;
+    let (views, joints) = prepare(s, model, &caps, &rec.source, link)?;
+    stages.lap("observe");
+    let (fit, points, removed) = solve_views(model, &views, &joints)?;
+    stages.lap("solve");
+    let child = caps[0].depth.header.frame_id.clone();
+    let child = if child.is_empty() {
+        caps[0].camera_info.header.frame_id.clone()
+    } else {
+        child
+    };
+    Ok(EyeInHandResult::new(
+        &fit,
+        link,
+        child,
+        caps.iter().map(|c| c.index).collect(),
+        points,
+        removed,
+        stages.laps,
+        rec.source.clone(),
+    ))
+}

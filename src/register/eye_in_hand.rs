@@ -1,0 +1,341 @@
+//! Eye-in-hand calibration without a prior (issue 14; README "Eye-in-hand"): X = T_link_camera
+//! from views of a static scene taken at known link poses.
+//!
+//! 1. The link motions must turn about well-spread axes (`handeye::check_motions`), or AX = XB
+//!    leaves X free: refused before any image is looked at.
+//! 2. Search for X's rotation: for a guess X, view j's points land in view k's camera frame
+//!    through X⁻¹ A_jk X (A_jk = T_L(k)⁻¹ T_L(j)); a truncated point-to-point score says how
+//!    well the views agree. A fixed grid over SO(3) (ZYZ angles, 30 deg), then local refinement
+//!    of the best few, then the multi-view refinement on coarse views from each; the lowest
+//!    score wins. Deterministic: no random starts.
+//! 3. Pairwise ICP of every pair of views that overlap, started from X⁻¹ A X of the search's
+//!    X: the camera motions B; Park-Martin's AX = XB on (A, B) is the classic estimate.
+//! 4. The joint multi-view refinement (`multiview::refine_eye_in_hand`) from it: the answer.
+
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
+
+use crate::register::handeye::{check_motions, solve_ax_xb, HandEye, HandEyeError, HandEyeLimits};
+use crate::register::kdtree::KdTree;
+use crate::register::multiview::{
+    refine_eye_in_hand, voxel_surface, MultiViewError, MultiViewFit, MultiViewParams, Surface, View,
+};
+use crate::register::pairwise::{register_pair, PairParams};
+use crate::voxel::{size_for, Grid};
+
+#[derive(Clone, Copy, Debug)]
+pub struct EyeInHandParams {
+    /// Points per view in the rotation search (averaged over cubes sized to give this many).
+    pub search_points: usize,
+    /// Squared distances in the search's score are truncated here (m).
+    pub search_truncation: f64,
+    /// Grid starts refined locally.
+    pub search_keep: usize,
+    /// Views averaged over cubes of this edge for pairwise ICP (m).
+    pub pair_voxel: f64,
+    /// A pair whose ICP matched less of the source than this does not enter AX = XB.
+    pub min_overlap: f64,
+    /// Views' points averaged over cubes of this edge before the refinement (m).
+    pub source_voxel: f64,
+    pub pair: PairParams,
+    pub multiview: MultiViewParams,
+    pub limits: HandEyeLimits,
+}
+
+impl Default for EyeInHandParams {
+    fn default() -> Self {
+        Self {
+            search_points: 100,
+            search_truncation: 0.05,
+            search_keep: 3,
+            pair_voxel: 0.01,
+            min_overlap: 0.3,
+            source_voxel: 0.01,
+            pair: PairParams::default(),
+            multiview: MultiViewParams::default(),
+            limits: HandEyeLimits::default(),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct EyeInHandFit {
+    /// The refined X = T_link_camera, with its covariance and fit.
+    pub refined: MultiViewFit,
+    /// Park-Martin on the pairwise ICP motions alone (the classic approach).
+    pub classic: HandEye,
+    /// The search's X (before pairwise ICP).
+    pub search: Isometry3<f64>,
+    /// Its score (mean truncated squared distance, m²).
+    pub search_score: f64,
+    /// Pairs of views whose motion entered AX = XB, of those tried.
+    pub pairs_used: usize,
+    pub pairs_tried: usize,
+    /// Spread of the link motions' rotation axes (deg).
+    pub axis_spread_deg: f64,
+}
+
+#[derive(Debug, PartialEq, thiserror::Error)]
+pub enum EyeInHandError {
+    #[error("eye-in-hand calibration needs at least 3 views with points, got {0}")]
+    TooFewViews(usize),
+    #[error("the poses: {0}")]
+    Motions(HandEyeError),
+    #[error("the camera's motions from pairwise ICP: {0}")]
+    HandEye(HandEyeError),
+    #[error("{0}")]
+    MultiView(MultiViewError),
+    #[error("no two views overlap by {min_overlap} or more at the search's estimate: the views see different parts of the scene")]
+    NoOverlap { min_overlap: f64 },
+}
+
+/// A fixed grid over SO(3): ZYZ angles in 30 deg steps, the middle angle at cell centres.
+fn rotation_grid() -> Vec<UnitQuaternion<f64>> {
+    let step = 30f64.to_radians();
+    let mut out = Vec::new();
+    for a in 0..12 {
+        for b in 0..6 {
+            for c in 0..12 {
+                out.push(
+                    UnitQuaternion::from_axis_angle(&Vector3::z_axis(), a as f64 * step)
+                        * UnitQuaternion::from_axis_angle(
+                            &Vector3::y_axis(),
+                            (b as f64 + 0.5) * step,
+                        )
+                        * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), c as f64 * step),
+                );
+            }
+        }
+    }
+    out
+}
+
+/// The coarse views and every ordered pair's link motion, for the score.
+struct Search {
+    points: Vec<Vec<Point3<f64>>>,
+    trees: Vec<KdTree>,
+    /// (j, k, A_jk) for j < k.
+    motions: Vec<(usize, usize, Isometry3<f64>)>,
+    truncation: f64,
+}
+
+impl Search {
+    /// Mean over every point of every view of the squared distance (truncated) to the
+    /// nearest point of each other view, at X.
+    fn score(&self, x: &Isometry3<f64>) -> f64 {
+        let t2 = self.truncation * self.truncation;
+        let xi = x.inverse();
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (j, k, a) in &self.motions {
+            let m = xi * a * x;
+            for o in &self.points[*j] {
+                sum += self.trees[*k]
+                    .nearest_within(&(m * o), self.truncation)
+                    .map_or(t2, |(_, d2)| d2.min(t2));
+                n += 1;
+            }
+        }
+        sum / n.max(1) as f64
+    }
+
+    /// `x` improved by coordinate steps: of the rotation vector (the 26 neighbours on a cube of
+    /// `step_deg`) or of the translation (the 6 along the axes, `step_m`), each step halved
+    /// three times.
+    fn descend(&self, x: Isometry3<f64>, step_deg: f64, step_m: f64) -> (Isometry3<f64>, f64) {
+        let mut best = (x, self.score(&x));
+        let (mut rot, mut tra) = (step_deg.to_radians(), step_m);
+        for _ in 0..3 {
+            loop {
+                let base = best.0;
+                let turns = (0..27).filter(|&i| i != 13).map(|i| {
+                    let d = Vector3::new(
+                        (i % 3) as f64 - 1.0,
+                        ((i / 3) % 3) as f64 - 1.0,
+                        (i / 9) as f64 - 1.0,
+                    ) * rot;
+                    Isometry3::from_parts(
+                        base.translation,
+                        base.rotation * UnitQuaternion::from_scaled_axis(d),
+                    )
+                });
+                let shifts = (0..6).map(|i| {
+                    let mut d = Vector3::zeros();
+                    d[i / 2] = if i % 2 == 0 { tra } else { -tra };
+                    Isometry3::from_parts((base.translation.vector + d).into(), base.rotation)
+                });
+                let cand = turns
+                    .chain(shifts)
+                    .map(|x| (x, self.score(&x)))
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .expect("32 neighbours");
+                if cand.1 < best.1 {
+                    best = cand;
+                } else {
+                    break;
+                }
+            }
+            rot /= 2.0;
+            tra /= 2.0;
+        }
+        best
+    }
+}
+
+/// What the caller leaves out of the views once X is roughly known (e.g. the robot's own
+/// surface seen through it), before the refinement: the views, pruned, in the same order.
+pub type Prune<'a> = &'a (dyn Fn(&[View], &Isometry3<f64>) -> Vec<View> + Sync);
+
+/// X = T_link_camera from `views` (points and normals in the camera frame, at most a few
+/// hundred thousand each) without a prior; `prune` applies before the refinement.
+pub fn solve(
+    views: &[View],
+    p: &EyeInHandParams,
+    prune: Prune,
+) -> Result<EyeInHandFit, EyeInHandError> {
+    let used: Vec<&View> = views.iter().filter(|v| !v.points.is_empty()).collect();
+    if used.len() < 3 {
+        return Err(EyeInHandError::TooFewViews(used.len()));
+    }
+    for (k, v) in used.iter().enumerate() {
+        if v.points.len() != v.normals.len() {
+            return Err(EyeInHandError::MultiView(MultiViewError::Mismatched {
+                view: k,
+                points: v.points.len(),
+                normals: v.normals.len(),
+            }));
+        }
+    }
+    let n = used.len();
+    let motion = |j: usize, k: usize| used[k].link.inverse() * used[j].link;
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|j| (j + 1..n).map(move |k| (j, k)))
+        .collect();
+    let link_motions: Vec<Isometry3<f64>> = pairs.iter().map(|&(j, k)| motion(j, k)).collect();
+    let axis_spread_deg =
+        check_motions(&link_motions, &p.limits).map_err(EyeInHandError::Motions)?;
+
+    // 2. The search.
+    let coarse: Vec<Surface> = used
+        .par_iter()
+        .map(|v| {
+            let size = size_for(p.search_points, 0.05, |s| {
+                Grid {
+                    size: s,
+                    phase: Vector3::zeros(),
+                }
+                .count(&v.points, &[])
+            });
+            voxel_surface(&v.points, &v.normals, size)
+        })
+        .collect();
+    let search = Search {
+        trees: coarse.iter().map(|s| KdTree::new(&s.0)).collect(),
+        points: coarse.iter().map(|s| s.0.clone()).collect(),
+        motions: pairs.iter().map(|&(j, k)| (j, k, motion(j, k))).collect(),
+        truncation: p.search_truncation,
+    };
+    let mut grid: Vec<(UnitQuaternion<f64>, f64)> = rotation_grid()
+        .into_par_iter()
+        .map(|r| {
+            (
+                r,
+                search.score(&Isometry3::from_parts(Default::default(), r)),
+            )
+        })
+        .collect();
+    grid.sort_by(|a, b| a.1.total_cmp(&b.1));
+    // The best few, at least 45 deg apart.
+    let mut starts: Vec<UnitQuaternion<f64>> = Vec::new();
+    for (r, _) in &grid {
+        if starts.len() >= p.search_keep.max(1) {
+            break;
+        }
+        if starts.iter().all(|s| s.angle_to(r) > 45f64.to_radians()) {
+            starts.push(*r);
+        }
+    }
+    let (x_search, search_score) = starts
+        .par_iter()
+        .map(|r| search.descend(Isometry3::from_parts(Default::default(), *r), 10.0, 0.04))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("at least one start");
+    // 3. Pairwise ICP from the search's X, then AX = XB.
+    let fine: Vec<Surface> = used
+        .iter()
+        .map(|v| voxel_surface(&v.points, &v.normals, p.pair_voxel))
+        .collect();
+    let trees: Vec<KdTree> = fine.iter().map(|s| KdTree::new(&s.0)).collect();
+    let sources: Vec<Vec<Point3<f64>>> = used
+        .par_iter()
+        .map(|v| voxel_surface(&v.points, &v.normals, 2.0 * p.pair_voxel).0)
+        .collect();
+    let xi = x_search.inverse();
+    let found: Vec<Option<(Isometry3<f64>, Isometry3<f64>)>> = pairs
+        .par_iter()
+        .zip(&link_motions)
+        .map(|(&(j, k), a)| {
+            let b0 = xi * a * x_search;
+            register_pair(&sources[j], &fine[k], &trees[k], &b0, &p.pair)
+                .filter(|f| f.overlap >= p.min_overlap)
+                .map(|f| (*a, f.b))
+        })
+        .collect();
+    let motions: Vec<(Isometry3<f64>, Isometry3<f64>)> = found.into_iter().flatten().collect();
+    if motions.is_empty() {
+        return Err(EyeInHandError::NoOverlap {
+            min_overlap: p.min_overlap,
+        });
+    }
+    let classic = solve_ax_xb(&motions, &p.limits).map_err(EyeInHandError::HandEye)?;
+
+    // 4. The joint refinement, from whichever of the two the views agree with better.
+    let start = if search.score(&classic.x) <= search_score {
+        classic.x
+    } else {
+        x_search
+    };
+    let pruned = prune(views, &start);
+    let kept: Vec<&View> = pruned.iter().filter(|v| !v.points.is_empty()).collect();
+    let refined = refine(&kept, &start, p)?;
+    Ok(EyeInHandFit {
+        refined,
+        classic,
+        search: x_search,
+        search_score,
+        pairs_used: motions.len(),
+        pairs_tried: pairs.len(),
+        axis_spread_deg,
+    })
+}
+
+/// The joint refinement of X from `x0`, each view's points averaged over cubes of
+/// `source_voxel` first.
+pub fn refine(
+    views: &[&View],
+    x0: &Isometry3<f64>,
+    p: &EyeInHandParams,
+) -> Result<MultiViewFit, EyeInHandError> {
+    let thinned = |size: f64| -> Vec<View> {
+        views
+            .par_iter()
+            .map(|v| {
+                let (points, normals) = voxel_surface(&v.points, &v.normals, size);
+                View {
+                    link: v.link,
+                    points,
+                    normals,
+                }
+            })
+            .collect()
+    };
+    // Coarse until converged, then at full density.
+    let coarse = MultiViewParams {
+        tolerance: 1e-5,
+        ..p.multiview
+    };
+    let x = refine_eye_in_hand(&thinned(3.0 * p.source_voxel), x0, &coarse)
+        .map_err(EyeInHandError::MultiView)?
+        .x;
+    refine_eye_in_hand(&thinned(p.source_voxel), &x, &p.multiview)
+        .map_err(EyeInHandError::MultiView)
+}

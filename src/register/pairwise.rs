@@ -1,0 +1,152 @@
+//! Pairwise point-to-plane ICP of two views of a static scene (issue 14): the camera's motion
+//! B between view j and view k (B maps view j's camera frame into view k's), from a start.
+//! The core's residual and row (eqs. 8-10) with Θ = B, Huber weights from the MAD scale
+//! (eqs. 12-13), the exact exponential (eq. 3). Its motions feed AX = XB
+//! (`handeye::solve_ax_xb`).
+
+use nalgebra::{Isometry3, Point3};
+
+use crate::register::kdtree::KdTree;
+use crate::register::multiview::Surface;
+use crate::register::objective::{jacobian_row, residual, NormalEquations};
+use crate::register::robust::{huber_weight, mad_sigma, HUBER_K};
+use crate::register::se3::exp_se3;
+
+#[derive(Clone, Copy, Debug)]
+pub struct PairParams {
+    /// Matches farther apart are not the same surface (m).
+    pub max_distance: f64,
+    pub max_iterations: usize,
+    /// Stop when the step (twist norm) is below this.
+    pub tolerance: f64,
+    /// The MAD scale never goes below this (m).
+    pub sigma_floor: f64,
+}
+
+impl Default for PairParams {
+    fn default() -> Self {
+        Self {
+            max_distance: 0.03,
+            max_iterations: 40,
+            tolerance: 1e-7,
+            sigma_floor: 2e-4,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+pub struct PairFit {
+    /// View j's camera frame in view k's.
+    pub b: Isometry3<f64>,
+    pub iterations: usize,
+    /// Robust scale of the last residuals (m).
+    pub sigma: f64,
+    /// Share of view j's points with a match in view k.
+    pub overlap: f64,
+}
+
+/// B registering `source` (view j's points) to `target` (view k's points with normals, and
+/// its tree) from `b0`, or `None` when nothing overlaps within `max_distance`.
+pub fn register_pair(
+    source: &[Point3<f64>],
+    target: &Surface,
+    tree: &KdTree,
+    b0: &Isometry3<f64>,
+    p: &PairParams,
+) -> Option<PairFit> {
+    let mut b = *b0;
+    let mut last = None;
+    for it in 1..=p.max_iterations.max(1) {
+        let matches: Vec<(Point3<f64>, usize)> = source
+            .iter()
+            .filter_map(|o| {
+                tree.nearest_within(&(b * o), p.max_distance)
+                    .map(|(i, _)| (*o, i))
+            })
+            .collect();
+        if matches.len() < 6 {
+            return None;
+        }
+        let r: Vec<f64> = matches
+            .iter()
+            .map(|(o, i)| residual(&b, o, &target.0[*i], &target.1[*i]))
+            .collect();
+        let sigma = mad_sigma(&r, p.sigma_floor);
+        let mut ne = NormalEquations::default();
+        for ((o, i), &ri) in matches.iter().zip(&r) {
+            let a = jacobian_row(&b.rotation, o, &target.1[*i]);
+            ne.add(&a, ri, huber_weight(ri, HUBER_K * sigma));
+        }
+        let delta = ne.solve()?;
+        b *= exp_se3(&delta);
+        last = Some((it, sigma, matches.len()));
+        if delta.norm() < p.tolerance {
+            break;
+        }
+    }
+    let (iterations, sigma, n) = last?;
+    Some(PairFit {
+        b,
+        iterations,
+        sigma,
+        overlap: n as f64 / source.len().max(1) as f64,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    /// A corner of three planes and a ball, seen from two poses 10 deg and 6 cm apart.
+    #[test]
+    fn a_known_motion_is_recovered() {
+        let mut r = Rng::new(3);
+        let mut pts = Vec::new();
+        let mut nrm = Vec::new();
+        for _ in 0..4000 {
+            let (u, v) = (r.uniform() - 0.5, r.uniform() - 0.5);
+            for (p, n) in [
+                (Point3::new(u, v, 1.0), -Vector3::z()),
+                (Point3::new(-0.5, u, 1.0 + v), Vector3::x()),
+                (Point3::new(u, -0.4, 1.0 + v), Vector3::y()),
+            ] {
+                pts.push(p);
+                nrm.push(n);
+            }
+            let d = Vector3::new(r.normal(), r.normal(), r.normal()).normalize();
+            pts.push(Point3::new(0.1, 0.1, 0.8) + d * 0.1);
+            nrm.push(d);
+        }
+        let b_true = Isometry3::from_parts(
+            Translation3::new(0.04, -0.03, 0.03),
+            UnitQuaternion::from_euler_angles(0.1, -0.12, 0.08),
+        );
+        // View j's points are the scene mapped by B⁻¹, with noise.
+        let inv = b_true.inverse();
+        let source: Vec<Point3<f64>> = pts
+            .iter()
+            .map(|p| inv * p + Vector3::new(r.normal(), r.normal(), r.normal()) * 5e-4)
+            .collect();
+        let tree = KdTree::new(&pts);
+        let fit = register_pair(
+            &source,
+            &(pts.clone(), nrm.clone()),
+            &tree,
+            &Isometry3::identity(),
+            &PairParams {
+                max_distance: 0.1,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let dt = (fit.b.translation.vector - b_true.translation.vector).norm();
+        let dr = fit.b.rotation.angle_to(&b_true.rotation).to_degrees();
+        assert!(dt < 5e-4 && dr < 0.05, "{dt} m {dr} deg");
+        assert!(fit.overlap > 0.9, "{}", fit.overlap);
+        // Nothing in reach: no motion.
+        let far = Isometry3::translation(5.0, 0.0, 0.0);
+        assert!(register_pair(&source, &(pts, nrm), &tree, &far, &PairParams::default()).is_none());
+    }
+}

@@ -1,0 +1,154 @@
+//! The result of an eye-in-hand calibration: T_link_camera with its uncertainty, the classic
+//! AX = XB estimate beside it, and how the views agreed.
+
+use nalgebra::Isometry3;
+use serde::Serialize;
+
+use crate::register::eye_in_hand::EyeInHandFit;
+use crate::report::{isometry, matrix_rows, stddevs};
+
+/// Another estimate beside the answer, and how far it lies from it.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct OtherEstimate {
+    pub translation_m: [f64; 3],
+    pub quaternion_xyzw: [f64; 4],
+    pub distance_mm: f64,
+    pub angle_deg: f64,
+}
+
+impl OtherEstimate {
+    fn of(t: &Isometry3<f64>, answer: &Isometry3<f64>) -> Self {
+        let q = t.rotation.coords;
+        Self {
+            translation_m: [t.translation.x, t.translation.y, t.translation.z],
+            quaternion_xyzw: [q.x, q.y, q.z, q.w],
+            distance_mm: (t.translation.vector - answer.translation.vector).norm() * 1e3,
+            angle_deg: t.rotation.angle_to(&answer.rotation).to_degrees(),
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EyeInHandResult {
+    pub mount: String,
+    pub parent_frame: String,
+    pub child_frame: String,
+    #[serde(rename = "T_parent_child")]
+    pub t_parent_child: [[f64; 4]; 4],
+    pub translation_m: [f64; 3],
+    pub quaternion_xyzw: [f64; 4],
+    /// Standard deviations along / about the link's axes (mm, deg).
+    pub stddev_mm: [f64; 3],
+    pub stddev_deg: [f64; 3],
+    pub configurations_used: Vec<usize>,
+    /// Points per view that entered, and those left out as the robot's own (seen through the
+    /// estimate).
+    pub points: Vec<usize>,
+    pub robot_points_removed: usize,
+    /// Robust scale of the views' disagreement (m), matches, iterations, conditioning.
+    pub sigma_m: f64,
+    pub matches: usize,
+    pub iterations: usize,
+    pub conditioning: f64,
+    /// Spread of the poses' rotation axes (deg).
+    pub axis_spread_deg: f64,
+    /// Park-Martin on the pairwise ICP motions alone, and the pairs that entered it.
+    pub classic: OtherEstimate,
+    pub classic_rotation_rms_deg: f64,
+    pub classic_translation_rms_m: f64,
+    pub pairs_used: usize,
+    pub pairs_tried: usize,
+    /// The prior-free search's estimate.
+    pub search: OtherEstimate,
+    pub stage_seconds: Vec<(String, f64)>,
+    pub recording: String,
+    /// Why the result was refused (empty: it was not).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub refused: Vec<String>,
+}
+
+impl EyeInHandResult {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        fit: &EyeInHandFit,
+        link: &str,
+        child_frame: String,
+        configurations_used: Vec<usize>,
+        points: Vec<usize>,
+        robot_points_removed: usize,
+        stage_seconds: Vec<(String, f64)>,
+        recording: String,
+    ) -> Self {
+        let r = &fit.refined;
+        let t = &r.x;
+        let q = t.rotation.coords;
+        let (stddev_mm, stddev_deg) = stddevs(&r.covariance);
+        Self {
+            mount: format!("link:{link}"),
+            parent_frame: link.to_string(),
+            child_frame,
+            t_parent_child: matrix_rows(t),
+            translation_m: [t.translation.x, t.translation.y, t.translation.z],
+            quaternion_xyzw: [q.x, q.y, q.z, q.w],
+            stddev_mm,
+            stddev_deg,
+            configurations_used,
+            points,
+            robot_points_removed,
+            sigma_m: r.sigma,
+            matches: r.matches,
+            iterations: r.iterations,
+            conditioning: r.conditioning,
+            axis_spread_deg: fit.axis_spread_deg,
+            classic: OtherEstimate::of(&fit.classic.x, t),
+            classic_rotation_rms_deg: fit.classic.rotation_rms_deg,
+            classic_translation_rms_m: fit.classic.translation_rms_m,
+            pairs_used: fit.pairs_used,
+            pairs_tried: fit.pairs_tried,
+            search: OtherEstimate::of(&fit.search, t),
+            stage_seconds,
+            recording,
+            refused: Vec::new(),
+        }
+    }
+
+    pub fn transform(&self) -> Isometry3<f64> {
+        isometry(&self.translation_m, &self.quaternion_xyzw)
+    }
+
+    /// The classic AX = XB estimate as an isometry.
+    pub fn classic_transform(&self) -> Isometry3<f64> {
+        isometry(&self.classic.translation_m, &self.classic.quaternion_xyzw)
+    }
+
+    /// A few lines for people.
+    pub fn summary(&self) -> String {
+        let [x, y, z] = self.translation_m;
+        let [qx, qy, qz, qw] = self.quaternion_xyzw;
+        let mut s = format!(
+            "T_{}_{} (eye-in-hand; maps {} coordinates to {}):\n",
+            self.parent_frame, self.child_frame, self.child_frame, self.parent_frame
+        );
+        s += &format!("  translation [m]   {x:.5} {y:.5} {z:.5}\n");
+        s += &format!("  quaternion xyzw   {qx:.6} {qy:.6} {qz:.6} {qw:.6}\n");
+        let [a, b, c] = self.stddev_mm;
+        let [d, e, f] = self.stddev_deg;
+        s += &format!("  stddev [mm]       {a:.2} {b:.2} {c:.2}   [deg] {d:.3} {e:.3} {f:.3}\n");
+        s += &format!(
+            "  {} views, sigma {:.2} mm, {} matches, axis spread {:.0} deg, conditioning {:.1e}\n",
+            self.configurations_used.len(),
+            self.sigma_m * 1e3,
+            self.matches,
+            self.axis_spread_deg,
+            self.conditioning
+        );
+        s += &format!(
+            "  classic AX = XB ({} of {} pairs): {:.2} mm / {:.3} deg from this\n",
+            self.pairs_used, self.pairs_tried, self.classic.distance_mm, self.classic.angle_deg
+        );
+        if !self.refused.is_empty() {
+            s += &format!("  REFUSED: {}\n", self.refused.join("; "));
+        }
+        s
+    }
+}

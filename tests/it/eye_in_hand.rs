@@ -1,0 +1,156 @@
+//! Eye-in-hand (issue 14): a camera on the flange of the simulated arm, calibrated without a
+//! prior from views of a static scene; degenerate pose sets refused; the offline command.
+
+use super::util::*;
+
+use hydra::pipeline::eye_in_hand::{prepare, solve_views};
+use hydra::sim::cell::{Cell, SimMount};
+
+fn eye_in_hand_config() -> Config {
+    let mut cfg = Config::load(&root().join("config/sim_eye_in_hand.toml")).unwrap();
+    // Smaller images: the same scene, a quarter of the pixels.
+    cfg.sim.width = 640;
+    cfg.sim.height = 360;
+    cfg
+}
+
+fn mounted_cell(cfg: &Config, seed: u64) -> (Cell, Isometry3<f64>, Rng) {
+    let robot = Robot::from_urdf_file(&xarm_urdf(), Some("link_base"), &packages()).unwrap();
+    let meshes = hydra::robot::link_meshes(&robot).unwrap();
+    let mut rng = Rng::new(seed);
+    let cell = Cell::new(robot, meshes, &cfg.sim, cfg.sim.camera, &mut rng)
+        .unwrap()
+        .on_link("link7", &cfg.sim, &mut rng)
+        .unwrap();
+    let SimMount::Link { x, .. } = cell.mount else {
+        panic!("not mounted")
+    };
+    (cell, x, rng)
+}
+
+/// No prior: the search starts from nothing but the views and the link poses; the answer
+/// lands within 1 mm / 0.1 deg of the drawn T_link7_camera, and the reported stddev is not
+/// zero.
+#[test]
+fn a_flange_camera_is_calibrated_without_a_prior() {
+    let mut cfg = eye_in_hand_config();
+    cfg.sim.configurations = 7;
+    let dir = tmp("eye-in-hand-sim");
+    let bag = dir.join("session.mcap");
+    let out = hydra::sim::job::run_sim_eye_in_hand(
+        &cfg.robot,
+        &cfg.sim,
+        &hydra::commands::pipeline(&cfg),
+        cfg.sim.camera,
+        "link7",
+        Some(&bag),
+        2,
+    )
+    .unwrap();
+    assert!(
+        out.translation_error_mm < 1.0 && out.rotation_error_deg < 0.1,
+        "{} mm {} deg",
+        out.translation_error_mm,
+        out.rotation_error_deg
+    );
+    let r = &out.result;
+    assert_eq!(r.parent_frame, "link7");
+    assert_eq!(r.configurations_used.len(), 7);
+    assert!(r.stddev_mm.iter().all(|s| *s > 0.0 && s.is_finite()));
+    assert!(r.pairs_used >= 2, "{}", r.pairs_used);
+    // The truth sidecar names the link.
+    let truth: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(hydra::sim::record::sidecar_path(&bag)).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(truth["parent_frame"], "link7");
+
+    // The same session through `hydra offline` with the mount from the config.
+    let config = root()
+        .join("config")
+        .join(format!("test-eye-in-hand-{}.toml", std::process::id()));
+    let text = std::fs::read_to_string(root().join("config/sim_eye_in_hand.toml")).unwrap();
+    std::fs::write(&config, &text).unwrap();
+    let result = dir.join("result.json");
+    let (ok, stdout, stderr) = hydra_cli(&[
+        "offline",
+        "--config",
+        config.to_str().unwrap(),
+        "--recording",
+        bag.to_str().unwrap(),
+        "--output",
+        result.to_str().unwrap(),
+    ]);
+    // A link the robot does not have is named, with the links it has.
+    std::fs::write(&config, text.replace("link:link7", "link:link_nope")).unwrap();
+    let (bad_ok, _, bad_err) = hydra_cli(&[
+        "offline",
+        "--config",
+        config.to_str().unwrap(),
+        "--recording",
+        bag.to_str().unwrap(),
+    ]);
+    // A mount that is neither.
+    std::fs::write(&config, text.replace("link:link7", "wrist")).unwrap();
+    let (worse_ok, _, worse_err) = hydra_cli(&["offline", "--config", config.to_str().unwrap()]);
+    let _ = std::fs::remove_file(&config);
+    assert!(ok, "{stdout}\n{stderr}");
+    assert!(stdout.contains("eye-in-hand"), "{stdout}");
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&result).unwrap()).unwrap();
+    assert_eq!(written["parent_frame"], "link7");
+    assert_eq!(written["mount"], "link:link7");
+    let t: Vec<f64> = written["translation_m"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    let err = (Vector3::new(t[0], t[1], t[2]) - out.truth.translation.vector).norm() * 1e3;
+    assert!(err < 1.0, "offline {err} mm from the truth");
+    assert!(!bad_ok);
+    assert!(
+        bad_err.contains("link_nope") && bad_err.contains("link7"),
+        "{bad_err}"
+    );
+    assert!(!worse_ok);
+    assert!(worse_err.contains("camera.mount"), "{worse_err}");
+}
+
+/// Turning only the last joint (about the flange's axis) leaves X's rotation about that axis
+/// and translation along it free: refused before any image is used, naming the axis.
+#[test]
+fn poses_about_one_axis_are_refused() {
+    let cfg = eye_in_hand_config();
+    let (cell, _, mut rng) = mounted_cell(&cfg, 4);
+    let q0 = cell.aimed_configuration(&mut rng);
+    let j7 = cell
+        .robot
+        .joints
+        .iter()
+        .position(|j| j.name == "joint7")
+        .unwrap();
+    let mut captures = Vec::new();
+    for (k, d) in [-0.4, -0.2, 0.0, 0.2, 0.4].iter().enumerate() {
+        let mut q = q0.clone();
+        q[j7] += d;
+        let frame = cell.render(&q);
+        let stamp =
+            drivers::msg::Time::from_nanos(1_700_000_000_000_000_000 + k as i64 * 1_000_000_000);
+        captures.push(cell.measure(&frame, &q, k, stamp, &mut rng));
+    }
+    let model = hydra::robot::RobotModel::load(cell.robot.clone(), 5000).unwrap();
+    let caps: Vec<&drivers::Capture> = captures.iter().collect();
+    let s = hydra::commands::pipeline(&cfg);
+    let (views, joints) = prepare(&s, &model, &caps, "test", "link7").unwrap();
+    let e = solve_views(&model, &views, &joints)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("one axis"), "{e}");
+    assert!(e.contains("second, non-parallel axis"), "{e}");
+    // Two views are not enough for AX = XB at all.
+    let e = solve_views(&model, &views[..2], &joints[..2])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("at least 3 views"), "{e}");
+}

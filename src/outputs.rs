@@ -32,7 +32,11 @@ pub fn previous(dir: &Path) -> Option<CalibrationResult> {
 
 /// Writes the result atomically; the one it replaces is copied to `history/` first (also
 /// atomically: a full disk leaves no partial copy, and then the result is not replaced).
-pub fn write_result(dir: &Path, r: &CalibrationResult, tag: &str) -> Result<PathBuf, HydraError> {
+pub fn write_result(
+    dir: &Path,
+    r: &impl serde::Serialize,
+    tag: &str,
+) -> Result<PathBuf, HydraError> {
     std::fs::create_dir_all(dir.join("history")).map_err(|e| io(dir, e))?;
     let path = result_path(dir);
     if path.exists() {
@@ -40,7 +44,8 @@ pub fn write_result(dir: &Path, r: &CalibrationResult, tag: &str) -> Result<Path
         let bytes = std::fs::read(&path).map_err(|e| io(&path, e))?;
         write_atomic(&old, &bytes).map_err(|e| io(&old, e))?;
     }
-    write_atomic(&path, r.to_json().as_bytes()).map_err(|e| io(&path, e))?;
+    let json = serde_json::to_string_pretty(r).expect("plain data serialises");
+    write_atomic(&path, json.as_bytes()).map_err(|e| io(&path, e))?;
     Ok(path)
 }
 
@@ -87,7 +92,7 @@ fn free_bytes(_: &Path) -> std::io::Result<u64> {
 /// A result that failed the gates, kept for a person to look at (result.json is untouched).
 pub fn write_rejected(
     dir: &Path,
-    r: &CalibrationResult,
+    r: &impl serde::Serialize,
     why: &[String],
 ) -> Result<PathBuf, HydraError> {
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;

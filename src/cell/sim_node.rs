@@ -13,14 +13,14 @@ use drivers::TransformSink;
 use nalgebra::Isometry3;
 
 use crate::cell::settings::Topics;
-use crate::config::input::RobotConfig;
+use crate::config::input::{Mount, RobotConfig};
 use crate::error::HydraError;
 use crate::plan::collision::CollisionModel;
 use crate::plan::PlanConfig;
 use crate::publish::{optical_in_body, to_msg};
 use crate::rng::{stream, Rng};
 use crate::robot::{link_meshes, Robot};
-use crate::sim::cell::{random_configuration, Cell, SimConfig, OPTICAL_FRAME};
+use crate::sim::cell::{random_configuration, Cell, SimConfig, SimMount, OPTICAL_FRAME};
 use crate::sim::devices::SimRobot;
 
 pub const TRUTH_KEY: &str = "hydra/sim/truth";
@@ -37,13 +37,14 @@ pub struct SimNode {
     _truth: drivers::ros_zenoh::node::Handle,
 }
 
-/// The truth as JSON: T_base_optical row-major and its frames.
-pub fn truth_json(t: &Isometry3<f64>, base: &str) -> String {
+/// The truth as JSON: T_parent_optical row-major and its frames (the parent is the base, or
+/// the link a camera is mounted on).
+pub fn truth_json(t: &Isometry3<f64>, parent: &str) -> String {
     let m = t.to_homogeneous();
     let rows: Vec<Vec<f64>> = (0..4)
         .map(|r| (0..4).map(|c| m[(r, c)]).collect())
         .collect();
-    serde_json::json!({"parent_frame": base, "child_frame": OPTICAL_FRAME, "T_parent_child": rows})
+    serde_json::json!({"parent_frame": parent, "child_frame": OPTICAL_FRAME, "T_parent_child": rows})
         .to_string()
 }
 
@@ -51,6 +52,8 @@ pub fn truth_json(t: &Isometry3<f64>, base: &str) -> String {
 #[derive(Clone, Copy)]
 pub struct SimCell<'a> {
     pub robot: &'a RobotConfig,
+    /// Where the camera is (`[camera] mount`): fixed, or on a link of the robot.
+    pub mount: &'a Mount,
     pub sim: &'a SimConfig,
     pub topics: Topics<'a>,
 }
@@ -107,15 +110,30 @@ async fn start_with(
     let robot = Robot::from_urdf_file(&r.urdf, r.root_link.as_deref(), &r.packages())?;
     let meshes = link_meshes(&robot)?;
     let mut rng = Rng::stream(seed, stream::CELL);
-    let cell =
-        Arc::new(Cell::new(robot, meshes, c.sim, c.sim.camera, &mut rng).map_err(HydraError::Sim)?);
+    let mut cell =
+        Cell::new(robot, meshes, c.sim, c.sim.camera, &mut rng).map_err(HydraError::Sim)?;
+    if let Some(link) = c.mount.link() {
+        cell = cell
+            .on_link(link, c.sim, &mut rng)
+            .map_err(HydraError::Sim)?;
+    }
+    let cell = Arc::new(cell);
     // Start somewhere a real robot could rest: above the floor, its links clear of each other
-    // (by the planner's default padding), like a robot left where it was.
+    // (by the planner's default padding), like a robot left where it was; a camera on a link
+    // looking at the scene.
     let plan = PlanConfig::default();
     let links = CollisionModel::new(&cell.robot, &cell.meshes, plan.padding, None, &[]);
+    let draw = |rng: &mut Rng| match c.mount {
+        Mount::Fixed => random_configuration(&cell.robot, cell.joint_margin, rng),
+        Mount::Link(_) => cell.aimed_configuration(rng),
+    };
     let q0 = (0..1000)
-        .map(|_| random_configuration(&cell.robot, cell.joint_margin, &mut rng))
-        .find(|q| cell.above_floor(q) && links.check(&cell.robot.link_poses(q)).is_none())
+        .map(|_| draw(&mut rng))
+        .find(|q| {
+            cell.above_floor(q)
+                && links.check(&cell.robot.link_poses(q)).is_none()
+                && cell.sees_scene(q)
+        })
         .ok_or_else(|| HydraError::Sim("no start configuration above the floor".into()))?;
     let robot = Arc::new(SimRobot::spawn(cell.clone(), &q0, 0.5, seed));
     let camera = Arc::new(robot.camera(c.topics.cell.sim_fps, seed ^ 0x5a));
@@ -136,9 +154,15 @@ async fn start_with(
     let link = &c.topics.cell.camera_link;
     tf.publish_static(&[to_msg(&optical_in_body(), link, OPTICAL_FRAME, Time::now())])
         .await?;
-    let base = cell.robot.links[cell.robot.root].name.clone();
-    let truth = cell.t_base_camera;
-    let text = truth_json(&truth, &base);
+    // The unknown: T_base_camera, or T_link_camera for a camera on a link.
+    let (parent, truth) = match &cell.mount {
+        SimMount::Fixed => (
+            cell.robot.links[cell.robot.root].name.clone(),
+            cell.t_base_camera,
+        ),
+        SimMount::Link { name, x, .. } => (name.clone(), *x),
+    };
+    let text = truth_json(&truth, &parent);
     let q = node
         .serve_key(TRUTH_KEY, move || text.clone().into_bytes())
         .await?;

@@ -6,13 +6,13 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use drivers::msg::{DiagnosticArray, Image, RosMessage, TfMessage, Time};
+use drivers::msg::{DiagnosticArray, Image, RosMessage, TfMessage};
 use drivers::recorder::{Recorded, Recorder};
 use nalgebra::Isometry3;
 use tokio::sync::watch;
 
 use crate::cell::LiveCell;
-use crate::commands::{cell_settings, pipeline, runtime, stop_on_signal, topics, Common};
+use crate::commands::{pipeline, runtime, stop_on_signal, Common};
 use crate::config::Config;
 use crate::error::HydraError;
 use crate::outputs;
@@ -20,6 +20,11 @@ use crate::pipeline::load_robot;
 use crate::plan::Planner;
 use crate::report::CalibrationResult;
 use crate::session::{Session, SessionOutcome};
+
+pub use crate::commands::session_start::{
+    recorded_frame_topics, recorded_topics, CalibrateOptions,
+};
+use crate::commands::session_start::{start, Started};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -30,13 +35,6 @@ pub struct Args {
     pub yes: bool,
     /// Folder for result.json, history/, the session bag, overlays and the report.
     #[arg(long)]
-    pub output_dir: Option<PathBuf>,
-}
-
-#[derive(Clone, Debug, Default)]
-pub struct CalibrateOptions {
-    /// Skip the confirmation (motion must still be enabled in the config).
-    pub yes: bool,
     pub output_dir: Option<PathBuf>,
 }
 
@@ -51,38 +49,6 @@ pub struct CalibrateOutcome {
     pub bag: Option<PathBuf>,
     /// The report's pictures (residuals, poses from above), where they were written.
     pub pictures: Vec<PathBuf>,
-}
-
-/// What a session bag records whole: joint states, camera info and tf (small messages).
-pub fn recorded_topics(cfg: &Config) -> Vec<(String, String)> {
-    let c = &cfg.camera;
-    vec![
-        (
-            c.joint_states.clone(),
-            "sensor_msgs/msg/JointState".to_string(),
-        ),
-        (
-            c.camera_info.clone(),
-            "sensor_msgs/msg/CameraInfo".to_string(),
-        ),
-        ("/tf_static".to_string(), TfMessage::TYPE_NAME.to_string()),
-    ]
-}
-
-/// What a session bag records of the frames the session captured only (depth, colour): a
-/// bag of 5 poses stays a few MB instead of every frame streamed while the arm moved.
-pub fn recorded_frame_topics(cfg: &Config) -> Vec<(String, String)> {
-    let c = &cfg.camera;
-    let mut t = vec![(c.depth.clone(), "sensor_msgs/msg/Image".to_string())];
-    if let Some(col) = &c.color {
-        let ty = if col.ends_with("/compressed") {
-            "sensor_msgs/msg/CompressedImage"
-        } else {
-            "sensor_msgs/msg/Image"
-        };
-        t.push((col.clone(), ty.to_string()));
-    }
-    t
 }
 
 /// Where ROS 2 users look (RViz, Foxglove, `ros2 topic echo /diagnostics`): each capture's
@@ -116,33 +82,6 @@ async fn show_result(
     Ok(())
 }
 
-/// The plan as shown to the user before anything moves.
-fn plan_text(cfg: &Config, planner: &Planner, start: &[f64]) -> String {
-    let s = &cfg.session;
-    let p = &cfg.plan;
-    let mut t = String::new();
-    t += &format!("cell: {} (action {})\n", s.cell, cfg.cell.action);
-    t += &format!(
-        "up to {} poses (at least {}), chosen one by one for the most information, at {:.0} % of the velocity limits\n",
-        s.max_poses,
-        s.min_poses,
-        s.speed * 100.0
-    );
-    t += &format!(
-        "every pose and path checked: limits less {:.2} rad, self-collision and {} ({} boxes) with {:.0} mm padding, path step {:.3} rad\n",
-        p.joint_margin,
-        p.floor.map(|z| format!("floor at z = {z:.2} m")).unwrap_or_else(|| "no floor".into()),
-        p.boxes.len(),
-        p.padding * 1e3,
-        p.path_step
-    );
-    t += "start pose (the robot returns here):\n";
-    for (n, v) in planner.joint_names().iter().zip(start) {
-        t += &format!("  {n:<24} {v:>9.4}\n");
-    }
-    t
-}
-
 /// Calibrates the cell. `confirm` sees the plan and says whether to go ahead.
 pub async fn calibrate_cell(
     cfg: &Config,
@@ -152,58 +91,16 @@ pub async fn calibrate_cell(
     mut progress: impl FnMut(&str),
 ) -> Result<CalibrateOutcome, HydraError> {
     let seed = cfg.seed;
-    let dir = opts
-        .output_dir
-        .clone()
-        .unwrap_or_else(|| cfg.session.output_dir.clone());
     let model = load_robot(&cfg.robot)?;
     let planner = Planner::new(&model, cfg.plan.clone())?;
-    let (settings, sim) = cell_settings(cfg, seed).await?;
-    if sim.is_some() {
-        progress(&format!("simulated cell serving on {:?}", settings.connect));
-    }
-    let cell = LiveCell::connect(
-        &settings,
-        "hydra_calibrate",
-        &topics(cfg),
-        planner.joint_names(),
-    )
-    .await?;
-    let js = cell.robot.wait_for_state(Duration::from_secs(10)).await?;
-    let start = js.positions_of(&planner.joint_names()).ok_or_else(|| {
-        HydraError::Cell(format!(
-            "the joint states lack some of {:?}",
-            planner.joint_names()
-        ))
-    })?;
-    let plan = plan_text(cfg, &planner, &start);
-    if !cfg.session.motion_enabled {
-        return Err(HydraError::Cell(format!(
-            "motion is disabled in the config ([session] motion_enabled = false): nothing was moved\n{plan}"
-        )));
-    }
-    if !(opts.yes || confirm(&plan)) {
-        return Err(HydraError::Cell("not confirmed: nothing was moved".into()));
-    }
-    let stamp = Time::now();
-    let tag = format!("{}{:09}", stamp.sec, stamp.nanosec);
-    // Before anything moves: the outputs can be written.
-    outputs::check_writable(&dir, cfg.session.min_free_bytes())?;
-    let bag = dir.join(format!("session-{tag}.mcap"));
-    let recorder = if cfg.session.record {
-        Some(
-            Recorder::start_with_frames(
-                &cell.node,
-                &recorded_topics(cfg),
-                &recorded_frame_topics(cfg),
-                cfg.dwell.match_tolerance,
-                &bag,
-            )
-            .await?,
-        )
-    } else {
-        None
-    };
+    let Started {
+        cell,
+        sim,
+        dir,
+        tag,
+        bag,
+        recorder,
+    } = start(cfg, opts, &planner, confirm, &mut progress).await?;
     let previous = outputs::previous(&dir);
     let prior = cfg
         .plan
@@ -424,11 +321,19 @@ pub fn run(a: Args) -> Result<(), HydraError> {
                 std::io::stdin().read_line(&mut line).is_ok() && line.trim() == "yes"
             })
         };
-        let out = calibrate_cell(&cfg, &opts, stop, confirm, |m| {
+        let progress = |m: &str| {
             tracing::info!("{m}");
             bar.set_message(m.to_string());
-        })
-        .await;
+        };
+        if let Some(link) = cfg.camera.mount.link() {
+            let out = crate::commands::calibrate_eye_in_hand::calibrate_on_link(
+                &cfg, link, &opts, stop, confirm, progress,
+            )
+            .await;
+            bar.finish_and_clear();
+            return report_eye_in_hand(out?);
+        }
+        let out = calibrate_cell(&cfg, &opts, stop, confirm, progress).await;
         bar.finish_and_clear();
         let out = out?;
         print!("{}", out.result.summary());
@@ -462,4 +367,37 @@ pub fn run(a: Args) -> Result<(), HydraError> {
             )))
         }
     })
+}
+
+/// What `hydra calibrate` prints after an eye-in-hand session; an error when it was refused.
+fn report_eye_in_hand(
+    out: crate::commands::calibrate_eye_in_hand::EyeInHandCalibration,
+) -> Result<(), HydraError> {
+    print!("{}", out.result.summary());
+    let s = &out.session;
+    println!(
+        "poses: {} captured, planner checked {} candidates (rejected: {:?}); {:.1} s wall, {:.1} s robot travel",
+        s.recording.captures.len(),
+        s.stats.checked,
+        s.stats.rejected,
+        s.wall_seconds,
+        s.travel_seconds
+    );
+    if let Some(t) = out.truth {
+        let (mm, deg) = crate::sim::job::errors(&out.result.transform(), &t);
+        let (cmm, cdeg) = crate::sim::job::errors(&out.result.classic_transform(), &t);
+        println!(
+            "error against the simulated truth: {mm:.2} mm, {deg:.3} deg (classic AX = XB: {cmm:.2} mm, {cdeg:.3} deg)"
+        );
+    }
+    println!("outputs in {}", out.dir.display());
+    println!("report: {}", out.dir.join("report.md").display());
+    if out.rejected_because.is_empty() {
+        Ok(())
+    } else {
+        Err(HydraError::Cell(format!(
+            "the result failed the quality gates and was not published: {}",
+            out.rejected_because.join("; ")
+        )))
+    }
 }

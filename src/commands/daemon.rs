@@ -27,6 +27,16 @@ pub fn sections(cfg: &Config) -> DaemonSections<'_> {
 
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
+    if let Some(link) = cfg.camera.mount.link() {
+        // Refused before anything connects: its drift check and recalibration are a fixed
+        // camera's (the robot seen from the camera), meaningless for a camera on the arm.
+        return Err(HydraError::Config {
+            path: a.common.config.clone(),
+            msg: format!(
+                "`camera.mount` = \"link:{link}\": the daemon watches fixed cameras only; calibrate a camera on the arm with `hydra calibrate` (or `hydra offline`)"
+            ),
+        });
+    }
     runtime()?.block_on(async {
         let stop = stop_on_signal();
         let (settings, _sim) = cell_settings(&cfg, cfg.seed).await?;

@@ -4,10 +4,12 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod calibrate_eye_in_hand;
 pub mod crossval;
 pub mod daemon;
 pub mod offline;
 pub mod publish;
+pub mod session_start;
 pub mod sim;
 pub mod sim_node;
 pub mod status;
@@ -70,6 +72,7 @@ pub fn topics(cfg: &Config) -> Topics<'_> {
 pub fn sim_cell(cfg: &Config) -> SimCell<'_> {
     SimCell {
         robot: &cfg.robot,
+        mount: &cfg.camera.mount,
         sim: &cfg.sim,
         topics: topics(cfg),
     }

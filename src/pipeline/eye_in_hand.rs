@@ -98,6 +98,17 @@ fn without_robot(
     (out.into_iter().map(|(v, _)| v).collect(), removed)
 }
 
+/// The index of link `link` in the robot, or an error naming the links it has.
+pub fn mount_link(model: &RobotModel, link: &str) -> Result<usize, InputError> {
+    model
+        .robot
+        .link_index(link)
+        .ok_or_else(|| InputError::NoMountLink {
+            link: link.to_string(),
+            links: model.robot.links.iter().map(|l| l.name.clone()).collect(),
+        })
+}
+
 /// The views of a recording's captures from a camera on link `link`, and each capture's
 /// joint values (all joints).
 pub fn prepare(
@@ -107,13 +118,7 @@ pub fn prepare(
     source: &str,
     link: &str,
 ) -> Result<(Vec<View>, Vec<Vec<f64>>), HydraError> {
-    let index = model
-        .robot
-        .link_index(link)
-        .ok_or_else(|| InputError::NoMountLink {
-            link: link.to_string(),
-            links: model.robot.links.iter().map(|l| l.name.clone()).collect(),
-        })?;
+    let index = mount_link(model, link)?;
     let joints = joint_values(model, caps, &s.camera.joint_states, source)?;
     let frames = decode_all(caps, source)?;
     let links: Vec<Isometry3<f64>> = joints

@@ -7,6 +7,7 @@
 //! that leaves a joint no room is refused when the planner is made, before anything moves.
 
 pub mod collision;
+pub mod eye_in_hand;
 pub mod scene;
 pub mod view;
 
@@ -83,6 +84,8 @@ pub struct PlanConfig {
     /// calibration, which the camera may have moved away from) rather than this session's
     /// estimate (m).
     pub scene_prior_pad: f64,
+    /// Poses for a camera on a link.
+    pub eye_in_hand: eye_in_hand::HandPlanConfig,
 }
 
 impl Default for PlanConfig {
@@ -103,6 +106,7 @@ impl Default for PlanConfig {
             scene_thickness: 0.1,
             scene_shadow: 0.5,
             scene_prior_pad: 0.05,
+            eye_in_hand: eye_in_hand::HandPlanConfig::default(),
         }
     }
 }
@@ -138,6 +142,8 @@ pub enum Reject {
     Collision(collision::Hit),
     Path(collision::Hit),
     Unseen,
+    /// A camera on a link would turn too little or too much, or lose what it looked at.
+    View(&'static str),
 }
 
 impl Reject {
@@ -152,6 +158,7 @@ impl Reject {
             Reject::Path(collision::Hit::Scene(_)) => "scene (path)",
             Reject::Path(_) => "path",
             Reject::Unseen => "poorly seen",
+            Reject::View(why) => why,
         }
     }
 }
@@ -163,6 +170,7 @@ impl std::fmt::Display for Reject {
             Reject::Collision(h) => write!(f, "{h}"),
             Reject::Path(h) => write!(f, "on the way: {h}"),
             Reject::Unseen => write!(f, "the camera would see too little of the robot"),
+            Reject::View(why) => write!(f, "the camera on the link would {why}"),
         }
     }
 }
@@ -199,6 +207,8 @@ pub enum PlanError {
         lo: f64,
         hi: f64,
     },
+    #[error("{0}")]
+    EyeInHand(String),
 }
 
 pub struct Planner<'a> {
@@ -219,6 +229,10 @@ pub struct Planner<'a> {
     /// The extended model the D-optimal choice accounts for (none: the pose alone).
     plan_model: RwLock<Option<PlanModel>>,
 }
+
+/// A depth frame, its intrinsics, the joint values (every joint) and the camera pose in the
+/// base frame it was taken from.
+pub type Posed<'f> = (&'f DepthMap, &'f Intrinsics, &'f [f64], Isometry3<f64>);
 
 /// A picked pose with the information it adds.
 #[derive(Clone, Debug)]
@@ -252,6 +266,7 @@ impl<'a> Planner<'a> {
                 return Err(PlanError::Range { key, value, lo, hi });
             }
         }
+        cfg.eye_in_hand.validate().map_err(PlanError::EyeInHand)?;
         let act: Vec<usize> = (0..model.robot.joints.len())
             .filter(|&i| model.robot.joints[i].is_actuated())
             .collect();
@@ -392,6 +407,21 @@ impl<'a> Planner<'a> {
         t_base_camera: &Isometry3<f64>,
         uncertainty: f64,
     ) -> usize {
+        let posed: Vec<Posed> = frames
+            .iter()
+            .map(|&(d, k, q)| (d, k, q, *t_base_camera))
+            .collect();
+        self.see_posed(&posed, uncertainty, Some(t_base_camera))
+    }
+
+    /// As `see`, each frame placed with its own camera pose (a camera on a link); space
+    /// outside the view of a camera fixed at `fixed` is blocked (none: unknown space is not).
+    pub fn see_posed(
+        &self,
+        frames: &[Posed],
+        uncertainty: f64,
+        fixed: Option<&Isometry3<f64>>,
+    ) -> usize {
         if !self.cfg.scene {
             return 0;
         }
@@ -412,12 +442,12 @@ impl<'a> Planner<'a> {
             keep_off,
             self.cfg.floor,
         );
-        for (depth, k, q) in frames {
+        for (depth, k, q, t_base_camera) in frames {
             let robot = self.model.robot.link_poses(q);
             occ.add_frame(depth, k, t_base_camera, &robot, &self.collision, &p);
         }
-        if let Some((_, k, _)) = frames.first() {
-            occ.block_outside_view(k, t_base_camera);
+        if let (Some((_, k, _, _)), Some(t)) = (frames.first(), fixed) {
+            occ.block_outside_view(k, t);
         }
         let n = occ.counts().1;
         *self.scene.write().expect("scene lock") = Some(Arc::new(occ));

@@ -7,6 +7,7 @@
 
 pub mod abort;
 pub mod capture;
+pub mod eye_in_hand;
 pub mod gates;
 pub mod settings;
 

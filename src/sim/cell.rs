@@ -454,6 +454,15 @@ impl Cell {
             && axis.angle(&to) <= view.aim_deg.to_radians()
     }
 
+    /// Whether a camera on a link sees the scene well from `q` (aimed at it, and the frame
+    /// shows enough of it); always for a fixed camera.
+    pub fn sees_scene(&self, q: &[f64]) -> bool {
+        match self.mount {
+            SimMount::Fixed => true,
+            SimMount::Link { .. } => self.aims_at_scene(q) && self.in_view(&self.render(q)),
+        }
+    }
+
     /// Everything in the cell with the robot at joint values `q` (all joints).
     pub fn scene(&self, q: &[f64]) -> Scene {
         let mut scene = self.background.clone();

@@ -4,6 +4,7 @@
 use super::util::*;
 
 use hydra::pipeline::eye_in_hand::{prepare, solve_views};
+use hydra::plan::Planner;
 use hydra::sim::cell::{Cell, SimMount};
 
 fn eye_in_hand_config() -> Config {
@@ -153,4 +154,125 @@ fn poses_about_one_axis_are_refused() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("at least 3 views"), "{e}");
+}
+
+/// `hydra calibrate` with the camera on the flange, on the simulated cell: no prior, poses
+/// from the eye-in-hand planner (each passes the fixed camera's checks, stays within `near`
+/// of the start and turns the link within the configured range), the result within 1 mm /
+/// 0.1 deg of the drawn T_link7_camera, written, published as link7 -> camera_link and in
+/// the session bag.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_live_session_calibrates_the_flange_camera() {
+    use drivers::msg::TfMessage;
+    use hydra::commands::calibrate::CalibrateOptions;
+    use hydra::commands::calibrate_eye_in_hand::calibrate_on_link;
+    let dir = tmp("calibrate-eye-in-hand");
+    let mut cfg = eye_in_hand_config();
+    cfg.session.output_dir = dir.clone();
+    cfg.session.max_poses = 6;
+    cfg.session.min_poses = 5;
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let opts = CalibrateOptions {
+        yes: true,
+        ..Default::default()
+    };
+    let out = calibrate_on_link(
+        &cfg,
+        "link7",
+        &opts,
+        rx,
+        |_| false,
+        |m| eprintln!("calibrate: {m}"),
+    )
+    .await
+    .unwrap();
+    let truth = out.truth.unwrap();
+    let (dt, dr) = difference(&out.result.transform(), &truth);
+    let s = &out.session;
+    eprintln!(
+        "eye-in-hand live: {dt:.3} mm {dr:.4} deg; {} poses; planner {:?}; {:.1} s wall",
+        s.recording.captures.len(),
+        s.stats,
+        s.wall_seconds
+    );
+    assert!(dt < 1.0 && dr < 0.1, "{dt} mm {dr} deg");
+    assert!(
+        out.rejected_because.is_empty(),
+        "{:?}",
+        out.rejected_because
+    );
+    assert!(s.recording.captures.len() >= 5);
+    // Every pose sent passes the planner's checks, near the start, turned as configured.
+    let m = hydra::pipeline::load_robot(&cfg.robot).unwrap();
+    let planner = Planner::new(&m, cfg.plan.clone()).unwrap();
+    let link = m.robot.link_index("link7").unwrap();
+    let start = s.recording.captures[0]
+        .joints
+        .positions_of(&planner.joint_names())
+        .unwrap();
+    let [lo, hi] = cfg.plan.eye_in_hand.turn_deg;
+    for q in &s.sent {
+        planner.check_pose(q).unwrap();
+        planner.check_near(&start, q).unwrap();
+        let turn = planner
+            .link_pose(&start, link)
+            .rotation
+            .angle_to(&planner.link_pose(q, link).rotation)
+            .to_degrees();
+        assert!(turn >= lo - 1e-9 && turn <= hi + 1e-9, "turned {turn} deg");
+    }
+    assert!(
+        out.result.axis_spread_deg >= 10.0,
+        "{}",
+        out.result.axis_spread_deg
+    );
+    // Written, and published as the link -> camera_link joint a URDF would carry.
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    assert_eq!(written["parent_frame"], "link7");
+    assert!(std::fs::read_to_string(dir.join("report.md"))
+        .unwrap()
+        .contains("eye-in-hand"));
+    let bag = drivers::bag::Bag::open(out.bag.as_ref().unwrap()).unwrap();
+    let published = bag.decode::<TfMessage>("/tf_static").unwrap();
+    let ours = published
+        .iter()
+        .flat_map(|m| m.1.transforms.iter())
+        .rfind(|x| x.header.frame_id == "link7")
+        .expect("link7 -> camera on /tf_static");
+    assert_eq!(ours.child_frame_id, cfg.cell.camera_link);
+}
+
+/// A turn range no pose near the start can meet: the session refuses before the arm moves,
+/// saying how the candidates failed; the daemon refuses a camera on a link outright.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_pose_that_keeps_the_view_means_no_motion() {
+    use hydra::commands::calibrate::CalibrateOptions;
+    use hydra::commands::calibrate_eye_in_hand::calibrate_on_link;
+    let dir = tmp("calibrate-eye-in-hand-no-pose");
+    let mut cfg = eye_in_hand_config();
+    cfg.session.output_dir = dir.clone();
+    cfg.plan.eye_in_hand.turn_deg = [85.0, 90.0];
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let opts = CalibrateOptions {
+        yes: true,
+        ..Default::default()
+    };
+    let e = calibrate_on_link(&cfg, "link7", &opts, rx, |_| false, |_| {})
+        .await
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(e.contains("turn too little"), "{e}");
+    assert!(!dir.join("result.json").exists());
+
+    let config = root().join("config").join(format!(
+        "test-eye-in-hand-daemon-{}.toml",
+        std::process::id()
+    ));
+    std::fs::copy(root().join("config/sim_eye_in_hand.toml"), &config).unwrap();
+    let (ok, _, err) = hydra_cli(&["daemon", "--config", config.to_str().unwrap()]);
+    let _ = std::fs::remove_file(&config);
+    assert!(!ok);
+    assert!(err.contains("fixed cameras only"), "{err}");
 }

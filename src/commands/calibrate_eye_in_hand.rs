@@ -1,0 +1,194 @@
+//! `hydra calibrate` for a camera on a link (`[camera] mount = "link:<name>"`): the same
+//! start as a fixed camera's (plan shown, motion only when enabled and confirmed, outputs
+//! checked writable, session bag), the eye-in-hand session, its gates, then T_link_camera
+//! written (atomically, the previous one kept), published on /tf_static as link -> camera, and
+//! a report.
+
+use drivers::msg::{RosMessage, TfMessage};
+use drivers::TransformSink;
+use nalgebra::Isometry3;
+use tokio::sync::watch;
+
+use crate::commands::pipeline;
+use crate::commands::session_start::{start, CalibrateOptions, Started};
+use crate::config::Config;
+use crate::error::HydraError;
+use crate::outputs;
+use crate::pipeline::load_robot;
+use crate::plan::Planner;
+use crate::publish::result_transform;
+use crate::report::eye_in_hand::EyeInHandResult;
+use crate::session::eye_in_hand::EyeInHandOutcome;
+use crate::session::Session;
+use crate::sim::job::errors;
+
+pub struct EyeInHandCalibration {
+    pub result: EyeInHandResult,
+    pub session: EyeInHandOutcome,
+    /// Empty when the result passed the gates and was written and published.
+    pub rejected_because: Vec<String>,
+    pub dir: std::path::PathBuf,
+    /// The simulated cell's T_link_camera (`session.cell = "sim"`).
+    pub truth: Option<Isometry3<f64>>,
+    pub bag: Option<std::path::PathBuf>,
+}
+
+/// Calibrates a camera on link `link`. `confirm` sees the plan and says whether to go ahead.
+pub async fn calibrate_on_link(
+    cfg: &Config,
+    link: &str,
+    opts: &CalibrateOptions,
+    stop: watch::Receiver<bool>,
+    confirm: impl FnOnce(&str) -> bool,
+    mut progress: impl FnMut(&str),
+) -> Result<EyeInHandCalibration, HydraError> {
+    let model = load_robot(&cfg.robot)?;
+    let planner = Planner::new(&model, cfg.plan.clone())?;
+    let Started {
+        cell,
+        sim,
+        dir,
+        tag,
+        bag,
+        recorder,
+    } = start(cfg, opts, &planner, confirm, &mut progress).await?;
+    let session = Session {
+        settings: &cfg.session,
+        stale_after: cfg.cell.stale_after,
+        pipeline: pipeline(cfg),
+        model: &model,
+        planner: &planner,
+        robot: &cell.robot,
+        camera: &drivers::recorder::Recorded {
+            camera: &cell.camera,
+            recorder: recorder.as_ref(),
+        },
+        stop,
+        prior: None,
+        seed: cfg.seed,
+    };
+    let outcome = match session.run_eye_in_hand(link, &mut progress).await {
+        Ok(o) => o,
+        Err(e) => {
+            if let Some(r) = recorder {
+                let _ = r.finish();
+            }
+            return Err(e);
+        }
+    };
+    let mut result = outcome.result.clone();
+    let why = cfg.session.gates.check_eye_in_hand(&result);
+    let mut warnings = Vec::new();
+    if why.is_empty() {
+        if let Err(e) = outputs::write_result(&dir, &result, &tag) {
+            drop(recorder);
+            return Err(HydraError::Unsaved {
+                json: serde_json::to_string_pretty(&result).expect("plain data serialises"),
+                source: Box::new(e),
+            });
+        }
+        let statics = cell.statics(cfg.cell.tf_wait()).await?;
+        let t = result_transform(
+            &result.transform(),
+            &result.parent_frame,
+            &result.child_frame,
+            &cfg.cell.camera_link,
+            &statics,
+            drivers::msg::Time::now(),
+        );
+        cell.tf.publish_static(std::slice::from_ref(&t)).await?;
+        if let Some(r) = &recorder {
+            let msg = TfMessage {
+                transforms: vec![t.clone()],
+            };
+            let _ = r.write("/tf_static", TfMessage::TYPE_NAME, &msg.encode());
+        }
+        progress(&format!(
+            "result written and published on /tf_static ({} -> {})",
+            t.header.frame_id, t.child_frame_id
+        ));
+        let note = format!(
+            "Hydra eye-in-hand calibration {tag}: {} -> {} as published on /tf_static",
+            t.header.frame_id, t.child_frame_id
+        );
+        if let Err(e) = crate::commands::publish::export(&dir, &t, &note) {
+            warnings.push(format!("URDF joint and launch file not written: {e}"));
+        }
+    } else {
+        result.refused = why.clone();
+        if let Err(e) = outputs::write_rejected(&dir, &result, &why) {
+            drop(recorder);
+            return Err(HydraError::Unsaved {
+                json: serde_json::to_string_pretty(&result).expect("plain data serialises"),
+                source: Box::new(e),
+            });
+        }
+    }
+    // What follows the result is kept if it can be, and said if it cannot: the result stands.
+    let bag = match recorder.map(|r| r.finish()) {
+        Some(Ok(true)) => Some(bag),
+        Some(Ok(false)) => {
+            warnings.push("the session bag recorded nothing and was not kept".into());
+            None
+        }
+        Some(Err(e)) => {
+            warnings.push(format!("the session bag was not kept: {e}"));
+            None
+        }
+        None => None,
+    };
+    let truth = sim.as_ref().map(|s| s.truth);
+    let mut lines = vec![
+        "# Hydra eye-in-hand calibration report".to_string(),
+        String::new(),
+        "```".to_string(),
+        result.summary(),
+        "```".to_string(),
+        format!(
+            "- poses: {} captured ({} sent), stopped early: {}",
+            outcome.recording.captures.len(),
+            outcome.sent.len(),
+            outcome.stopped_early
+        ),
+        format!(
+            "- planner: {} candidates checked, rejected {:?}",
+            outcome.stats.checked, outcome.stats.rejected
+        ),
+        format!(
+            "- time: {:.1} s wall, {:.1} s robot travel",
+            outcome.wall_seconds, outcome.travel_seconds
+        ),
+        format!(
+            "- gates: {}",
+            if why.is_empty() {
+                "passed".to_string()
+            } else {
+                why.join("; ")
+            }
+        ),
+    ];
+    if let Some(t) = &truth {
+        let (mm, deg) = errors(&result.transform(), t);
+        let (cmm, cdeg) = errors(&result.classic_transform(), t);
+        lines.push(format!(
+            "- simulated truth: {mm:.2} mm, {deg:.3} deg away (classic AX = XB: {cmm:.2} mm, {cdeg:.3} deg)"
+        ));
+    }
+    lines.extend(warnings.iter().map(|w| format!("- warning: {w}")));
+    match outputs::write_report(&dir, &lines) {
+        Ok(p) => progress(&format!("report {}", p.display())),
+        Err(e) => progress(&format!("warning: report not written: {e}")),
+    }
+    for w in &warnings {
+        progress(w);
+    }
+    drop(sim);
+    Ok(EyeInHandCalibration {
+        result,
+        session: outcome,
+        rejected_because: why,
+        dir,
+        truth,
+        bag,
+    })
+}

@@ -163,9 +163,15 @@ impl Search {
                     d[i / 2] = if i % 2 == 0 { tra } else { -tra };
                     Isometry3::from_parts((base.translation.vector + d).into(), base.rotation)
                 });
-                let cand = turns
+                // Scored in parallel, the first of equal minima taken as in order.
+                let scored: Vec<(Isometry3<f64>, f64)> = turns
                     .chain(shifts)
+                    .collect::<Vec<_>>()
+                    .into_par_iter()
                     .map(|x| (x, self.score(&x)))
+                    .collect();
+                let cand = scored
+                    .into_iter()
                     .min_by(|a, b| a.1.total_cmp(&b.1))
                     .expect("32 neighbours");
                 if cand.1 < best.1 {

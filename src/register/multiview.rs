@@ -73,7 +73,7 @@ impl Default for MultiViewParams {
         Self {
             max_distance: 0.05,
             max_iterations: 60,
-            tolerance: 1e-7,
+            tolerance: 1e-6,
             sigma_floor: 2e-4,
             target_voxel: 0.01,
             partners: 4,
@@ -228,6 +228,9 @@ pub fn refine_eye_in_hand(
 /// Gauss-Newton steps on one set of matches before re-matching.
 const INNER_STEPS: usize = 4;
 
+/// Matches per chunk of a step's sums.
+const STEP_CHUNK: usize = 4096;
+
 /// A step, its normal equations (all matches, and per source view), the per-pair gradient
 /// sums and the MAD scale.
 type Step = (
@@ -254,7 +257,7 @@ fn gauss_newton_step(
         (tk, *o, tj, mj, tj.rotation * nj)
     };
     let b: Vec<f64> = matches
-        .iter()
+        .par_iter()
         .map(|m| {
             let (tk, o, tj, mj, n) = ends(m);
             residual(tk, &o, &(tj * mj), &n)
@@ -262,16 +265,39 @@ fn gauss_newton_step(
         .collect();
     let sigma = mad_sigma(&b, sigma_floor);
     let kappa = HUBER_K * sigma;
+    // Sums over fixed chunks in parallel, added in chunk order: the same result on any number
+    // of threads.
+    type Sums = (
+        Vec<NormalEquations>,
+        std::collections::BTreeMap<usize, Vector6<f64>>,
+    );
+    let partial: Vec<Sums> = matches
+        .par_chunks(STEP_CHUNK)
+        .zip(b.par_chunks(STEP_CHUNK))
+        .map(|(ms, bs)| {
+            let mut per_view = vec![NormalEquations::default(); n_views];
+            let mut clusters = std::collections::BTreeMap::new();
+            for (m, &bi) in ms.iter().zip(bs) {
+                let (tk, o, tj, mj, n) = ends(m);
+                let a = jacobian_row(&tk.rotation, &o, &n) - jacobian_row(&tj.rotation, &mj, &n);
+                let w = huber_weight(bi, kappa);
+                per_view[m.0].add(&a, bi, w);
+                *clusters
+                    .entry(m.0 * n_views + m.2)
+                    .or_insert_with(Vector6::zeros) += a * (w * bi);
+            }
+            (per_view, clusters)
+        })
+        .collect();
     let mut per_view = vec![NormalEquations::default(); n_views];
     let mut clusters: std::collections::BTreeMap<usize, Vector6<f64>> = Default::default();
-    for (m, &bi) in matches.iter().zip(&b) {
-        let (tk, o, tj, mj, n) = ends(m);
-        let a = jacobian_row(&tk.rotation, &o, &n) - jacobian_row(&tj.rotation, &mj, &n);
-        let w = huber_weight(bi, kappa);
-        per_view[m.0].add(&a, bi, w);
-        *clusters
-            .entry(m.0 * n_views + m.2)
-            .or_insert_with(Vector6::zeros) += a * (w * bi);
+    for (pv, cl) in partial {
+        for (sum, part) in per_view.iter_mut().zip(pv) {
+            *sum = *sum + part;
+        }
+        for (key, g) in cl {
+            *clusters.entry(key).or_insert_with(Vector6::zeros) += g;
+        }
     }
     let ne = per_view
         .iter()
@@ -468,6 +494,33 @@ mod tests {
         );
         assert!(fit.sigma < 3e-3, "{}", fit.sigma);
         assert!(fit.conditioning > 1e-3, "{}", fit.conditioning);
+    }
+
+    /// The step's sums run over fixed chunks in parallel: one thread and two give the same
+    /// bits.
+    #[test]
+    fn the_result_does_not_depend_on_the_thread_count() {
+        let mut r = Rng::new(7);
+        let s = scene(&mut r);
+        let x = x_true();
+        let views: Vec<View> = links(&mut r, 5, false)
+            .into_iter()
+            .map(|l| view(&s, l, &x, 1e-3, &mut r))
+            .collect();
+        let off = exp_se3(&Vector6::new(0.01, -0.01, 0.005, 0.004, -0.002, 0.002));
+        let run = |threads: usize| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+                .install(|| {
+                    refine_eye_in_hand(&views, &(x * off), &MultiViewParams::default()).unwrap()
+                })
+        };
+        let (one, two) = (run(1), run(2));
+        assert_eq!(one.x, two.x);
+        assert_eq!(one.covariance, two.covariance);
+        assert_eq!(one.iterations, two.iterations);
     }
 
     /// Turning only about one axis leaves X's translation along it free: the views agree

@@ -7,12 +7,29 @@ cd "$(dirname "$0")/.."
 hydra=${1:-target/debug/hydra}
 out=fuzz/seeds
 rm -rf "$out"
-mkdir -p "$out"/{bag,images,robot,config,cdr,files}
+mkdir -p "$out"/{bag,images,robot,config,cdr,files,eye_in_hand}
 cp config/*.toml "$out/config/"
 cp tests/fixtures/camera_files/*.y*ml tests/fixtures/xarm7_realsense_folder/{joint_state_0,HT_hydra_robust}.npy "$out/files/"
 head -c 2048 tests/fixtures/xarm7_realsense_folder/depth_0.npy > "$out/files/depth-head.npy"
 cp tests/fixtures/example-robot-data/robots/xarm_description/urdf/xarm7.urdf "$out/robot/"
 head -c 3000 tests/fixtures/example-robot-data/robots/xarm_description/meshes/xarm7/visual/link1.stl > "$out/robot/stl"
+# Eye-in-hand: 3-5 views of a floor with a box, from link poses turned about spread axes (the
+# target's layout: count, width, height, then per view 6 f32 of the link pose and u16 depth).
+python3 - "$out/eye_in_hand" <<'PY'
+import math, struct, sys
+d = sys.argv[1]
+for n in (3, 4, 5):
+    w = h = 24
+    b = bytearray([n - 3, w - 2, h - 2])
+    for v in range(n):
+        a = 0.25 * v
+        b += struct.pack('<6f', 0.02 * v, -0.01 * v, 0.5, a * (v % 2), a * ((v + 1) % 2), 0.1 * v)
+        for y in range(h):
+            for x in range(w):
+                z = 800 + 10 * y + 3 * x + (-60 if 8 <= x < 16 and 8 <= y < 16 else 0)
+                b += struct.pack('<H', int(z + 20 * math.sin(v + x * 0.3)))
+    open(f'{d}/views{n}', 'wb').write(bytes(b))
+PY
 python3 - "$out/images" <<'PY'
 import struct, sys
 d = sys.argv[1]

@@ -50,7 +50,7 @@ impl Default for EyeInHandParams {
             search_keep: 3,
             pair_voxel: 0.01,
             min_overlap: 0.3,
-            source_voxel: 0.01,
+            source_voxel: 0.015,
             pair: PairParams::default(),
             multiview: MultiViewParams::default(),
             limits: HandEyeLimits::default(),

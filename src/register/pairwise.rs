@@ -28,7 +28,7 @@ impl Default for PairParams {
         Self {
             max_distance: 0.03,
             max_iterations: 40,
-            tolerance: 1e-7,
+            tolerance: 1e-6,
             sigma_floor: 2e-4,
         }
     }

@@ -21,10 +21,10 @@ use crate::plan::Planner;
 use crate::report::CalibrationResult;
 use crate::session::{Session, SessionOutcome};
 
+use crate::commands::session_start::{finish_bag, report_head, start, Done, Started};
 pub use crate::commands::session_start::{
     recorded_frame_topics, recorded_topics, CalibrateOptions,
 };
-use crate::commands::session_start::{start, Started};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -188,18 +188,7 @@ pub async fn calibrate_cell(
     {
         warnings.push(format!("overlay or diagnostics not published: {e}"));
     }
-    let bag = match recorder.map(|r| r.finish()) {
-        Some(Ok(true)) => Some(bag),
-        Some(Ok(false)) => {
-            warnings.push("the session bag recorded nothing and was not kept".into());
-            None
-        }
-        Some(Err(e)) => {
-            warnings.push(format!("the session bag was not kept: {e}"));
-            None
-        }
-        None => None,
-    };
+    let bag = finish_bag(recorder, bag, &mut warnings);
     let overlay_files = match overlays
         .and_then(|images| outputs::write_overlays(&dir, &outcome.recording.captures, &images))
     {
@@ -218,35 +207,19 @@ pub async fn calibrate_cell(
         }
     };
     let truth = sim.as_ref().map(|s| s.truth);
-    let mut lines = vec![
-        "# Hydra calibration report".to_string(),
-        String::new(),
-        "```".to_string(),
-        result.summary(),
-        "```".to_string(),
-        format!(
-            "- poses: {} captured ({} sent), stopped early: {}",
-            outcome.recording.captures.len(),
-            outcome.sent.len(),
-            outcome.stopped_early
-        ),
-        format!(
-            "- planner: {} candidates checked, rejected {:?}",
-            outcome.stats.checked, outcome.stats.rejected
-        ),
-        format!(
-            "- time: {:.1} s wall, {:.1} s robot travel",
-            outcome.wall_seconds, outcome.travel_seconds
-        ),
-        format!(
-            "- gates: {}",
-            if why.is_empty() {
-                "passed".to_string()
-            } else {
-                why.join("; ")
-            }
-        ),
-    ];
+    let mut lines = report_head(
+        "# Hydra calibration report",
+        &result.summary(),
+        &Done {
+            captures: outcome.recording.captures.len(),
+            sent: outcome.sent.len(),
+            stopped_early: outcome.stopped_early,
+            stats: &outcome.stats,
+            wall_seconds: outcome.wall_seconds,
+            travel_seconds: outcome.travel_seconds,
+        },
+        &why,
+    );
     if let Some(t) = truth {
         let e = result.transform();
         lines.push(format!(

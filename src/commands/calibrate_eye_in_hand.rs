@@ -10,7 +10,9 @@ use nalgebra::Isometry3;
 use tokio::sync::watch;
 
 use crate::commands::pipeline;
-use crate::commands::session_start::{start, CalibrateOptions, Started};
+use crate::commands::session_start::{
+    finish_bag, report_head, start, CalibrateOptions, Done, Started,
+};
 use crate::config::Config;
 use crate::error::HydraError;
 use crate::outputs;
@@ -125,48 +127,21 @@ pub async fn calibrate_on_link(
         }
     }
     // What follows the result is kept if it can be, and said if it cannot: the result stands.
-    let bag = match recorder.map(|r| r.finish()) {
-        Some(Ok(true)) => Some(bag),
-        Some(Ok(false)) => {
-            warnings.push("the session bag recorded nothing and was not kept".into());
-            None
-        }
-        Some(Err(e)) => {
-            warnings.push(format!("the session bag was not kept: {e}"));
-            None
-        }
-        None => None,
-    };
+    let bag = finish_bag(recorder, bag, &mut warnings);
     let truth = sim.as_ref().map(|s| s.truth);
-    let mut lines = vec![
-        "# Hydra eye-in-hand calibration report".to_string(),
-        String::new(),
-        "```".to_string(),
-        result.summary(),
-        "```".to_string(),
-        format!(
-            "- poses: {} captured ({} sent), stopped early: {}",
-            outcome.recording.captures.len(),
-            outcome.sent.len(),
-            outcome.stopped_early
-        ),
-        format!(
-            "- planner: {} candidates checked, rejected {:?}",
-            outcome.stats.checked, outcome.stats.rejected
-        ),
-        format!(
-            "- time: {:.1} s wall, {:.1} s robot travel",
-            outcome.wall_seconds, outcome.travel_seconds
-        ),
-        format!(
-            "- gates: {}",
-            if why.is_empty() {
-                "passed".to_string()
-            } else {
-                why.join("; ")
-            }
-        ),
-    ];
+    let mut lines = report_head(
+        "# Hydra eye-in-hand calibration report",
+        &result.summary(),
+        &Done {
+            captures: outcome.recording.captures.len(),
+            sent: outcome.sent.len(),
+            stopped_early: outcome.stopped_early,
+            stats: &outcome.stats,
+            wall_seconds: outcome.wall_seconds,
+            travel_seconds: outcome.travel_seconds,
+        },
+        &why,
+    );
     if let Some(t) = &truth {
         let (mm, deg) = errors(&result.transform(), t);
         let (cmm, cdeg) = errors(&result.classic_transform(), t);

@@ -1,7 +1,7 @@
-//! What every `hydra calibrate` session does before it moves the arm, fixed camera or camera
-//! on a link: connect to the cell (or start the simulated one), show the plan, move nothing
+//! What every `hydra calibrate` session does around its moves, fixed camera or camera on a
+//! link: before, connect to the cell (or start the simulated one), show the plan, move nothing
 //! unless the config enables motion and the user agrees, check the outputs can be written,
-//! start the session bag.
+//! start the session bag; after, keep the bag and head the report.
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -169,4 +169,66 @@ pub async fn start(
         bag,
         recorder,
     })
+}
+
+/// Finishes the session bag: its path when it was kept, else why not in `warnings`.
+pub fn finish_bag(
+    recorder: Option<Recorder>,
+    bag: PathBuf,
+    warnings: &mut Vec<String>,
+) -> Option<PathBuf> {
+    match recorder.map(|r| r.finish()) {
+        Some(Ok(true)) => Some(bag),
+        Some(Ok(false)) => {
+            warnings.push("the session bag recorded nothing and was not kept".into());
+            None
+        }
+        Some(Err(e)) => {
+            warnings.push(format!("the session bag was not kept: {e}"));
+            None
+        }
+        None => None,
+    }
+}
+
+/// What a session did, for its report.
+pub struct Done<'a> {
+    pub captures: usize,
+    pub sent: usize,
+    pub stopped_early: bool,
+    pub stats: &'a crate::plan::Stats,
+    pub wall_seconds: f64,
+    pub travel_seconds: f64,
+}
+
+/// The report's first lines: the title, the result's summary, what the session did and the
+/// gates' verdict (`why` empty: passed).
+pub fn report_head(title: &str, summary: &str, d: &Done, why: &[String]) -> Vec<String> {
+    vec![
+        title.to_string(),
+        String::new(),
+        "```".to_string(),
+        summary.to_string(),
+        "```".to_string(),
+        format!(
+            "- poses: {} captured ({} sent), stopped early: {}",
+            d.captures, d.sent, d.stopped_early
+        ),
+        format!(
+            "- planner: {} candidates checked, rejected {:?}",
+            d.stats.checked, d.stats.rejected
+        ),
+        format!(
+            "- time: {:.1} s wall, {:.1} s robot travel",
+            d.wall_seconds, d.travel_seconds
+        ),
+        format!(
+            "- gates: {}",
+            if why.is_empty() {
+                "passed".to_string()
+            } else {
+                why.join("; ")
+            }
+        ),
+    ]
 }

@@ -206,8 +206,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                     let u = placement_uncertainty(&r, looked.unwrap_or(1.0));
                     let seen = self.see_room_from_link(&rec, &frames, index, &r.transform(), u);
                     progress(&format!("planning around {seen} voxels of the room"));
-                    let goal = r.stddev_mm.iter().all(|v| *v <= s.stddev_goal_mm)
-                        && r.stddev_deg.iter().all(|v| *v <= s.stddev_goal_deg);
+                    let goal = s.goal_met(&r.stddev_mm, &r.stddev_deg);
                     estimate = Some(r);
                     if goal && n >= s.min_poses {
                         stopped_early = n < s.max_poses;
@@ -217,12 +216,9 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 Err(e) => progress(&format!("no estimate yet: {e}")),
             }
         }
-        if s.return_to_start {
-            travel += self
-                .return_to(&names, &start, &sent, &mut stats, &mut progress)
-                .await?;
-            progress("back at the start pose");
-        }
+        travel += self
+            .end_at_start(&names, &start, &sent, &mut stats, &mut progress)
+            .await?;
         let result = match estimate {
             Some(r) if r.configurations_used.len() == rec.captures.len() => r,
             _ => self.solve_eye_in_hand(&rec, link)?,

@@ -176,6 +176,23 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         Ok(travel)
     }
 
+    /// Back at `start` when the session says so (`return_to_start`); the travel time.
+    async fn end_at_start(
+        &self,
+        names: &[String],
+        start: &[f64],
+        sent: &[Vec<f64>],
+        stats: &mut Stats,
+        progress: &mut impl FnMut(&str),
+    ) -> Result<f64, SessionAbort> {
+        if !self.settings.return_to_start {
+            return Ok(0.0);
+        }
+        let travel = self.return_to(names, start, sent, stats, progress).await?;
+        progress("back at the start pose");
+        Ok(travel)
+    }
+
     fn stop_requested(&self) -> bool {
         *self.stop.borrow()
     }
@@ -357,8 +374,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             if n >= 3 {
                 match got.calibrate(&self.pipeline, self.model, self.seed) {
                     Ok(r) => {
-                        let goal = r.stddev_mm.iter().all(|v| *v <= s.stddev_goal_mm)
-                            && r.stddev_deg.iter().all(|v| *v <= s.stddev_goal_deg);
+                        let goal = s.goal_met(&r.stddev_mm, &r.stddev_deg);
                         progress(&format!(
                             "estimate from {n}: stddev {:.2}/{:.2}/{:.2} mm",
                             r.stddev_mm[0], r.stddev_mm[1], r.stddev_mm[2]
@@ -382,12 +398,9 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 }
             }
         }
-        if s.return_to_start {
-            travel += self
-                .return_to(&names, &start, &sent, &mut stats, &mut progress)
-                .await?;
-            progress("back at the start pose");
-        }
+        travel += self
+            .end_at_start(&names, &start, &sent, &mut stats, &mut progress)
+            .await?;
         let result = match estimate {
             Some(r) if r.configurations_used.len() == got.rec.captures.len() => r,
             _ => got.calibrate(&self.pipeline, self.model, self.seed)?,

@@ -67,6 +67,12 @@ impl Default for SessionConfig {
 }
 
 impl SessionConfig {
+    /// Whether stddevs (mm, deg) meet the session's goal.
+    pub fn goal_met(&self, mm: &[f64; 3], deg: &[f64; 3]) -> bool {
+        mm.iter().all(|v| *v <= self.stddev_goal_mm)
+            && deg.iter().all(|v| *v <= self.stddev_goal_deg)
+    }
+
     /// Free space the output folder needs before anything moves: `min_free_mb`, or 16 MB
     /// when no bag is recorded (bytes).
     pub fn min_free_bytes(&self) -> u64 {

@@ -358,9 +358,9 @@ fn report_eye_in_hand(
     );
     if let Some(t) = out.truth {
         let (mm, deg) = crate::sim::job::errors(&out.result.transform(), &t);
-        let (cmm, cdeg) = crate::sim::job::errors(&out.result.classic_transform(), &t);
         println!(
-            "error against the simulated truth: {mm:.2} mm, {deg:.3} deg (classic AX = XB: {cmm:.2} mm, {cdeg:.3} deg)"
+            "error against the simulated truth: {mm:.2} mm, {deg:.3} deg ({})",
+            out.result.classic_against(&t)
         );
     }
     println!("outputs in {}", out.dir.display());

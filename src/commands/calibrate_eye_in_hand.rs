@@ -144,9 +144,9 @@ pub async fn calibrate_on_link(
     );
     if let Some(t) = &truth {
         let (mm, deg) = errors(&result.transform(), t);
-        let (cmm, cdeg) = errors(&result.classic_transform(), t);
         lines.push(format!(
-            "- simulated truth: {mm:.2} mm, {deg:.3} deg away (classic AX = XB: {cmm:.2} mm, {cdeg:.3} deg)"
+            "- simulated truth: {mm:.2} mm, {deg:.3} deg away ({})",
+            result.classic_against(t)
         ));
     }
     lines.extend(warnings.iter().map(|w| format!("- warning: {w}")));

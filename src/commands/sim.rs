@@ -35,11 +35,10 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         )?;
         print!("{}", out.result.summary());
         println!(
-            "error against the simulated truth: {:.2} mm, {:.3} deg; classic AX = XB {:.2} mm, {:.3} deg (rendering {:.0} ms)",
+            "error against the simulated truth: {:.2} mm, {:.3} deg; {} (rendering {:.0} ms)",
             out.translation_error_mm,
             out.rotation_error_deg,
-            out.classic_translation_error_mm,
-            out.classic_rotation_error_deg,
+            out.result.classic_against(&out.truth),
             out.render_seconds * 1e3
         );
         return Ok(());

@@ -62,8 +62,9 @@ impl Default for EyeInHandParams {
 pub struct EyeInHandFit {
     /// The refined X = T_link_camera, with its covariance and fit.
     pub refined: MultiViewFit,
-    /// Park-Martin on the pairwise ICP motions alone (the classic approach).
-    pub classic: HandEye,
+    /// Park-Martin on the pairwise ICP motions alone (the classic approach), or why it had no
+    /// answer (the refinement then starts from the search's X).
+    pub classic: Result<HandEye, HandEyeError>,
     /// The search's X (before pairwise ICP).
     pub search: Isometry3<f64>,
     /// Its score (mean truncated squared distance, m²).
@@ -81,8 +82,6 @@ pub enum EyeInHandError {
     TooFewViews(usize),
     #[error("the poses: {0}")]
     Motions(HandEyeError),
-    #[error("the camera's motions from pairwise ICP: {0}")]
-    HandEye(HandEyeError),
     #[error("{0}")]
     MultiView(MultiViewError),
     #[error("no two views overlap by {min_overlap} or more at the search's estimate: the views see different parts of the scene")]
@@ -292,13 +291,12 @@ pub fn solve(
             min_overlap: p.min_overlap,
         });
     }
-    let classic = solve_ax_xb(&motions, &p.limits).map_err(EyeInHandError::HandEye)?;
+    let classic = solve_ax_xb(&motions, &p.limits);
 
     // 4. The joint refinement, from whichever of the two the views agree with better.
-    let start = if search.score(&classic.x) <= search_score {
-        classic.x
-    } else {
-        x_search
+    let start = match &classic {
+        Ok(c) if search.score(&c.x) <= search_score => c.x,
+        _ => x_search,
     };
     let pruned = prune(views, &start);
     let kept: Vec<&View> = pruned.iter().filter(|v| !v.points.is_empty()).collect();

@@ -12,7 +12,7 @@ use nalgebra::{Isometry3, Matrix3, Point3, Translation3, UnitQuaternion, Vector3
 use crate::register::kabsch::kabsch;
 
 /// Why AX = XB has no unique solution for these motions.
-#[derive(Debug, PartialEq, thiserror::Error)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum HandEyeError {
     #[error("AX = XB needs at least 2 motions that rotate by {min_rotation_deg} deg or more, got {usable} of {given}")]
     TooFewRotations {

@@ -52,10 +52,13 @@ pub struct EyeInHandResult {
     pub conditioning: f64,
     /// Spread of the poses' rotation axes (deg).
     pub axis_spread_deg: f64,
-    /// Park-Martin on the pairwise ICP motions alone, and the pairs that entered it.
-    pub classic: OtherEstimate,
-    pub classic_rotation_rms_deg: f64,
-    pub classic_translation_rms_m: f64,
+    /// Park-Martin on the pairwise ICP motions alone (none when it had no answer, and why),
+    /// and the pairs that entered it.
+    pub classic: Option<OtherEstimate>,
+    pub classic_rotation_rms_deg: Option<f64>,
+    pub classic_translation_rms_m: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub classic_failed: Option<String>,
     pub pairs_used: usize,
     pub pairs_tried: usize,
     /// The prior-free search's estimate.
@@ -100,9 +103,14 @@ impl EyeInHandResult {
             iterations: r.iterations,
             conditioning: r.conditioning,
             axis_spread_deg: fit.axis_spread_deg,
-            classic: OtherEstimate::of(&fit.classic.x, t),
-            classic_rotation_rms_deg: fit.classic.rotation_rms_deg,
-            classic_translation_rms_m: fit.classic.translation_rms_m,
+            classic: fit
+                .classic
+                .as_ref()
+                .ok()
+                .map(|c| OtherEstimate::of(&c.x, t)),
+            classic_rotation_rms_deg: fit.classic.as_ref().ok().map(|c| c.rotation_rms_deg),
+            classic_translation_rms_m: fit.classic.as_ref().ok().map(|c| c.translation_rms_m),
+            classic_failed: fit.classic.as_ref().err().map(|e| e.to_string()),
             pairs_used: fit.pairs_used,
             pairs_tried: fit.pairs_tried,
             search: OtherEstimate::of(&fit.search, t),
@@ -116,9 +124,23 @@ impl EyeInHandResult {
         isometry(&self.translation_m, &self.quaternion_xyzw)
     }
 
-    /// The classic AX = XB estimate as an isometry.
-    pub fn classic_transform(&self) -> Isometry3<f64> {
-        isometry(&self.classic.translation_m, &self.classic.quaternion_xyzw)
+    /// The classic AX = XB estimate as an isometry, when it had one.
+    pub fn classic_transform(&self) -> Option<Isometry3<f64>> {
+        self.classic
+            .as_ref()
+            .map(|c| isometry(&c.translation_m, &c.quaternion_xyzw))
+    }
+
+    /// How the classic estimate did against `truth`, for people.
+    pub fn classic_against(&self, truth: &Isometry3<f64>) -> String {
+        match self.classic_transform() {
+            Some(c) => {
+                let mm = (c.translation.vector - truth.translation.vector).norm() * 1e3;
+                let deg = c.rotation.angle_to(&truth.rotation).to_degrees();
+                format!("classic AX = XB {mm:.2} mm, {deg:.3} deg")
+            }
+            None => "classic AX = XB had no answer".to_string(),
+        }
     }
 
     /// A few lines for people.
@@ -142,10 +164,22 @@ impl EyeInHandResult {
             self.axis_spread_deg,
             self.conditioning
         );
-        s += &format!(
-            "  classic AX = XB ({} of {} pairs): {:.2} mm / {:.3} deg from this\n",
-            self.pairs_used, self.pairs_tried, self.classic.distance_mm, self.classic.angle_deg
-        );
+        match (&self.classic, &self.classic_failed) {
+            (Some(c), _) => {
+                s += &format!(
+                    "  classic AX = XB ({} of {} pairs): {:.2} mm / {:.3} deg from this\n",
+                    self.pairs_used, self.pairs_tried, c.distance_mm, c.angle_deg
+                )
+            }
+            (None, why) => {
+                s += &format!(
+                    "  classic AX = XB ({} of {} pairs): no answer ({}); refined from the search\n",
+                    self.pairs_used,
+                    self.pairs_tried,
+                    why.as_deref().unwrap_or("unknown")
+                )
+            }
+        }
         if !self.refused.is_empty() {
             s += &format!("  REFUSED: {}\n", self.refused.join("; "));
         }

@@ -60,6 +60,9 @@ pub struct EyeInHandSummary {
 pub struct EyeInHandReport {
     pub runs: Vec<EyeInHandRun>,
     pub summary: Vec<EyeInHandSummary>,
+    /// Mounts the simulated cell could not make a session of (robot, camera, mount, why):
+    /// no row has their runs.
+    pub skipped: Vec<(String, CameraModel, usize, String)>,
     pub total_seconds: f64,
 }
 
@@ -75,6 +78,7 @@ pub fn run(
 ) -> Result<EyeInHandReport, HydraError> {
     let t0 = Instant::now();
     let mut runs = Vec::new();
+    let mut skipped = Vec::new();
     // The cells of `hydra bench` (same streams), each camera then moved onto the flange.
     for_each_cell(c, bench, seed, |b| {
         let (br_name, flange, model, camera, pose, mut rng) =
@@ -86,9 +90,14 @@ pub fn run(
         let SimMount::Link { x: truth, .. } = cell.mount else {
             unreachable!("mounted on a link above")
         };
-        let (rec, _) = cell
-            .session(bench.configurations, T0, &mut rng)
-            .map_err(HydraError::Sim)?;
+        let (rec, _) = match cell.session(bench.configurations, T0, &mut rng) {
+            Ok(s) => s,
+            Err(why) => {
+                progress(&format!("{br_name} {camera} mount {pose}: skipped: {why}"));
+                skipped.push((br_name.to_string(), camera, pose, why));
+                return Ok(());
+            }
+        };
         let caps: Vec<&drivers::Capture> = rec.captures.iter().collect();
         let (views, joints) = prepare(&c.pipeline, model, &caps, "simulated cell", flange)?;
         for &n in &bench.sizes {
@@ -122,7 +131,7 @@ pub fn run(
                     Ok((fit, _, _)) => {
                         let est = fit.refined.x;
                         let (te, re) = errors(&est, &truth);
-                        let (ct, cr) = errors(&fit.classic.x, &truth);
+                        let classic = fit.classic.as_ref().ok().map(|c| errors(&c.x, &truth));
                         let dt = (est.translation.vector - truth.translation.vector) * 1e3;
                         let dr = (est.rotation * truth.rotation.inverse()).scaled_axis();
                         let sd = |i: usize| fit.refined.covariance[(i, i)].max(0.0).sqrt();
@@ -131,8 +140,8 @@ pub fn run(
                         }));
                         r.translation_error_mm = Some(te);
                         r.rotation_error_deg = Some(re);
-                        r.classic_translation_error_mm = Some(ct);
-                        r.classic_rotation_error_deg = Some(cr);
+                        r.classic_translation_error_mm = classic.map(|c| c.0);
+                        r.classic_rotation_error_deg = classic.map(|c| c.1);
                     }
                     Err(e) => r.error = Some(e.to_string()),
                 }
@@ -191,6 +200,7 @@ pub fn run(
     Ok(EyeInHandReport {
         runs,
         summary,
+        skipped,
         total_seconds: t0.elapsed().as_secs_f64(),
     })
 }
@@ -220,6 +230,12 @@ impl EyeInHandReport {
                 r.classic_within_5mm_05deg * 100.0,
                 r.classic_within_10mm_1deg * 100.0,
                 r.median_solve_ms,
+            );
+        }
+        for (robot, camera, pose, why) in &self.skipped {
+            s += &format!(
+                "{robot} {} mount {pose}: no session ({why}); not in the rows\n",
+                camera.name()
             );
         }
         s += &format!("total {:.0} s\n", self.total_seconds);

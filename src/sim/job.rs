@@ -61,9 +61,9 @@ pub struct EyeInHandOutcome {
     pub truth: Isometry3<f64>,
     pub translation_error_mm: f64,
     pub rotation_error_deg: f64,
-    /// The classic AX = XB estimate's errors.
-    pub classic_translation_error_mm: f64,
-    pub classic_rotation_error_deg: f64,
+    /// The classic AX = XB estimate's errors (none when it had no answer).
+    pub classic_translation_error_mm: Option<f64>,
+    pub classic_rotation_error_deg: Option<f64>,
     pub render_seconds: f64,
 }
 
@@ -90,8 +90,9 @@ pub fn run_sim_eye_in_hand(
         unreachable!("the cell was mounted on a link above")
     };
     let (translation_error_mm, rotation_error_deg) = errors(&result.transform(), &truth);
-    let classic = result.classic_transform();
-    let (classic_translation_error_mm, classic_rotation_error_deg) = errors(&classic, &truth);
+    let classic = result.classic_transform().map(|c| errors(&c, &truth));
+    let (classic_translation_error_mm, classic_rotation_error_deg) =
+        (classic.map(|c| c.0), classic.map(|c| c.1));
     Ok(EyeInHandOutcome {
         result,
         truth,

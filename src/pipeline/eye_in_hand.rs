@@ -118,15 +118,26 @@ pub fn prepare(
     source: &str,
     link: &str,
 ) -> Result<(Vec<View>, Vec<Vec<f64>>), HydraError> {
+    prepare_decoded(s, model, caps, &decode_all(caps, source)?, source, link)
+}
+
+/// As `prepare`, with each capture's frame already decoded (`frames`, in the same order).
+pub fn prepare_decoded(
+    s: &Settings,
+    model: &RobotModel,
+    caps: &[&Capture],
+    frames: &[DecodedFrame],
+    source: &str,
+    link: &str,
+) -> Result<(Vec<View>, Vec<Vec<f64>>), HydraError> {
     let index = mount_link(model, link)?;
     let joints = joint_values(model, caps, &s.camera.joint_states, source)?;
-    let frames = decode_all(caps, source)?;
     let links: Vec<Isometry3<f64>> = joints
         .iter()
         .map(|q| model.robot.link_poses(q)[index])
         .collect();
     Ok((
-        views(&frames, &links, (s.observe.z_min, s.observe.z_max)),
+        views(frames, &links, (s.observe.z_min, s.observe.z_max)),
         joints,
     ))
 }
@@ -160,10 +171,25 @@ pub fn calibrate_eye_in_hand(
     rec: &Recording,
     selection: Option<&[usize]>,
     link: &str,
-    mut stages: Stages,
+    stages: Stages,
 ) -> Result<EyeInHandResult, HydraError> {
     let caps: Vec<&Capture> = select(rec, selection)?;
-    let (views, joints) = prepare(s, model, &caps, &rec.source, link)?;
+    let frames = decode_all(&caps, &rec.source)?;
+    calibrate_decoded(s, model, &caps, &frames, &rec.source, link, stages)
+}
+
+/// As `calibrate_eye_in_hand`, from captures whose frames are already decoded (a live
+/// session decodes each once).
+pub fn calibrate_decoded(
+    s: &Settings,
+    model: &RobotModel,
+    caps: &[&Capture],
+    frames: &[DecodedFrame],
+    source: &str,
+    link: &str,
+    mut stages: Stages,
+) -> Result<EyeInHandResult, HydraError> {
+    let (views, joints) = prepare_decoded(s, model, caps, frames, source, link)?;
     stages.lap("observe");
     let (fit, points, removed) = solve_views(model, &views, &joints)?;
     stages.lap("solve");
@@ -181,6 +207,6 @@ pub fn calibrate_eye_in_hand(
         points,
         removed,
         stages.laps,
-        rec.source.clone(),
+        source.to_string(),
     ))
 }

@@ -12,7 +12,7 @@ use tokio::time::Instant;
 
 use crate::error::HydraError;
 use crate::observe::DepthMap;
-use crate::pipeline::eye_in_hand::{calibrate_eye_in_hand, mount_link};
+use crate::pipeline::eye_in_hand::{calibrate_decoded, mount_link};
 use crate::pipeline::{DecodedFrame, Stages};
 use crate::plan::eye_in_hand::Aim;
 use crate::plan::{Posed, Stats, Way};
@@ -68,13 +68,24 @@ fn placement_uncertainty(r: &EyeInHandResult, distance: f64) -> f64 {
 }
 
 impl<R: Robot, C: Camera> Session<'_, R, C> {
-    /// T_link_camera from the captures so far.
+    /// T_link_camera from the captures so far (`frames`: each one's frame, decoded once).
     fn solve_eye_in_hand(
         &self,
         rec: &Recording,
+        frames: &[DecodedFrame],
         link: &str,
     ) -> Result<EyeInHandResult, HydraError> {
-        calibrate_eye_in_hand(&self.pipeline, self.model, rec, None, link, Stages::new())
+        let caps: Vec<&drivers::Capture> = rec.captures.iter().collect();
+        let s = &self.pipeline;
+        calibrate_decoded(
+            s,
+            self.model,
+            &caps,
+            frames,
+            &rec.source,
+            link,
+            Stages::new(),
+        )
     }
 
     /// Gives the planner what the captures so far show of the room, each placed through the
@@ -192,7 +203,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             if n < 3 {
                 continue;
             }
-            match self.solve_eye_in_hand(&rec, link) {
+            match self.solve_eye_in_hand(&rec, &frames, link) {
                 Ok(r) => {
                     progress(&format!(
                         "estimate from {n}: stddev {:.2}/{:.2}/{:.2} mm, {:.3}/{:.3}/{:.3} deg",
@@ -221,7 +232,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             .await?;
         let result = match estimate {
             Some(r) if r.configurations_used.len() == rec.captures.len() => r,
-            _ => self.solve_eye_in_hand(&rec, link)?,
+            _ => self.solve_eye_in_hand(&rec, &frames, link)?,
         };
         Ok(EyeInHandOutcome {
             result,

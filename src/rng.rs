@@ -12,6 +12,9 @@ pub mod stream {
     pub const SUBSETS: u64 = 3;
     /// The simulated cell: camera pose, clutter, the sim node's start pose.
     pub const CELL: u64 = 7;
+    /// The simulated cell's further fixed cameras (`[[cameras]]`), so the first camera's
+    /// draws stay as they were.
+    pub const MORE_CAMERAS: u64 = 11;
     /// The live session's pose candidates.
     pub const PLAN: u64 = 31;
     /// One configuration's sub-sample of observed points: this plus the configuration's index.

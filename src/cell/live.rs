@@ -20,6 +20,8 @@ pub struct LiveCell {
     pub node: Arc<Node>,
     pub robot: ZenohRobot,
     pub camera: CellCamera,
+    /// The further fixed cameras (`[[cameras]]`), in the config's order, each by its name.
+    pub more_cameras: Vec<(String, CellCamera)>,
     pub tf: ZenohTfSink,
     /// The overlay and /diagnostics.
     pub ros: Arc<RosOutputs>,
@@ -38,12 +40,19 @@ impl LiveCell {
         tokio::time::sleep(Duration::from_millis(200)).await;
         let robot = ZenohRobot::connect(node.clone(), topics.robot(joints)).await?;
         let camera = CellCamera::connect(node.clone(), topics).await?;
+        let mut more_cameras = Vec::new();
+        for m in topics.more {
+            let c = drivers::ros_zenoh::ZenohCamera::connect(node.clone(), topics.more_camera(m))
+                .await?;
+            more_cameras.push((m.name.clone(), CellCamera::Zenoh(c)));
+        }
         let tf = ZenohTfSink::new(&node).await?;
         let ros = Arc::new(RosOutputs::new(&node, topics.cell).await?);
         Ok(Self {
             node,
             robot,
             camera,
+            more_cameras,
             tf,
             ros,
         })

@@ -7,7 +7,7 @@ use std::time::Duration;
 use drivers::ros_zenoh::{CameraTopics, RobotTopics};
 use serde::Deserialize;
 
-use crate::config::input::CameraConfig;
+use crate::config::input::{CameraConfig, MoreCamera};
 
 /// How a command reaches its cell.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -158,6 +158,8 @@ fn is_key_chunk(s: &str) -> bool {
 #[derive(Clone, Copy)]
 pub struct Topics<'a> {
     pub camera: &'a CameraConfig,
+    /// `[[cameras]]`: further fixed cameras.
+    pub more: &'a [MoreCamera],
     /// Depth, colour and camera info pair when their stamps differ by at most this (s).
     pub match_tolerance: f64,
     pub cell: &'a CellConfig,
@@ -172,6 +174,17 @@ impl Topics<'_> {
             joints,
             stale_after: self.cell.stale_after,
             call_timeout: self.cell.call_timeout,
+        }
+    }
+
+    /// A further camera's topics (`[[cameras]]`), the same tolerances.
+    pub fn more_camera(&self, c: &MoreCamera) -> CameraTopics {
+        CameraTopics {
+            depth: c.depth.clone(),
+            camera_info: c.camera_info.clone(),
+            color: c.color.clone(),
+            match_tolerance: self.match_tolerance,
+            timeout: self.cell.frame_timeout,
         }
     }
 

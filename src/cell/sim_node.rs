@@ -20,31 +20,50 @@ use crate::plan::PlanConfig;
 use crate::publish::{optical_in_body, to_msg};
 use crate::rng::{stream, Rng};
 use crate::robot::{link_meshes, Robot};
-use crate::sim::cell::{random_configuration, Cell, SimConfig, SimMount, OPTICAL_FRAME};
+use crate::sim::cell::{
+    draw_more_cameras, random_configuration, Cell, SimConfig, SimMount, OPTICAL_FRAME,
+};
 use crate::sim::devices::SimRobot;
 
 pub const TRUTH_KEY: &str = "hydra/sim/truth";
+
+/// The optical frame of the simulated further camera `name` (`[[cameras]]`).
+pub fn more_optical_frame(name: &str) -> String {
+    format!("{name}_color_optical_frame")
+}
+
+/// A further simulated camera's truth (T_base_optical, JSON) is on `TRUTH_KEY/<name>`.
+pub fn more_truth_key(name: &str) -> String {
+    format!("{TRUTH_KEY}/{name}")
+}
 
 pub struct SimNode {
     pub node: Arc<Node>,
     pub robot: Arc<SimRobot>,
     pub cell: Arc<Cell>,
     pub truth: Isometry3<f64>,
+    /// The further cameras (`[[cameras]]`): name and T_base_optical.
+    pub more_truths: Vec<(String, Isometry3<f64>)>,
     _served: Vec<Served>,
     /// Camera only: the subscription to the robot's joint states the camera follows.
     _follows: Option<drivers::ros_zenoh::node::Handle>,
     _tf: ZenohTfSink,
     _truth: drivers::ros_zenoh::node::Handle,
+    _more_truths: Vec<drivers::ros_zenoh::node::Handle>,
 }
 
 /// The truth as JSON: T_parent_optical row-major and its frames (the parent is the base, or
 /// the link a camera is mounted on).
 pub fn truth_json(t: &Isometry3<f64>, parent: &str) -> String {
+    truth_json_of(t, parent, OPTICAL_FRAME)
+}
+
+fn truth_json_of(t: &Isometry3<f64>, parent: &str, child: &str) -> String {
     let m = t.to_homogeneous();
     let rows: Vec<Vec<f64>> = (0..4)
         .map(|r| (0..4).map(|c| m[(r, c)]).collect())
         .collect();
-    serde_json::json!({"parent_frame": parent, "child_frame": OPTICAL_FRAME, "T_parent_child": rows})
+    serde_json::json!({"parent_frame": parent, "child_frame": child, "T_parent_child": rows})
         .to_string()
 }
 
@@ -140,6 +159,52 @@ async fn start_with(
     let node = Node::open(settings, "hydra_sim").await?;
     let rt = c.topics.robot(drivers::Robot::joint_names(&*robot));
     let mut served = vec![serve_camera(&node, camera, &c.topics.camera()).await?];
+    // Further fixed cameras around the same cell, each on its own topics and frames.
+    let poses = match (&cell.mount, c.topics.more.len()) {
+        (_, 0) => Vec::new(),
+        (SimMount::Fixed, n) => draw_more_cameras(
+            c.sim,
+            &cell.t_base_camera,
+            n,
+            &mut Rng::stream(seed, stream::MORE_CAMERAS),
+        ),
+        _ => {
+            return Err(HydraError::Sim(
+                "further cameras ([[cameras]]) go with a fixed [camera] only".into(),
+            ))
+        }
+    };
+    let mut statics = vec![to_msg(
+        &optical_in_body(),
+        &c.topics.cell.camera_link,
+        OPTICAL_FRAME,
+        Time::now(),
+    )];
+    let mut more_truths = Vec::new();
+    let mut truth_keys = Vec::new();
+    for (k, (m, pose)) in c.topics.more.iter().zip(&poses).enumerate() {
+        let optical = more_optical_frame(&m.name);
+        let cam = Arc::new(robot.camera_at(
+            c.topics.cell.sim_fps,
+            seed ^ (0x5b + k as u64),
+            *pose,
+            &optical,
+        ));
+        served.push(serve_camera(&node, cam, &c.topics.more_camera(m)).await?);
+        statics.push(to_msg(
+            &optical_in_body(),
+            &m.camera_link(),
+            &optical,
+            Time::now(),
+        ));
+        let root = cell.robot.links[cell.robot.root].name.clone();
+        let text = truth_json_of(pose, &root, &optical);
+        truth_keys.push(
+            node.serve_key(&more_truth_key(&m.name), move || text.clone().into_bytes())
+                .await?,
+        );
+        more_truths.push((m.name.clone(), *pose));
+    }
     let mut follows = None;
     if robot_side {
         served.push(serve_robot(&node, robot.clone(), &rt).await?);
@@ -151,9 +216,7 @@ async fn start_with(
         );
     }
     let tf = ZenohTfSink::new(&node).await?;
-    let link = &c.topics.cell.camera_link;
-    tf.publish_static(&[to_msg(&optical_in_body(), link, OPTICAL_FRAME, Time::now())])
-        .await?;
+    tf.publish_static(&statics).await?;
     // The unknown: T_base_camera, or T_link_camera for a camera on a link.
     let (parent, truth) = match &cell.mount {
         SimMount::Fixed => (
@@ -171,7 +234,9 @@ async fn start_with(
         robot,
         cell,
         truth,
+        more_truths,
         _served: served,
+        _more_truths: truth_keys,
         _follows: follows,
         _tf: tf,
         _truth: q,

@@ -21,6 +21,8 @@ use crate::plan::Planner;
 use crate::report::CalibrationResult;
 use crate::session::{Session, SessionOutcome};
 
+pub use crate::commands::calibrate_more::MoreCalibration;
+use crate::commands::calibrate_more::{finish_more, report_lines, write_cameras_json};
 use crate::commands::session_start::{finish_bag, report_head, start, Done, Started};
 pub use crate::commands::session_start::{
     recorded_frame_topics, recorded_topics, CalibrateOptions,
@@ -49,6 +51,8 @@ pub struct CalibrateOutcome {
     pub bag: Option<PathBuf>,
     /// The report's pictures (residuals, poses from above), where they were written.
     pub pictures: Vec<PathBuf>,
+    /// The further cameras (`[[cameras]]`).
+    pub more: Vec<MoreCalibration>,
 }
 
 /// Where ROS 2 users look (RViz, Foxglove, `ros2 topic echo /diagnostics`): each capture's
@@ -108,6 +112,19 @@ pub async fn calibrate_cell(
         .as_ref()
         .map(|p| p.transform())
         .or_else(|| previous.as_ref().map(|r| r.transform()));
+    let more_cameras: Vec<_> = cell
+        .more_cameras
+        .iter()
+        .map(|(name, camera)| {
+            (
+                name.clone(),
+                Recorded {
+                    camera,
+                    recorder: recorder.as_ref(),
+                },
+            )
+        })
+        .collect();
     let session = Session {
         settings: &cfg.session,
         stale_after: cfg.cell.stale_after,
@@ -119,6 +136,7 @@ pub async fn calibrate_cell(
             camera: &cell.camera,
             recorder: recorder.as_ref(),
         },
+        more_cameras: &more_cameras,
         stop,
         prior,
         seed,
@@ -174,6 +192,35 @@ pub async fn calibrate_cell(
         });
     }
     // What follows the result is kept if it can be, and said if it cannot: the result stands.
+    let truths = sim
+        .as_ref()
+        .map(|s| s.more_truths.clone())
+        .unwrap_or_default();
+    let more = finish_more(
+        cfg,
+        &cell,
+        &dir,
+        &tag,
+        &outcome.more,
+        &truths,
+        recorder.as_ref(),
+        &mut warnings,
+    )
+    .await;
+    for m in &more {
+        match (&m.result, m.rejected_because.is_empty()) {
+            (Err(e), _) => progress(&format!("camera `{}`: no result: {e}", m.name)),
+            (Ok(_), true) => progress(&format!(
+                "camera `{}`: result written and published on /tf_static",
+                m.name
+            )),
+            (Ok(_), false) => progress(&format!(
+                "camera `{}`: refused: {}",
+                m.name,
+                m.rejected_because.join("; ")
+            )),
+        }
+    }
     // The overlays, rendered once: published, recorded and written as PNGs.
     let overlays = outputs::overlays(&model, &outcome.recording.captures, &result);
     if let Err(e) = show_result(
@@ -228,6 +275,12 @@ pub async fn calibrate_cell(
             e.rotation.angle_to(&t.rotation).to_degrees()
         ));
     }
+    lines.extend(report_lines(&result, truth.as_ref(), &more));
+    if !more.is_empty() {
+        if let Err(e) = write_cameras_json(&dir, (&result, &why, truth.as_ref()), &more) {
+            warnings.push(format!("cameras.json not written: {e}"));
+        }
+    }
     lines.extend(warnings.iter().map(|w| format!("- warning: {w}")));
     let name = |p: &PathBuf| {
         p.file_name()
@@ -272,6 +325,7 @@ pub async fn calibrate_cell(
         truth,
         bag,
         pictures: pictures.into_iter().map(|p| p.0).collect(),
+        more,
     })
 }
 
@@ -326,13 +380,31 @@ pub fn run(a: Args) -> Result<(), HydraError> {
                 e.rotation.angle_to(&t.rotation).to_degrees()
             );
         }
+        let mut refused: Vec<String> = Vec::new();
+        for m in &out.more {
+            print_more(m, &out.result, out.truth.as_ref());
+            match &m.result {
+                Err(e) => refused.push(format!("camera `{}`: no result: {e}", m.name)),
+                Ok(_) if !m.rejected_because.is_empty() => refused.push(format!(
+                    "camera `{}`: {}",
+                    m.name,
+                    m.rejected_because.join("; ")
+                )),
+                Ok(_) => {}
+            }
+        }
         println!("outputs in {}", out.dir.display());
         println!("report: {}", out.dir.join("report.md").display());
         for p in &out.pictures {
             println!("picture: {}", p.display());
         }
-        if out.rejected_because.is_empty() {
+        if out.rejected_because.is_empty() && refused.is_empty() {
             Ok(())
+        } else if out.rejected_because.is_empty() {
+            Err(HydraError::Cell(format!(
+                "the first camera's result was published; further cameras were not: {}",
+                refused.join("; ")
+            )))
         } else {
             Err(HydraError::Cell(format!(
                 "the result failed the quality gates and was not published: {}",
@@ -340,6 +412,34 @@ pub fn run(a: Args) -> Result<(), HydraError> {
             )))
         }
     })
+}
+
+/// What `hydra calibrate` prints of a further camera.
+fn print_more(
+    m: &MoreCalibration,
+    first: &CalibrationResult,
+    first_truth: Option<&Isometry3<f64>>,
+) {
+    println!("camera `{}`:", m.name);
+    match &m.result {
+        Err(e) => println!("  no result: {e}"),
+        Ok(r) => {
+            for l in r.summary().lines() {
+                println!("  {l}");
+            }
+            if let Some(p) = &m.pair {
+                println!("  against the first camera: {}", p.summary());
+            }
+            if let (Some(t), Some(t1)) = (&m.truth, first_truth) {
+                let (mm, deg) = crate::sim::job::errors(&r.transform(), t);
+                let (pmm, pdeg) = crate::commands::calibrate_more::pair_error(first, r, t1, t);
+                println!(
+                    "  error against the simulated truth: {mm:.2} mm, {deg:.3} deg; camera-to-camera: {pmm:.2} mm, {pdeg:.3} deg"
+                );
+            }
+            println!("  outputs in {}", m.dir.display());
+        }
+    }
 }
 
 /// What `hydra calibrate` prints after an eye-in-hand session; an error when it was refused.

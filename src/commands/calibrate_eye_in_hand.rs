@@ -65,6 +65,7 @@ pub async fn calibrate_on_link(
             camera: &cell.camera,
             recorder: recorder.as_ref(),
         },
+        more_cameras: &[],
         stop,
         prior: None,
         seed: cfg.seed,

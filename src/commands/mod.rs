@@ -5,6 +5,7 @@
 pub mod bench;
 pub mod calibrate;
 pub mod calibrate_eye_in_hand;
+pub mod calibrate_more;
 pub mod crossval;
 pub mod daemon;
 pub mod offline;
@@ -63,6 +64,7 @@ pub fn pipeline(cfg: &Config) -> Settings<'_> {
 pub fn topics(cfg: &Config) -> Topics<'_> {
     Topics {
         camera: &cfg.camera,
+        more: &cfg.cameras,
         match_tolerance: cfg.dwell.match_tolerance,
         cell: &cfg.cell,
     }

@@ -37,6 +37,24 @@ pub fn recorded_topics(cfg: &Config) -> Vec<(String, String)> {
         ),
         ("/tf_static".to_string(), TfMessage::TYPE_NAME.to_string()),
     ]
+    .into_iter()
+    .chain(cfg.cameras.iter().map(|m| {
+        (
+            m.camera_info.clone(),
+            "sensor_msgs/msg/CameraInfo".to_string(),
+        )
+    }))
+    .collect()
+}
+
+/// A colour topic and its type (compressed by its name).
+fn color_topic(topic: &str) -> (String, String) {
+    let ty = if topic.ends_with("/compressed") {
+        "sensor_msgs/msg/CompressedImage"
+    } else {
+        "sensor_msgs/msg/Image"
+    };
+    (topic.to_string(), ty.to_string())
 }
 
 /// What a session bag records of the frames the session captured only (depth, colour): a
@@ -44,13 +62,10 @@ pub fn recorded_topics(cfg: &Config) -> Vec<(String, String)> {
 pub fn recorded_frame_topics(cfg: &Config) -> Vec<(String, String)> {
     let c = &cfg.camera;
     let mut t = vec![(c.depth.clone(), "sensor_msgs/msg/Image".to_string())];
-    if let Some(col) = &c.color {
-        let ty = if col.ends_with("/compressed") {
-            "sensor_msgs/msg/CompressedImage"
-        } else {
-            "sensor_msgs/msg/Image"
-        };
-        t.push((col.clone(), ty.to_string()));
+    t.extend(c.color.as_deref().map(color_topic));
+    for m in &cfg.cameras {
+        t.push((m.depth.clone(), "sensor_msgs/msg/Image".to_string()));
+        t.extend(m.color.as_deref().map(color_topic));
     }
     t
 }
@@ -80,6 +95,13 @@ fn plan_text(cfg: &Config, planner: &Planner, start: &[f64]) -> String {
         t += &format!(
             "camera on link `{link}`: each pose turns the link {:.0}-{:.0} deg from the start about the axis that spreads the turns most; its origin stays within {:.2} m of the start until the mount is estimated, then the camera looks within {:.0} deg of what it saw first\n",
             e.turn_deg[0], e.turn_deg[1], e.shift, e.aim_deg
+        );
+    }
+    if !cfg.cameras.is_empty() {
+        let names: Vec<&str> = cfg.cameras.iter().map(|c| c.name.as_str()).collect();
+        t += &format!(
+            "further cameras captured at every pose and calibrated each on its own, then checked against the first where their views overlap: {}\n",
+            names.join(", ")
         );
     }
     t += "start pose (the robot returns here):\n";

@@ -80,6 +80,107 @@ pub struct CameraConfig {
     pub mount: Mount,
 }
 
+/// `[[cameras]]`: a further fixed camera of the cell, calibrated in the same session as
+/// `[camera]` (same moves, captured at the same poses); its frames come over zenoh and the
+/// robot's joint states are `[camera] joint_states`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MoreCamera {
+    /// Its name: its outputs go to `<output_dir>/cameras/<name>/`.
+    pub name: String,
+    pub depth: String,
+    pub camera_info: String,
+    /// Colour topic (optional; raw or compressed).
+    #[serde(default)]
+    pub color: Option<String>,
+    /// Its driver's mounting frame (default `<name>_link`): as `[cell] camera_link`, the result
+    /// is published to it when the driver publishes its chain to the optical frame.
+    #[serde(default)]
+    pub camera_link: Option<String>,
+}
+
+/// At most this many `[[cameras]]` besides `[camera]`.
+pub const MAX_MORE_CAMERAS: usize = 7;
+
+impl MoreCamera {
+    pub fn camera_link(&self) -> String {
+        self.camera_link
+            .clone()
+            .unwrap_or_else(|| format!("{}_link", self.name))
+    }
+}
+
+/// Checks `[[cameras]]` against `[camera]` and `[cell] camera_link`: fixed cameras only,
+/// names that can be folder names and zenoh key chunks, every topic and frame its own.
+pub fn validate_cameras(
+    first: &CameraConfig,
+    more: &[MoreCamera],
+    camera_link: &str,
+) -> Result<(), String> {
+    if more.is_empty() {
+        return Ok(());
+    }
+    if more.len() > MAX_MORE_CAMERAS {
+        return Err(format!(
+            "`cameras` lists {} cameras: at most {MAX_MORE_CAMERAS} besides `[camera]`",
+            more.len()
+        ));
+    }
+    if first.mount != Mount::Fixed {
+        return Err(
+            "`cameras`: several cameras are calibrated together only when all are fixed ([camera] mount = \"fixed\")"
+                .into(),
+        );
+    }
+    let mut topics = vec![first.depth.clone(), first.camera_info.clone()];
+    topics.extend(first.color.clone());
+    let mut names: Vec<&str> = Vec::new();
+    let mut links = vec![camera_link.to_string()];
+    for (k, c) in more.iter().enumerate() {
+        let ok = !c.name.is_empty()
+            && c.name.len() <= 64
+            && c.name
+                .chars()
+                .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
+        if !ok {
+            return Err(format!(
+                "`cameras[{k}].name` {:?} must be 1-64 letters, digits, `_` or `-`",
+                c.name
+            ));
+        }
+        if names.contains(&c.name.as_str()) {
+            return Err(format!("`cameras[{k}].name` `{}` is used twice", c.name));
+        }
+        names.push(&c.name);
+        for (key, t) in [
+            ("depth", Some(&c.depth)),
+            ("camera_info", Some(&c.camera_info)),
+            ("color", c.color.as_ref()),
+        ] {
+            let Some(t) = t else { continue };
+            if !t.starts_with('/') || t.len() > 256 {
+                return Err(format!(
+                    "`cameras[{k}].{key}` `{t}` must be an absolute topic name"
+                ));
+            }
+            if topics.contains(t) {
+                return Err(format!(
+                    "`cameras[{k}].{key}` `{t}` is another camera's topic too"
+                ));
+            }
+            topics.push(t.clone());
+        }
+        let link = c.camera_link();
+        if link.is_empty() || link.len() > 256 || links.contains(&link) {
+            return Err(format!(
+                "`cameras[{k}].camera_link` `{link}` must be a frame name of its own (not another camera's)"
+            ));
+        }
+        links.push(link);
+    }
+    Ok(())
+}
+
 /// `[camera] mount`.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub enum Mount {

@@ -31,6 +31,9 @@ pub struct Config {
     pub recording: RecordingConfig,
     #[serde(default)]
     pub camera: CameraConfig,
+    /// Further fixed cameras calibrated in the same session (`[[cameras]]`).
+    #[serde(default)]
+    pub cameras: Vec<input::MoreCamera>,
     #[serde(default)]
     pub dwell: drivers::DwellParams,
     #[serde(default)]
@@ -179,6 +182,7 @@ impl Config {
         self.session.validate()?;
         self.daemon.validate()?;
         self.sim.validate()?;
+        input::validate_cameras(&self.camera, &self.cameras, &self.cell.camera_link)?;
         // Bounded: the surface lattice behind the samples is up to 16 points per sample.
         if self.robot.mesh_points == 0 || self.robot.mesh_points > 1_000_000 {
             return Err(format!(

@@ -590,6 +590,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 planner: self.planner,
                 robot: &self.cell.robot,
                 camera: &self.cell.camera,
+                more_cameras: &[],
                 stop: self.stop.clone(),
                 prior: self.current.as_ref().map(|r| r.transform()),
                 seed: self.seed,

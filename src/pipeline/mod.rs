@@ -4,6 +4,7 @@
 //! nothing of each other.
 
 pub mod calibrate;
+pub mod camera_pair;
 pub mod configurations;
 pub mod decode;
 pub mod error;

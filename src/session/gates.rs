@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::pipeline::camera_pair::PairCheck;
 use crate::report::eye_in_hand::EyeInHandResult;
 use crate::report::CalibrationResult;
 
@@ -34,6 +35,11 @@ pub struct Gates {
     /// may lie where the camera saw through them (worst configuration). Masks made from an
     /// estimate agree with it whatever it is; the depth behind a misplaced robot does not.
     pub max_seen_through: f64,
+    /// A further camera (`[[cameras]]`): where its view and the first camera's share a
+    /// surface that determines their relative pose, registering the two views directly may
+    /// move the camera-to-camera transform of the two results by at most this much.
+    pub max_pair_move_mm: f64,
+    pub max_pair_move_deg: f64,
 }
 
 impl Default for Gates {
@@ -47,6 +53,8 @@ impl Default for Gates {
             max_change_deg: 20.0,
             min_runner_up_ratio: 1.2,
             max_seen_through: MAX_SEEN_THROUGH,
+            max_pair_move_mm: 10.0,
+            max_pair_move_deg: 1.0,
         }
     }
 }
@@ -64,6 +72,25 @@ impl Gates {
                 )
             },
         )
+    }
+
+    /// Why a further camera's result disagrees with the first camera's where both see the
+    /// same surface (nothing when it agrees, or the shared surface does not determine it).
+    pub fn check_pair(&self, p: &PairCheck) -> Option<String> {
+        let (Some(mm), Some(deg), true) = (p.scene_moves_mm, p.scene_moves_deg, p.determined)
+        else {
+            return None;
+        };
+        let off = mm.is_nan()
+            || deg.is_nan()
+            || mm > self.max_pair_move_mm
+            || deg > self.max_pair_move_deg;
+        off.then(|| {
+            format!(
+                "its view and the first camera's disagree: registering them directly moves the camera-to-camera transform {mm:.1} mm / {deg:.2} deg (limit {} mm / {} deg)",
+                self.max_pair_move_mm, self.max_pair_move_deg
+            )
+        })
     }
 
     /// The gates that apply to an eye-in-hand result: its stddev, the views' disagreement

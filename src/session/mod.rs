@@ -40,6 +40,19 @@ pub struct SessionOutcome {
     pub travel_seconds: f64,
     pub wall_seconds: f64,
     pub stopped_early: bool,
+    /// The further cameras (`[[cameras]]`), in order.
+    pub more: Vec<MoreOutcome>,
+}
+
+/// What a session did for a further camera: its captures (at the first camera's poses) and
+/// its calibration from them, or why there is none; and how it agrees with the first camera.
+pub struct MoreOutcome {
+    pub name: String,
+    pub result: Result<CalibrationResult, String>,
+    pub recording: Recording,
+    /// The scene seen by both cameras at the start pose, registered directly (`None`: no
+    /// result for one of them).
+    pub pair: Option<crate::pipeline::camera_pair::PairCheck>,
 }
 
 /// Completes once a stop is requested (the guard `wait_for` returns is not `Send`).
@@ -90,6 +103,9 @@ pub struct Session<'a, R, C> {
     pub planner: &'a Planner<'a>,
     pub robot: &'a R,
     pub camera: &'a C,
+    /// Further fixed cameras, by name: captured at every pose the first camera is, and each
+    /// calibrated from its own captures (the first camera's estimate chooses the poses).
+    pub more_cameras: &'a [(String, C)],
     /// True once a stop was requested (signal, daemon shutdown).
     pub stop: watch::Receiver<bool>,
     pub prior: Option<Isometry3<f64>>,
@@ -122,26 +138,34 @@ impl Captured {
 }
 
 impl<R: Robot, C: Camera> Session<'_, R, C> {
-    /// Gives the planner what the captures so far show of the room, placed with `t`.
-    fn see_room(&self, got: &Captured, t: &Isometry3<f64>, uncertainty: f64) -> usize {
-        let seen: Vec<(&DecodedFrame, Vec<f64>)> = got
-            .rec
-            .captures
-            .iter()
-            .zip(&got.frames)
-            .filter_map(|(c, f)| {
+    /// Gives the planner what the captures so far show of the room, placed with `t`, and
+    /// what further cameras saw, each placed with its own estimate (`more`, with its
+    /// uncertainty); space outside the first camera's view stays blocked.
+    fn see_room(
+        &self,
+        got: &Captured,
+        t: &Isometry3<f64>,
+        uncertainty: f64,
+        more: &[(&Captured, Isometry3<f64>, f64)],
+    ) -> usize {
+        let mut seen: Vec<(&DecodedFrame, Vec<f64>, Isometry3<f64>)> = Vec::new();
+        for (g, pose) in std::iter::once((got, *t)).chain(more.iter().map(|(g, p, _)| (*g, *p))) {
+            for (c, f) in g.rec.captures.iter().zip(&g.frames) {
                 let q = self
                     .model
                     .robot
                     .joint_values(&c.joints.name, &c.joints.position, "scene");
-                Some((f, q.ok()?))
-            })
-            .collect();
-        let frames: Vec<_> = seen
+                if let Ok(q) = q {
+                    seen.push((f, q, pose));
+                }
+            }
+        }
+        let frames: Vec<crate::plan::Posed> = seen
             .iter()
-            .map(|(f, q)| (&f.depth, &f.intrinsics, q.as_slice()))
+            .map(|(f, q, pose)| (&f.depth, &f.intrinsics, q.as_slice(), *pose))
             .collect();
-        self.planner.see(&frames, t, uncertainty)
+        let uncertainty = more.iter().fold(uncertainty, |u, m| u.max(m.2));
+        self.planner.see_posed(&frames, uncertainty, Some(t))
     }
 
     /// Back to `start` after the moves to `sent` (in order): straight there if that path
@@ -243,23 +267,73 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
     }
 
     async fn capture_here(&self, index: usize) -> Result<(Capture, DecodedFrame), SessionAbort> {
+        let settled = self.settle().await?;
+        self.capture_from(self.camera, "", index, settled).await
+    }
+
+    /// Waits until the robot is at rest; its joint states then.
+    async fn settle(&self) -> Result<drivers::msg::JointState, SessionAbort> {
         let s = self.settings;
-        let settled = capture::settle(
+        Ok(capture::settle(
             self.robot,
             s.settle_velocity,
             Duration::from_secs_f64(s.settle_time),
             Duration::from_secs_f64(self.stale_after),
             Duration::from_secs(20),
         )
-        .await?;
+        .await?)
+    }
+
+    /// Captures here from the first camera and every further one (the robot at rest at
+    /// `settled`): the first camera's capture, and each further camera's in order.
+    async fn capture_all(
+        &self,
+        index: usize,
+    ) -> Result<((Capture, DecodedFrame), Vec<(Capture, DecodedFrame)>), SessionAbort> {
+        let settled = self.settle().await?;
+        let first = self
+            .capture_from(self.camera, "", index, settled.clone())
+            .await?;
+        let mut more = Vec::new();
+        for (name, cam) in self.more_cameras {
+            more.push(self.capture_from(cam, name, index, settled.clone()).await?);
+        }
+        Ok((first, more))
+    }
+
+    /// A capture from `camera` (`name`: empty for the first one) after the robot settled at
+    /// `settled`.
+    async fn capture_from(
+        &self,
+        camera: &C,
+        name: &str,
+        index: usize,
+        settled: drivers::msg::JointState,
+    ) -> Result<(Capture, DecodedFrame), SessionAbort> {
+        let s = self.settings;
         let mut stop = self.stop.clone();
+        let named = |e: String| {
+            if name.is_empty() {
+                Abort::Camera(e)
+            } else {
+                Abort::Camera(format!("camera `{name}`: {e}"))
+            }
+        };
         let (f, depth) = tokio::select! {
-            f = capture::capture(self.camera, s.frames, settled.header.stamp) => f?,
+            f = capture::capture(camera, s.frames, settled.header.stamp) => match f {
+                Ok(f) => f,
+                Err(Abort::Camera(e)) => return Err(named(e).into()),
+                Err(a) => return Err(a.into()),
+            },
             _ = stopped(&mut stop) => return Err(Abort::StopRequested.into()),
         };
-        let what = format!("live session configuration {index}");
+        let what = if name.is_empty() {
+            format!("live session configuration {index}")
+        } else {
+            format!("camera `{name}`, live session configuration {index}")
+        };
         let intrinsics = Intrinsics::from_camera_info(&f.camera_info, &what)
-            .map_err(|e| Abort::Camera(e.to_string()))?;
+            .map_err(|e| named(e.to_string()))?;
         Ok((
             Capture {
                 index,
@@ -303,16 +377,34 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let mut travel = 0.0;
         let mut estimate: Option<CalibrationResult> = None;
         let mut stopped_early = false;
+        let mut more_got: Vec<Captured> = self
+            .more_cameras
+            .iter()
+            .map(|(name, _)| Captured {
+                rec: Recording {
+                    source: format!("live session, camera `{name}`"),
+                    captures: Vec::new(),
+                    skipped: Vec::new(),
+                },
+                frames: Vec::new(),
+            })
+            .collect();
+        // Each further camera's latest estimate, for the seen room.
+        let mut more_estimates: Vec<Option<CalibrationResult>> = vec![None; more_got.len()];
         // The configuration the robot is already in counts.
-        let (c, d) = self.capture_here(0).await?;
+        let ((c, d), more) = self.capture_all(0).await?;
         // The camera as planning sees it.
         let camera = d.intrinsics.clone();
         got.rec.captures.push(c);
         got.frames.push(d);
+        for (g, (c, d)) in more_got.iter_mut().zip(more) {
+            g.rec.captures.push(c);
+            g.frames.push(d);
+        }
         progress("captured the start pose");
         if let Some(t) = self.prior {
             // Placed with the prior, which the camera may have moved away from: kept off more.
-            let n = self.see_room(&got, &t, self.planner.cfg.scene_prior_pad);
+            let n = self.see_room(&got, &t, self.planner.cfg.scene_prior_pad, &[]);
             progress(&format!("planning around {n} voxels of the room (prior)"));
         }
         // The extended model, when `[model]` estimates one: the planner accounts for it from the
@@ -366,12 +458,33 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 .await?;
             sent.push(pick.q.clone());
             visited.push(pick.q.clone());
-            let (c, d) = self.capture_here(got.rec.captures.len()).await?;
+            let ((c, d), more) = self.capture_all(got.rec.captures.len()).await?;
             got.rec.captures.push(c);
             got.frames.push(d);
+            for (g, (c, d)) in more_got.iter_mut().zip(more) {
+                g.rec.captures.push(c);
+                g.frames.push(d);
+            }
             let n = got.rec.captures.len();
             progress(&format!("captured pose {n}"));
             if n >= 3 {
+                for (k, g) in more_got.iter().enumerate() {
+                    match g.calibrate(&self.pipeline, self.model, self.seed) {
+                        Ok(r) => more_estimates[k] = Some(r),
+                        Err(e) => progress(&format!(
+                            "camera `{}`: no estimate yet: {e}",
+                            self.more_cameras[k].0
+                        )),
+                    }
+                }
+                let more_seen: Vec<(&Captured, Isometry3<f64>, f64)> = more_got
+                    .iter()
+                    .zip(&more_estimates)
+                    .filter_map(|(g, e)| {
+                        e.as_ref()
+                            .map(|e| (g, e.transform(), e.placement_uncertainty()))
+                    })
+                    .collect();
                 match got.calibrate(&self.pipeline, self.model, self.seed) {
                     Ok(r) => {
                         let goal = s.goal_met(&r.stddev_mm, &r.stddev_deg);
@@ -379,7 +492,12 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                             "estimate from {n}: stddev {:.2}/{:.2}/{:.2} mm",
                             r.stddev_mm[0], r.stddev_mm[1], r.stddev_mm[2]
                         ));
-                        let n_seen = self.see_room(&got, &r.transform(), r.placement_uncertainty());
+                        let n_seen = self.see_room(
+                            &got,
+                            &r.transform(),
+                            r.placement_uncertainty(),
+                            &more_seen,
+                        );
                         progress(&format!("planning around {n_seen} voxels of the room"));
                         if let (Some(m), true) = (&r.model, priors.layout().extended()) {
                             self.planner.set_model(Some(PlanModel::new(
@@ -405,7 +523,39 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             Some(r) if r.configurations_used.len() == got.rec.captures.len() => r,
             _ => got.calibrate(&self.pipeline, self.model, self.seed)?,
         };
+        let mut more = Vec::new();
+        for ((g, e), (name, _)) in more_got
+            .into_iter()
+            .zip(more_estimates)
+            .zip(self.more_cameras)
+        {
+            let r = match e {
+                Some(r) if r.configurations_used.len() == g.rec.captures.len() => Ok(r),
+                _ => g
+                    .calibrate(&self.pipeline, self.model, self.seed)
+                    .map_err(|e| e.to_string()),
+            };
+            let pair = r.as_ref().ok().and_then(|r2| {
+                crate::pipeline::camera_pair::check(
+                    (&got.frames[0], &result.transform()),
+                    (&g.frames[0], &r2.transform()),
+                )
+            });
+            if let Some(p) = &pair {
+                progress(&format!(
+                    "camera `{name}` against the first: {}",
+                    p.summary()
+                ));
+            }
+            more.push(MoreOutcome {
+                name: name.clone(),
+                result: r,
+                recording: g.rec,
+                pair,
+            });
+        }
         Ok(SessionOutcome {
+            more,
             result,
             recording: got.rec,
             sent,

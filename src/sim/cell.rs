@@ -262,6 +262,55 @@ pub fn near_configuration(
         .expect("names come from the robot")
 }
 
+/// A fixed camera's pose (optical frame in the base frame) drawn from `[sim]`'s distance,
+/// elevation and azimuth ranges about the target, and its azimuth (rad).
+pub fn draw_camera(sim: &SimConfig, rng: &mut Rng) -> (Isometry3<f64>, f64) {
+    let target = Point3::from(sim.target);
+    let az = uniform(rng, sim.azimuth_deg).to_radians();
+    let el = uniform(rng, sim.elevation_deg).to_radians();
+    let d = uniform(rng, sim.distance);
+    let eye = target + Vector3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * d;
+    let aim = target + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.03;
+    (look_at(eye, aim, rng.normal() * 0.05), az)
+}
+
+/// Further fixed cameras' poses for a cell whose first camera is at `first`: drawn as
+/// `draw_camera` does, each at least `MIN_CAMERA_SEPARATION_DEG` of azimuth from the others
+/// (cameras around a workcell look from different sides).
+pub fn draw_more_cameras(
+    sim: &SimConfig,
+    first: &Isometry3<f64>,
+    n: usize,
+    rng: &mut Rng,
+) -> Vec<Isometry3<f64>> {
+    let target = Point3::from(sim.target);
+    let azimuth = |t: &Isometry3<f64>| {
+        let v = t.translation.vector - target.coords;
+        v.y.atan2(v.x)
+    };
+    let mut taken = vec![azimuth(first)];
+    let mut out = Vec::new();
+    while out.len() < n {
+        let mut pick = draw_camera(sim, rng);
+        for _ in 0..100 {
+            let apart = taken.iter().all(|a| {
+                let d = (pick.1 - a).rem_euclid(std::f64::consts::TAU);
+                d.min(std::f64::consts::TAU - d).to_degrees() >= MIN_CAMERA_SEPARATION_DEG
+            });
+            if apart {
+                break;
+            }
+            pick = draw_camera(sim, rng);
+        }
+        taken.push(pick.1);
+        out.push(pick.0);
+    }
+    out
+}
+
+/// Azimuth between two simulated fixed cameras of one cell (deg), where the ranges allow.
+pub const MIN_CAMERA_SEPARATION_DEG: f64 = 30.0;
+
 #[derive(Clone)]
 pub struct Cell {
     pub robot: Robot,
@@ -292,13 +341,7 @@ impl Cell {
         rng: &mut Rng,
     ) -> Result<Self, String> {
         let sensor = sim.sensor(camera);
-        let target = Point3::from(sim.target);
-        let az = uniform(rng, sim.azimuth_deg).to_radians();
-        let el = uniform(rng, sim.elevation_deg).to_radians();
-        let d = uniform(rng, sim.distance);
-        let eye = target + Vector3::new(az.cos() * el.cos(), az.sin() * el.cos(), el.sin()) * d;
-        let aim = target + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.03;
-        let t_base_camera = look_at(eye, aim, rng.normal() * 0.05);
+        let (t_base_camera, az) = draw_camera(sim, rng);
         let mut background = Scene::default();
         if sim.floor {
             add_floor(&mut background, 0.0, 3.0, 0.25);

@@ -235,6 +235,22 @@ impl SimRobot {
             inner: self.inner.clone(),
             period: Duration::from_secs_f64(1.0 / fps.max(0.1)),
             rng: Mutex::new(Rng::new(seed)),
+            fixed_at: None,
+        }
+    }
+
+    /// A further fixed camera of the cell, same sensor, at `t_base_camera`, its frames in
+    /// `frame_id`.
+    pub fn camera_at(
+        &self,
+        fps: f64,
+        seed: u64,
+        t_base_camera: nalgebra::Isometry3<f64>,
+        frame_id: &str,
+    ) -> SimCamera {
+        SimCamera {
+            fixed_at: Some((t_base_camera, frame_id.to_string())),
+            ..self.camera(fps, seed)
         }
     }
 }
@@ -353,6 +369,8 @@ pub struct SimCamera {
     inner: Arc<Inner>,
     period: Duration,
     rng: Mutex<Rng>,
+    /// A further camera: its pose and optical frame (none: the cell's own camera).
+    fixed_at: Option<(nalgebra::Isometry3<f64>, String)>,
 }
 
 impl Camera for SimCamera {
@@ -373,15 +391,29 @@ impl Camera for SimCamera {
         };
         let seed = self.rng.lock().expect("rng lock").next_u64();
         let cell = self.inner.scene.read().expect("scene lock").clone();
-        let capture = tokio::task::spawn_blocking(move || {
-            let frame = cell.render(&q);
-            cell.measure(&frame, &q, 0, stamp, &mut Rng::new(seed))
+        let at = self.fixed_at.clone();
+        let (capture, frame_id) = tokio::task::spawn_blocking(move || match at {
+            None => {
+                let frame = cell.render(&q);
+                let c = cell.measure(&frame, &q, 0, stamp, &mut Rng::new(seed));
+                (c, OPTICAL_FRAME.to_string())
+            }
+            Some((pose, frame_id)) => {
+                let frame = crate::render::render(&cell.scene(&q), &pose, &cell.camera);
+                let mut c = cell.measure(&frame, &q, 0, stamp, &mut Rng::new(seed));
+                c.depth.header.frame_id = frame_id.clone();
+                c.camera_info.header.frame_id = frame_id.clone();
+                if let Some(drivers::ImageData::Raw(img)) = &mut c.color {
+                    img.header.frame_id = frame_id.clone();
+                }
+                (c, frame_id)
+            }
         })
         .await
         .map_err(|e| Error::Other(format!("simulated camera: {e}")))?;
         Ok(RgbdFrame {
             stamp,
-            frame_id: OPTICAL_FRAME.into(),
+            frame_id,
             depth: capture.depth,
             color: capture.color,
             camera_info: capture.camera_info,

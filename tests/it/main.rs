@@ -3,6 +3,7 @@
 
 mod util;
 
+mod cameras;
 mod eye_in_hand;
 mod inputs;
 mod layering;

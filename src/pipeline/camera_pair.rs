@@ -1,0 +1,181 @@
+//! Two fixed cameras of one cell checked against each other (issue 14, `[[cameras]]`): each
+//! was calibrated against the robot alone; where their views of the same moment overlap (the
+//! robot, the floor, boxes), the second view's surface, mapped through the two results, must
+//! land on the first's. The overlap's robust scale at the two results says how well they
+//! agree, and a direct point-to-plane registration of the views (`register::pairwise`, started
+//! from the two results) says by how much the scene would move the camera-to-camera transform,
+//! where the shared surface determines it.
+
+use nalgebra::{Isometry3, Point3, SymmetricEigen};
+use serde::Serialize;
+
+use crate::observe::normals::points_with_normals;
+use crate::pipeline::decode::DecodedFrame;
+use crate::register::kdtree::KdTree;
+use crate::register::multiview::{voxel_surface, Surface};
+use crate::register::objective::{jacobian_row, residual, NormalEquations};
+use crate::register::pairwise::{register_pair, PairParams};
+use crate::register::robust::{huber_weight, mad_sigma, HUBER_K};
+
+/// Cubes the views are thinned to (m): the first camera's surface, the second's points.
+const TARGET_VOXEL: f64 = 0.01;
+const SOURCE_VOXEL: f64 = 0.015;
+/// A pixel whose neighbour's depth differs by more than this fraction has no normal.
+const MAX_JUMP: f64 = 0.02;
+/// About this many pixels per view become points.
+const POINTS_PER_VIEW: usize = 80_000;
+/// Matches farther apart are not the same surface (m).
+const MAX_DISTANCE: f64 = 0.03;
+/// Below this many matched points the views do not overlap.
+const MIN_MATCHES: usize = 200;
+/// Smallest over largest eigenvalue of the overlap's normal equations below which the shared
+/// surface leaves a direction of the relative pose free (a floor alone: three).
+pub const MIN_PAIR_CONDITIONING: f64 = 1e-4;
+
+/// How a further camera agrees with the first where both see the same surface.
+#[derive(Clone, Debug, Serialize)]
+pub struct PairCheck {
+    /// The further camera's optical frame in the first's, from the two results (4x4, row-major).
+    pub t_first_this: [[f64; 4]; 4],
+    /// Share of the further camera's points with a surface of the first's within 3 cm.
+    pub overlap: f64,
+    /// Robust scale (MAD) of the point-to-plane distances at the two results (mm).
+    pub sigma_mm: f64,
+    /// Smallest over largest eigenvalue of the overlap's normal equations.
+    pub conditioning: f64,
+    /// Whether the shared surface determines the relative pose (`conditioning` high enough).
+    pub determined: bool,
+    /// The direct registration of the views: how far it moves the relative pose from the
+    /// two results (mm, deg), and its robust scale (mm); `None` when the views do not
+    /// overlap enough or the registration found no answer.
+    pub scene_moves_mm: Option<f64>,
+    pub scene_moves_deg: Option<f64>,
+    pub scene_sigma_mm: Option<f64>,
+}
+
+impl PairCheck {
+    pub fn summary(&self) -> String {
+        let moved = match (self.scene_moves_mm, self.scene_moves_deg) {
+            (Some(mm), Some(deg)) if self.determined => format!(
+                "registering the two views directly moves the camera-to-camera transform by {mm:.2} mm / {deg:.3} deg"
+            ),
+            (Some(mm), Some(deg)) => format!(
+                "the shared surface leaves a direction free (conditioning {:.1e}); direct registration moved it {mm:.2} mm / {deg:.3} deg",
+                self.conditioning
+            ),
+            _ => "no direct registration of the two views".to_string(),
+        };
+        format!(
+            "{:.0} % of its surface overlaps the first camera's, robust distance {:.2} mm at the two results; {moved}",
+            self.overlap * 100.0,
+            self.sigma_mm
+        )
+    }
+}
+
+/// A frame's points with normals (camera frame), thinned to cubes of `voxel`.
+fn surface(f: &DecodedFrame, voxel: f64) -> Surface {
+    let (w, h) = (f.depth.width, f.depth.height);
+    let step = (((w * h) as f64 / POINTS_PER_VIEW as f64).sqrt().floor() as usize).max(1);
+    let (p, n) = points_with_normals(&f.depth, &f.intrinsics, step, MAX_JUMP);
+    voxel_surface(&p, &n, voxel)
+}
+
+/// Matches of `source` mapped by `b` on `target`, their residuals, robust scale and normal
+/// equations.
+fn overlap_at(
+    source: &[Point3<f64>],
+    target: &Surface,
+    tree: &KdTree,
+    b: &Isometry3<f64>,
+) -> (usize, f64, NormalEquations) {
+    let matches: Vec<(Point3<f64>, usize)> = source
+        .iter()
+        .filter_map(|o| {
+            tree.nearest_within(&(b * o), MAX_DISTANCE)
+                .map(|(i, _)| (*o, i))
+        })
+        .collect();
+    let r: Vec<f64> = matches
+        .iter()
+        .map(|(o, i)| residual(b, o, &target.0[*i], &target.1[*i]))
+        .collect();
+    let sigma = mad_sigma(&r, 1e-4);
+    let mut ne = NormalEquations::default();
+    for ((o, i), &ri) in matches.iter().zip(&r) {
+        ne.add(
+            &jacobian_row(&b.rotation, o, &target.1[*i]),
+            ri,
+            huber_weight(ri, HUBER_K * sigma),
+        );
+    }
+    (matches.len(), sigma, ne)
+}
+
+/// Smallest over largest eigenvalue of `ne`'s 6x6 matrix (0 when it is empty).
+fn conditioning(ne: &NormalEquations) -> f64 {
+    let e = SymmetricEigen::new(ne.h).eigenvalues;
+    let (lo, hi) = e
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+    if hi > 0.0 && lo.is_finite() {
+        (lo / hi).max(0.0)
+    } else {
+        0.0
+    }
+}
+
+/// The further camera (`this`: its frame at a pose and its result T_base_camera) against the
+/// first (`first`, at the same pose); `None` when the views do not overlap.
+pub fn check(
+    first: (&DecodedFrame, &Isometry3<f64>),
+    this: (&DecodedFrame, &Isometry3<f64>),
+) -> Option<PairCheck> {
+    let target = surface(first.0, TARGET_VOXEL);
+    let source = surface(this.0, SOURCE_VOXEL).0;
+    if target.0.len() < 6 || source.is_empty() {
+        return None;
+    }
+    let tree = KdTree::new(&target.0);
+    let b0 = first.1.inverse() * this.1;
+    let (n, sigma, ne) = overlap_at(&source, &target, &tree, &b0);
+    if n < MIN_MATCHES {
+        return None;
+    }
+    let cond = conditioning(&ne);
+    let fit = register_pair(
+        &source,
+        &target,
+        &tree,
+        &b0,
+        &PairParams {
+            max_distance: MAX_DISTANCE,
+            ..Default::default()
+        },
+    );
+    let m = b0.to_homogeneous();
+    let mut t = [[0.0; 4]; 4];
+    for (r, row) in t.iter_mut().enumerate() {
+        for (c, v) in row.iter_mut().enumerate() {
+            *v = m[(r, c)];
+        }
+    }
+    let moved = fit.map(|f| {
+        let d = b0.inverse() * f.b;
+        (
+            d.translation.vector.norm() * 1e3,
+            d.rotation.angle().to_degrees(),
+            f.sigma * 1e3,
+        )
+    });
+    Some(PairCheck {
+        t_first_this: t,
+        overlap: n as f64 / source.len() as f64,
+        sigma_mm: sigma * 1e3,
+        conditioning: cond,
+        determined: cond >= MIN_PAIR_CONDITIONING,
+        scene_moves_mm: moved.map(|m| m.0),
+        scene_moves_deg: moved.map(|m| m.1),
+        scene_sigma_mm: moved.map(|m| m.2),
+    })
+}

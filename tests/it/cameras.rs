@@ -1,0 +1,282 @@
+//! Several fixed cameras in one session (issue 14, `[[cameras]]`): one set of moves, every
+//! camera calibrated against the robot, each checked against the first where their views
+//! overlap, each result written and published on its own; a silent further camera stops the
+//! session; configs that cannot work are refused.
+
+use super::util::*;
+
+use super::zenoh::free_port;
+use drivers::msg::TfMessage;
+use drivers::ros_zenoh::ZenohSettings;
+use hydra::commands::calibrate::{calibrate_cell, CalibrateOptions};
+use hydra::commands::calibrate_more::camera_dir;
+use hydra::pipeline::camera_pair::check;
+use hydra::pipeline::DecodedFrame;
+use hydra::session::gates::Gates;
+
+fn two_camera_config(dir: &Path) -> Config {
+    let mut cfg = Config::load(&root().join("config/sim_two_cameras.toml")).unwrap();
+    cfg.session.output_dir = dir.to_path_buf();
+    cfg.session.max_poses = 5;
+    cfg.session.min_poses = 4;
+    cfg.session.speed = 0.5;
+    cfg
+}
+
+fn confirmed() -> CalibrateOptions {
+    CalibrateOptions {
+        yes: true,
+        ..Default::default()
+    }
+}
+
+/// One session, two cameras: each result within 1 mm / 0.1 deg of its truth and the
+/// camera-to-camera transform within 1 mm / 0.1 deg of the truth's; both written (the second
+/// under cameras/side/), both on /tf_static to their own camera_link, both cameras' frames in
+/// the session bag, and cameras.json saying so.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_fixed_cameras_are_calibrated_in_one_session() {
+    let dir = tmp("two-cameras");
+    let cfg = two_camera_config(&dir);
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let out = calibrate_cell(
+        &cfg,
+        &confirmed(),
+        rx,
+        |_| false,
+        |m| eprintln!("calibrate: {m}"),
+    )
+    .await
+    .unwrap();
+    let t1 = out.truth.unwrap();
+    let (dt, dr) = difference(&out.result.transform(), &t1);
+    assert!(
+        out.rejected_because.is_empty(),
+        "{:?}",
+        out.rejected_because
+    );
+    assert_eq!(out.more.len(), 1);
+    let side = &out.more[0];
+    assert_eq!(side.name, "side");
+    let r2 = side.result.as_ref().unwrap();
+    let t2 = side.truth.unwrap();
+    let (dt2, dr2) = difference(&r2.transform(), &t2);
+    let (pt, pr) = difference(
+        &(out.result.transform().inverse() * r2.transform()),
+        &(t1.inverse() * t2),
+    );
+    let pair = side.pair.as_ref().expect("the two views overlap");
+    eprintln!(
+        "two cameras: first {dt:.3} mm {dr:.4} deg, side {dt2:.3} mm {dr2:.4} deg, camera-to-camera {pt:.3} mm {pr:.4} deg; {}",
+        pair.summary()
+    );
+    assert!(dt < 1.0 && dr < 0.1, "first: {dt} mm {dr} deg");
+    assert!(dt2 < 1.0 && dr2 < 0.1, "side: {dt2} mm {dr2} deg");
+    assert!(pt < 1.0 && pr < 0.1, "camera-to-camera: {pt} mm {pr} deg");
+    assert!(
+        side.rejected_because.is_empty(),
+        "{:?}",
+        side.rejected_because
+    );
+    assert!(pair.overlap > 0.05 && pair.sigma_mm.is_finite(), "{pair:?}");
+    // The same captures for both cameras, in its own frame.
+    let n = out.session.recording.captures.len();
+    let rec2 = &out.session.more[0].recording;
+    assert_eq!(rec2.captures.len(), n);
+    assert_eq!(r2.child_frame, "side_color_optical_frame");
+    assert_eq!(r2.configurations_used.len(), n);
+    // Written: the first where it always was, the second under cameras/side/.
+    let written: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(camera_dir(&dir, "side").join("result.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(written["child_frame"], "side_color_optical_frame");
+    assert!(dir.join("result.json").exists());
+    assert!(camera_dir(&dir, "side").join("hydra_camera.urdf").exists());
+    let listed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("cameras.json")).unwrap()).unwrap();
+    assert_eq!(listed[0]["state"], "published");
+    assert_eq!(listed[1]["name"], "side");
+    assert_eq!(listed[1]["state"], "published");
+    assert!(std::fs::read_to_string(dir.join("report.md"))
+        .unwrap()
+        .contains("## Further cameras"));
+    // Both on /tf_static, each to its own camera_link; both cameras' frames in the bag.
+    let bag = drivers::bag::Bag::open(out.bag.as_ref().unwrap()).unwrap();
+    let tf: Vec<_> = bag
+        .decode::<TfMessage>("/tf_static")
+        .unwrap()
+        .into_iter()
+        .flat_map(|m| m.1.transforms)
+        .filter(|t| t.header.frame_id == "link_base")
+        .map(|t| t.child_frame_id)
+        .collect();
+    assert!(tf.contains(&cfg.cell.camera_link), "{tf:?}");
+    assert!(tf.contains(&"side_link".to_string()), "{tf:?}");
+    let frames = bag
+        .decode::<drivers::msg::Image>(&cfg.cameras[0].depth)
+        .unwrap();
+    assert!(frames.len() >= n, "{} side depth frames", frames.len());
+}
+
+/// The further camera stops sending mid-session: the robot is stopped, the error names the
+/// camera, and no result is written for either camera.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_further_camera_stops_the_session() {
+    let dir = tmp("two-cameras-silent");
+    let mut cfg = two_camera_config(&dir);
+    // The cell serves only the first camera: the second is configured but silent.
+    let mut served_cfg = cfg.clone();
+    served_cfg.cameras.clear();
+    let port = free_port();
+    let sim = hydra::cell::sim_node::start(
+        &hydra::commands::sim_cell(&served_cfg),
+        &ZenohSettings::loopback(port, true),
+        3,
+    )
+    .await
+    .unwrap();
+    cfg.session.cell = hydra::cell::CellKind::Zenoh;
+    cfg.zenoh = ZenohSettings::loopback(port, false);
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let e = calibrate_cell(&cfg, &confirmed(), rx, |_| false, |_| {})
+        .await
+        .err()
+        .expect("the session should fail")
+        .to_string();
+    assert!(e.contains("camera `side`"), "{e}");
+    let a = sim.robot.true_joint_values();
+    tokio::time::sleep(std::time::Duration::from_millis(400)).await;
+    assert_eq!(a, sim.robot.true_joint_values(), "the arm moves on");
+    assert!(!dir.join("result.json").exists());
+    assert!(!camera_dir(&dir, "side").exists());
+}
+
+/// A frame of the simulated cell rendered from `pose`, exact depth.
+fn decoded(cell: &hydra::sim::Cell, q: &[f64], pose: &Isometry3<f64>) -> DecodedFrame {
+    frame_of(
+        &hydra::render::render(&cell.scene(q), pose, &cell.camera),
+        cell,
+    )
+}
+
+fn frame_of(f: &hydra::render::Frame, cell: &hydra::sim::Cell) -> DecodedFrame {
+    DecodedFrame {
+        depth: hydra::observe::images::DepthMap {
+            width: f.width,
+            height: f.height,
+            z: f.depth
+                .iter()
+                .map(|&z| if z.is_finite() { z as f32 } else { 0.0 })
+                .collect(),
+        },
+        intrinsics: cell.camera.clone(),
+        mask: None,
+    }
+}
+
+/// The pair check on exact views: at the true poses the direct registration barely moves
+/// the camera-to-camera transform; a second result 20 mm / 1.5 deg off is refused by the gate;
+/// a floor alone (nothing else shared) determines nothing and refuses nothing.
+#[test]
+fn the_pair_check_catches_a_camera_off_by_20_mm() {
+    let cell = sim_cell("d435", 4);
+    let cfg = sim_config();
+    let second =
+        hydra::sim::cell::draw_more_cameras(&cfg.sim, &cell.t_base_camera, 1, &mut Rng::new(9))[0];
+    let q = cell.seen_configuration(0.1, &mut Rng::new(2));
+    let f1 = decoded(&cell, &q, &cell.t_base_camera);
+    let f2 = decoded(&cell, &q, &second);
+    let gates = Gates::default();
+    let good = check((&f1, &cell.t_base_camera), (&f2, &second)).expect("overlap");
+    eprintln!("at the truth: {good:?}");
+    assert!(good.determined, "{good:?}");
+    assert!(good.scene_moves_mm.unwrap() < 1.0, "{good:?}");
+    assert!(gates.check_pair(&good).is_none());
+    let off = second
+        * Isometry3::from_parts(
+            Translation3::new(0.02, 0.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.5f64.to_radians()),
+        );
+    let bad = check((&f1, &cell.t_base_camera), (&f2, &off)).expect("overlap");
+    eprintln!("20 mm off: {bad:?}");
+    let why = gates.check_pair(&bad).expect("refused");
+    assert!(why.contains("disagree"), "{why}");
+    // Only the floor in view of both: three directions free, nothing said.
+    let mut floor = hydra::render::Scene::default();
+    hydra::sim::scene::add_floor(&mut floor, 0.0, 3.0, 0.25);
+    let view =
+        |pose: &Isometry3<f64>| frame_of(&hydra::render::render(&floor, pose, &cell.camera), &cell);
+    let (g1, g2) = (view(&cell.t_base_camera), view(&second));
+    let flat = check((&g1, &cell.t_base_camera), (&g2, &off));
+    eprintln!("floor only, 20 mm off: {flat:?}");
+    if let Some(p) = &flat {
+        assert!(!p.determined, "{p:?}");
+        assert!(gates.check_pair(p).is_none());
+    }
+}
+
+/// Configs that cannot work are refused before anything connects, each naming its key; the
+/// daemon (one camera's drift watch) refuses further cameras outright.
+#[test]
+fn configs_that_cannot_work_are_refused() {
+    let path = root().join("config/sim_two_cameras.toml");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let load = |t: &str| {
+        Config::from_str(t, &path)
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default()
+    };
+    assert!(load(&text).is_empty(), "{}", load(&text));
+    let twice = text.replace(
+        "[sim]\n",
+        "[[cameras]]\nname = \"side\"\ndepth = \"/b/depth\"\ncamera_info = \"/b/info\"\n\n[sim]\n",
+    );
+    assert!(
+        load(&twice).contains("`cameras[1].name` `side` is used twice"),
+        "{}",
+        load(&twice)
+    );
+    let shared = text.replace("/side/camera/aligned_depth_to_color/image_raw", DEPTH);
+    assert!(
+        load(&shared).contains("another camera's topic"),
+        "{}",
+        load(&shared)
+    );
+    let frame = text.replace(
+        "camera_link = \"side_link\"",
+        "camera_link = \"camera_link\"",
+    );
+    assert!(
+        load(&frame).contains("cameras[0].camera_link"),
+        "{}",
+        load(&frame)
+    );
+    let named = text.replace("name = \"side\"", "name = \"../up\"");
+    assert!(load(&named).contains("cameras[0].name"), "{}", load(&named));
+    let relative = text.replace(
+        "depth = \"/side/camera/aligned_depth_to_color/image_raw\"",
+        "depth = \"side/depth\"",
+    );
+    assert!(
+        load(&relative).contains("absolute topic name"),
+        "{}",
+        load(&relative)
+    );
+    let on_arm = text.replace(
+        "\n[[cameras]]\nname",
+        "\n[camera]\nmount = \"link:link7\"\n\n[[cameras]]\nname",
+    );
+    assert!(load(&on_arm).contains("all are fixed"), "{}", load(&on_arm));
+
+    let config = root().join("config").join(format!(
+        "test-two-cameras-daemon-{}.toml",
+        std::process::id()
+    ));
+    std::fs::write(&config, &text).unwrap();
+    let (ok, _, err) = hydra_cli(&["daemon", "--config", config.to_str().unwrap()]);
+    let _ = std::fs::remove_file(&config);
+    assert!(!ok);
+    assert!(err.contains("watches one camera"), "{err}");
+}

@@ -81,6 +81,18 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         })?;
         return emit(&report.table(), a.output.as_deref(), &report);
     }
+    if !cfg.cameras.is_empty() {
+        // Every cell seen by the first camera and one more per `[[cameras]]` entry.
+        let report = crate::sim::cameras_bench::run(
+            &sections,
+            &protocol,
+            cfg.cameras.len(),
+            &cfg.session.gates,
+            cfg.seed,
+            |s| eprintln!("bench: {s}"),
+        )?;
+        return emit(&report.table(), a.output.as_deref(), &report);
+    }
     if let Some(sessions) = a.motion_sessions {
         let report = crate::sim::motion_bench::run(
             &sections,

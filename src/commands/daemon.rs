@@ -43,7 +43,7 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         return Err(HydraError::Config {
             path: a.common.config.clone(),
             msg: format!(
-                "`cameras` lists {} further cameras: the daemon watches one camera ([camera]) only; calibrate several together with `hydra calibrate`, or run one daemon per camera with its own config",
+                "`cameras` lists {} further cameras: the daemon watches one camera ([camera]) only; calibrate several together with `hydra calibrate` (two daemons must not share one arm: each would move it on its own)",
                 cfg.cameras.len()
             ),
         });

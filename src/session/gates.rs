@@ -35,11 +35,13 @@ pub struct Gates {
     /// may lie where the camera saw through them (worst configuration). Masks made from an
     /// estimate agree with it whatever it is; the depth behind a misplaced robot does not.
     pub max_seen_through: f64,
-    /// A further camera (`[[cameras]]`): where its view and the first camera's share a
-    /// surface that determines their relative pose, registering the two views directly may
-    /// move the camera-to-camera transform of the two results by at most this much.
-    pub max_pair_move_mm: f64,
-    pub max_pair_move_deg: f64,
+    /// A further camera (`[[cameras]]`) against the first where their views overlap: the
+    /// robust distance between the two views' surfaces placed by the two results may exceed
+    /// what registering the views directly reaches by at most this factor, or by at most
+    /// `pair_margin_mm` (see `hydra bench` with `[[cameras]]`: results within 1 mm of each
+    /// other stay at 1.03 and below with D435 noise; a result 15 mm / 1 deg off goes above).
+    pub max_pair_ratio: f64,
+    pub pair_margin_mm: f64,
 }
 
 impl Default for Gates {
@@ -53,8 +55,8 @@ impl Default for Gates {
             max_change_deg: 20.0,
             min_runner_up_ratio: 1.2,
             max_seen_through: MAX_SEEN_THROUGH,
-            max_pair_move_mm: 10.0,
-            max_pair_move_deg: 1.0,
+            max_pair_ratio: 1.3,
+            pair_margin_mm: 1.0,
         }
     }
 }
@@ -77,18 +79,15 @@ impl Gates {
     /// Why a further camera's result disagrees with the first camera's where both see the
     /// same surface (nothing when it agrees, or the shared surface does not determine it).
     pub fn check_pair(&self, p: &PairCheck) -> Option<String> {
-        let (Some(mm), Some(deg), true) = (p.scene_moves_mm, p.scene_moves_deg, p.determined)
-        else {
-            return None;
-        };
-        let off = mm.is_nan()
-            || deg.is_nan()
-            || mm > self.max_pair_move_mm
-            || deg > self.max_pair_move_deg;
+        let after = p.scene_sigma_mm?;
+        let at = p.sigma_mm;
+        let off = at.is_nan()
+            || after.is_nan()
+            || (at > self.max_pair_ratio * after && at - after > self.pair_margin_mm);
         off.then(|| {
             format!(
-                "its view and the first camera's disagree: registering them directly moves the camera-to-camera transform {mm:.1} mm / {deg:.2} deg (limit {} mm / {} deg)",
-                self.max_pair_move_mm, self.max_pair_move_deg
+                "its view and the first camera's disagree: their shared surface lies {at:.2} mm apart (robust) at the two results, {after:.2} mm once registered directly (limits: {} times and {} mm more)",
+                self.max_pair_ratio, self.pair_margin_mm
             )
         })
     }

@@ -3,6 +3,7 @@
 //! the README's main command and the ground truth behind the benchmark.
 
 pub mod bench;
+pub mod cameras_bench;
 pub mod cell;
 pub mod devices;
 pub mod eye_in_hand_bench;

@@ -202,18 +202,24 @@ fn the_pair_check_catches_a_camera_off_by_20_mm() {
     eprintln!("20 mm off: {bad:?}");
     let why = gates.check_pair(&bad).expect("refused");
     assert!(why.contains("disagree"), "{why}");
-    // Only the floor in view of both: three directions free, nothing said.
+    // Only the floor in view of both: a result moved along the floor (and turned about its
+    // normal) cannot be told from the truth and is not refused; one tilted off it is.
     let mut floor = hydra::render::Scene::default();
     hydra::sim::scene::add_floor(&mut floor, 0.0, 3.0, 0.25);
     let view =
         |pose: &Isometry3<f64>| frame_of(&hydra::render::render(&floor, pose, &cell.camera), &cell);
     let (g1, g2) = (view(&cell.t_base_camera), view(&second));
-    let flat = check((&g1, &cell.t_base_camera), (&g2, &off));
-    eprintln!("floor only, 20 mm off: {flat:?}");
-    if let Some(p) = &flat {
-        assert!(!p.determined, "{p:?}");
-        assert!(gates.check_pair(p).is_none());
-    }
+    let along = Isometry3::from_parts(
+        Translation3::new(0.02, -0.01, 0.0),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.5f64.to_radians()),
+    ) * second;
+    let flat = check((&g1, &cell.t_base_camera), (&g2, &along)).expect("overlap");
+    eprintln!("floor only, moved along it: {flat:?}");
+    assert!(!flat.determined, "{flat:?}");
+    assert!(gates.check_pair(&flat).is_none(), "{flat:?}");
+    let tilted = check((&g1, &cell.t_base_camera), (&g2, &off)).expect("overlap");
+    eprintln!("floor only, tilted: {tilted:?}");
+    assert!(gates.check_pair(&tilted).is_some(), "{tilted:?}");
 }
 
 /// Configs that cannot work are refused before anything connects, each naming its key; the

@@ -276,3 +276,51 @@ async fn no_pose_that_keeps_the_view_means_no_motion() {
     assert!(!ok);
     assert!(err.contains("fixed cameras only"), "{err}");
 }
+
+/// Only one pair of views overlaps (the other views' surfaces moved 20 m away): AX = XB has
+/// one motion and no answer, and the solve goes on from the search's X instead of failing;
+/// the classic's refusal is kept for the result to say.
+#[test]
+fn a_classic_without_an_answer_does_not_fail_the_solve() {
+    let cfg = eye_in_hand_config();
+    let (cell, _, mut rng) = mounted_cell(&cfg, 6);
+    let (rec, _) = cell.session(4, 1.7e9, &mut rng).unwrap();
+    let caps: Vec<&drivers::Capture> = rec.captures.iter().collect();
+    let model = hydra::pipeline::load_robot(&cfg.robot).unwrap();
+    let (views, joints) = prepare(
+        &hydra::commands::pipeline(&cfg),
+        &model,
+        &caps,
+        "simulated cell",
+        "link7",
+    )
+    .unwrap();
+    // Keep one pair that overlaps; every other view sees a surface far away.
+    let mut solved = None;
+    'pairs: for a in 0..views.len() {
+        for b in a + 1..views.len() {
+            let mut v = views.clone();
+            for (k, view) in v.iter_mut().enumerate() {
+                if k != a && k != b {
+                    for p in &mut view.points {
+                        *p += Vector3::new(0.0, 0.0, 20.0);
+                    }
+                }
+            }
+            if let Ok(out) = solve_views(&model, &v, &joints) {
+                solved = Some(((a, b), out.0));
+                break 'pairs;
+            }
+        }
+    }
+    let ((a, b), fit) = solved.expect("some pair of the four views overlaps");
+    let Err(e) = &fit.classic else {
+        panic!("the classic answered from one motion");
+    };
+    let why = e.to_string();
+    eprintln!("views {a} and {b} overlap; classic: {why}");
+    assert!(why.contains("motion"), "{why}");
+    let x = fit.refined.x;
+    assert!(x.translation.vector.iter().all(|v| v.is_finite()));
+    assert!(x.rotation.coords.iter().all(|v| v.is_finite()));
+}

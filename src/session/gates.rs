@@ -63,7 +63,7 @@ impl Default for Gates {
 
 impl Gates {
     /// Why stddevs (mm, deg per axis) above the limits fail; NaN stddevs fail too.
-    fn stddev_gate(&self, mm: &[f64; 3], deg: &[f64; 3]) -> Option<String> {
+    pub fn stddev_gate(&self, mm: &[f64; 3], deg: &[f64; 3]) -> Option<String> {
         let sm = mm.iter().copied().fold(0.0, f64::max);
         let sd = deg.iter().copied().fold(0.0, f64::max);
         (sm.is_nan() || sd.is_nan() || sm > self.max_stddev_mm || sd > self.max_stddev_deg).then(

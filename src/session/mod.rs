@@ -486,6 +486,15 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                     })
                     .collect();
                 match got.calibrate(&self.pipeline, self.model, self.seed) {
+                    Ok(r) if s.gates.stddev_gate(&r.stddev_mm, &r.stddev_deg).is_some() => {
+                        // An estimate the gates would refuse places neither the room nor the
+                        // view (a wrong one would block every pose, or aim them away): the
+                        // next poses stay near the start, as before any estimate.
+                        progress(&format!(
+                            "estimate from {n} too uncertain to plan with (stddev {:.1}/{:.1}/{:.1} mm): the next poses stay near the start",
+                            r.stddev_mm[0], r.stddev_mm[1], r.stddev_mm[2]
+                        ));
+                    }
                     Ok(r) => {
                         let goal = s.goal_met(&r.stddev_mm, &r.stddev_deg);
                         progress(&format!(

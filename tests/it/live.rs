@@ -445,6 +445,44 @@ async fn calibrate_from_a_cold_start_on_the_simulated_cell() {
     assert_eq!(words[7..], [ours.header.frame_id, ours.child_frame_id]);
 }
 
+/// Seed 4's cell: the estimate from the first three poses (all near the start) is 50-250 mm
+/// uncertain and wrong. Placing the room with it blocked every further pose, and the session
+/// ended with a wrong, refused result (1834 mm off); now such an estimate plans nothing, the
+/// next poses stay near the start, and the session ends within 1 mm of the truth.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estimate_the_gates_would_refuse_does_not_plan() {
+    let dir = tmp("uncertain-estimate");
+    let mut cfg = live_config(&dir);
+    cfg.seed = 4;
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let mut said = Vec::new();
+    let out = calibrate_cell(
+        &cfg,
+        &CalibrateOptions {
+            yes: true,
+            ..Default::default()
+        },
+        rx,
+        |_| false,
+        |m| said.push(m.to_string()),
+    )
+    .await
+    .unwrap();
+    let (dt, dr) = difference(&out.result.transform(), &out.truth.unwrap());
+    eprintln!("{said:#?}\n{dt:.3} mm {dr:.4} deg");
+    assert!(
+        said.iter()
+            .any(|m| m.contains("too uncertain to plan with")),
+        "{said:#?}"
+    );
+    assert!(dt < 1.0 && dr < 0.1, "{dt} mm {dr} deg");
+    assert!(
+        out.rejected_because.is_empty(),
+        "{:?}",
+        out.rejected_because
+    );
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn no_motion_unless_enabled_and_confirmed() {
     let dir = tmp("calibrate-refuse");

@@ -477,11 +477,14 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                         )),
                     }
                 }
+                // A further camera's estimate the gates would refuse places nothing: a wrong
+                // one would put what it saw where it is not, and block every pose.
                 let more_seen: Vec<(&Captured, Isometry3<f64>, f64)> = more_got
                     .iter()
                     .zip(&more_estimates)
                     .filter_map(|(g, e)| {
                         e.as_ref()
+                            .filter(|e| s.gates.stddev_gate(&e.stddev_mm, &e.stddev_deg).is_none())
                             .map(|e| (g, e.transform(), e.placement_uncertainty()))
                     })
                     .collect();

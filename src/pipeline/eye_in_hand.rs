@@ -5,7 +5,7 @@
 //! every view (it moves with the joints, not with the scene) and X refined again.
 
 use drivers::{Capture, Recording};
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 
 use crate::error::HydraError;
@@ -69,10 +69,23 @@ fn without_robot(
             let to_camera = (v.link * x).inverse();
             let robot: Vec<Point3<f64>> = model.posed(q).0.iter().map(|p| to_camera * p).collect();
             let tree = KdTree::new(&robot);
+            // Points outside the robot's box (grown by the margin) are not near it: only those
+            // inside are looked up.
+            let (lo, hi) = robot.iter().fold(
+                (
+                    Vector3::repeat(f64::INFINITY),
+                    Vector3::repeat(f64::NEG_INFINITY),
+                ),
+                |(lo, hi), p| (lo.inf(&p.coords), hi.sup(&p.coords)),
+            );
+            let (lo, hi) = (lo.add_scalar(-ROBOT_MARGIN), hi.add_scalar(ROBOT_MARGIN));
             let keep: Vec<bool> = v
                 .points
                 .iter()
-                .map(|p| tree.nearest_within(p, ROBOT_MARGIN).is_none())
+                .map(|p| {
+                    let inside = (0..3).all(|a| p[a] >= lo[a] && p[a] <= hi[a]);
+                    !inside || tree.nearest_within(p, ROBOT_MARGIN).is_none()
+                })
                 .collect();
             let removed = keep.iter().filter(|&&k| !k).count();
             let pick = |i: usize| keep[i];

@@ -266,10 +266,10 @@ pub fn solve(
         .expect("at least one start");
     // 3. Pairwise ICP from the search's X, then AX = XB.
     let fine: Vec<Surface> = used
-        .iter()
+        .par_iter()
         .map(|v| voxel_surface(&v.points, &v.normals, p.pair_voxel))
         .collect();
-    let trees: Vec<KdTree> = fine.iter().map(|s| KdTree::new(&s.0)).collect();
+    let trees: Vec<KdTree> = fine.par_iter().map(|s| KdTree::new(&s.0)).collect();
     let sources: Vec<Vec<Point3<f64>>> = used
         .par_iter()
         .map(|v| voxel_surface(&v.points, &v.normals, 2.0 * p.pair_voxel).0)

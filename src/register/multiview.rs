@@ -73,7 +73,7 @@ impl Default for MultiViewParams {
         Self {
             max_distance: 0.05,
             max_iterations: 60,
-            tolerance: 1e-6,
+            tolerance: 1e-5,
             sigma_floor: 2e-4,
             target_voxel: 0.01,
             partners: 4,
@@ -141,7 +141,7 @@ pub fn refine_eye_in_hand(
     }
     // Targets: each view averaged per cube (camera frame, so once for all iterations).
     let targets: Vec<Surface> = views
-        .iter()
+        .par_iter()
         .map(|v| voxel_surface(&v.points, &v.normals, p.target_voxel))
         .collect();
     let partners = partners(views, &used, &targets, x0, p);
@@ -153,12 +153,14 @@ pub fn refine_eye_in_hand(
     for _round in 0..p.max_iterations.max(1) {
         // Each view's camera pose at the current X, and its targets in the base frame.
         let thetas: Vec<Isometry3<f64>> = views.iter().map(|v| v.link * x).collect();
-        let world: Vec<Vec<Point3<f64>>> = thetas
-            .iter()
+        let trees: Vec<KdTree> = thetas
+            .par_iter()
             .zip(&targets)
-            .map(|(t, (pts, _))| pts.iter().map(|q| t * q).collect())
+            .map(|(t, (pts, _))| {
+                let world: Vec<Point3<f64>> = pts.iter().map(|q| t * q).collect();
+                KdTree::new(&world)
+            })
             .collect();
-        let trees: Vec<KdTree> = world.iter().map(|pts| KdTree::new(pts)).collect();
         // Matches (view k, point, view j, target): each point of view k to the nearest point
         // of its partner views.
         let matches: Vec<(usize, Point3<f64>, usize, usize)> = used

@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 hydra=${1:-target/debug/hydra}
 out=fuzz/seeds
 rm -rf "$out"
-mkdir -p "$out"/{bag,images,robot,config,cdr,files,eye_in_hand}
+mkdir -p "$out"/{bag,images,robot,config,cdr,files,eye_in_hand,camera_pair}
 cp config/*.toml "$out/config/"
 cp tests/fixtures/camera_files/*.y*ml tests/fixtures/xarm7_realsense_folder/{joint_state_0,HT_hydra_robust}.npy "$out/files/"
 head -c 2048 tests/fixtures/xarm7_realsense_folder/depth_0.npy > "$out/files/depth-head.npy"
@@ -30,6 +30,8 @@ for n in (3, 4, 5):
                 b += struct.pack('<H', int(z + 20 * math.sin(v + x * 0.3)))
     open(f'{d}/views{n}', 'wb').write(bytes(b))
 PY
+# The camera pair check reads the same layout (the first two views).
+cp "$out"/eye_in_hand/* "$out/camera_pair/"
 python3 - "$out/images" <<'PY'
 import struct, sys
 d = sys.argv[1]

@@ -73,7 +73,7 @@ impl Default for MultiViewParams {
         Self {
             max_distance: 0.05,
             max_iterations: 60,
-            tolerance: 1e-5,
+            tolerance: 1e-6,
             sigma_floor: 2e-4,
             target_voxel: 0.01,
             partners: 4,

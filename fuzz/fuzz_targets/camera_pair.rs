@@ -1,0 +1,38 @@
+//! Two arbitrary depth images and camera poses (finite; any size and orientation) through the
+//! check of a further camera against the first (`pipeline::camera_pair`) and its gate: a
+//! check with finite shares and a verdict, or none, never a panic. The input's layout is the
+//! eye_in_hand target's (its first two views), so its seeds serve here too.
+#![no_main]
+
+#[path = "views.rs"]
+mod views;
+
+use hydra::pipeline::camera_pair::check;
+use hydra::pipeline::DecodedFrame;
+use hydra::session::gates::Gates;
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let Some((k, parsed)) = views::views(data, |_| 2) else {
+        return;
+    };
+    let frames: Vec<(DecodedFrame, nalgebra::Isometry3<f64>)> = parsed
+        .into_iter()
+        .map(|(depth, pose)| {
+            (
+                DecodedFrame {
+                    depth,
+                    intrinsics: k.clone(),
+                    mask: None,
+                },
+                pose,
+            )
+        })
+        .collect();
+    if let Some(p) = check((&frames[0].0, &frames[0].1), (&frames[1].0, &frames[1].1)) {
+        assert!((0.0..=1.0).contains(&p.overlap), "overlap {}", p.overlap);
+        assert!(p.sigma_mm.is_finite() && p.conditioning.is_finite());
+        let _ = Gates::default().check_pair(&p);
+        let _ = p.summary();
+    }
+});

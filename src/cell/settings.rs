@@ -179,20 +179,24 @@ impl Topics<'_> {
 
     /// A further camera's topics (`[[cameras]]`), the same tolerances.
     pub fn more_camera(&self, c: &MoreCamera) -> CameraTopics {
-        CameraTopics {
-            depth: c.depth.clone(),
-            camera_info: c.camera_info.clone(),
-            color: c.color.clone(),
-            match_tolerance: self.match_tolerance,
-            timeout: self.cell.frame_timeout,
-        }
+        self.camera_topics(&c.depth, &c.camera_info, &c.color)
     }
 
     pub fn camera(&self) -> CameraTopics {
+        let c = self.camera;
+        self.camera_topics(&c.depth, &c.camera_info, &c.color)
+    }
+
+    fn camera_topics(
+        &self,
+        depth: &str,
+        camera_info: &str,
+        color: &Option<String>,
+    ) -> CameraTopics {
         CameraTopics {
-            depth: self.camera.depth.clone(),
-            camera_info: self.camera.camera_info.clone(),
-            color: self.camera.color.clone(),
+            depth: depth.to_string(),
+            camera_info: camera_info.to_string(),
+            color: color.clone(),
             match_tolerance: self.match_tolerance,
             timeout: self.cell.frame_timeout,
         }

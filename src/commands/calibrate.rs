@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use drivers::msg::{DiagnosticArray, Image, RosMessage, TfMessage};
+use drivers::msg::{DiagnosticArray, Image, RosMessage};
 use drivers::recorder::{Recorded, Recorder};
 use nalgebra::Isometry3;
 use tokio::sync::watch;
@@ -23,7 +23,7 @@ use crate::session::{Session, SessionOutcome};
 
 pub use crate::commands::calibrate_more::MoreCalibration;
 use crate::commands::calibrate_more::{finish_more, report_lines, write_cameras_json};
-use crate::commands::session_start::{finish_bag, report_head, start, Done, Started};
+use crate::commands::session_start::{finish_bag, record_tf, report_head, start, Done, Started};
 pub use crate::commands::session_start::{
     recorded_frame_topics, recorded_topics, CalibrateOptions,
 };
@@ -154,6 +154,8 @@ pub async fn calibrate_cell(
     let result = outcome.result.clone();
     let why = cfg.session.gates.check(&result, previous.as_ref());
     let mut warnings = Vec::new();
+    // The drivers' /tf_static, read once for every camera's result.
+    let mut statics = None;
     if why.is_empty() {
         if let Err(e) = outputs::write_result(&dir, &result, &tag) {
             drop(recorder);
@@ -162,20 +164,12 @@ pub async fn calibrate_cell(
                 source: Box::new(e),
             });
         }
-        let statics = cell.statics(cfg.cell.tf_wait()).await?;
+        let read = cell.statics(cfg.cell.tf_wait()).await?;
         let t = cell
-            .publish_result(&result, &cfg.cell.camera_link, &statics)
+            .publish_result(&result, &cfg.cell.camera_link, &read)
             .await?;
-        if let Some(r) = &recorder {
-            let _ = r.write(
-                "/tf_static",
-                TfMessage::TYPE_NAME,
-                &TfMessage {
-                    transforms: vec![t.clone()],
-                }
-                .encode(),
-            );
-        }
+        statics = Some(read);
+        record_tf(recorder.as_ref(), &t);
         progress("result written and published on /tf_static");
         let note = format!(
             "Hydra calibration {tag}: {} -> {} as published on /tf_static",
@@ -203,22 +197,18 @@ pub async fn calibrate_cell(
         &tag,
         &outcome.more,
         &truths,
+        statics,
         recorder.as_ref(),
         &mut warnings,
     )
     .await;
     for m in &more {
-        match (&m.result, m.rejected_because.is_empty()) {
-            (Err(e), _) => progress(&format!("camera `{}`: no result: {e}", m.name)),
-            (Ok(_), true) => progress(&format!(
+        match m.refused() {
+            None => progress(&format!(
                 "camera `{}`: result written and published on /tf_static",
                 m.name
             )),
-            (Ok(_), false) => progress(&format!(
-                "camera `{}`: refused: {}",
-                m.name,
-                m.rejected_because.join("; ")
-            )),
+            Some(why) => progress(&format!("camera `{}`: {why}", m.name)),
         }
     }
     // The overlays, rendered once: published, recorded and written as PNGs.
@@ -383,15 +373,7 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         let mut refused: Vec<String> = Vec::new();
         for m in &out.more {
             print_more(m, &out.result, out.truth.as_ref());
-            match &m.result {
-                Err(e) => refused.push(format!("camera `{}`: no result: {e}", m.name)),
-                Ok(_) if !m.rejected_because.is_empty() => refused.push(format!(
-                    "camera `{}`: {}",
-                    m.name,
-                    m.rejected_because.join("; ")
-                )),
-                Ok(_) => {}
-            }
+            refused.extend(m.refused().map(|why| format!("camera `{}`: {why}", m.name)));
         }
         println!("outputs in {}", out.dir.display());
         println!("report: {}", out.dir.join("report.md").display());

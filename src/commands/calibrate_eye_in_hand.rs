@@ -4,14 +4,13 @@
 //! written (atomically, the previous one kept), published on /tf_static as link -> camera, and
 //! a report.
 
-use drivers::msg::{RosMessage, TfMessage};
 use drivers::TransformSink;
 use nalgebra::Isometry3;
 use tokio::sync::watch;
 
 use crate::commands::pipeline;
 use crate::commands::session_start::{
-    finish_bag, report_head, start, CalibrateOptions, Done, Started,
+    finish_bag, record_tf, report_head, start, CalibrateOptions, Done, Started,
 };
 use crate::config::Config;
 use crate::error::HydraError;
@@ -100,12 +99,7 @@ pub async fn calibrate_on_link(
             drivers::msg::Time::now(),
         );
         cell.tf.publish_static(std::slice::from_ref(&t)).await?;
-        if let Some(r) = &recorder {
-            let msg = TfMessage {
-                transforms: vec![t.clone()],
-            };
-            let _ = r.write("/tf_static", TfMessage::TYPE_NAME, &msg.encode());
-        }
+        record_tf(recorder.as_ref(), &t);
         progress(&format!(
             "result written and published on /tf_static ({} -> {})",
             t.header.frame_id, t.child_frame_id

@@ -7,12 +7,13 @@
 
 use std::path::{Path, PathBuf};
 
-use drivers::msg::{RosMessage, TfMessage, TransformStamped};
+use drivers::msg::TransformStamped;
 use drivers::recorder::Recorder;
 use nalgebra::Isometry3;
 use serde::Serialize;
 
 use crate::cell::LiveCell;
+use crate::commands::session_start::record_tf;
 use crate::config::Config;
 use crate::error::HydraError;
 use crate::outputs;
@@ -56,6 +57,25 @@ struct CameraEntry<'a> {
     truth_error: Option<(f64, f64)>,
 }
 
+impl MoreCalibration {
+    /// Its state for `cameras.json` (`published`, `refused`, `no result`) and why.
+    fn state(&self) -> (&'static str, Vec<String>) {
+        match &self.result {
+            Err(e) => ("no result", vec![e.clone()]),
+            Ok(_) if self.rejected_because.is_empty() => ("published", Vec::new()),
+            Ok(_) => ("refused", self.rejected_because.clone()),
+        }
+    }
+
+    /// Why it was not published, for people (none: written and published).
+    pub fn refused(&self) -> Option<String> {
+        match self.state() {
+            ("published", _) => None,
+            (state, why) => Some(format!("{state}: {}", why.join("; "))),
+        }
+    }
+}
+
 /// Gates, writes and publishes every further camera's result; failures to write or publish
 /// one camera's outputs are `warnings`, never lose another's result.
 #[allow(clippy::too_many_arguments)]
@@ -66,20 +86,22 @@ pub async fn finish_more(
     tag: &str,
     more: &[MoreOutcome],
     truths: &[(String, Isometry3<f64>)],
+    statics: Option<Vec<TransformStamped>>,
     recorder: Option<&Recorder>,
     warnings: &mut Vec<String>,
 ) -> Vec<MoreCalibration> {
     let mut out = Vec::new();
-    let statics = if more.is_empty() {
-        Vec::new()
-    } else {
-        match cell.statics(cfg.cell.tf_wait()).await {
+    // The drivers' /tf_static as the first camera's publication read it, else read here.
+    let statics = match statics {
+        Some(s) => s,
+        None if more.is_empty() => Vec::new(),
+        None => match cell.statics(cfg.cell.tf_wait()).await {
             Ok(s) => s,
             Err(e) => {
                 warnings.push(format!("the drivers' /tf_static not read: {e}"));
                 Vec::new()
             }
-        }
+        },
     };
     for m in more {
         let cam = cfg.cameras.iter().find(|c| c.name == m.name);
@@ -109,16 +131,7 @@ pub async fn finish_more(
                         let link = cam.map(|c| c.camera_link()).unwrap_or_default();
                         match cell.publish_result(r, &link, &statics).await {
                             Ok(t) => {
-                                if let Some(rec) = recorder {
-                                    let _ = rec.write(
-                                        "/tf_static",
-                                        TfMessage::TYPE_NAME,
-                                        &TfMessage {
-                                            transforms: vec![t.clone()],
-                                        }
-                                        .encode(),
-                                    );
-                                }
+                                record_tf(recorder, &t);
                                 let note = format!(
                                     "Hydra calibration {tag}, camera `{}`: {} -> {} as published on /tf_static",
                                     m.name, t.header.frame_id, t.child_frame_id
@@ -187,11 +200,7 @@ pub fn write_cameras_json(
     };
     let mut list = vec![entry("camera")];
     for m in more {
-        let (state, why) = match &m.result {
-            Err(e) => ("no result", vec![e.clone()]),
-            Ok(_) if m.rejected_because.is_empty() => ("published", Vec::new()),
-            Ok(_) => ("refused", m.rejected_because.clone()),
-        };
+        let (state, why) = m.state();
         let r = m.result.as_ref().ok();
         list.push(CameraEntry {
             name: &m.name,

@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use drivers::msg::{RosMessage, TfMessage, Time};
+use drivers::msg::{RosMessage, TfMessage, Time, TransformStamped};
 use drivers::recorder::Recorder;
 
 use crate::cell::LiveCell;
@@ -191,6 +191,16 @@ pub async fn start(
         bag,
         recorder,
     })
+}
+
+/// Writes a transform just published on /tf_static into the session bag, when one records.
+pub fn record_tf(recorder: Option<&Recorder>, t: &TransformStamped) {
+    if let Some(r) = recorder {
+        let msg = TfMessage {
+            transforms: vec![t.clone()],
+        };
+        let _ = r.write("/tf_static", TfMessage::TYPE_NAME, &msg.encode());
+    }
 }
 
 /// Finishes the session bag: its path when it was kept, else why not in `warnings`.

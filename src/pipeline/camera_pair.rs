@@ -6,26 +6,22 @@
 //! from the two results) says by how much the scene would move the camera-to-camera transform,
 //! where the shared surface determines it.
 
-use nalgebra::{Isometry3, Point3, SymmetricEigen};
+use nalgebra::Isometry3;
 use serde::Serialize;
 
-use crate::observe::normals::points_with_normals;
 use crate::pipeline::decode::DecodedFrame;
+use crate::pipeline::eye_in_hand::view_points;
 use crate::register::kdtree::KdTree;
 use crate::register::multiview::{voxel_surface, Surface};
-use crate::register::objective::{jacobian_row, residual, NormalEquations};
-use crate::register::pairwise::{register_pair, PairParams};
-use crate::register::robust::{huber_weight, mad_sigma, HUBER_K};
+use crate::register::pairwise::{normal_equations, register_pair, PairParams};
 
 /// Cubes the views are thinned to (m): the first camera's surface, the second's points.
 const TARGET_VOXEL: f64 = 0.01;
 const SOURCE_VOXEL: f64 = 0.015;
-/// A pixel whose neighbour's depth differs by more than this fraction has no normal.
-const MAX_JUMP: f64 = 0.02;
-/// About this many pixels per view become points.
-const POINTS_PER_VIEW: usize = 80_000;
 /// Matches farther apart are not the same surface (m).
 const MAX_DISTANCE: f64 = 0.03;
+/// The robust scale of the distances at the two results never goes below this (m).
+const SIGMA_FLOOR: f64 = 1e-4;
 /// Below this many matched points the views do not overlap.
 const MIN_MATCHES: usize = 200;
 /// Smallest over largest eigenvalue of the overlap's normal equations below which the shared
@@ -75,54 +71,8 @@ impl PairCheck {
 
 /// A frame's points with normals (camera frame), thinned to cubes of `voxel`.
 fn surface(f: &DecodedFrame, voxel: f64) -> Surface {
-    let (w, h) = (f.depth.width, f.depth.height);
-    let step = (((w * h) as f64 / POINTS_PER_VIEW as f64).sqrt().floor() as usize).max(1);
-    let (p, n) = points_with_normals(&f.depth, &f.intrinsics, step, MAX_JUMP);
+    let (p, n) = view_points(f);
     voxel_surface(&p, &n, voxel)
-}
-
-/// Matches of `source` mapped by `b` on `target`, their residuals, robust scale and normal
-/// equations.
-fn overlap_at(
-    source: &[Point3<f64>],
-    target: &Surface,
-    tree: &KdTree,
-    b: &Isometry3<f64>,
-) -> (usize, f64, NormalEquations) {
-    let matches: Vec<(Point3<f64>, usize)> = source
-        .iter()
-        .filter_map(|o| {
-            tree.nearest_within(&(b * o), MAX_DISTANCE)
-                .map(|(i, _)| (*o, i))
-        })
-        .collect();
-    let r: Vec<f64> = matches
-        .iter()
-        .map(|(o, i)| residual(b, o, &target.0[*i], &target.1[*i]))
-        .collect();
-    let sigma = mad_sigma(&r, 1e-4);
-    let mut ne = NormalEquations::default();
-    for ((o, i), &ri) in matches.iter().zip(&r) {
-        ne.add(
-            &jacobian_row(&b.rotation, o, &target.1[*i]),
-            ri,
-            huber_weight(ri, HUBER_K * sigma),
-        );
-    }
-    (matches.len(), sigma, ne)
-}
-
-/// Smallest over largest eigenvalue of `ne`'s 6x6 matrix (0 when it is empty).
-fn conditioning(ne: &NormalEquations) -> f64 {
-    let e = SymmetricEigen::new(ne.h).eigenvalues;
-    let (lo, hi) = e
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
-    if hi > 0.0 && lo.is_finite() {
-        (lo / hi).max(0.0)
-    } else {
-        0.0
-    }
 }
 
 /// The further camera (`this`: its frame at a pose and its result T_base_camera) against the
@@ -138,11 +88,11 @@ pub fn check(
     }
     let tree = KdTree::new(&target.0);
     let b0 = first.1.inverse() * this.1;
-    let (n, sigma, ne) = overlap_at(&source, &target, &tree, &b0);
+    let (n, sigma, ne) = normal_equations(&source, &target, &tree, &b0, MAX_DISTANCE, SIGMA_FLOOR);
     if n < MIN_MATCHES {
         return None;
     }
-    let cond = conditioning(&ne);
+    let cond = ne.conditioning();
     let fit = register_pair(
         &source,
         &target,

@@ -30,6 +30,14 @@ const MAX_JUMP: f64 = 0.02;
 /// Points this close to the robot's surface, posed at the estimate, are the robot's (m).
 const ROBOT_MARGIN: f64 = 0.02;
 
+/// A frame's points with normals in the camera frame, about `POINTS_PER_VIEW` of them (every
+/// k-th row and column), none across a depth jump of more than `MAX_JUMP`.
+pub fn view_points(f: &DecodedFrame) -> (Vec<Point3<f64>>, Vec<Vector3<f64>>) {
+    let (w, h) = (f.depth.width, f.depth.height);
+    let step = (((w * h) as f64 / POINTS_PER_VIEW as f64).sqrt().floor() as usize).max(1);
+    points_with_normals(&f.depth, &f.intrinsics, step, MAX_JUMP)
+}
+
 /// Each frame's view: points with normals in the camera frame within the depth range, at the
 /// link's pose.
 pub fn views(frames: &[DecodedFrame], links: &[Isometry3<f64>], z_range: (f64, f64)) -> Vec<View> {
@@ -37,9 +45,7 @@ pub fn views(frames: &[DecodedFrame], links: &[Isometry3<f64>], z_range: (f64, f
         .par_iter()
         .zip(links)
         .map(|(f, link)| {
-            let (w, h) = (f.depth.width, f.depth.height);
-            let step = (((w * h) as f64 / POINTS_PER_VIEW as f64).sqrt().floor() as usize).max(1);
-            let (pts, nrm) = points_with_normals(&f.depth, &f.intrinsics, step, MAX_JUMP);
+            let (pts, nrm) = view_points(f);
             let (points, normals) = pts
                 .into_iter()
                 .zip(nrm)

@@ -212,17 +212,13 @@ pub fn refine_eye_in_hand(
     let (iterations, sigma, matches, ne, per_view, clusters, at) =
         last.expect("at least one iteration ran");
     let covariance = covariance(&ne, &per_view, &clusters, sigma, &at);
-    // The conditioning of the last step's normal equations, once.
-    let e = ne.h.symmetric_eigen().eigenvalues;
-    let (lo, hi) = e
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
     Ok(MultiViewFit {
         x,
         iterations,
         sigma,
         matches,
-        conditioning: lo.max(0.0) / hi.max(1e-300),
+        // The conditioning of the last step's normal equations, once.
+        conditioning: ne.conditioning(),
         covariance,
     })
 }

@@ -59,6 +59,16 @@ impl NormalEquations {
             .map(|c| c.solve(&self.g))
     }
 
+    /// Smallest over largest eigenvalue of H (0 when H is zero): near 0 when the rows leave a
+    /// direction of δ free.
+    pub fn conditioning(&self) -> f64 {
+        let e = self.h.symmetric_eigen().eigenvalues;
+        let (lo, hi) = e
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+        lo.max(0.0) / hi.max(1e-300)
+    }
+
     /// δ with a tiny Levenberg damping (relative to the trace), so a rank-deficient H cannot
     /// blow up.
     pub fn solve(&self) -> Option<Vector6<f64>> {

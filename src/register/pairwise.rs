@@ -45,6 +45,37 @@ pub struct PairFit {
     pub overlap: f64,
 }
 
+/// `source` mapped by `b` and matched to the nearest point of `target` within
+/// `max_distance`: how many matched, the robust (MAD, at least `sigma_floor`) scale of their
+/// point-to-plane residuals, and their Huber-weighted normal equations in B.
+pub fn normal_equations(
+    source: &[Point3<f64>],
+    target: &Surface,
+    tree: &KdTree,
+    b: &Isometry3<f64>,
+    max_distance: f64,
+    sigma_floor: f64,
+) -> (usize, f64, NormalEquations) {
+    let matches: Vec<(Point3<f64>, usize)> = source
+        .iter()
+        .filter_map(|o| {
+            tree.nearest_within(&(b * o), max_distance)
+                .map(|(i, _)| (*o, i))
+        })
+        .collect();
+    let r: Vec<f64> = matches
+        .iter()
+        .map(|(o, i)| residual(b, o, &target.0[*i], &target.1[*i]))
+        .collect();
+    let sigma = mad_sigma(&r, sigma_floor);
+    let mut ne = NormalEquations::default();
+    for ((o, i), &ri) in matches.iter().zip(&r) {
+        let a = jacobian_row(&b.rotation, o, &target.1[*i]);
+        ne.add(&a, ri, huber_weight(ri, HUBER_K * sigma));
+    }
+    (matches.len(), sigma, ne)
+}
+
 /// B registering `source` (view j's points) to `target` (view k's points with normals, and
 /// its tree) from `b0`, or `None` when nothing overlaps within `max_distance`.
 pub fn register_pair(
@@ -57,29 +88,14 @@ pub fn register_pair(
     let mut b = *b0;
     let mut last = None;
     for it in 1..=p.max_iterations.max(1) {
-        let matches: Vec<(Point3<f64>, usize)> = source
-            .iter()
-            .filter_map(|o| {
-                tree.nearest_within(&(b * o), p.max_distance)
-                    .map(|(i, _)| (*o, i))
-            })
-            .collect();
-        if matches.len() < 6 {
+        let (matched, sigma, ne) =
+            normal_equations(source, target, tree, &b, p.max_distance, p.sigma_floor);
+        if matched < 6 {
             return None;
-        }
-        let r: Vec<f64> = matches
-            .iter()
-            .map(|(o, i)| residual(&b, o, &target.0[*i], &target.1[*i]))
-            .collect();
-        let sigma = mad_sigma(&r, p.sigma_floor);
-        let mut ne = NormalEquations::default();
-        for ((o, i), &ri) in matches.iter().zip(&r) {
-            let a = jacobian_row(&b.rotation, o, &target.1[*i]);
-            ne.add(&a, ri, huber_weight(ri, HUBER_K * sigma));
         }
         let delta = ne.solve()?;
         b *= exp_se3(&delta);
-        last = Some((it, sigma, matches.len()));
+        last = Some((it, sigma, matched));
         if delta.norm() < p.tolerance {
             break;
         }

@@ -119,6 +119,35 @@ struct Captured {
 }
 
 impl Captured {
+    fn new(source: String) -> Self {
+        Self {
+            rec: Recording {
+                source,
+                captures: Vec::new(),
+                skipped: Vec::new(),
+            },
+            frames: Vec::new(),
+        }
+    }
+
+    fn push(&mut self, (c, d): (Capture, DecodedFrame)) {
+        self.rec.captures.push(c);
+        self.frames.push(d);
+    }
+
+    /// Keeps one capture of every camera (`first` for `got`, `more` in `more_got`'s order).
+    fn push_all(
+        got: &mut Captured,
+        more_got: &mut [Captured],
+        first: (Capture, DecodedFrame),
+        more: Vec<(Capture, DecodedFrame)>,
+    ) {
+        got.push(first);
+        for (g, m) in more_got.iter_mut().zip(more) {
+            g.push(m);
+        }
+    }
+
     fn calibrate(
         &self,
         s: &Settings,
@@ -364,14 +393,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         if let Err(r) = self.planner.check_pose(&start) {
             return Err(Abort::UnsafeStart(r.to_string()).into());
         }
-        let mut got = Captured {
-            rec: Recording {
-                source: "live session".into(),
-                captures: Vec::new(),
-                skipped: Vec::new(),
-            },
-            frames: Vec::new(),
-        };
+        let mut got = Captured::new("live session".into());
         let mut visited = vec![start.clone()];
         let mut sent = Vec::new();
         let mut travel = 0.0;
@@ -380,27 +402,15 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let mut more_got: Vec<Captured> = self
             .more_cameras
             .iter()
-            .map(|(name, _)| Captured {
-                rec: Recording {
-                    source: format!("live session, camera `{name}`"),
-                    captures: Vec::new(),
-                    skipped: Vec::new(),
-                },
-                frames: Vec::new(),
-            })
+            .map(|(name, _)| Captured::new(format!("live session, camera `{name}`")))
             .collect();
         // Each further camera's latest estimate, for the seen room.
         let mut more_estimates: Vec<Option<CalibrationResult>> = vec![None; more_got.len()];
         // The configuration the robot is already in counts.
-        let ((c, d), more) = self.capture_all(0).await?;
+        let (first, more) = self.capture_all(0).await?;
         // The camera as planning sees it.
-        let camera = d.intrinsics.clone();
-        got.rec.captures.push(c);
-        got.frames.push(d);
-        for (g, (c, d)) in more_got.iter_mut().zip(more) {
-            g.rec.captures.push(c);
-            g.frames.push(d);
-        }
+        let camera = first.1.intrinsics.clone();
+        Captured::push_all(&mut got, &mut more_got, first, more);
         progress("captured the start pose");
         if let Some(t) = self.prior {
             // Placed with the prior, which the camera may have moved away from: kept off more.
@@ -458,13 +468,8 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 .await?;
             sent.push(pick.q.clone());
             visited.push(pick.q.clone());
-            let ((c, d), more) = self.capture_all(got.rec.captures.len()).await?;
-            got.rec.captures.push(c);
-            got.frames.push(d);
-            for (g, (c, d)) in more_got.iter_mut().zip(more) {
-                g.rec.captures.push(c);
-                g.frames.push(d);
-            }
+            let (first, more) = self.capture_all(got.rec.captures.len()).await?;
+            Captured::push_all(&mut got, &mut more_got, first, more);
             let n = got.rec.captures.len();
             progress(&format!("captured pose {n}"));
             if n >= 3 {

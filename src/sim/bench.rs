@@ -6,7 +6,7 @@
 
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Point3};
+use nalgebra::{Isometry3, Matrix6, Point3};
 use serde::Serialize;
 
 use crate::error::HydraError;
@@ -149,6 +149,39 @@ pub fn percentile(v: &[f64], p: f64) -> f64 {
         Some(next) => v[i] + f * (next - v[i]),
         None => v[i],
     }
+}
+
+/// How far `est` is from `truth` (mm, deg: the norms of the translation's difference and of
+/// the rotation est·truth⁻¹ as a rotation vector), and whether 3 stddev of `covariance`
+/// (rotation rad², then translation m²) cover the error on all six axes.
+pub(crate) fn scored(
+    est: &Isometry3<f64>,
+    truth: &Isometry3<f64>,
+    covariance: &Matrix6<f64>,
+) -> (f64, f64, bool) {
+    let dt = (est.translation.vector - truth.translation.vector) * 1e3;
+    let dr = (est.rotation * truth.rotation.inverse()).scaled_axis();
+    let sd = |i: usize| covariance[(i, i)].max(0.0).sqrt();
+    let covered =
+        (0..3).all(|a| dt[a].abs() <= 3.0 * sd(3 + a) * 1e3 && dr[a].abs() <= 3.0 * sd(a));
+    (dt.norm(), dr.norm().to_degrees(), covered)
+}
+
+/// What the protocol's table says of cells the simulator could make no session of
+/// (robot, camera, the cell's index, why); `cell` names the index (a camera pose, a mount).
+pub(crate) fn skipped_lines(
+    skipped: &[(String, CameraModel, usize, String)],
+    cell: &str,
+) -> String {
+    skipped
+        .iter()
+        .map(|(robot, camera, k, why)| {
+            format!(
+                "{robot} {} {cell} {k}: no session ({why}); not in the rows\n",
+                camera.name()
+            )
+        })
+        .collect()
 }
 
 /// A `[bench]` robot's URDF tree.
@@ -348,12 +381,7 @@ pub fn run(
                         let model = model_errors(&reg, &cell);
                         let solve_seconds = ts.elapsed().as_secs_f64();
                         let est = reg.transform;
-                        let dt = (est.translation.vector - truth.translation.vector) * 1e3;
-                        let dr = (est.rotation * truth.rotation.inverse()).scaled_axis();
-                        let sd = |i: usize| reg.covariance[(i, i)].max(0.0).sqrt();
-                        let covered = (0..3).all(|a| {
-                            dt[a].abs() <= 3.0 * sd(3 + a) * 1e3 && dr[a].abs() <= 3.0 * sd(a)
-                        });
+                        let (te, re, covered) = scored(&est, &truth, &reg.covariance);
                         let (mut px, mut mm, mut held) = (0.0, 0.0, 0);
                         for (i, q) in qs.iter().enumerate() {
                             if subset.contains(&i) {
@@ -375,7 +403,6 @@ pub fn run(
                             held += 1;
                         }
                         let held = held.max(1) as f64;
-                        let (te, re) = (dt.norm(), dr.norm().to_degrees());
                         runs.push(Run {
                             robot: br.name.clone(),
                             camera,

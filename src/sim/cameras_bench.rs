@@ -20,7 +20,7 @@ use crate::pipeline::DecodedFrame;
 use crate::register::{register_with, Configuration, Registration};
 use crate::rng::{stream, Rng};
 use crate::session::gates::Gates;
-use crate::sim::bench::{for_each_cell, groups, median, BenchSections};
+use crate::sim::bench::{for_each_cell, groups, median, scored, skipped_lines, BenchSections};
 use crate::sim::cell::{draw_more_cameras, random_configuration, Cell, T0};
 use crate::sim::job::errors;
 use crate::sim::protocol::BenchConfig;
@@ -148,17 +148,6 @@ fn planted(rng: &mut Rng) -> Isometry3<f64> {
     )
 }
 
-/// The error of a registration against `truth` and whether its stddev covers it.
-fn scored(reg: &Registration, truth: &Isometry3<f64>) -> (f64, f64, bool) {
-    let est = reg.transform;
-    let dt = (est.translation.vector - truth.translation.vector) * 1e3;
-    let dr = (est.rotation * truth.rotation.inverse()).scaled_axis();
-    let sd = |i: usize| reg.covariance[(i, i)].max(0.0).sqrt();
-    let covered =
-        (0..3).all(|a| dt[a].abs() <= 3.0 * sd(3 + a) * 1e3 && dr[a].abs() <= 3.0 * sd(a));
-    (dt.norm(), dr.norm().to_degrees(), covered)
-}
-
 pub fn run(
     c: &BenchSections,
     bench: &BenchConfig,
@@ -246,7 +235,7 @@ pub fn run(
                 let errs: Vec<Option<(f64, f64, bool)>> = regs
                     .iter()
                     .zip(&truths)
-                    .map(|(r, t)| r.as_ref().map(|r| scored(r, t)))
+                    .map(|(r, t)| r.as_ref().map(|r| scored(&r.transform, t, &r.covariance)))
                     .collect();
                 let mut pair_errors = Vec::new();
                 let mut pair_moves = Vec::new();
@@ -400,12 +389,7 @@ impl CamerasReport {
                 r.planted_refused_rate * 100.0,
             );
         }
-        for (robot, camera, pose, why) in &self.skipped {
-            s += &format!(
-                "{robot} {} pose {pose}: no session ({why}); not in the rows\n",
-                camera.name()
-            );
-        }
+        s += &skipped_lines(&self.skipped, "pose");
         s += &format!("total {:.0} s\n", self.total_seconds);
         s
     }

@@ -12,7 +12,7 @@ use serde::Serialize;
 use crate::error::HydraError;
 use crate::pipeline::eye_in_hand::{prepare, solve_views};
 use crate::register::multiview::View;
-use crate::sim::bench::{for_each_cell, groups, median, BenchSections};
+use crate::sim::bench::{for_each_cell, groups, median, scored, skipped_lines, BenchSections};
 use crate::sim::cell::{SimMount, T0};
 use crate::sim::job::errors;
 use crate::sim::protocol::BenchConfig;
@@ -132,12 +132,7 @@ pub fn run(
                         let est = fit.refined.x;
                         let (te, re) = errors(&est, &truth);
                         let classic = fit.classic.as_ref().ok().map(|c| errors(&c.x, &truth));
-                        let dt = (est.translation.vector - truth.translation.vector) * 1e3;
-                        let dr = (est.rotation * truth.rotation.inverse()).scaled_axis();
-                        let sd = |i: usize| fit.refined.covariance[(i, i)].max(0.0).sqrt();
-                        r.covered = Some((0..3).all(|a| {
-                            dt[a].abs() <= 3.0 * sd(3 + a) * 1e3 && dr[a].abs() <= 3.0 * sd(a)
-                        }));
+                        r.covered = Some(scored(&est, &truth, &fit.refined.covariance).2);
                         r.translation_error_mm = Some(te);
                         r.rotation_error_deg = Some(re);
                         r.classic_translation_error_mm = classic.map(|c| c.0);
@@ -232,12 +227,7 @@ impl EyeInHandReport {
                 r.median_solve_ms,
             );
         }
-        for (robot, camera, pose, why) in &self.skipped {
-            s += &format!(
-                "{robot} {} mount {pose}: no session ({why}); not in the rows\n",
-                camera.name()
-            );
-        }
+        s += &skipped_lines(&self.skipped, "mount");
         s += &format!("total {:.0} s\n", self.total_seconds);
         s
     }

@@ -26,6 +26,12 @@ pub fn result_path(dir: &Path) -> PathBuf {
 
 /// The current result in `dir`, if there is a readable one.
 pub fn previous(dir: &Path) -> Option<CalibrationResult> {
+    previous_of(dir)
+}
+
+/// The current result in `dir` read as a `T` (a fixed camera's or a camera on a link's),
+/// if there is a readable one of that kind.
+pub fn previous_of<T: serde::de::DeserializeOwned>(dir: &Path) -> Option<T> {
     let text = drivers::read_bounded(&result_path(dir), 16 << 20).ok()?;
     serde_json::from_slice(&text).ok()
 }
@@ -106,12 +112,12 @@ pub fn write_rejected(
     Ok(path)
 }
 
-/// The capture's colour image (or its depth as grey) with the robot's outline at `result`
-/// drawn in green.
+/// The capture's colour image (or its depth as grey) with the robot's outline seen from
+/// `t_base_camera` drawn in green.
 pub fn overlay(
     model: &RobotModel,
     c: &Capture,
-    result: &CalibrationResult,
+    t_base_camera: &nalgebra::Isometry3<f64>,
 ) -> Result<Image, HydraError> {
     let what = format!("configuration {}", c.index);
     let base = match &c.color {
@@ -126,15 +132,7 @@ pub fn overlay(
         .robot
         .joint_values(&c.joints.name, &c.joints.position, &what)?;
     let (w, h) = (rgb.width, rgb.height);
-    let ids = link_ids(
-        &model.robot,
-        &model.meshes,
-        &q,
-        &result.transform(),
-        &k,
-        w,
-        h,
-    );
+    let ids = link_ids(&model.robot, &model.meshes, &q, t_base_camera, &k, w, h);
     let mut data = rgb.data;
     for y in 0..h {
         for x in 0..w {
@@ -208,7 +206,9 @@ pub fn overlays(
     caps: &[Capture],
     r: &CalibrationResult,
 ) -> Result<Vec<Image>, HydraError> {
-    caps.iter().map(|c| overlay(model, c, r)).collect()
+    caps.iter()
+        .map(|c| overlay(model, c, &r.transform()))
+        .collect()
 }
 
 /// Overlay PNGs `overlay_<index>.png` in `dir`, `images` being `caps`' overlays.

@@ -71,14 +71,27 @@ impl LiveCell {
         camera_link: &str,
         statics: &[TransformStamped],
     ) -> Result<TransformStamped, HydraError> {
-        let t = result_transform(
+        self.publish_transform(
             &r.transform(),
             &r.parent_frame,
             &r.child_frame,
             camera_link,
             statics,
-            Time::now(),
-        );
+        )
+        .await
+    }
+
+    /// Publishes `t` (`parent` -> `child`, `child` the camera's optical frame) on /tf_static
+    /// as `parent` -> `camera_link`, composed as `publish_result` does.
+    pub async fn publish_transform(
+        &self,
+        t: &nalgebra::Isometry3<f64>,
+        parent: &str,
+        child: &str,
+        camera_link: &str,
+        statics: &[TransformStamped],
+    ) -> Result<TransformStamped, HydraError> {
+        let t = result_transform(t, parent, child, camera_link, statics, Time::now());
         self.tf.publish_static(std::slice::from_ref(&t)).await?;
         Ok(t)
     }

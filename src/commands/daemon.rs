@@ -27,16 +27,6 @@ pub fn sections(cfg: &Config) -> DaemonSections<'_> {
 
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
-    if let Some(link) = cfg.camera.mount.link() {
-        // Refused before anything connects: its drift check and recalibration are a fixed
-        // camera's (the robot seen from the camera), meaningless for a camera on the arm.
-        return Err(HydraError::Config {
-            path: a.common.config.clone(),
-            msg: format!(
-                "`camera.mount` = \"link:{link}\": the daemon watches fixed cameras only; calibrate a camera on the arm with `hydra calibrate` (or `hydra offline`)"
-            ),
-        });
-    }
     if !cfg.cameras.is_empty() {
         // Its drift check and recalibration watch one camera; a further camera left
         // unwatched while the daemon says the cell is calibrated would mislead.

@@ -9,7 +9,7 @@ use crate::daemon::drift::{
     background_points, projective_icp, robot_points, DriftCheck, DriftParams,
 };
 use crate::error::HydraError;
-use crate::observe::depth_of_camera;
+use crate::observe::{depth_of_camera, DepthMap};
 use crate::robot::RobotModel;
 use crate::segment::model_masks::link_ids;
 
@@ -50,18 +50,8 @@ impl Checker {
         q: &[f64],
         t: &Isometry3<f64>,
     ) -> Result<(), HydraError> {
-        let k = Intrinsics::from_camera_info(&frame.camera_info, "reference frame")?;
-        let depth = depth_of_camera(&frame.depth, &k, "reference frame")?;
-        let ids = link_ids(
-            &model.robot,
-            &model.meshes,
-            q,
-            t,
-            &k,
-            depth.width,
-            depth.height,
-        );
-        let exclude: Vec<bool> = ids.iter().map(|&i| i > 0).collect();
+        let (k, depth) = decode(frame, "reference frame")?;
+        let exclude = robot_pixels(model, q, t, &k, &depth);
         self.reference = Some(background_points(&depth, &k, &exclude, 16));
         Ok(())
     }
@@ -74,8 +64,7 @@ impl Checker {
         q: &[f64],
         t: &Isometry3<f64>,
     ) -> Result<(DriftCheck, Option<DriftCheck>), HydraError> {
-        let k = Intrinsics::from_camera_info(&frame.camera_info, "live frame")?;
-        let depth = depth_of_camera(&frame.depth, &k, "live frame")?;
+        let (k, depth) = decode(frame, "live frame")?;
         let poses = model.robot.link_poses(q);
         let s = &model.samples;
         let (mut p, mut n) = (Vec::new(), Vec::new());
@@ -91,4 +80,33 @@ impl Checker {
             .map(|r| projective_icp(r, &depth, &k, &self.params));
         Ok((robot, bg))
     }
+}
+
+/// A frame's intrinsics and depth (m), errors naming `what`.
+pub fn decode(frame: &RgbdFrame, what: &str) -> Result<(Intrinsics, DepthMap), HydraError> {
+    let k = Intrinsics::from_camera_info(&frame.camera_info, what)?;
+    let depth = depth_of_camera(&frame.depth, &k, what)?;
+    Ok((k, depth))
+}
+
+/// The pixels where the robot at joint values `q` is seen from `t_base_camera`.
+pub fn robot_pixels(
+    model: &RobotModel,
+    q: &[f64],
+    t_base_camera: &Isometry3<f64>,
+    k: &Intrinsics,
+    depth: &DepthMap,
+) -> Vec<bool> {
+    link_ids(
+        &model.robot,
+        &model.meshes,
+        q,
+        t_base_camera,
+        k,
+        depth.width,
+        depth.height,
+    )
+    .iter()
+    .map(|&i| i > 0)
+    .collect()
 }

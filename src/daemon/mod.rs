@@ -4,12 +4,17 @@
 //! recalibrates as the config allows: at once, once the robot has been idle, or only on
 //! request; with motion forbidden, from the configurations the robot passes through on its
 //! own. Status on a zenoh key, a trigger key for requests, systemd notify and watchdog,
-//! restart-safe state on disk, SIGTERM stops motion first.
+//! restart-safe state on disk, SIGTERM stops motion first. A camera on a link
+//! (`[camera] mount = "link:<name>"`) is checked against the scene it saw from earlier rest
+//! poses through the stored T_link_camera (`scene`), and recalibrated by an eye-in-hand
+//! session or from the robot's own rest poses.
 
 pub mod check;
 pub mod drift;
+pub mod held;
 pub mod monitor;
 pub mod operators;
+pub mod scene;
 pub mod service;
 pub mod settings;
 pub mod status;

@@ -18,15 +18,18 @@ use crate::cell::ros_outputs::RosOutputs;
 use crate::cell::{LiveCell, Topics};
 use crate::config::input::RobotConfig;
 use crate::daemon::check::Checker;
+use crate::daemon::held::Held;
 use crate::daemon::monitor::Monitor;
+use crate::daemon::scene::SceneChecker;
 use crate::daemon::settings::{DaemonConfig, Policy};
 use crate::daemon::status::{DaemonState, Shared, Status};
 use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs;
+use crate::pipeline::eye_in_hand::{calibrate_eye_in_hand, mount_link};
 use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
 use crate::plan::{PlanConfig, Planner};
-use crate::report::{write_atomic, CalibrationResult};
+use crate::report::write_atomic;
 use crate::robot::RobotModel;
 use crate::session::{stopped, Session, SessionConfig, Stop};
 
@@ -132,21 +135,21 @@ fn capture_of(index: usize, frame: &RgbdFrame, js: &JointState) -> Capture {
     }
 }
 
-/// The overlay of a checked frame at the current result, at most every `OVERLAY_EVERY`
-/// (rendering it costs a model render per frame).
+/// The overlay of a checked frame seen from `camera` (the current result at the frame's
+/// joint state), at most every `OVERLAY_EVERY` (rendering it costs a model render per frame).
 fn show_overlay(
     ros: &Arc<RosOutputs>,
     model: &RobotModel,
     at: &mut Option<Instant>,
     frame: &RgbdFrame,
     js: &JointState,
-    r: &CalibrationResult,
+    camera: &nalgebra::Isometry3<f64>,
 ) {
     if !ros.wants_overlay() || at.is_some_and(|t| t.elapsed() < OVERLAY_EVERY) {
         return;
     }
     *at = Some(Instant::now());
-    match outputs::overlay(model, &capture_of(0, frame, js), r) {
+    match outputs::overlay(model, &capture_of(0, frame, js), camera) {
         Ok(img) => {
             let ros = ros.clone();
             tokio::spawn(async move {
@@ -186,9 +189,13 @@ struct Daemon<'a, F: FnMut(&Status)> {
     state_path: PathBuf,
     /// The state last written to the state file.
     written: Option<DaemonState>,
-    current: Option<CalibrationResult>,
+    /// `[camera] mount = "link:<name>"`: the link and its index in the robot.
+    link: Option<(String, usize)>,
+    current: Option<Held>,
     monitor: Monitor,
     checker: Checker,
+    /// A camera on a link: the scene it saw, for its drift check.
+    scene: SceneChecker,
     /// A recalibration is owed (the camera moved, a request, or nothing stored).
     pending: bool,
     /// A request is being served (with motion forbidden, once enough rest poses are in).
@@ -202,7 +209,7 @@ struct Daemon<'a, F: FnMut(&Status)> {
     /// When the last overlay was published.
     overlay_at: Option<Instant>,
     /// A recalibration that passed the gates but could not be written yet (retried).
-    unsaved: Option<CalibrationResult>,
+    unsaved: Option<Held>,
     notifier: Notifier,
     heartbeat: Heartbeat,
     stop: watch::Receiver<bool>,
@@ -269,17 +276,24 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             None => None,
         };
         let statics = cell.statics(c.topics.cell.tf_wait()).await?;
-        let current = outputs::previous(dir);
+        let link = match c.pipeline.camera.mount.link() {
+            Some(l) => Some((l.to_string(), mount_link(model, l)?)),
+            None => None,
+        };
+        let current = Held::read(dir, link.as_ref().map(|(l, i)| (l.as_str(), *i)));
         if let Some(r) = &current {
-            cell.publish_result(r, &c.topics.cell.camera_link, &statics)
-                .await?;
+            publish(&cell, r, &c.topics.cell.camera_link, &statics).await?;
             shared.set_result(outputs::result_path(dir), r);
             shared.set(DaemonState::Calibrated, "published the stored calibration");
         } else {
             shared.set(DaemonState::Uncalibrated, "no stored calibration");
         }
         let mut monitor = Monitor::new(d.window, d.trigger, d.threshold_mm);
-        monitor.background_threshold_mm = d.background_threshold_mm;
+        // A camera on a link has no fixed background: its scene check takes that place.
+        monitor.background_threshold_mm = match link {
+            None => d.background_threshold_mm,
+            Some(_) => d.scene_threshold_mm,
+        };
         // A restart never moves the arm on what was pending before it: that waits for a new
         // detection or request, as does a first calibration.
         if current.is_some() && restored.as_ref().is_some_and(|s| s.state.pending()) {
@@ -304,9 +318,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             dir: dir.to_path_buf(),
             state_path,
             written: None,
+            link,
             current,
             monitor,
             checker: Checker::new(model, d.min_matches),
+            scene: SceneChecker::new(crate::daemon::drift::DriftParams {
+                min_matches: d.min_matches,
+                ..Default::default()
+            }),
             pending: false,
             wanted: false,
             retry_at: None,
@@ -489,18 +508,28 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let (Some(r), Some(q)) = (&self.current, q) else {
             return Ok(());
         };
-        let t = r.transform();
-        if !self.checker.has_reference() {
-            self.checker.set_reference(self.model, frame, &q, &t)?;
-        }
-        let (rc, bc) = self.checker.check(self.model, frame, &q, &t)?;
+        let t = r.camera_pose(self.model, &q);
+        let (rc, bc) = match r {
+            Held::Fixed(_) => {
+                if !self.checker.has_reference() {
+                    self.checker.set_reference(self.model, frame, &q, &t)?;
+                }
+                self.checker.check(self.model, frame, &q, &t)?
+            }
+            // On a link: the robot's parts in view (where there are any), and the scene seen
+            // from earlier rest poses in place of a fixed background.
+            Held::Link(..) => {
+                let (rc, _) = self.checker.check(self.model, frame, &q, &t)?;
+                (rc, self.scene.check(self.model, frame, &q, &t)?)
+            }
+        };
         show_overlay(
             &self.cell.ros,
             self.model,
             &mut self.overlay_at,
             frame,
             js,
-            r,
+            &t,
         );
         let was = self.monitor.moved;
         self.monitor
@@ -580,6 +609,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let s = self.shared.get();
         self.write_state(&s);
         self.announce(&s);
+        let link = self.link.clone();
         let result = if motion {
             let beat = self.heartbeat.clone();
             let session = Session {
@@ -592,33 +622,56 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 camera: &self.cell.camera,
                 more_cameras: &[],
                 stop: self.stop.clone(),
-                prior: self.current.as_ref().map(|r| r.transform()),
+                prior: self
+                    .current
+                    .as_ref()
+                    .and_then(Held::fixed)
+                    .map(|r| r.transform()),
                 seed: self.seed,
             };
-            session
-                .run(|m| {
-                    beat.beat();
-                    tracing::info!("{m}")
-                })
-                .await
-                .map(|o| o.result)
+            let progress = |m: &str| {
+                beat.beat();
+                tracing::info!("{m}")
+            };
+            match &link {
+                None => session.run(progress).await.map(|o| Held::Fixed(o.result)),
+                Some((l, i)) => session
+                    .run_eye_in_hand(l, progress)
+                    .await
+                    .map(|o| Held::Link(o.result, *i)),
+            }
         } else {
-            calibrate_recording(
-                &c.pipeline,
-                self.model,
-                &self.passive,
-                None,
-                self.seed,
-                Stages::new(),
-            )
+            match &link {
+                None => calibrate_recording(
+                    &c.pipeline,
+                    self.model,
+                    &self.passive,
+                    None,
+                    self.seed,
+                    Stages::new(),
+                )
+                .map(Held::Fixed),
+                Some((l, i)) => calibrate_eye_in_hand(
+                    &c.pipeline,
+                    self.model,
+                    &self.passive,
+                    None,
+                    l,
+                    Stages::new(),
+                )
+                .map(|r| Held::Link(r, *i)),
+            }
         };
         match result {
             Ok(r) => {
-                let why = c.session.gates.check(&r, None);
+                let why = match &r {
+                    Held::Fixed(f) => c.session.gates.check(f, None),
+                    Held::Link(e, _) => c.session.gates.check_eye_in_hand(e),
+                };
                 if why.is_empty() {
                     self.adopt(r).await;
                 } else {
-                    let kept = match outputs::write_rejected(&self.dir, &r, &why) {
+                    let kept = match r.write_rejected(&self.dir, &why) {
                         Ok(p) => format!("kept in {}", p.display()),
                         Err(e) => format!("not kept: {e}"),
                     };
@@ -667,9 +720,9 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     /// A recalibration that passed its gates: written (the previous one to history/), then
     /// published. If it cannot be written, the previous one stays on disk and published, the
     /// status says why, and the write is retried at the next step.
-    async fn adopt(&mut self, r: CalibrationResult) {
+    async fn adopt(&mut self, r: Held) {
         let tag = format!("{}", Time::now().nanos());
-        let path = match outputs::write_result(&self.dir, &r, &tag) {
+        let path = match r.write(&self.dir, &tag) {
             Ok(p) => p,
             Err(e) => {
                 self.shared.set(
@@ -689,13 +742,10 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         self.failures = 0;
         self.monitor.reset();
         self.checker.clear_reference();
+        self.scene.clear();
         let c = self.c;
         let r = self.current.as_ref().expect("just set");
-        match self
-            .cell
-            .publish_result(r, &c.topics.cell.camera_link, &self.statics)
-            .await
-        {
+        match publish(&self.cell, r, &c.topics.cell.camera_link, &self.statics).await {
             Ok(_) => self
                 .shared
                 .set(DaemonState::Calibrated, "recalibrated and published"),
@@ -726,4 +776,22 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             self.write_state(&s);
         }
     }
+}
+
+/// Publishes `r` on /tf_static as its parent -> `camera_link` (the base for a fixed camera,
+/// the link for a camera on one), composed with the driver's chain in `statics`.
+async fn publish(
+    cell: &LiveCell,
+    r: &Held,
+    camera_link: &str,
+    statics: &[TransformStamped],
+) -> Result<TransformStamped, HydraError> {
+    cell.publish_transform(
+        &r.transform(),
+        r.parent_frame(),
+        r.child_frame(),
+        camera_link,
+        statics,
+    )
+    .await
 }

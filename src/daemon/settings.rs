@@ -40,6 +40,9 @@ pub struct DaemonConfig {
     pub threshold_mm: f64,
     /// ... or, while the robot is hidden, of the static background's points (mm).
     pub background_threshold_mm: f64,
+    /// A camera on a link: a check is flagged above this RMS displacement of the scene seen
+    /// from earlier rest poses (mm; its main check, as the robot's is a fixed camera's).
+    pub scene_threshold_mm: f64,
     /// Matches a check needs to count.
     pub min_matches: usize,
     /// `immediately`, `when_idle` or `on_request`.
@@ -68,6 +71,7 @@ impl Default for DaemonConfig {
             trigger: 3,
             threshold_mm: 1.5,
             background_threshold_mm: 5.0,
+            scene_threshold_mm: 1.5,
             min_matches: 150,
             policy: Policy::Immediately,
             idle_seconds: 10.0,
@@ -94,9 +98,43 @@ impl DaemonConfig {
                 "`daemon.check_period` > 0 and 1 <= `trigger` <= `window` are needed".into(),
             );
         }
+        for (key, v) in [
+            ("threshold_mm", self.threshold_mm),
+            ("background_threshold_mm", self.background_threshold_mm),
+            ("scene_threshold_mm", self.scene_threshold_mm),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!(
+                    "`daemon.{key}` = {v}: a displacement above 0 mm is needed"
+                ));
+            }
+        }
         if let Some(o) = &self.operators {
             o.validate()?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thresholds_that_never_flag_are_refused() {
+        for bad in [f64::NAN, 0.0, -1.0, f64::INFINITY] {
+            let c = DaemonConfig {
+                scene_threshold_mm: bad,
+                ..Default::default()
+            };
+            let e = c.validate().unwrap_err();
+            assert!(e.contains("daemon.scene_threshold_mm"), "{e}");
+            let c = DaemonConfig {
+                threshold_mm: bad,
+                ..Default::default()
+            };
+            assert!(c.validate().unwrap_err().contains("daemon.threshold_mm"));
+        }
+        assert!(DaemonConfig::default().validate().is_ok());
     }
 }

@@ -8,7 +8,7 @@ use drivers::msg::Time;
 use serde::{Deserialize, Serialize};
 
 use crate::daemon::drift::DriftCheck;
-use crate::report::CalibrationResult;
+use crate::daemon::held::Held;
 
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -59,9 +59,12 @@ pub struct Status {
     /// When the current result was written (s since the epoch, the file's time).
     #[serde(default)]
     pub result_written: Option<f64>,
-    /// The camera frame the result places.
+    /// The camera frame the result places ...
     #[serde(default)]
     pub camera_frame: Option<String>,
+    /// ... in this frame (the robot's base, or the link a camera on the arm sits on).
+    #[serde(default)]
+    pub parent_frame: Option<String>,
     pub last_robot_check: Option<DriftCheck>,
     /// When the last drift check ran (s since the epoch).
     #[serde(default)]
@@ -137,7 +140,8 @@ impl Shared {
         f(&mut self.status.lock().expect("status lock"))
     }
 
-    pub fn set_result(&self, path: PathBuf, r: &CalibrationResult) {
+    pub fn set_result(&self, path: PathBuf, r: &Held) {
+        let (translation, quaternion, stddev) = r.numbers();
         let written = std::fs::metadata(&path)
             .and_then(|m| m.modified())
             .ok()
@@ -145,11 +149,12 @@ impl Shared {
             .map(|d| d.as_secs_f64());
         self.edit(|st| {
             st.result_written = written;
-            st.camera_frame = Some(r.child_frame.clone());
+            st.camera_frame = Some(r.child_frame().to_string());
+            st.parent_frame = Some(r.parent_frame().to_string());
             st.result = Some(path);
-            st.translation_m = Some(r.translation_m);
-            st.quaternion_xyzw = Some(r.quaternion_xyzw);
-            st.stddev_mm = Some(r.stddev_mm);
+            st.translation_m = Some(translation);
+            st.quaternion_xyzw = Some(quaternion);
+            st.stddev_mm = Some(stddev);
         })
     }
 }

@@ -2,13 +2,13 @@
 //! AX = XB estimate beside it, and how the views agreed.
 
 use nalgebra::Isometry3;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::register::eye_in_hand::EyeInHandFit;
 use crate::report::{isometry, matrix_rows, stddevs};
 
 /// Another estimate beside the answer, and how far it lies from it.
-#[derive(Clone, Debug, Serialize, PartialEq)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct OtherEstimate {
     pub translation_m: [f64; 3],
     pub quaternion_xyzw: [f64; 4],
@@ -28,7 +28,7 @@ impl OtherEstimate {
     }
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct EyeInHandResult {
     pub mount: String,
     pub parent_frame: String,
@@ -66,7 +66,7 @@ pub struct EyeInHandResult {
     pub stage_seconds: Vec<(String, f64)>,
     pub recording: String,
     /// Why the result was refused (empty: it was not).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub refused: Vec<String>,
 }
 

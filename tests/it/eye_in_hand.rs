@@ -244,7 +244,7 @@ async fn a_live_session_calibrates_the_flange_camera() {
 }
 
 /// A turn range no pose near the start can meet: the session refuses before the arm moves,
-/// saying how the candidates failed; the daemon refuses a camera on a link outright.
+/// saying how the candidates failed.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn no_pose_that_keeps_the_view_means_no_motion() {
     use hydra::commands::calibrate::CalibrateOptions;
@@ -265,16 +265,6 @@ async fn no_pose_that_keeps_the_view_means_no_motion() {
         .to_string();
     assert!(e.contains("turn too little"), "{e}");
     assert!(!dir.join("result.json").exists());
-
-    let config = root().join("config").join(format!(
-        "test-eye-in-hand-daemon-{}.toml",
-        std::process::id()
-    ));
-    std::fs::copy(root().join("config/sim_eye_in_hand.toml"), &config).unwrap();
-    let (ok, _, err) = hydra_cli(&["daemon", "--config", config.to_str().unwrap()]);
-    let _ = std::fs::remove_file(&config);
-    assert!(!ok);
-    assert!(err.contains("fixed cameras only"), "{err}");
 }
 
 /// Only one pair of views overlaps (the other views' surfaces moved 20 m away): AX = XB has
@@ -323,4 +313,407 @@ fn a_classic_without_an_answer_does_not_fail_the_solve() {
     let x = fit.refined.x;
     assert!(x.translation.vector.iter().all(|v| v.is_finite()));
     assert!(x.rotation.coords.iter().all(|v| v.is_finite()));
+}
+
+/// A stored T_link7_camera equal to `x` (the daemon starts calibrated), as `hydra calibrate`
+/// writes it.
+fn store_link_result(dir: &Path, x: &Isometry3<f64>) {
+    let m = x.to_homogeneous();
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|i| (0..4).map(|j| m[(i, j)]).collect())
+        .collect();
+    let q = x.rotation.quaternion();
+    let t = [x.translation.x, x.translation.y, x.translation.z];
+    let r = serde_json::json!({
+        "mount": "link:link7", "parent_frame": "link7",
+        "child_frame": "camera_color_optical_frame", "T_parent_child": rows,
+        "translation_m": t, "quaternion_xyzw": [q.i, q.j, q.k, q.w],
+        "stddev_mm": [0.1, 0.1, 0.1], "stddev_deg": [0.01, 0.01, 0.01],
+        "configurations_used": [0, 1, 2, 3, 4], "points": [], "robot_points_removed": 0,
+        "sigma_m": 0.001, "matches": 1000, "iterations": 10, "conditioning": 0.01,
+        "axis_spread_deg": 30.0, "classic": null, "classic_rotation_rms_deg": null,
+        "classic_translation_rms_m": null, "pairs_used": 0, "pairs_tried": 0,
+        "search": {"translation_m": t, "quaternion_xyzw": [q.i, q.j, q.k, q.w],
+                   "distance_mm": 0.0, "angle_deg": 0.0},
+        "stage_seconds": [], "recording": "test"
+    });
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(dir.join("result.json"), r.to_string()).unwrap();
+}
+
+type Log = std::sync::Arc<std::sync::Mutex<Vec<(tokio::time::Instant, hydra::daemon::Status)>>>;
+
+/// A simulated eye-in-hand cell served on loopback, `stored` written as its T_link7_camera,
+/// and a daemon watching it (`setup` edits the config first); after six conclusive scene
+/// checks.
+async fn watch_link(
+    name: &str,
+    seed: u64,
+    stored: impl FnOnce(&Isometry3<f64>) -> Isometry3<f64>,
+    setup: impl FnOnce(&mut Config),
+) -> (
+    hydra::cell::SimNode,
+    Config,
+    PathBuf,
+    tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
+    tokio::sync::watch::Sender<bool>,
+    Log,
+) {
+    use drivers::ros_zenoh::ZenohSettings;
+    use hydra::daemon::systemd::Notifier;
+    use std::time::Duration;
+    use tokio::time::Instant;
+    let dir = tmp(name);
+    let mut cfg = eye_in_hand_config();
+    cfg.session.output_dir = dir.clone();
+    cfg.session.max_poses = 6;
+    cfg.session.min_poses = 5;
+    setup(&mut cfg);
+    let port = super::zenoh::free_port();
+    let sim = hydra::cell::sim_node::start(
+        &hydra::commands::sim_cell(&cfg),
+        &ZenohSettings::loopback(port, true),
+        seed,
+    )
+    .await
+    .unwrap();
+    cfg.session.cell = hydra::cell::CellKind::Zenoh;
+    cfg.zenoh = ZenohSettings::loopback(port, false);
+    store_link_result(&dir, &stored(&sim.truth));
+    let log: Log = Default::default();
+    let (tx, rx) = tokio::sync::watch::channel(false);
+    let (l, c) = (log.clone(), cfg.clone());
+    let h = tokio::spawn(async move {
+        let sections = hydra::commands::daemon::sections(&c);
+        hydra::daemon::run(&sections, &c.zenoh, 0, &Notifier::default(), rx, move |s| {
+            l.lock().unwrap().push((Instant::now(), s.clone()))
+        })
+        .await
+    });
+    let end = Instant::now() + Duration::from_secs(90);
+    while log
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|(_, s)| scene_conclusive(s))
+        .count()
+        < 6
+    {
+        assert!(
+            Instant::now() < end,
+            "no conclusive scene checks: {:?}",
+            log.lock().unwrap().last()
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    (sim, cfg, dir, h, tx, log)
+}
+
+fn scene_conclusive(s: &hydra::daemon::Status) -> bool {
+    s.last_background_check
+        .as_ref()
+        .is_some_and(|b| b.matched >= 150 && 2 * b.matched >= b.considered)
+}
+
+/// Moves the simulated arm's last two joints by `last` and `before` deg and waits until it
+/// rests there.
+async fn turn_wrist(sim: &hydra::cell::SimNode, last: f64, before: f64) {
+    use drivers::{Robot, Tolerances};
+    let mut q = sim
+        .robot
+        .joint_states()
+        .borrow()
+        .positions_of(&sim.robot.joint_names())
+        .unwrap();
+    let n = q.len();
+    q[n - 1] += last.to_radians();
+    q[n - 2] += before.to_radians();
+    let out = sim
+        .robot
+        .move_to(
+            &q,
+            std::time::Duration::from_secs(2),
+            &Tolerances::default(),
+        )
+        .await
+        .unwrap();
+    assert!(matches!(out, drivers::MoveOutcome::Reached), "{out:?}");
+}
+
+/// 5 mm along x and 1 deg about y of the camera's own axes.
+fn knock() -> Isometry3<f64> {
+    Isometry3::new(
+        Vector3::new(0.005, 0.0, 0.0),
+        Vector3::new(0.0, 1f64.to_radians(), 0.0),
+    )
+}
+
+/// The daemon watching a camera on the flange: the scene seen from its rest pose agrees
+/// through the stored T_link7_camera (conclusive checks, no alarm); the camera turned 1 deg
+/// and shifted 5 mm on its link is detected, an eye-in-hand session recalibrates it, and the
+/// new T_link7_camera lands on the knocked truth, written and published as link7 ->
+/// camera_link.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_daemon_notices_a_camera_knocked_on_its_link_and_recalibrates() {
+    use std::time::Duration;
+    use tokio::time::Instant;
+    let (sim, _cfg, dir, h, tx, log) = watch_link("daemon-eye-in-hand", 3, |x| *x, |_| {}).await;
+    let conclusive = scene_conclusive;
+    {
+        let l = log.lock().unwrap();
+        let steady: Vec<f64> = l
+            .iter()
+            .filter(|(_, s)| conclusive(s))
+            .map(|(_, s)| s.last_background_check.as_ref().unwrap().displacement_mm)
+            .collect();
+        eprintln!("still camera on link7: scene checks {steady:.3?} mm");
+        assert!(
+            l.iter().all(|(_, s)| s.detections == 0),
+            "false alarm on a still camera"
+        );
+        let last = &l.last().unwrap().1;
+        assert_eq!(last.parent_frame.as_deref(), Some("link7"));
+        assert_eq!(
+            last.state,
+            hydra::daemon::DaemonState::Calibrated,
+            "{}",
+            last.message
+        );
+    }
+    // At rest at two other poses the scene still agrees through the stored transform.
+    for (last, before) in [(12.0, -6.0), (-20.0, 8.0)] {
+        turn_wrist(&sim, last, before).await;
+        let from = log.lock().unwrap().len();
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        let l = log.lock().unwrap();
+        let there: Vec<f64> = l[from..]
+            .iter()
+            .filter(|(_, s)| conclusive(s))
+            .map(|(_, s)| s.last_background_check.as_ref().unwrap().displacement_mm)
+            .collect();
+        eprintln!("still camera, wrist turned {last}/{before} deg: scene checks {there:.3?} mm");
+        assert!(there.len() >= 3, "{:?}", l.last());
+        assert!(
+            l.iter().all(|(_, s)| s.detections == 0),
+            "false alarm at another pose"
+        );
+    }
+    let knocked = Instant::now();
+    let truth = sim.truth * knock();
+    sim.robot.edit_scene(|c| {
+        if let SimMount::Link { x, .. } = &mut c.mount {
+            *x = truth;
+        }
+    });
+    let end = Instant::now() + Duration::from_secs(30);
+    while !log.lock().unwrap().iter().any(|(_, s)| s.detections >= 1) {
+        assert!(
+            Instant::now() < end,
+            "the knock was not seen: {:?}",
+            log.lock().unwrap().last()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    eprintln!(
+        "knock on link7 seen after {:.2} s",
+        knocked.elapsed().as_secs_f64()
+    );
+    let end = Instant::now() + Duration::from_secs(400);
+    while !log
+        .lock()
+        .unwrap()
+        .iter()
+        .any(|(_, s)| s.recalibrations >= 1)
+    {
+        assert!(
+            Instant::now() < end,
+            "no recalibration: {:?}",
+            log.lock().unwrap().last()
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    assert_eq!(written["parent_frame"], "link7");
+    let t: Vec<f64> = serde_json::from_value(written["translation_m"].clone()).unwrap();
+    let q: Vec<f64> = serde_json::from_value(written["quaternion_xyzw"].clone()).unwrap();
+    let got = hydra::report::isometry(&[t[0], t[1], t[2]], &[q[0], q[1], q[2], q[3]]);
+    let (dt, dr) = difference(&got, &truth);
+    eprintln!("recalibrated on link7: {dt:.3} mm {dr:.4} deg from the knocked truth");
+    assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
+    assert!(dir.join("history").read_dir().unwrap().count() >= 1);
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+    let states: Vec<String> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(_, s)| format!("{}: {}", s.state, s.message))
+        .collect();
+    assert!(
+        states
+            .iter()
+            .any(|s| s.starts_with("calibrated: recalibrated")),
+        "{states:#?}"
+    );
+}
+
+/// The camera moved on its link while no daemon watched: from the pose where the daemon
+/// takes its first reference the scene agrees with itself, whatever the stored transform
+/// (said in the README); once the arm rests at another pose, the scene seen through the
+/// stored T_link7_camera no longer agrees, and the move is detected (policy: on request, so
+/// nothing moves the arm but the test).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_camera_moved_on_its_link_before_the_daemon_started_is_seen_from_another_pose() {
+    use std::time::Duration;
+    use tokio::time::Instant;
+    let (sim, _cfg, _dir, h, tx, log) = watch_link(
+        "daemon-eye-in-hand-before",
+        4,
+        |x| x * knock().inverse(),
+        |cfg| cfg.daemon.policy = hydra::daemon::Policy::OnRequest,
+    )
+    .await;
+    assert!(
+        log.lock().unwrap().iter().all(|(_, s)| s.detections == 0),
+        "the first reference agrees with itself"
+    );
+    turn_wrist(&sim, 12.0, -6.0).await;
+    let moved = Instant::now();
+    let end = moved + Duration::from_secs(30);
+    while !log.lock().unwrap().iter().any(|(_, s)| s.detections >= 1) {
+        let l = log.lock().unwrap();
+        assert!(
+            Instant::now() < end,
+            "not seen from the other pose: {:?}",
+            l.last()
+        );
+        drop(l);
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    {
+        let l = log.lock().unwrap();
+        let seen = l.iter().find(|(_, s)| s.detections >= 1).unwrap();
+        eprintln!(
+            "moved before the start: seen {:.2} s after the arm came to rest elsewhere ({:?})",
+            (seen.0 - moved).as_secs_f64(),
+            seen.1.last_background_check
+        );
+        assert_eq!(l.last().unwrap().1.recalibrations, 0);
+    }
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
+/// Motion forbidden: the knocked camera on link7 is recalibrated from the rest poses the
+/// robot passes through on its own work (here the test turns the wrist about two axes), with
+/// nothing commanded by the daemon.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_motion_a_camera_on_a_link_is_recalibrated_from_the_robots_own_poses() {
+    use std::time::Duration;
+    use tokio::time::Instant;
+    let (sim, _cfg, dir, h, tx, log) = watch_link(
+        "daemon-eye-in-hand-passive",
+        5,
+        |x| *x,
+        |cfg| {
+            cfg.session.motion_enabled = false;
+            cfg.daemon.passive_poses = 5;
+        },
+    )
+    .await;
+    let truth = sim.truth * knock();
+    sim.robot.edit_scene(|c| {
+        if let SimMount::Link { x, .. } = &mut c.mount {
+            *x = truth;
+        }
+    });
+    let end = Instant::now() + Duration::from_secs(30);
+    while !log.lock().unwrap().iter().any(|(_, s)| s.detections >= 1) {
+        assert!(
+            Instant::now() < end,
+            "not seen: {:?}",
+            log.lock().unwrap().last()
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    // The robot's own work: rest poses turned about joints 7 and 6, each at least 15 deg from
+    // the others; the daemon keeps one frame at each.
+    for (last, before) in [
+        (15.0, 0.0),
+        (0.0, 15.0),
+        (-30.0, 0.0),
+        (0.0, -30.0),
+        (15.0, 0.0),
+    ] {
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        if log
+            .lock()
+            .unwrap()
+            .iter()
+            .any(|(_, s)| s.recalibrations >= 1)
+        {
+            break;
+        }
+        turn_wrist(&sim, last, before).await;
+    }
+    let end = Instant::now() + Duration::from_secs(120);
+    while !log
+        .lock()
+        .unwrap()
+        .iter()
+        .any(|(_, s)| s.recalibrations >= 1)
+    {
+        assert!(
+            Instant::now() < end,
+            "no recalibration: {:?}",
+            log.lock().unwrap().last()
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let written: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    assert_eq!(written["parent_frame"], "link7");
+    assert_eq!(written["recording"], "daemon (passive)");
+    let t: Vec<f64> = serde_json::from_value(written["translation_m"].clone()).unwrap();
+    let q: Vec<f64> = serde_json::from_value(written["quaternion_xyzw"].clone()).unwrap();
+    let got = hydra::report::isometry(&[t[0], t[1], t[2]], &[q[0], q[1], q[2], q[3]]);
+    let (dt, dr) = difference(&got, &truth);
+    eprintln!(
+        "recalibrated on link7 from 5 rest poses: {dt:.3} mm {dr:.4} deg from the knocked truth"
+    );
+    assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
+    let states: Vec<String> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(_, s)| format!("{}: {}", s.state, s.message))
+        .collect();
+    assert!(
+        states.iter().any(|s| s.starts_with("collecting: 4 of 5")),
+        "{states:#?}"
+    );
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
+/// A stored result is held only as what the config says: a T_link7_camera is neither a fixed
+/// camera's T_base_camera nor another link's (publishing it would place the camera in a frame
+/// it does not belong to); a broken file is no result.
+#[test]
+fn a_stored_result_is_held_only_for_its_own_mount() {
+    use hydra::daemon::held::Held;
+    let dir = tmp("held-kinds");
+    store_link_result(&dir, &Isometry3::translation(0.01, 0.02, 0.03));
+    let held = Held::read(&dir, Some(("link7", 7))).expect("held for link7");
+    assert_eq!(held.parent_frame(), "link7");
+    assert!((held.transform().translation.vector.y - 0.02).abs() < 1e-12);
+    assert!(Held::read(&dir, Some(("link6", 6))).is_none());
+    assert!(Held::read(&dir, None).is_none());
+    std::fs::write(
+        dir.join("result.json"),
+        b"{\"mount\": \"link:link7\", \"parent_frame\": ",
+    )
+    .unwrap();
+    assert!(Held::read(&dir, Some(("link7", 7))).is_none());
 }

@@ -20,6 +20,11 @@ fn io(path: &Path, e: std::io::Error) -> HydraError {
     HydraError::io(path, e)
 }
 
+/// The folder of further camera `name`'s outputs (`[[cameras]]`) under output folder `dir`.
+pub fn camera_dir(dir: &Path, name: &str) -> PathBuf {
+    dir.join("cameras").join(name)
+}
+
 pub fn result_path(dir: &Path) -> PathBuf {
     dir.join("result.json")
 }

@@ -44,6 +44,8 @@ pub struct SimNode {
     pub truth: Isometry3<f64>,
     /// The further cameras (`[[cameras]]`): name and T_base_optical.
     pub more_truths: Vec<(String, Isometry3<f64>)>,
+    /// ... and their cameras (to knock one).
+    pub more_cameras: Vec<(String, Arc<crate::sim::devices::SimCamera>)>,
     _served: Vec<Served>,
     /// Camera only: the subscription to the robot's joint states the camera follows.
     _follows: Option<drivers::ros_zenoh::node::Handle>,
@@ -181,6 +183,7 @@ async fn start_with(
         Time::now(),
     )];
     let mut more_truths = Vec::new();
+    let mut more_cameras = Vec::new();
     let mut truth_keys = Vec::new();
     for (k, (m, pose)) in c.topics.more.iter().zip(&poses).enumerate() {
         let optical = more_optical_frame(&m.name);
@@ -190,6 +193,7 @@ async fn start_with(
             *pose,
             &optical,
         ));
+        more_cameras.push((m.name.clone(), cam.clone()));
         served.push(serve_camera(&node, cam, &c.topics.more_camera(m)).await?);
         statics.push(to_msg(
             &optical_in_body(),
@@ -235,6 +239,7 @@ async fn start_with(
         cell,
         truth,
         more_truths,
+        more_cameras,
         _served: served,
         _more_truths: truth_keys,
         _follows: follows,

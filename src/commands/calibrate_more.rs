@@ -36,10 +36,7 @@ pub struct MoreCalibration {
     pub published: Option<TransformStamped>,
 }
 
-/// The folder of further camera `name`'s outputs.
-pub fn camera_dir(dir: &Path, name: &str) -> PathBuf {
-    dir.join("cameras").join(name)
-}
+pub use crate::outputs::camera_dir;
 
 /// One camera's line in `cameras.json`.
 #[derive(Serialize)]

@@ -27,17 +27,6 @@ pub fn sections(cfg: &Config) -> DaemonSections<'_> {
 
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
-    if !cfg.cameras.is_empty() {
-        // Its drift check and recalibration watch one camera; a further camera left
-        // unwatched while the daemon says the cell is calibrated would mislead.
-        return Err(HydraError::Config {
-            path: a.common.config.clone(),
-            msg: format!(
-                "`cameras` lists {} further cameras: the daemon watches one camera ([camera]) only; calibrate several together with `hydra calibrate` (two daemons must not share one arm: each would move it on its own)",
-                cfg.cameras.len()
-            ),
-        });
-    }
     runtime()?.block_on(async {
         let stop = stop_on_signal();
         let (settings, _sim) = cell_settings(&cfg, cfg.seed).await?;

@@ -18,10 +18,12 @@ use crate::cell::ros_outputs::RosOutputs;
 use crate::cell::{LiveCell, Topics};
 use crate::config::input::RobotConfig;
 use crate::daemon::check::Checker;
+use crate::daemon::drift::DriftCheck;
 use crate::daemon::held::Held;
 use crate::daemon::monitor::Monitor;
 use crate::daemon::scene::SceneChecker;
 use crate::daemon::settings::{DaemonConfig, Policy};
+use crate::daemon::status::CameraStatus;
 use crate::daemon::status::{DaemonState, Shared, Status};
 use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
@@ -30,8 +32,9 @@ use crate::pipeline::eye_in_hand::{calibrate_eye_in_hand, mount_link};
 use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
 use crate::plan::{PlanConfig, Planner};
 use crate::report::write_atomic;
+use crate::report::CalibrationResult;
 use crate::robot::RobotModel;
-use crate::session::{stopped, Session, SessionConfig, Stop};
+use crate::session::{stopped, MoreOutcome, Session, SessionConfig, Stop};
 
 /// The sections of the config the daemon reads.
 #[derive(Clone, Copy)]
@@ -162,6 +165,76 @@ fn show_overlay(
     }
 }
 
+/// A further fixed camera (`[[cameras]]`) watched beside the first: its own result (in
+/// `cameras/<name>/`), drift check and hysteresis; the arm moves for all of them at once.
+struct Further {
+    name: String,
+    camera_link: String,
+    dir: PathBuf,
+    current: Option<CalibrationResult>,
+    result_path: Option<PathBuf>,
+    monitor: Monitor,
+    checker: Checker,
+    /// Its move (or a request) is owed a recalibration.
+    owed: bool,
+    detections: usize,
+    recalibrations: usize,
+    last: (Option<DriftCheck>, Option<DriftCheck>),
+    /// Motion forbidden: its frames at the rest poses the first camera's capture keeps.
+    passive: Vec<Capture>,
+    /// It sent nothing at the last step.
+    silent: bool,
+}
+
+/// How long a further camera that sent nothing at the last step is waited for.
+const SILENT_WAIT: Duration = Duration::from_secs(1);
+
+/// Every future's output, in order (they run concurrently on this task).
+async fn join_all<F: std::future::Future>(futures: Vec<F>) -> Vec<F::Output> {
+    let mut futures: Vec<_> = futures.into_iter().map(Box::pin).collect();
+    let mut out: Vec<Option<F::Output>> = futures.iter().map(|_| None).collect();
+    std::future::poll_fn(|cx| {
+        let mut all = true;
+        for (f, o) in futures.iter_mut().zip(out.iter_mut()) {
+            if o.is_none() {
+                match f.as_mut().poll(cx) {
+                    std::task::Poll::Ready(v) => *o = Some(v),
+                    std::task::Poll::Pending => all = false,
+                }
+            }
+        }
+        if all {
+            std::task::Poll::Ready(())
+        } else {
+            std::task::Poll::Pending
+        }
+    })
+    .await;
+    out.into_iter().flatten().collect()
+}
+
+impl Further {
+    fn status(&self) -> CameraStatus {
+        CameraStatus {
+            name: self.name.clone(),
+            state: match (&self.current, self.owed) {
+                (None, _) => "uncalibrated",
+                (Some(_), true) => "moved",
+                (Some(_), false) => "calibrated",
+            }
+            .into(),
+            result: self.result_path.clone(),
+            translation_m: self.current.as_ref().map(|r| r.translation_m),
+            quaternion_xyzw: self.current.as_ref().map(|r| r.quaternion_xyzw),
+            stddev_mm: self.current.as_ref().map(|r| r.stddev_mm),
+            last_robot_check: self.last.0.clone(),
+            last_background_check: self.last.1.clone(),
+            detections: self.detections,
+            recalibrations: self.recalibrations,
+        }
+    }
+}
+
 struct AbortOnDrop(tokio::task::JoinHandle<()>);
 
 impl Drop for AbortOnDrop {
@@ -196,6 +269,10 @@ struct Daemon<'a, F: FnMut(&Status)> {
     checker: Checker,
     /// A camera on a link: the scene it saw, for its drift check.
     scene: SceneChecker,
+    /// The further fixed cameras, in the config's (and the cell's) order.
+    further: Vec<Further>,
+    /// The first camera is owed a recalibration (it moved, or a request).
+    main_owed: bool,
     /// A recalibration is owed (the camera moved, a request, or nothing stored).
     pending: bool,
     /// A request is being served (with motion forbidden, once enough rest poses are in).
@@ -288,6 +365,32 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         } else {
             shared.set(DaemonState::Uncalibrated, "no stored calibration");
         }
+        let mut further = Vec::new();
+        for m in c.topics.more {
+            let cdir = outputs::camera_dir(dir, &m.name);
+            let current = outputs::previous(&cdir);
+            let camera_link = m.camera_link();
+            if let Some(r) = &current {
+                cell.publish_result(r, &camera_link, &statics).await?;
+            }
+            let mut monitor = Monitor::new(d.window, d.trigger, d.threshold_mm);
+            monitor.background_threshold_mm = d.background_threshold_mm;
+            further.push(Further {
+                name: m.name.clone(),
+                camera_link,
+                result_path: current.as_ref().map(|_| outputs::result_path(&cdir)),
+                dir: cdir,
+                current,
+                monitor,
+                checker: Checker::new(model, d.min_matches),
+                owed: false,
+                detections: 0,
+                recalibrations: 0,
+                last: (None, None),
+                passive: Vec::new(),
+                silent: false,
+            });
+        }
         let mut monitor = Monitor::new(d.window, d.trigger, d.threshold_mm);
         // A camera on a link has no fixed background: its scene check takes that place.
         monitor.background_threshold_mm = match link {
@@ -326,6 +429,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 min_matches: d.min_matches,
                 ..Default::default()
             }),
+            further,
+            main_owed: false,
             pending: false,
             wanted: false,
             retry_at: None,
@@ -344,6 +449,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             on_status,
         };
         daemon.notifier.notify("READY=1");
+        daemon.sync_cameras();
         let st = daemon.shared.get();
         daemon.announce(&st);
         daemon.write_state(&st);
@@ -385,8 +491,15 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         self.publish();
     }
 
+    /// The further cameras' part of the status brought up to date.
+    fn sync_cameras(&self) {
+        let cameras: Vec<CameraStatus> = self.further.iter().map(Further::status).collect();
+        self.shared.edit(|s| s.cameras = cameras);
+    }
+
     /// Keeps the state file true to the current status and announces it.
     fn publish(&mut self) {
+        self.sync_cameras();
         let s = self.shared.get();
         if Some(s.state) != self.written {
             self.write_state(&s);
@@ -432,7 +545,32 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         };
         let before = self.shared.get().state;
         let wait = Duration::from_secs_f64(self.c.topics.cell.frame_timeout + 1.0);
-        let frame = match tokio::time::timeout(wait, self.cell.camera.next_frame()).await {
+        // Every camera's frame at once; a further camera silent at the last step is given
+        // `SILENT_WAIT`, so it does not slow the others' checks.
+        let waits: Vec<Duration> = self
+            .further
+            .iter()
+            .map(|f| {
+                if f.silent {
+                    SILENT_WAIT.min(wait)
+                } else {
+                    wait
+                }
+            })
+            .collect();
+        let more = join_all(
+            self.cell
+                .more_cameras
+                .iter()
+                .zip(&waits)
+                .map(|((_, c), w)| tokio::time::timeout(*w, c.next_frame()))
+                .collect(),
+        );
+        let (main, more) = tokio::join!(
+            tokio::time::timeout(wait, self.cell.camera.next_frame()),
+            more
+        );
+        let frame = match main {
             Ok(Ok(f)) => f,
             Ok(Err(e)) => {
                 self.report(DaemonState::Error, format!("camera: {e}"));
@@ -460,17 +598,26 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             };
             self.shared.set(state, message);
         }
+        let more = self.more_frames(more);
         if resting {
             self.check(&frame, &js)?;
+            for (k, f) in more.iter().enumerate() {
+                if let Some(f) = f {
+                    self.check_further(k, f, &js)?;
+                }
+            }
         }
         if self.pending && !self.c.session.motion_enabled && resting {
-            self.collect_passive(&frame, &js);
+            self.collect_passive(&frame, &more, &js);
         }
         // A request counts until it is served; it makes a recalibration pending, and the
         // policy still says when it may run (on request: at once; when idle: once idle).
         if std::mem::take(&mut *self.requested.lock().expect("trigger lock")) {
             self.shared.edit(|s| s.requests += 1);
+            // A request recalibrates every camera.
             self.pending = true;
+            self.main_owed = true;
+            self.further.iter_mut().for_each(|f| f.owed = true);
             self.wanted = true;
             self.retry_at = None;
             if self.shared.get().state != DaemonState::Collecting {
@@ -497,14 +644,86 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         Ok(Step::Done)
     }
 
-    /// The drift check on a frame taken at rest; flags a move through the monitor.
-    fn check(&mut self, frame: &RgbdFrame, js: &JointState) -> Result<(), HydraError> {
-        let q = js.positions_of(&self.names).and_then(|p| {
+    /// All joint values of `js` (none when it lacks one of the robot's joints).
+    fn joint_values(&self, js: &JointState) -> Option<Vec<f64>> {
+        js.positions_of(&self.names).and_then(|p| {
             self.model
                 .robot
                 .joint_values(&self.names, &p, "joint states")
                 .ok()
-        });
+        })
+    }
+
+    /// A frame from each further camera (none where it sent nothing or failed: the status
+    /// says which, and the first camera is still checked).
+    fn more_frames(
+        &mut self,
+        got: Vec<Result<Result<RgbdFrame, drivers::Error>, tokio::time::error::Elapsed>>,
+    ) -> Vec<Option<RgbdFrame>> {
+        let mut out = Vec::new();
+        for (k, got) in got.into_iter().enumerate() {
+            let name = self.further[k].name.clone();
+            let frame = match got {
+                Ok(Ok(f)) => Some(f),
+                Ok(Err(e)) => {
+                    let m = format!("camera `{name}`: {e}");
+                    self.report(DaemonState::Error, m);
+                    None
+                }
+                Err(_) => {
+                    let m = format!("camera `{name}`: no frame");
+                    self.report(DaemonState::Error, m);
+                    None
+                }
+            };
+            self.further[k].silent = frame.is_none();
+            out.push(frame);
+        }
+        out
+    }
+
+    /// The drift check of further camera `k` on a frame taken at rest.
+    fn check_further(
+        &mut self,
+        k: usize,
+        frame: &RgbdFrame,
+        js: &JointState,
+    ) -> Result<(), HydraError> {
+        let Some(q) = self.joint_values(js) else {
+            return Ok(());
+        };
+        let model = self.model;
+        let f = &mut self.further[k];
+        let Some(r) = &f.current else {
+            return Ok(());
+        };
+        let t = r.transform();
+        if !f.checker.has_reference() {
+            f.checker.set_reference(model, frame, &q, &t)?;
+        }
+        let (rc, bc) = f.checker.check(model, frame, &q, &t)?;
+        let was = f.monitor.moved;
+        f.monitor.update(Some(&rc), bc.as_ref(), &f.checker.params);
+        f.last = (Some(rc), bc);
+        if f.monitor.moved && !was {
+            f.detections += 1;
+            f.owed = true;
+            let name = f.name.clone();
+            self.pending = true;
+            self.shared.edit(|s| s.detections += 1);
+            self.shared
+                .set(DaemonState::Moved, format!("camera `{name}` moved"));
+            tracing::warn!(
+                "camera `{name}` moved: recalibration pending ({})",
+                self.c.daemon.policy
+            );
+        }
+        Ok(())
+    }
+
+    /// The drift check on a frame taken at rest; flags a move through the monitor.
+    fn check(&mut self, frame: &RgbdFrame, js: &JointState) -> Result<(), HydraError> {
+        let q = self.joint_values(js);
         let (Some(r), Some(q)) = (&self.current, q) else {
             return Ok(());
         };
@@ -543,6 +762,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             self.shared.edit(|s| s.detections += 1);
             self.shared.set(DaemonState::Moved, "the camera moved");
             self.pending = true;
+            self.main_owed = true;
             tracing::warn!(
                 "camera moved: recalibration pending ({})",
                 self.c.daemon.policy
@@ -551,11 +771,15 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         Ok(())
     }
 
-    /// Motion forbidden: keeps a rest pose far enough from those already kept.
-    fn collect_passive(&mut self, frame: &RgbdFrame, js: &JointState) {
+    /// Motion forbidden: keeps a rest pose far enough from those already kept, with every
+    /// camera's frame at it (a pose some camera missed is not kept).
+    fn collect_passive(&mut self, frame: &RgbdFrame, more: &[Option<RgbdFrame>], js: &JointState) {
         let Some(p) = js.positions_of(&self.names) else {
             return;
         };
+        if more.iter().any(Option::is_none) {
+            return;
+        }
         let d = self.c.daemon;
         let far = self.passive.captures.iter().all(|c| {
             c.joints
@@ -574,6 +798,9 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         }
         let index = self.passive.captures.len();
         self.passive.captures.push(capture_of(index, frame, js));
+        for (f, m) in self.further.iter_mut().zip(more.iter().flatten()) {
+            f.passive.push(capture_of(index, m, js));
+        }
         self.shared.set(
             DaemonState::Collecting,
             format!(
@@ -598,14 +825,25 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             );
             return Ok(Step::Done);
         }
-        self.shared.set(
-            DaemonState::Recalibrating,
-            if motion {
-                "session with motion"
-            } else {
-                "from the robot's own rest poses"
-            },
-        );
+        let how = if motion {
+            "session with motion"
+        } else {
+            "from the robot's own rest poses"
+        };
+        // Which cameras it is for, where there are several.
+        let owed: Vec<String> = self
+            .further
+            .iter()
+            .filter(|f| f.owed)
+            .map(|f| format!("camera `{}`", f.name))
+            .collect();
+        let message = match (self.main_owed, owed.is_empty()) {
+            (_, true) => how.to_string(),
+            (true, false) => format!("{how} (for the first camera, {})", owed.join(", ")),
+            (false, false) => format!("{how} (for {})", owed.join(", ")),
+        };
+        self.shared.set(DaemonState::Recalibrating, message);
+        self.sync_cameras();
         let s = self.shared.get();
         self.write_state(&s);
         self.announce(&s);
@@ -620,7 +858,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 planner: self.planner,
                 robot: &self.cell.robot,
                 camera: &self.cell.camera,
-                more_cameras: &[],
+                more_cameras: &self.cell.more_cameras,
                 stop: self.stop.clone(),
                 prior: self
                     .current
@@ -634,11 +872,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 tracing::info!("{m}")
             };
             match &link {
-                None => session.run(progress).await.map(|o| Held::Fixed(o.result)),
+                None => session
+                    .run(progress)
+                    .await
+                    .map(|o| (Held::Fixed(o.result), o.more)),
                 Some((l, i)) => session
                     .run_eye_in_hand(l, progress)
                     .await
-                    .map(|o| Held::Link(o.result, *i)),
+                    .map(|o| (Held::Link(o.result, *i), Vec::new())),
             }
         } else {
             match &link {
@@ -650,7 +891,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                     self.seed,
                     Stages::new(),
                 )
-                .map(Held::Fixed),
+                .map(|r| (Held::Fixed(r), self.passive_further())),
                 Some((l, i)) => calibrate_eye_in_hand(
                     &c.pipeline,
                     self.model,
@@ -659,15 +900,18 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                     l,
                     Stages::new(),
                 )
-                .map(|r| Held::Link(r, *i)),
+                .map(|r| (Held::Link(r, *i), Vec::new())),
             }
         };
+        self.passive.captures.clear();
+        self.further.iter_mut().for_each(|f| f.passive.clear());
         match result {
-            Ok(r) => {
+            Ok((r, more)) => {
                 let why = match &r {
                     Held::Fixed(f) => c.session.gates.check(f, None),
                     Held::Link(e, _) => c.session.gates.check_eye_in_hand(e),
                 };
+                let mut problems = Vec::new();
                 if why.is_empty() {
                     self.adopt(r).await;
                 } else {
@@ -675,16 +919,31 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                         Ok(p) => format!("kept in {}", p.display()),
                         Err(e) => format!("not kept: {e}"),
                     };
+                    problems.push(format!(
+                        "recalibration rejected: {} ({kept})",
+                        why.join("; ")
+                    ));
+                }
+                for m in more {
+                    problems.extend(self.adopt_further(m).await);
+                }
+                self.owed_update();
+                if problems.is_empty() {
+                } else if self.pending {
                     let then = self.after_failure();
                     self.shared.set(
                         DaemonState::Moved,
-                        format!(
-                            "recalibration rejected: {} ({kept}); {then}",
-                            why.join("; ")
-                        ),
+                        format!("{}; {then}", problems.join("; ")),
+                    );
+                } else {
+                    // Every camera owed a recalibration has its new result; another
+                    // camera's new one was refused and its previous one stays.
+                    let was = self.shared.get();
+                    self.shared.set(
+                        was.state,
+                        format!("{}; {}", was.message, problems.join("; ")),
                     );
                 }
-                self.passive.captures.clear();
             }
             Err(e) => {
                 if *self.stop.borrow() {
@@ -695,10 +954,99 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                     DaemonState::Error,
                     format!("recalibration failed: {e}; {then}"),
                 );
-                self.passive.captures.clear();
             }
         }
         Ok(Step::Done)
+    }
+
+    /// Motion forbidden: each further camera calibrated from its frames at the rest poses
+    /// collected (no pair check: that needs a session's start pose).
+    fn passive_further(&self) -> Vec<MoreOutcome> {
+        self.further
+            .iter()
+            .map(|f| {
+                let recording = Recording {
+                    source: format!("daemon (passive), camera `{}`", f.name),
+                    captures: f.passive.clone(),
+                    skipped: Vec::new(),
+                };
+                MoreOutcome {
+                    name: f.name.clone(),
+                    result: calibrate_recording(
+                        &self.c.pipeline,
+                        self.model,
+                        &recording,
+                        None,
+                        self.seed,
+                        Stages::new(),
+                    )
+                    .map_err(|e| e.to_string()),
+                    recording,
+                    pair: None,
+                }
+            })
+            .collect()
+    }
+
+    /// Whether a recalibration is still owed (some camera's); once none is, the request and
+    /// the failures in a row are forgotten.
+    fn owed_update(&mut self) {
+        self.pending = self.main_owed || self.further.iter().any(|f| f.owed);
+        if !self.pending {
+            self.wanted = false;
+            self.retry_at = None;
+            self.failures = 0;
+        }
+    }
+
+    /// A further camera's new result: gated (its own gates, and its agreement with the first
+    /// camera), written to its folder (the previous one to history/) and published to its
+    /// camera_link. What went wrong, if anything, for the status.
+    async fn adopt_further(&mut self, m: MoreOutcome) -> Option<String> {
+        let k = self.further.iter().position(|f| f.name == m.name)?;
+        let name = m.name;
+        let r = match m.result {
+            Ok(r) => r,
+            Err(e) => return Some(format!("camera `{name}`: no result: {e}")),
+        };
+        let gates = &self.c.session.gates;
+        let mut why = gates.check(&r, None);
+        why.extend(m.pair.as_ref().and_then(|p| gates.check_pair(p)));
+        let f = &mut self.further[k];
+        if !why.is_empty() {
+            let kept = match outputs::write_rejected(&f.dir, &r, &why) {
+                Ok(p) => format!("kept in {}", p.display()),
+                Err(e) => format!("not kept: {e}"),
+            };
+            return Some(format!(
+                "camera `{name}`: recalibration rejected: {} ({kept})",
+                why.join("; ")
+            ));
+        }
+        let tag = format!("{}", Time::now().nanos());
+        match outputs::write_result(&f.dir, &r, &tag) {
+            Ok(p) => f.result_path = Some(p),
+            Err(e) => {
+                return Some(format!(
+                    "camera `{name}`: the new calibration cannot be written ({e}); the previous one stays published"
+                ))
+            }
+        }
+        f.owed = false;
+        f.recalibrations += 1;
+        f.monitor.reset();
+        f.checker.clear_reference();
+        let published = self
+            .cell
+            .publish_result(&r, &f.camera_link, &self.statics)
+            .await;
+        f.current = Some(r);
+        match published {
+            Ok(_) => None,
+            Err(e) => Some(format!(
+                "camera `{name}`: recalibrated and written, but not published: {e}"
+            )),
+        }
     }
 
     /// After a failed or rejected recalibration: a request is served once (the next waits for
@@ -736,10 +1084,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         self.shared.set_result(path, &r);
         self.shared.edit(|s| s.recalibrations += 1);
         self.current = Some(r);
-        self.pending = false;
-        self.wanted = false;
-        self.retry_at = None;
-        self.failures = 0;
+        self.main_owed = false;
+        self.owed_update();
         self.monitor.reset();
         self.checker.clear_reference();
         self.scene.clear();

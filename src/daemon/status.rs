@@ -70,11 +70,30 @@ pub struct Status {
     #[serde(default)]
     pub checked_at: Option<f64>,
     pub last_background_check: Option<DriftCheck>,
+    /// The further fixed cameras (`[[cameras]]`), each with its own result and checks.
+    #[serde(default)]
+    pub cameras: Vec<CameraStatus>,
     pub detections: usize,
     /// Recalibration requests accepted (over `[daemon.operators]`).
     pub requests: usize,
     pub recalibrations: usize,
     pub stamp: f64,
+}
+
+/// A further camera's part of the status.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct CameraStatus {
+    pub name: String,
+    /// `calibrated`, `moved` (a recalibration is owed) or `uncalibrated`.
+    pub state: String,
+    pub result: Option<PathBuf>,
+    pub translation_m: Option<[f64; 3]>,
+    pub quaternion_xyzw: Option<[f64; 4]>,
+    pub stddev_mm: Option<[f64; 3]>,
+    pub last_robot_check: Option<DriftCheck>,
+    pub last_background_check: Option<DriftCheck>,
+    pub detections: usize,
+    pub recalibrations: usize,
 }
 
 impl Status {
@@ -105,6 +124,15 @@ impl Status {
         if let Some(c) = &self.last_robot_check {
             values.push(("drift_mm".into(), format!("{:.3}", c.displacement_mm)));
             values.push(("drift_matched".into(), c.matched.to_string()));
+        }
+        for c in &self.cameras {
+            values.push((format!("{}.state", c.name), c.state.clone()));
+            if let Some(r) = &c.last_robot_check {
+                values.push((
+                    format!("{}.drift_mm", c.name),
+                    format!("{:.3}", r.displacement_mm),
+                ));
+            }
         }
         for (k, n) in [
             ("detections", self.detections),

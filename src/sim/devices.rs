@@ -249,7 +249,7 @@ impl SimRobot {
         frame_id: &str,
     ) -> SimCamera {
         SimCamera {
-            fixed_at: Some((t_base_camera, frame_id.to_string())),
+            fixed_at: Some((Arc::new(RwLock::new(t_base_camera)), frame_id.to_string())),
             ..self.camera(fps, seed)
         }
     }
@@ -370,7 +370,17 @@ pub struct SimCamera {
     period: Duration,
     rng: Mutex<Rng>,
     /// A further camera: its pose and optical frame (none: the cell's own camera).
-    fixed_at: Option<(nalgebra::Isometry3<f64>, String)>,
+    fixed_at: Option<(Arc<RwLock<nalgebra::Isometry3<f64>>>, String)>,
+}
+
+impl SimCamera {
+    /// A further camera's pose edited (knocked, for the daemon's tests); the cell's own
+    /// camera is edited through `SimRobot::edit_scene`.
+    pub fn edit_pose(&self, f: impl FnOnce(&mut nalgebra::Isometry3<f64>)) {
+        if let Some((pose, _)) = &self.fixed_at {
+            f(&mut pose.write().expect("pose lock"))
+        }
+    }
 }
 
 impl Camera for SimCamera {
@@ -391,7 +401,10 @@ impl Camera for SimCamera {
         };
         let seed = self.rng.lock().expect("rng lock").next_u64();
         let cell = self.inner.scene.read().expect("scene lock").clone();
-        let at = self.fixed_at.clone();
+        let at = self
+            .fixed_at
+            .as_ref()
+            .map(|(p, f)| (*p.read().expect("pose lock"), f.clone()));
         let (capture, frame_id) = tokio::task::spawn_blocking(move || match at {
             None => {
                 let frame = cell.render(&q);

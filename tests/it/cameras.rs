@@ -222,8 +222,7 @@ fn the_pair_check_catches_a_camera_off_by_20_mm() {
     assert!(gates.check_pair(&tilted).is_some(), "{tilted:?}");
 }
 
-/// Configs that cannot work are refused before anything connects, each naming its key; the
-/// daemon (one camera's drift watch) refuses further cameras outright.
+/// Configs that cannot work are refused before anything connects, each naming its key.
 #[test]
 fn configs_that_cannot_work_are_refused() {
     let path = root().join("config/sim_two_cameras.toml");
@@ -275,14 +274,189 @@ fn configs_that_cannot_work_are_refused() {
         "\n[camera]\nmount = \"link:link7\"\n\n[[cameras]]\nname",
     );
     assert!(load(&on_arm).contains("all are fixed"), "{}", load(&on_arm));
+}
 
-    let config = root().join("config").join(format!(
-        "test-two-cameras-daemon-{}.toml",
-        std::process::id()
-    ));
-    std::fs::write(&config, &text).unwrap();
-    let (ok, _, err) = hydra_cli(&["daemon", "--config", config.to_str().unwrap()]);
-    let _ = std::fs::remove_file(&config);
-    assert!(!ok);
-    assert!(err.contains("watches one camera"), "{err}");
+/// The daemon watches every camera: both still, no alarm and both checks conclusive; the
+/// further camera knocked 5 mm is detected as that camera's move, one session with motion
+/// recalibrates both, the knocked one lands on its new truth (cameras/side/, history kept),
+/// the first stays on its own, and both report calibrated again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
+    use super::live::{knocked, spawn_daemon, store_result, store_truth, wait_for};
+    use std::time::Duration;
+    let dir = tmp("daemon-two-cameras");
+    let mut cfg = two_camera_config(&dir);
+    let port = free_port();
+    let sim = hydra::cell::sim_node::start(
+        &hydra::commands::sim_cell(&cfg),
+        &ZenohSettings::loopback(port, true),
+        7,
+    )
+    .await
+    .unwrap();
+    cfg.session.cell = hydra::cell::CellKind::Zenoh;
+    cfg.zenoh = ZenohSettings::loopback(port, false);
+    store_truth(&dir, &sim.truth);
+    let side = sim.more_truths[0].1;
+    store_result(
+        &camera_dir(&dir, "side"),
+        &side,
+        &hydra::cell::sim_node::more_optical_frame("side"),
+    );
+    let (h, tx, log) = spawn_daemon(&cfg);
+    let conclusive = |c: &Option<hydra::daemon::drift::DriftCheck>| {
+        c.as_ref()
+            .is_some_and(|c| c.matched >= 150 && 2 * c.matched >= c.considered)
+    };
+    wait_for(
+        &log,
+        "checks of both cameras",
+        Duration::from_secs(90),
+        |s| {
+            conclusive(&s.last_robot_check)
+                && s.cameras.len() == 1
+                && conclusive(&s.cameras[0].last_robot_check)
+        },
+    )
+    .await;
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    {
+        let l = log.lock().unwrap();
+        assert!(
+            l.iter().all(|(_, s)| s.detections == 0),
+            "false alarm on still cameras"
+        );
+        let last = &l.last().unwrap().1;
+        let c = &last.cameras[0];
+        assert_eq!((c.name.as_str(), c.state.as_str()), ("side", "calibrated"));
+        let drift = c.last_robot_check.as_ref().unwrap().displacement_mm;
+        eprintln!(
+            "still: first camera {:.3} mm, side {drift:.3} mm",
+            last.last_robot_check.as_ref().unwrap().displacement_mm
+        );
+        assert_eq!(last.state, hydra::daemon::DaemonState::Calibrated);
+    }
+    let new_side = knocked(&side, 0.005, 0.0);
+    sim.more_cameras[0].1.edit_pose(|p| *p = new_side);
+    wait_for(
+        &log,
+        "the side camera's knock",
+        Duration::from_secs(30),
+        |s| s.cameras[0].detections >= 1,
+    )
+    .await;
+    {
+        let l = log.lock().unwrap();
+        let first = l
+            .iter()
+            .find(|(_, s)| s.cameras[0].detections >= 1)
+            .unwrap();
+        assert!(
+            first.1.message.contains("camera `side`"),
+            "{}",
+            first.1.message
+        );
+        assert_eq!(first.1.cameras[0].state, "moved");
+    }
+    wait_for(&log, "the recalibration", Duration::from_secs(300), |s| {
+        s.cameras[0].recalibrations >= 1
+    })
+    .await;
+    let read = |p: PathBuf| -> CalibrationResult {
+        serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+    };
+    let r = read(camera_dir(&dir, "side").join("result.json"));
+    let (dt, dr) = difference(&r.transform(), &new_side);
+    let first = read(dir.join("result.json"));
+    let (ft, fr) = difference(&first.transform(), &sim.truth);
+    eprintln!(
+        "daemon, two cameras: side {dt:.3} mm {dr:.4} deg from its knocked truth, first {ft:.3} mm {fr:.4} deg"
+    );
+    assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
+    assert!(ft < 2.0 && fr < 0.2, "{ft} mm {fr} deg");
+    assert!(
+        camera_dir(&dir, "side")
+            .join("history")
+            .read_dir()
+            .unwrap()
+            .count()
+            >= 1
+    );
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    {
+        let l = log.lock().unwrap();
+        let last = &l.last().unwrap().1;
+        assert_eq!(last.cameras[0].state, "calibrated", "{}", last.message);
+        assert_eq!(
+            last.state,
+            hydra::daemon::DaemonState::Calibrated,
+            "{}",
+            last.message
+        );
+    }
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
+/// A further camera that sends nothing: the daemon says so, naming it, keeps checking the
+/// first camera, and moves nothing (the side camera is calibrated, so nothing is owed).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_daemon_names_a_silent_further_camera_and_still_checks_the_first() {
+    use super::live::{spawn_daemon, store_result, store_truth, wait_for};
+    use std::time::Duration;
+    let dir = tmp("daemon-two-cameras-silent");
+    let mut cfg = two_camera_config(&dir);
+    let mut served_cfg = cfg.clone();
+    served_cfg.cameras.clear();
+    let port = free_port();
+    let sim = hydra::cell::sim_node::start(
+        &hydra::commands::sim_cell(&served_cfg),
+        &ZenohSettings::loopback(port, true),
+        3,
+    )
+    .await
+    .unwrap();
+    cfg.session.cell = hydra::cell::CellKind::Zenoh;
+    cfg.zenoh = ZenohSettings::loopback(port, false);
+    store_truth(&dir, &sim.truth);
+    store_result(
+        &camera_dir(&dir, "side"),
+        &sim.truth,
+        &hydra::cell::sim_node::more_optical_frame("side"),
+    );
+    let (h, tx, log) = spawn_daemon(&cfg);
+    wait_for(
+        &log,
+        "the silent camera named",
+        Duration::from_secs(60),
+        |s| s.state == hydra::daemon::DaemonState::Error && s.message.contains("camera `side`"),
+    )
+    .await;
+    let start = sim.robot.true_joint_values();
+    let from = log.lock().unwrap().len();
+    wait_for(
+        &log,
+        "checks of the first camera",
+        Duration::from_secs(60),
+        |s| s.last_robot_check.is_some(),
+    )
+    .await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    {
+        let l = log.lock().unwrap();
+        let checked: Vec<f64> = l[from..].iter().filter_map(|(_, s)| s.checked_at).collect();
+        assert!(
+            checked.windows(2).any(|w| w[1] > w[0]),
+            "the first camera is checked on"
+        );
+        assert!(l
+            .iter()
+            .all(|(_, s)| s.detections == 0 && s.recalibrations == 0));
+        assert!(l[from..]
+            .iter()
+            .all(|(_, s)| s.cameras[0].last_robot_check.is_none()));
+    }
+    assert_eq!(start, sim.robot.true_joint_values(), "nothing moved");
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
 }

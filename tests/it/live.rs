@@ -730,7 +730,12 @@ use std::sync::Mutex;
 use tokio::time::Instant;
 
 /// A stored calibration equal to the truth (the daemon starts calibrated).
-fn store_truth(dir: &Path, t: &Isometry3<f64>) {
+pub(crate) fn store_truth(dir: &Path, t: &Isometry3<f64>) {
+    store_result(dir, t, "camera_color_optical_frame")
+}
+
+/// A stored result placing camera frame `child` at `t` in the base frame.
+pub(crate) fn store_result(dir: &Path, t: &Isometry3<f64>, child: &str) {
     let mut r = run(&config(), &OfflineOptions::default()).unwrap();
     let m = t.to_homogeneous();
     for i in 0..4 {
@@ -742,13 +747,14 @@ fn store_truth(dir: &Path, t: &Isometry3<f64>) {
     let q = t.rotation.quaternion();
     r.quaternion_xyzw = [q.i, q.j, q.k, q.w];
     r.parent_frame = "link_base".into();
-    r.child_frame = "camera_color_optical_frame".into();
+    r.child_frame = child.into();
+    std::fs::create_dir_all(dir).unwrap();
     std::fs::write(dir.join("result.json"), r.to_json()).unwrap();
 }
 
-type Log = Arc<Mutex<Vec<(Instant, Status)>>>;
+pub(crate) type Log = Arc<Mutex<Vec<(Instant, Status)>>>;
 
-fn spawn_daemon(
+pub(crate) fn spawn_daemon(
     cfg: &Config,
 ) -> (
     tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
@@ -781,7 +787,12 @@ fn spawn_daemon_with(
     (h, tx, log)
 }
 
-async fn wait_for(log: &Log, what: &str, limit: Duration, f: impl Fn(&Status) -> bool) -> Instant {
+pub(crate) async fn wait_for(
+    log: &Log,
+    what: &str,
+    limit: Duration,
+    f: impl Fn(&Status) -> bool,
+) -> Instant {
     let end = Instant::now() + limit;
     loop {
         if let Some((t, _)) = log.lock().unwrap().iter().find(|(_, s)| f(s)) {
@@ -840,7 +851,7 @@ async fn watched_with(
     }
 }
 
-fn knocked(t: &Isometry3<f64>, dx: f64, deg: f64) -> Isometry3<f64> {
+pub(crate) fn knocked(t: &Isometry3<f64>, dx: f64, deg: f64) -> Isometry3<f64> {
     t * Isometry3::new(
         Vector3::new(dx, 0.0, 0.0),
         Vector3::new(0.0, deg.to_radians(), 0.0),

@@ -1633,10 +1633,82 @@ async fn calibrate_drives_an_independent_robot_in_both_layouts() {
     drive_an_independent_robot("bridge").await;
 }
 
+/// A stop reaches a controller Hydra did not write: tests/peers/robot_peer.py (rmw layout)
+/// accepts a long goal, Hydra's stop cancels it through the action's cancel_goal service
+/// (action_msgs/srv/CancelGoal as rosbags encodes it), the controller says it stopped the
+/// motion, and the goal ends aborted rather than reached.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stop_cancels_the_goal_of_an_independent_robot() {
+    use std::io::BufRead;
+    let cfg = live_config(&tmp("stop-peer-robot"));
+    let model = hydra::pipeline::load_robot(&cfg.robot).unwrap();
+    let joints = model.robot.actuated_joints();
+    let port = free_port();
+    let rmw = |listen: bool| in_layout(port, listen, "rmw");
+    // The peer connects as a client: a router to connect to.
+    let router = Node::open(&rmw(true), "router").await.unwrap();
+    let csv = |v: Vec<String>| v.join(",");
+    let mut peer = spawn_peer(
+        "robot_peer.py",
+        &[
+            port.to_string(),
+            "rmw".into(),
+            "7".into(),
+            cfg.cell.action.clone(),
+            csv(joints.clone()),
+            csv(joints.iter().map(|_| "0.0".to_string()).collect()),
+        ],
+    );
+    let mut lines = std::io::BufReader::new(peer.stdout.take().unwrap()).lines();
+    assert_eq!(lines.next().unwrap().unwrap(), "ready");
+    let node = Node::open(&rmw(false), "hydra_stop_test").await.unwrap();
+    let robot = Arc::new(
+        drivers::ros_zenoh::ZenohRobot::connect(node, topics(&cfg).robot(joints.clone()))
+            .await
+            .unwrap(),
+    );
+    robot.wait_for_state(Duration::from_secs(10)).await.unwrap();
+    let r = robot.clone();
+    let goal: Vec<f64> = joints.iter().map(|_| 0.3).collect();
+    let moving = tokio::spawn(async move {
+        drivers::Robot::move_to(
+            &*r,
+            &goal,
+            Duration::from_secs(8),
+            &drivers::Tolerances::default(),
+        )
+        .await
+    });
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let halted = drivers::Robot::stop(&*robot).await.unwrap();
+    let outcome = moving.await.unwrap().unwrap();
+    drop(peer.stdin.take());
+    let report: Vec<String> = lines.map_while(Result::ok).collect();
+    let status = peer.wait().unwrap();
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut peer.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(status.success(), "{report:?}\n{stderr}");
+    let report: serde_json::Value = serde_json::from_str(report.last().unwrap()).unwrap();
+    eprintln!("stop against the independent robot: {halted:?}, {outcome:?}; peer {report}");
+    assert!(matches!(halted, drivers::Halted::Stopped), "{halted:?}");
+    assert!(
+        matches!(outcome, drivers::MoveOutcome::Aborted(_)),
+        "{outcome:?}"
+    );
+    assert_eq!(report["cancels"], 1, "{report}");
+    assert_eq!(report["goals"], 1, "{report}");
+    drop(router);
+}
+
 async fn drive_an_independent_robot(layout: &str) {
     use std::io::BufRead;
     let dir = tmp(&format!("calibrate-peer-robot-{layout}"));
     let mut cfg = live_config(&dir);
+    // The peer is a Python controller publishing at 50 Hz: on two loaded cores (the whole
+    // suite) it paused for more than the default 0.5 s once and the session stopped on stale
+    // joint states, as it should. This test is about the protocol, not that controller's
+    // timing: joint states count as stale after 2 s here.
+    cfg.cell.stale_after = 2.0;
     let port = free_port();
     let rmw = |listen: bool| in_layout(port, listen, layout);
     let sim = hydra::cell::sim_node::start_camera_only(&served_cell(&cfg), &rmw(true), 5)

@@ -47,7 +47,10 @@ def typestore():
     """rosbags' Jazzy typestore with CONTROL_MSGS registered."""
     store = get_typestore(Stores.ROS2_JAZZY)
     for name, text in CONTROL_MSGS.items():
-        store.register(get_types_from_msg(text, name))
+        # Under the name given: rosbags files a name without `/msg/` (a service's request)
+        # under `<pkg>/srv/msg/...`, where a lookup of the ROS name would not find it.
+        (definition,) = get_types_from_msg(text, name).values()
+        store.register({name: definition})
     return store
 
 

@@ -174,11 +174,19 @@ def main():
         store.deserialize_cdr(payload, "action_msgs/srv/CancelGoal_Request")
         with lock:
             moving = motion["plan"] is not None
+            goal = motion.get("goal")
             motion["plan"] = None
             motion["status"] = 5
             motion["done"].set()
         report["cancels"] += 1
-        return (T["action_msgs/srv/CancelGoal_Response"](return_code=0 if moving else 2, goals_canceling=[]),
+        # As rclcpp's action server answers: the goals it is cancelling, or "unknown goal".
+        canceling = []
+        if moving and goal is not None:
+            ns = time.time_ns()
+            canceling = [T["action_msgs/msg/GoalInfo"](
+                goal_id=T["unique_identifier_msgs/msg/UUID"](uuid=np.frombuffer(goal, dtype=np.uint8)),
+                stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9))]
+        return (T["action_msgs/srv/CancelGoal_Response"](return_code=0 if moving else 2, goals_canceling=canceling),
                 "action_msgs/srv/CancelGoal_Response")
 
     served("send_goal", f"{FJT}_SendGoal", send_goal)

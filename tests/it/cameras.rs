@@ -5,9 +5,8 @@
 
 use super::util::*;
 
-use super::zenoh::free_port;
+use super::live::serve_sim;
 use drivers::msg::TfMessage;
-use drivers::ros_zenoh::ZenohSettings;
 use hydra::commands::calibrate::{calibrate_cell, CalibrateOptions};
 use hydra::commands::calibrate_more::camera_dir;
 use hydra::pipeline::camera_pair::check;
@@ -128,16 +127,7 @@ async fn a_silent_further_camera_stops_the_session() {
     // The cell serves only the first camera: the second is configured but silent.
     let mut served_cfg = cfg.clone();
     served_cfg.cameras.clear();
-    let port = free_port();
-    let sim = hydra::cell::sim_node::start(
-        &hydra::commands::sim_cell(&served_cfg),
-        &ZenohSettings::loopback(port, true),
-        3,
-    )
-    .await
-    .unwrap();
-    cfg.session.cell = hydra::cell::CellKind::Zenoh;
-    cfg.zenoh = ZenohSettings::loopback(port, false);
+    let sim = serve_sim(&mut cfg, Some(&served_cfg), 3).await;
     let (_tx, rx) = tokio::sync::watch::channel(false);
     let e = calibrate_cell(&cfg, &confirmed(), rx, |_| false, |_| {})
         .await
@@ -286,16 +276,7 @@ async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
     use std::time::Duration;
     let dir = tmp("daemon-two-cameras");
     let mut cfg = two_camera_config(&dir);
-    let port = free_port();
-    let sim = hydra::cell::sim_node::start(
-        &hydra::commands::sim_cell(&cfg),
-        &ZenohSettings::loopback(port, true),
-        7,
-    )
-    .await
-    .unwrap();
-    cfg.session.cell = hydra::cell::CellKind::Zenoh;
-    cfg.zenoh = ZenohSettings::loopback(port, false);
+    let sim = serve_sim(&mut cfg, None, 7).await;
     store_truth(&dir, &sim.truth);
     let side = sim.more_truths[0].1;
     store_result(
@@ -408,16 +389,7 @@ async fn the_daemon_names_a_silent_further_camera_and_still_checks_the_first() {
     let mut cfg = two_camera_config(&dir);
     let mut served_cfg = cfg.clone();
     served_cfg.cameras.clear();
-    let port = free_port();
-    let sim = hydra::cell::sim_node::start(
-        &hydra::commands::sim_cell(&served_cfg),
-        &ZenohSettings::loopback(port, true),
-        3,
-    )
-    .await
-    .unwrap();
-    cfg.session.cell = hydra::cell::CellKind::Zenoh;
-    cfg.zenoh = ZenohSettings::loopback(port, false);
+    let sim = serve_sim(&mut cfg, Some(&served_cfg), 3).await;
     store_truth(&dir, &sim.truth);
     store_result(
         &camera_dir(&dir, "side"),

@@ -341,7 +341,7 @@ fn store_link_result(dir: &Path, x: &Isometry3<f64>) {
     std::fs::write(dir.join("result.json"), r.to_string()).unwrap();
 }
 
-type Log = std::sync::Arc<std::sync::Mutex<Vec<(tokio::time::Instant, hydra::daemon::Status)>>>;
+use super::live::{wait_for, Log};
 
 /// A simulated eye-in-hand cell served on loopback, `stored` written as its T_link7_camera,
 /// and a daemon watching it (`setup` edits the config first); after six conclusive scene
@@ -359,8 +359,6 @@ async fn watch_link(
     tokio::sync::watch::Sender<bool>,
     Log,
 ) {
-    use drivers::ros_zenoh::ZenohSettings;
-    use hydra::daemon::systemd::Notifier;
     use std::time::Duration;
     use tokio::time::Instant;
     let dir = tmp(name);
@@ -369,27 +367,9 @@ async fn watch_link(
     cfg.session.max_poses = 6;
     cfg.session.min_poses = 5;
     setup(&mut cfg);
-    let port = super::zenoh::free_port();
-    let sim = hydra::cell::sim_node::start(
-        &hydra::commands::sim_cell(&cfg),
-        &ZenohSettings::loopback(port, true),
-        seed,
-    )
-    .await
-    .unwrap();
-    cfg.session.cell = hydra::cell::CellKind::Zenoh;
-    cfg.zenoh = ZenohSettings::loopback(port, false);
+    let sim = super::live::serve_sim(&mut cfg, None, seed).await;
     store_link_result(&dir, &stored(&sim.truth));
-    let log: Log = Default::default();
-    let (tx, rx) = tokio::sync::watch::channel(false);
-    let (l, c) = (log.clone(), cfg.clone());
-    let h = tokio::spawn(async move {
-        let sections = hydra::commands::daemon::sections(&c);
-        hydra::daemon::run(&sections, &c.zenoh, 0, &Notifier::default(), rx, move |s| {
-            l.lock().unwrap().push((Instant::now(), s.clone()))
-        })
-        .await
-    });
+    let (h, tx, log) = super::live::spawn_daemon(&cfg);
     let end = Instant::now() + Duration::from_secs(90);
     while log
         .lock()
@@ -438,6 +418,34 @@ async fn turn_wrist(sim: &hydra::cell::SimNode, last: f64, before: f64) {
         .await
         .unwrap();
     assert!(matches!(out, drivers::MoveOutcome::Reached), "{out:?}");
+}
+
+/// The T_link7_camera written in `dir` (its parent checked), and the recording it came from.
+fn written_on_link7(dir: &Path) -> (Isometry3<f64>, String) {
+    let r: hydra::report::eye_in_hand::EyeInHandResult =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    assert_eq!(r.parent_frame, "link7");
+    (r.transform(), r.recording)
+}
+
+/// Every status the daemon announced, as `state: message`.
+fn states_of(log: &Log) -> Vec<String> {
+    log.lock()
+        .unwrap()
+        .iter()
+        .map(|(_, s)| format!("{}: {}", s.state, s.message))
+        .collect()
+}
+
+/// The simulated camera moved on link7 by `knock()`; its new T_link7_camera.
+fn knock_on_link(sim: &hydra::cell::SimNode) -> Isometry3<f64> {
+    let truth = sim.truth * knock();
+    sim.robot.edit_scene(|c| {
+        if let SimMount::Link { x, .. } = &mut c.mount {
+            *x = truth;
+        }
+    });
+    truth
 }
 
 /// 5 mm along x and 1 deg about y of the camera's own axes.
@@ -499,57 +507,27 @@ async fn the_daemon_notices_a_camera_knocked_on_its_link_and_recalibrates() {
         );
     }
     let knocked = Instant::now();
-    let truth = sim.truth * knock();
-    sim.robot.edit_scene(|c| {
-        if let SimMount::Link { x, .. } = &mut c.mount {
-            *x = truth;
-        }
-    });
-    let end = Instant::now() + Duration::from_secs(30);
-    while !log.lock().unwrap().iter().any(|(_, s)| s.detections >= 1) {
-        assert!(
-            Instant::now() < end,
-            "the knock was not seen: {:?}",
-            log.lock().unwrap().last()
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    let truth = knock_on_link(&sim);
+    wait_for(&log, "the detection", Duration::from_secs(30), |s| {
+        s.detections >= 1
+    })
+    .await;
     eprintln!(
         "knock on link7 seen after {:.2} s",
         knocked.elapsed().as_secs_f64()
     );
-    let end = Instant::now() + Duration::from_secs(400);
-    while !log
-        .lock()
-        .unwrap()
-        .iter()
-        .any(|(_, s)| s.recalibrations >= 1)
-    {
-        assert!(
-            Instant::now() < end,
-            "no recalibration: {:?}",
-            log.lock().unwrap().last()
-        );
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-    let written: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
-    assert_eq!(written["parent_frame"], "link7");
-    let t: Vec<f64> = serde_json::from_value(written["translation_m"].clone()).unwrap();
-    let q: Vec<f64> = serde_json::from_value(written["quaternion_xyzw"].clone()).unwrap();
-    let got = hydra::report::isometry(&[t[0], t[1], t[2]], &[q[0], q[1], q[2], q[3]]);
+    wait_for(&log, "a recalibration", Duration::from_secs(400), |s| {
+        s.recalibrations >= 1
+    })
+    .await;
+    let (got, _) = written_on_link7(&dir);
     let (dt, dr) = difference(&got, &truth);
     eprintln!("recalibrated on link7: {dt:.3} mm {dr:.4} deg from the knocked truth");
     assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
     assert!(dir.join("history").read_dir().unwrap().count() >= 1);
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
-    let states: Vec<String> = log
-        .lock()
-        .unwrap()
-        .iter()
-        .map(|(_, s)| format!("{}: {}", s.state, s.message))
-        .collect();
+    let states = states_of(&log);
     assert!(
         states
             .iter()
@@ -580,17 +558,10 @@ async fn a_camera_moved_on_its_link_before_the_daemon_started_is_seen_from_anoth
     );
     turn_wrist(&sim, 12.0, -6.0).await;
     let moved = Instant::now();
-    let end = moved + Duration::from_secs(30);
-    while !log.lock().unwrap().iter().any(|(_, s)| s.detections >= 1) {
-        let l = log.lock().unwrap();
-        assert!(
-            Instant::now() < end,
-            "not seen from the other pose: {:?}",
-            l.last()
-        );
-        drop(l);
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    wait_for(&log, "the detection", Duration::from_secs(30), |s| {
+        s.detections >= 1
+    })
+    .await;
     {
         let l = log.lock().unwrap();
         let seen = l.iter().find(|(_, s)| s.detections >= 1).unwrap();
@@ -611,7 +582,6 @@ async fn a_camera_moved_on_its_link_before_the_daemon_started_is_seen_from_anoth
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn without_motion_a_camera_on_a_link_is_recalibrated_from_the_robots_own_poses() {
     use std::time::Duration;
-    use tokio::time::Instant;
     let (sim, _cfg, dir, h, tx, log) = watch_link(
         "daemon-eye-in-hand-passive",
         5,
@@ -622,21 +592,11 @@ async fn without_motion_a_camera_on_a_link_is_recalibrated_from_the_robots_own_p
         },
     )
     .await;
-    let truth = sim.truth * knock();
-    sim.robot.edit_scene(|c| {
-        if let SimMount::Link { x, .. } = &mut c.mount {
-            *x = truth;
-        }
-    });
-    let end = Instant::now() + Duration::from_secs(30);
-    while !log.lock().unwrap().iter().any(|(_, s)| s.detections >= 1) {
-        assert!(
-            Instant::now() < end,
-            "not seen: {:?}",
-            log.lock().unwrap().last()
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    let truth = knock_on_link(&sim);
+    wait_for(&log, "the detection", Duration::from_secs(30), |s| {
+        s.detections >= 1
+    })
+    .await;
     // The robot's own work: rest poses turned about joints 7 and 6, each at least 15 deg from
     // the others; the daemon keeps one frame at each.
     for (last, before) in [
@@ -657,38 +617,18 @@ async fn without_motion_a_camera_on_a_link_is_recalibrated_from_the_robots_own_p
         }
         turn_wrist(&sim, last, before).await;
     }
-    let end = Instant::now() + Duration::from_secs(120);
-    while !log
-        .lock()
-        .unwrap()
-        .iter()
-        .any(|(_, s)| s.recalibrations >= 1)
-    {
-        assert!(
-            Instant::now() < end,
-            "no recalibration: {:?}",
-            log.lock().unwrap().last()
-        );
-        tokio::time::sleep(Duration::from_millis(200)).await;
-    }
-    let written: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
-    assert_eq!(written["parent_frame"], "link7");
-    assert_eq!(written["recording"], "daemon (passive)");
-    let t: Vec<f64> = serde_json::from_value(written["translation_m"].clone()).unwrap();
-    let q: Vec<f64> = serde_json::from_value(written["quaternion_xyzw"].clone()).unwrap();
-    let got = hydra::report::isometry(&[t[0], t[1], t[2]], &[q[0], q[1], q[2], q[3]]);
+    wait_for(&log, "a recalibration", Duration::from_secs(120), |s| {
+        s.recalibrations >= 1
+    })
+    .await;
+    let (got, recording) = written_on_link7(&dir);
+    assert_eq!(recording, "daemon (passive)");
     let (dt, dr) = difference(&got, &truth);
     eprintln!(
         "recalibrated on link7 from 5 rest poses: {dt:.3} mm {dr:.4} deg from the knocked truth"
     );
     assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
-    let states: Vec<String> = log
-        .lock()
-        .unwrap()
-        .iter()
-        .map(|(_, s)| format!("{}: {}", s.state, s.message))
-        .collect();
+    let states = states_of(&log);
     assert!(
         states.iter().any(|s| s.starts_with("collecting: 4 of 5")),
         "{states:#?}"

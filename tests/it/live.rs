@@ -526,9 +526,20 @@ async fn no_motion_unless_enabled_and_confirmed() {
 /// A sim node on loopback and a config whose cell is that network.
 async fn served(seed: u64, dir: &Path) -> (hydra::cell::SimNode, Config) {
     let mut cfg = live_config(dir);
+    let sim = serve_sim(&mut cfg, None, seed).await;
+    (sim, cfg)
+}
+
+/// The simulated cell of `served` (default: of `cfg`) on a loopback port, and `cfg` pointed
+/// at that network.
+pub(crate) async fn serve_sim(
+    cfg: &mut Config,
+    served: Option<&Config>,
+    seed: u64,
+) -> hydra::cell::SimNode {
     let port = free_port();
     let sim = hydra::cell::sim_node::start(
-        &served_cell(&cfg),
+        &served_cell(served.unwrap_or(cfg)),
         &ZenohSettings::loopback(port, true),
         seed,
     )
@@ -536,7 +547,7 @@ async fn served(seed: u64, dir: &Path) -> (hydra::cell::SimNode, Config) {
     .unwrap();
     cfg.session.cell = hydra::cell::CellKind::Zenoh;
     cfg.zenoh = ZenohSettings::loopback(port, false);
-    (sim, cfg)
+    sim
 }
 
 async fn fault(

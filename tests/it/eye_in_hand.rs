@@ -657,3 +657,76 @@ fn a_stored_result_is_held_only_for_its_own_mount() {
     .unwrap();
     assert!(Held::read(&dir, Some(("link7", 7))).is_none());
 }
+
+/// The scene check on frames from outside: a wall seen twice agrees with itself (first frame
+/// the reference, then a conclusive check near 0 mm); frames whose depth is all zero (no
+/// measurement) or beyond range give no conclusive check; a depth buffer shorter
+/// than its size, a camera_info of another size or a zero focal length are errors naming the
+/// live frame. None panics.
+#[test]
+fn the_scene_check_takes_hostile_frames_without_panicking() {
+    use drivers::msg::{CameraInfo, Image};
+    use hydra::daemon::drift::DriftParams;
+    use hydra::daemon::scene::SceneChecker;
+    let cfg = eye_in_hand_config();
+    let model = hydra::pipeline::load_robot(&cfg.robot).unwrap();
+    let q = vec![0.0; model.robot.joints.len()];
+    let (w, h) = (640u32, 480u32);
+    let frame = |mm: u16| drivers::RgbdFrame {
+        stamp: Default::default(),
+        frame_id: "camera_color_optical_frame".into(),
+        depth: Image {
+            height: h,
+            width: w,
+            encoding: "16UC1".into(),
+            step: 2 * w,
+            data: std::iter::repeat_n(mm.to_le_bytes(), (w * h) as usize)
+                .flatten()
+                .collect(),
+            ..Default::default()
+        },
+        color: None,
+        camera_info: CameraInfo {
+            height: h,
+            width: w,
+            k: [600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0],
+            ..Default::default()
+        },
+    };
+    // Far above the robot, looking down at a wall 0.8 m away.
+    let camera = Isometry3::translation(5.0, 5.0, 5.0);
+    let mut s = SceneChecker::new(DriftParams::default());
+    assert!(s.check(&model, &frame(800), &q, &camera).unwrap().is_none());
+    assert_eq!(s.references(), 1);
+    let c = s.check(&model, &frame(800), &q, &camera).unwrap().unwrap();
+    assert!(c.conclusive(&s.params) && c.displacement_mm < 0.01, "{c:?}");
+    for (mm, what) in [(0u16, "zero"), (65535, "beyond range")] {
+        let mut fresh = SceneChecker::new(DriftParams::default());
+        fresh.check(&model, &frame(mm), &q, &camera).unwrap();
+        let c = fresh.check(&model, &frame(mm), &q, &camera).unwrap();
+        assert!(
+            c.as_ref().is_none_or(|c| !c.conclusive(&fresh.params)),
+            "{what}: {c:?}"
+        );
+        // Against the wall's reference: nothing to match.
+        let c = s.check(&model, &frame(mm), &q, &camera).unwrap().unwrap();
+        assert!(!c.conclusive(&s.params), "{what}: {c:?}");
+    }
+    let mut short = frame(800);
+    short.depth.data.truncate(1000);
+    let mut other_size = frame(800);
+    other_size.camera_info.width = 320;
+    let mut no_focal = frame(800);
+    no_focal.camera_info.k = [0.0; 9];
+    for (f, what) in [
+        (short, "short"),
+        (other_size, "other size"),
+        (no_focal, "no focal"),
+    ] {
+        let e = s
+            .check(&model, &f, &q, &camera)
+            .err()
+            .unwrap_or_else(|| panic!("{what}: accepted"));
+        assert!(e.to_string().contains("live frame"), "{what}: {e}");
+    }
+}

@@ -7,7 +7,7 @@ use std::time::Duration;
 use drivers::ros_zenoh::{CameraTopics, RobotTopics};
 use serde::Deserialize;
 
-use crate::config::input::{CameraConfig, MoreCamera};
+use crate::config::input::{is_key_chunk, CameraConfig, MoreCamera};
 
 /// How a command reaches its cell.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -148,12 +148,6 @@ impl CellConfig {
 }
 
 /// A name that is one zenoh key chunk with no special characters.
-fn is_key_chunk(s: &str) -> bool {
-    s.len() <= 64
-        && s.chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-}
-
 /// The live cell's topics and time limits, from `[camera]`, `[dwell]` and `[cell]`.
 #[derive(Clone, Copy)]
 pub struct Topics<'a> {

@@ -6,6 +6,13 @@ use std::path::PathBuf;
 
 use serde::Deserialize;
 
+/// At most 64 letters, digits, `_` or `-`: usable as one zenoh key chunk and a folder name.
+pub fn is_key_chunk(s: &str) -> bool {
+    s.len() <= 64
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
 /// `[robot]`.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -137,12 +144,7 @@ pub fn validate_cameras(
     let mut names: Vec<&str> = Vec::new();
     let mut links = vec![camera_link.to_string()];
     for (k, c) in more.iter().enumerate() {
-        let ok = !c.name.is_empty()
-            && c.name.len() <= 64
-            && c.name
-                .chars()
-                .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
-        if !ok {
+        if c.name.is_empty() || !is_key_chunk(&c.name) {
             return Err(format!(
                 "`cameras[{k}].name` {:?} must be 1-64 letters, digits, `_` or `-`",
                 c.name

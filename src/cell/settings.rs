@@ -147,7 +147,6 @@ impl CellConfig {
     }
 }
 
-/// A name that is one zenoh key chunk with no special characters.
 /// The live cell's topics and time limits, from `[camera]`, `[dwell]` and `[cell]`.
 #[derive(Clone, Copy)]
 pub struct Topics<'a> {

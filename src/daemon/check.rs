@@ -33,10 +33,6 @@ impl Checker {
         }
     }
 
-    pub fn has_reference(&self) -> bool {
-        self.reference.is_some()
-    }
-
     /// Forgets the reference frame (the camera moved: the background is another).
     pub fn clear_reference(&mut self) {
         self.reference = None;
@@ -54,6 +50,21 @@ impl Checker {
         let exclude = robot_pixels(model, q, t, &k, &depth);
         self.reference = Some(background_points(&depth, &k, &exclude, 16));
         Ok(())
+    }
+
+    /// As `check`, the frame first taken as the background's reference when there is none
+    /// (the first check after a start or a recalibration).
+    pub fn check_with_reference(
+        &mut self,
+        model: &RobotModel,
+        frame: &RgbdFrame,
+        q: &[f64],
+        t: &Isometry3<f64>,
+    ) -> Result<(DriftCheck, Option<DriftCheck>), HydraError> {
+        if self.reference.is_none() {
+            self.set_reference(model, frame, q, t)?;
+        }
+        self.check(model, frame, q, t)
     }
 
     /// (robot check, background check) of a frame taken at joint values `q` (all joints).

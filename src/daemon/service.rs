@@ -273,8 +273,6 @@ struct Daemon<'a, F: FnMut(&Status)> {
     further: Vec<Further>,
     /// The first camera is owed a recalibration (it moved, or a request).
     main_owed: bool,
-    /// A recalibration is owed (the camera moved, a request, or nothing stored).
-    pending: bool,
     /// A request is being served (with motion forbidden, once enough rest poses are in).
     wanted: bool,
     /// A recalibration failed or was rejected: without a new request, the next waits until
@@ -431,7 +429,6 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             }),
             further,
             main_owed: false,
-            pending: false,
             wanted: false,
             retry_at: None,
             failures: 0,
@@ -584,7 +581,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         if before == DaemonState::Error {
             let state = if self.current.is_none() {
                 DaemonState::Uncalibrated
-            } else if self.monitor.moved || self.pending {
+            } else if self.monitor.moved || self.pending() {
                 DaemonState::Moved
             } else {
                 DaemonState::Calibrated
@@ -599,15 +596,15 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             self.shared.set(state, message);
         }
         let more = self.more_frames(more);
-        if resting {
-            self.check(&frame, &js)?;
+        if let (true, Some(q)) = (resting, self.joint_values(&js)) {
+            self.check(&frame, &js, &q)?;
             for (k, f) in more.iter().enumerate() {
                 if let Some(f) = f {
-                    self.check_further(k, f, &js)?;
+                    self.check_further(k, f, &q)?;
                 }
             }
         }
-        if self.pending && !self.c.session.motion_enabled && resting {
+        if self.pending() && !self.c.session.motion_enabled && resting {
             self.collect_passive(&frame, &more, &js);
         }
         // A request counts until it is served; it makes a recalibration pending, and the
@@ -615,7 +612,6 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         if std::mem::take(&mut *self.requested.lock().expect("trigger lock")) {
             self.shared.edit(|s| s.requests += 1);
             // A request recalibrates every camera.
-            self.pending = true;
             self.main_owed = true;
             self.further.iter_mut().for_each(|f| f.owed = true);
             self.wanted = true;
@@ -626,7 +622,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             }
         }
         let d = self.c.daemon;
-        let go = self.pending
+        let go = self.pending()
             && self.unsaved.is_none()
             && self.retry_at.is_none_or(|t| Instant::now() >= t)
             && match d.policy {
@@ -682,26 +678,16 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         out
     }
 
-    /// The drift check of further camera `k` on a frame taken at rest.
-    fn check_further(
-        &mut self,
-        k: usize,
-        frame: &RgbdFrame,
-        js: &JointState,
-    ) -> Result<(), HydraError> {
-        let Some(q) = self.joint_values(js) else {
-            return Ok(());
-        };
+    /// The drift check of further camera `k` on a frame taken at rest at joint values `q`.
+    fn check_further(&mut self, k: usize, frame: &RgbdFrame, q: &[f64]) -> Result<(), HydraError> {
         let model = self.model;
         let f = &mut self.further[k];
         let Some(r) = &f.current else {
             return Ok(());
         };
-        let t = r.transform();
-        if !f.checker.has_reference() {
-            f.checker.set_reference(model, frame, &q, &t)?;
-        }
-        let (rc, bc) = f.checker.check(model, frame, &q, &t)?;
+        let (rc, bc) = f
+            .checker
+            .check_with_reference(model, frame, q, &r.transform())?;
         let was = f.monitor.moved;
         f.monitor.update(Some(&rc), bc.as_ref(), &f.checker.params);
         f.last = (Some(rc), bc);
@@ -709,7 +695,6 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             f.detections += 1;
             f.owed = true;
             let name = f.name.clone();
-            self.pending = true;
             self.shared.edit(|s| s.detections += 1);
             self.shared
                 .set(DaemonState::Moved, format!("camera `{name}` moved"));
@@ -721,25 +706,22 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         Ok(())
     }
 
-    /// The drift check on a frame taken at rest; flags a move through the monitor.
-    fn check(&mut self, frame: &RgbdFrame, js: &JointState) -> Result<(), HydraError> {
-        let q = self.joint_values(js);
-        let (Some(r), Some(q)) = (&self.current, q) else {
+    /// The drift check on a frame taken at rest (joint state `js`, all joint values `q`);
+    /// flags a move through the monitor.
+    fn check(&mut self, frame: &RgbdFrame, js: &JointState, q: &[f64]) -> Result<(), HydraError> {
+        let Some(r) = &self.current else {
             return Ok(());
         };
-        let t = r.camera_pose(self.model, &q);
+        let t = r.camera_pose(self.model, q);
         let (rc, bc) = match r {
-            Held::Fixed(_) => {
-                if !self.checker.has_reference() {
-                    self.checker.set_reference(self.model, frame, &q, &t)?;
-                }
-                self.checker.check(self.model, frame, &q, &t)?
-            }
+            Held::Fixed(_) => self
+                .checker
+                .check_with_reference(self.model, frame, q, &t)?,
             // On a link: the robot's parts in view (where there are any), and the scene seen
             // from earlier rest poses in place of a fixed background.
             Held::Link(..) => {
-                let (rc, _) = self.checker.check(self.model, frame, &q, &t)?;
-                (rc, self.scene.check(self.model, frame, &q, &t)?)
+                let (rc, _) = self.checker.check(self.model, frame, q, &t)?;
+                (rc, self.scene.check(self.model, frame, q, &t)?)
             }
         };
         show_overlay(
@@ -761,7 +743,6 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         if self.monitor.moved && !was {
             self.shared.edit(|s| s.detections += 1);
             self.shared.set(DaemonState::Moved, "the camera moved");
-            self.pending = true;
             self.main_owed = true;
             tracing::warn!(
                 "camera moved: recalibration pending ({})",
@@ -927,9 +908,9 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 for m in more {
                     problems.extend(self.adopt_further(m).await);
                 }
-                self.owed_update();
+                self.settle();
                 if problems.is_empty() {
-                } else if self.pending {
+                } else if self.pending() {
                     let then = self.after_failure();
                     self.shared.set(
                         DaemonState::Moved,
@@ -960,24 +941,25 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     }
 
     /// Motion forbidden: each further camera calibrated from its frames at the rest poses
-    /// collected (no pair check: that needs a session's start pose).
-    fn passive_further(&self) -> Vec<MoreOutcome> {
+    /// collected, which it hands over (no pair check: that needs a session's start pose).
+    fn passive_further(&mut self) -> Vec<MoreOutcome> {
+        let (c, model, seed) = (self.c, self.model, self.seed);
         self.further
-            .iter()
+            .iter_mut()
             .map(|f| {
                 let recording = Recording {
                     source: format!("daemon (passive), camera `{}`", f.name),
-                    captures: f.passive.clone(),
+                    captures: std::mem::take(&mut f.passive),
                     skipped: Vec::new(),
                 };
                 MoreOutcome {
                     name: f.name.clone(),
                     result: calibrate_recording(
-                        &self.c.pipeline,
-                        self.model,
+                        &c.pipeline,
+                        model,
                         &recording,
                         None,
-                        self.seed,
+                        seed,
                         Stages::new(),
                     )
                     .map_err(|e| e.to_string()),
@@ -988,11 +970,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             .collect()
     }
 
-    /// Whether a recalibration is still owed (some camera's); once none is, the request and
-    /// the failures in a row are forgotten.
-    fn owed_update(&mut self) {
-        self.pending = self.main_owed || self.further.iter().any(|f| f.owed);
-        if !self.pending {
+    /// A recalibration is owed: some camera moved, or a request.
+    fn pending(&self) -> bool {
+        self.main_owed || self.further.iter().any(|f| f.owed)
+    }
+
+    /// Once no recalibration is owed, the request and the failures in a row are forgotten.
+    fn settle(&mut self) {
+        if !self.pending() {
             self.wanted = false;
             self.retry_at = None;
             self.failures = 0;
@@ -1085,7 +1070,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         self.shared.edit(|s| s.recalibrations += 1);
         self.current = Some(r);
         self.main_owed = false;
-        self.owed_update();
+        self.settle();
         self.monitor.reset();
         self.checker.clear_reference();
         self.scene.clear();

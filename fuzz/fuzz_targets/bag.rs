@@ -11,7 +11,9 @@ use libfuzzer_sys::fuzz_target;
 
 fn file() -> &'static PathBuf {
     static F: OnceLock<PathBuf> = OnceLock::new();
-    F.get_or_init(|| std::env::temp_dir().join(format!("hydra-fuzz-bag-{}.mcap", std::process::id())))
+    F.get_or_init(|| {
+        std::env::temp_dir().join(format!("hydra-fuzz-bag-{}.mcap", std::process::id()))
+    })
 }
 
 fuzz_target!(|data: &[u8]| {

@@ -11,7 +11,8 @@ use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     if let Ok(text) = std::str::from_utf8(data) {
-        if let Ok(r) = Robot::from_urdf_str(text, Path::new("/fuzz/r.urdf"), None, &HashMap::new()) {
+        if let Ok(r) = Robot::from_urdf_str(text, Path::new("/fuzz/r.urdf"), None, &HashMap::new())
+        {
             let q = vec![0.1; r.joints.len()];
             let _ = r.link_poses(&q);
         }

@@ -2,7 +2,8 @@
 //! configuration's depth image becomes a view of the static scene (points with normals), the
 //! link's pose comes from forward kinematics, and `register::eye_in_hand` finds T_link_camera
 //! without a prior. The robot's own surface, seen through that estimate, is then left out of
-//! every view (it moves with the joints, not with the scene) and X refined again.
+//! every view (it moves with the joints, not with the scene) and enters instead as points on
+//! the robot's model posed at the view's joint values; X refined again from both.
 
 use drivers::{Capture, Recording};
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -19,7 +20,8 @@ use crate::pipeline::settings::Settings;
 use crate::pipeline::stages::Stages;
 use crate::register::eye_in_hand::{solve, EyeInHandFit, EyeInHandParams};
 use crate::register::kdtree::KdTree;
-use crate::register::multiview::View;
+use crate::register::multiview::{RobotView, View};
+use crate::register::Configuration;
 use crate::report::eye_in_hand::EyeInHandResult;
 use crate::robot::RobotModel;
 
@@ -29,6 +31,8 @@ const POINTS_PER_VIEW: usize = 80_000;
 const MAX_JUMP: f64 = 0.02;
 /// Points this close to the robot's surface, posed at the estimate, are the robot's (m).
 const ROBOT_MARGIN: f64 = 0.02;
+/// At most about this many of a view's robot points are matched to the model (every k-th).
+const ROBOT_POINTS: usize = 2000;
 
 /// A frame's points with normals in the camera frame, about `POINTS_PER_VIEW` of them (every
 /// k-th row and column), none across a depth jump of more than `MAX_JUMP`.
@@ -60,20 +64,33 @@ pub fn views(frames: &[DecodedFrame], links: &[Isometry3<f64>], z_range: (f64, f
         .collect()
 }
 
+/// What of the views is the robot's own surface.
+struct Split {
+    /// The views without it.
+    views: Vec<View>,
+    /// Where a view saw the robot: those points (every k-th, about `ROBOT_POINTS`) with the
+    /// model posed at the view's joint values.
+    robot: Vec<RobotView>,
+    /// How many points were the robot's in all.
+    removed: usize,
+}
+
 /// Each view without the points within `ROBOT_MARGIN` of the robot's model at joint values
-/// `joints`, seen through X; and how many were left out.
+/// `joints`, seen through X; those points with the posed model; and how many they were.
 fn without_robot(
     model: &RobotModel,
     views: &[View],
     joints: &[Vec<f64>],
     x: &Isometry3<f64>,
-) -> (Vec<View>, usize) {
-    let out: Vec<(View, usize)> = views
+) -> Split {
+    let out: Vec<(View, Option<RobotView>, usize)> = views
         .par_iter()
         .zip(joints)
-        .map(|(v, q)| {
+        .enumerate()
+        .map(|(k, (v, q))| {
             let to_camera = (v.link * x).inverse();
-            let robot: Vec<Point3<f64>> = model.posed(q).0.iter().map(|p| to_camera * p).collect();
+            let (posed, posed_normals) = model.posed(q);
+            let robot: Vec<Point3<f64>> = posed.iter().map(|p| to_camera * p).collect();
             let tree = KdTree::new(&robot);
             // Points outside the robot's box (grown by the margin) are not near it: only those
             // inside are looked up.
@@ -94,6 +111,20 @@ fn without_robot(
                 })
                 .collect();
             let removed = keep.iter().filter(|&&k| !k).count();
+            let theirs: Vec<Point3<f64>> = (0..v.points.len())
+                .filter(|&i| !keep[i])
+                .map(|i| v.points[i])
+                .collect();
+            let step = theirs.len().div_ceil(ROBOT_POINTS).max(1);
+            let seen = (!theirs.is_empty()).then(|| RobotView {
+                view: k,
+                seen: Configuration::new(
+                    theirs.into_iter().step_by(step).collect(),
+                    posed,
+                    posed_normals,
+                    model.samples.link.clone(),
+                ),
+            });
             let pick = |i: usize| keep[i];
             let points = (0..v.points.len())
                 .filter(|&i| pick(i))
@@ -109,12 +140,22 @@ fn without_robot(
                     points,
                     normals,
                 },
+                seen,
                 removed,
             )
         })
         .collect();
-    let removed = out.iter().map(|(_, r)| r).sum();
-    (out.into_iter().map(|(v, _)| v).collect(), removed)
+    let removed = out.iter().map(|(_, _, r)| r).sum();
+    let mut split = Split {
+        views: Vec::with_capacity(out.len()),
+        robot: Vec::new(),
+        removed,
+    };
+    for (v, seen, _) in out {
+        split.views.push(v);
+        split.robot.extend(seen);
+    }
+    split
 }
 
 /// The index of link `link` in the robot, or an error naming the links it has.
@@ -173,11 +214,14 @@ pub fn solve_views(
     // What the refinement left out (for the report).
     let left_out = std::sync::Mutex::new((Vec::new(), 0));
     let fit = solve(views, &p, &|v, x| {
-        let (kept, removed) = without_robot(model, v, joints, x);
+        let split = without_robot(model, v, joints, x);
         if let Ok(mut l) = left_out.lock() {
-            *l = (kept.iter().map(|v| v.points.len()).collect(), removed);
+            *l = (
+                split.views.iter().map(|v| v.points.len()).collect(),
+                split.removed,
+            );
         }
-        kept
+        (split.views, split.robot)
     })?;
     let (points, removed) = left_out.into_inner().unwrap_or_default();
     Ok((fit, points, removed))

@@ -10,7 +10,9 @@
 //!    score wins. Deterministic: no random starts.
 //! 3. Pairwise ICP of every pair of views that overlap, started from X⁻¹ A X of the search's
 //!    X: the camera motions B; Park-Martin's AX = XB on (A, B) is the classic estimate.
-//! 4. The joint multi-view refinement (`multiview::refine_eye_in_hand`) from it: the answer.
+//! 4. The joint multi-view refinement (`multiview::refine_with_robot`) from it: the answer.
+//!    What the caller's `prune` says is the robot's own surface leaves the views and, where it
+//!    gives the robot's model there, enters as points on the posed model.
 
 use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
@@ -18,7 +20,8 @@ use rayon::prelude::*;
 use crate::register::handeye::{check_motions, solve_ax_xb, HandEye, HandEyeError, HandEyeLimits};
 use crate::register::kdtree::KdTree;
 use crate::register::multiview::{
-    refine_eye_in_hand, voxel_surface, MultiViewError, MultiViewFit, MultiViewParams, Surface, View,
+    refine_with_robot, voxel_surface, MultiViewError, MultiViewFit, MultiViewParams, RobotView,
+    Surface, View,
 };
 use crate::register::pairwise::{register_pair, PairParams};
 use crate::voxel::{size_for, Grid};
@@ -187,8 +190,9 @@ impl Search {
 }
 
 /// What the caller leaves out of the views once X is roughly known (e.g. the robot's own
-/// surface seen through it), before the refinement: the views, pruned, in the same order.
-pub type Prune<'a> = &'a (dyn Fn(&[View], &Isometry3<f64>) -> Vec<View> + Sync);
+/// surface seen through it), before the refinement: the views, pruned, in the same order, and
+/// what of them is the robot's with the robot's model there (indices into those views).
+pub type Prune<'a> = &'a (dyn Fn(&[View], &Isometry3<f64>) -> (Vec<View>, Vec<RobotView>) + Sync);
 
 /// X = T_link_camera from `views` (points and normals in the camera frame, at most a few
 /// hundred thousand each) without a prior; `prune` applies before the refinement.
@@ -298,9 +302,9 @@ pub fn solve(
         Ok(c) if search.score(&c.x) <= search_score => c.x,
         _ => x_search,
     };
-    let pruned = prune(views, &start);
-    let kept: Vec<&View> = pruned.iter().filter(|v| !v.points.is_empty()).collect();
-    let refined = refine(&kept, &start, p)?;
+    let (pruned, robot) = prune(views, &start);
+    let kept: Vec<&View> = pruned.iter().collect();
+    let refined = refine(&kept, &robot, &start, p)?;
     Ok(EyeInHandFit {
         refined,
         classic,
@@ -313,9 +317,11 @@ pub fn solve(
 }
 
 /// The joint refinement of X from `x0`, each view's points averaged over cubes of
-/// `source_voxel` first.
+/// `source_voxel` first; `robot` (points on the robot's model, by index into `views`) as they
+/// are.
 pub fn refine(
     views: &[&View],
+    robot: &[RobotView],
     x0: &Isometry3<f64>,
     p: &EyeInHandParams,
 ) -> Result<MultiViewFit, EyeInHandError> {
@@ -337,9 +343,9 @@ pub fn refine(
         tolerance: 1e-5,
         ..p.multiview
     };
-    let x = refine_eye_in_hand(&thinned(3.0 * p.source_voxel), x0, &coarse)
+    let x = refine_with_robot(&thinned(3.0 * p.source_voxel), robot, x0, &coarse)
         .map_err(EyeInHandError::MultiView)?
         .x;
-    refine_eye_in_hand(&thinned(p.source_voxel), &x, &p.multiview)
+    refine_with_robot(&thinned(p.source_voxel), robot, &x, &p.multiview)
         .map_err(EyeInHandError::MultiView)
 }

@@ -9,11 +9,19 @@
 //! a = `jacobian_row(R(Θ_k), o, n)` - `jacobian_row(R(Θ_j), m, n)` (eqs. 8-10; holding the
 //! other views fixed instead converges to a wrong X). Huber weights from the MAD scale
 //! (eqs. 12-13).
+//!
+//! Where a view sees the robot itself (its flange, a gripper, the arm below), those points are
+//! matched to the robot's model posed at that view's joint values (`RobotView`): the core's
+//! residual b = n·(m - Θ_k o) and row a = `jacobian_row(R(Θ_k), o, n)` with only X moving, as
+//! a fixed camera's registration but through T_base_link. They have their own MAD scale (model
+//! against data is another population than view against view) and enter in the scene's units
+//! (rows scaled by σ_scene / σ_robot), so one σ² (JᵀWJ)⁻¹ holds for both.
 
 use nalgebra::{Isometry3, Matrix6, Point3, Vector3, Vector6};
 
 use rayon::prelude::*;
 
+use crate::register::configuration::Configuration;
 use crate::register::covariance::{block_rotate, psd_max};
 use crate::register::kdtree::KdTree;
 use crate::register::objective::{jacobian_row, residual, NormalEquations};
@@ -50,6 +58,15 @@ pub struct View {
     pub normals: Vec<Vector3<f64>>,
 }
 
+/// The robot's own points of one view and its model there: `seen.observed` in the camera frame
+/// (the points of the view that are the robot's), `seen`'s model in the base frame at the
+/// view's joint values.
+pub struct RobotView {
+    /// Index of the view in the views refined.
+    pub view: usize,
+    pub seen: Configuration,
+}
+
 #[derive(Clone, Copy, Debug)]
 pub struct MultiViewParams {
     /// Matches farther apart are not the same surface (m).
@@ -66,6 +83,13 @@ pub struct MultiViewParams {
     /// Each view is matched against the views it overlaps most at the start, this many
     /// (0 = all others).
     pub partners: usize,
+    /// A view's robot points may be off as a whole by a pose error of this stddev (m, deg;
+    /// each axis): the depth noise's bias on the robot's surface, the model, the joint
+    /// readings. That error is marginalised per view, so one view of the robot never counts for
+    /// more than this (a single view's registration to the robot lies ~1 mm from the truth
+    /// where the views of the scene agree to 0.1 mm) but pins what the scene leaves free.
+    pub robot_floor_m: f64,
+    pub robot_floor_deg: f64,
 }
 
 impl Default for MultiViewParams {
@@ -77,6 +101,8 @@ impl Default for MultiViewParams {
             sigma_floor: 2e-4,
             target_voxel: 0.01,
             partners: 4,
+            robot_floor_m: 1e-3,
+            robot_floor_deg: 0.05,
         }
     }
 }
@@ -88,8 +114,12 @@ pub struct MultiViewFit {
     pub iterations: usize,
     /// Robust scale of the last iteration's residuals (m).
     pub sigma: f64,
-    /// Matched points in the last iteration.
+    /// Matched points in the last iteration (scene matches, then robot points matched to the
+    /// model).
     pub matches: usize,
+    pub robot_matches: usize,
+    /// Robust scale of the robot points' residuals against the model (m; none without them).
+    pub robot_sigma: Option<f64>,
     /// Smallest over largest eigenvalue of the last normal equations: near 0 when the views
     /// leave a direction of X free (motions about one axis).
     pub conditioning: f64,
@@ -116,6 +146,8 @@ pub enum MultiViewError {
     NoOverlap { max_distance: f64 },
     #[error("the normal equations are singular: the views leave X undetermined")]
     Singular,
+    #[error("robot points of view {view}: there are only {views} views")]
+    NoSuchView { view: usize, views: usize },
 }
 
 /// X refined from `x0` so that the views agree on one scene.
@@ -124,6 +156,23 @@ pub fn refine_eye_in_hand(
     x0: &Isometry3<f64>,
     p: &MultiViewParams,
 ) -> Result<MultiViewFit, MultiViewError> {
+    refine_with_robot(views, &[], x0, p)
+}
+
+/// X refined from `x0` so that the views agree on one scene and the robot points `robot` lie
+/// on the robot's model.
+pub fn refine_with_robot(
+    views: &[View],
+    robot: &[RobotView],
+    x0: &Isometry3<f64>,
+    p: &MultiViewParams,
+) -> Result<MultiViewFit, MultiViewError> {
+    if let Some(r) = robot.iter().find(|r| r.view >= views.len()) {
+        return Err(MultiViewError::NoSuchView {
+            view: r.view,
+            views: views.len(),
+        });
+    }
     let used: Vec<usize> = (0..views.len())
         .filter(|&k| !views[k].points.is_empty())
         .collect();
@@ -188,15 +237,47 @@ pub fn refine_eye_in_hand(
                 max_distance: p.max_distance,
             });
         }
+        // Robot points to the model posed at their view (entry, point, model point).
+        let robot_matches: Vec<(usize, Point3<f64>, usize)> = robot
+            .par_iter()
+            .enumerate()
+            .flat_map_iter(|(e, r)| {
+                let theta = thetas[r.view];
+                r.seen.observed.iter().filter_map(move |o| {
+                    r.seen
+                        .tree
+                        .nearest_within(&(theta * o), p.max_distance)
+                        .map(|(i, _)| (e, *o, i))
+                })
+            })
+            .collect();
         let mut first = None;
         for inner in 0..INNER_STEPS {
             iterations += 1;
             let thetas: Vec<Isometry3<f64>> = views.iter().map(|v| v.link * x).collect();
-            let step = gauss_newton_step(&matches, &thetas, &targets, views.len(), p.sigma_floor);
-            let (delta, ne, per_view, clusters, sigma) = step.ok_or(MultiViewError::Singular)?;
+            let step = gauss_newton_step(
+                &Matched {
+                    scene: &matches,
+                    robot: &robot_matches,
+                },
+                &thetas,
+                &targets,
+                robot,
+                p,
+            );
+            let (delta, ne, per_view, clusters, sigma, robot_sigma) =
+                step.ok_or(MultiViewError::Singular)?;
             let at = x;
             x *= exp_se3(&delta);
-            last = Some((iterations, sigma, matches.len(), ne, per_view, clusters, at));
+            last = Some((
+                iterations,
+                sigma,
+                (matches.len(), robot_matches.len(), robot_sigma),
+                ne,
+                per_view,
+                clusters,
+                at,
+            ));
             if inner == 0 {
                 first = Some(delta.norm());
             }
@@ -209,7 +290,7 @@ pub fn refine_eye_in_hand(
             break;
         }
     }
-    let (iterations, sigma, matches, ne, per_view, clusters, at) =
+    let (iterations, sigma, (matches, robot_matches, robot_sigma), ne, per_view, clusters, at) =
         last.expect("at least one iteration ran");
     let covariance = covariance(&ne, &per_view, &clusters, sigma, &at);
     Ok(MultiViewFit {
@@ -217,6 +298,8 @@ pub fn refine_eye_in_hand(
         iterations,
         sigma,
         matches,
+        robot_matches,
+        robot_sigma,
         // The conditioning of the last step's normal equations, once.
         conditioning: ne.conditioning(),
         covariance,
@@ -230,25 +313,36 @@ const INNER_STEPS: usize = 4;
 const STEP_CHUNK: usize = 4096;
 
 /// A step, its normal equations (all matches, and per source view), the per-pair gradient
-/// sums and the MAD scale.
+/// sums and the MAD scales (scene, robot).
 type Step = (
     Vector6<f64>,
     NormalEquations,
     Vec<NormalEquations>,
     std::collections::BTreeMap<usize, Vector6<f64>>,
     f64,
+    Option<f64>,
 );
 
-/// One robust Gauss-Newton step of X on fixed matches (view k, point o, view j, target i) at
-/// the camera poses `thetas`: the step, its normal equations, the per-pair gradient sums
-/// (for the covariance) and the MAD scale.
+/// One iteration's matches: of the scene (view k, point o, view j, target i) and of robot
+/// points (entry of the robot views, point o, model point i).
+struct Matched<'a> {
+    scene: &'a [(usize, Point3<f64>, usize, usize)],
+    robot: &'a [(usize, Point3<f64>, usize)],
+}
+
+/// One robust Gauss-Newton step of X on fixed matches at the camera poses `thetas`: the
+/// step, its normal equations, the per-pair gradient sums (for the covariance; a view's robot
+/// points are the pair of the view with itself) and the MAD scales.
 fn gauss_newton_step(
-    matches: &[(usize, Point3<f64>, usize, usize)],
+    matched: &Matched,
     thetas: &[Isometry3<f64>],
     targets: &[Surface],
-    n_views: usize,
-    sigma_floor: f64,
+    robot: &[RobotView],
+    p: &MultiViewParams,
 ) -> Option<Step> {
+    let sigma_floor = p.sigma_floor;
+    let matches = matched.scene;
+    let n_views = thetas.len();
     let ends = |(k, o, j, i): &(usize, Point3<f64>, usize, usize)| {
         let (tk, tj) = (&thetas[*k], &thetas[*j]);
         let (mj, nj) = (targets[*j].0[*i], targets[*j].1[*i]);
@@ -297,11 +391,87 @@ fn gauss_newton_step(
             *clusters.entry(key).or_insert_with(Vector6::zeros) += g;
         }
     }
+    let robot_sigma =
+        robot_rows(matched.robot, thetas, robot, sigma, sigma_floor).map(|(rows, robot_sigma)| {
+            let floor = robot_floor(p, sigma);
+            for (view, ne) in rows {
+                let ne = marginalised(&ne, &floor);
+                per_view[view] = per_view[view] + ne;
+                *clusters
+                    .entry(view * n_views + view)
+                    .or_insert_with(Vector6::zeros) += ne.g;
+            }
+            robot_sigma
+        });
     let ne = per_view
         .iter()
         .fold(NormalEquations::default(), |acc, v| acc + *v);
     let delta = ne.solve()?;
-    Some((delta, ne, per_view, clusters, sigma))
+    Some((delta, ne, per_view, clusters, sigma, robot_sigma))
+}
+
+/// The robot views' pose error (`robot_floor_*`) as variances in the units of the normal
+/// equations (rows in the scene's units: divided by the scene's σ²).
+fn robot_floor(p: &MultiViewParams, scene_sigma: f64) -> Vector6<f64> {
+    let (r, t) = (p.robot_floor_deg.to_radians(), p.robot_floor_m);
+    Vector6::new(r * r, r * r, r * r, t * t, t * t, t * t) / (scene_sigma * scene_sigma)
+}
+
+/// One view's robot normal equations (H, g) with a pose error of variances `floor` (in H's
+/// units) marginalised: the view measures δ with information (H⁻¹ + Σ)⁻¹ = (I + HΣ)⁻¹ H and
+/// gradient (I + HΣ)⁻¹ g (the Woodbury form, defined where H is singular: a view that sees
+/// only part of the robot determines only some directions).
+fn marginalised(ne: &NormalEquations, floor: &Vector6<f64>) -> NormalEquations {
+    let sigma = Matrix6::from_diagonal(floor);
+    let Some(m) = (Matrix6::identity() + ne.h * sigma).try_inverse() else {
+        return *ne;
+    };
+    let h = m * ne.h;
+    NormalEquations {
+        h: (h + h.transpose()) * 0.5,
+        g: m * ne.g,
+    }
+}
+
+/// Per robot view (in order): its view and the normal equations of its robot points'
+/// matches, rows in the scene's units (scaled by `scene_sigma` / the robot points' MAD
+/// scale); and that scale. `None` without robot matches.
+fn robot_rows(
+    matches: &[(usize, Point3<f64>, usize)],
+    thetas: &[Isometry3<f64>],
+    robot: &[RobotView],
+    scene_sigma: f64,
+    sigma_floor: f64,
+) -> Option<(Vec<(usize, NormalEquations)>, f64)> {
+    if matches.is_empty() {
+        return None;
+    }
+    let ends = |(e, o, i): &(usize, Point3<f64>, usize)| {
+        let r = &robot[*e];
+        let (m, n) = (r.seen.model_points[*i], r.seen.model_normals[*i]);
+        (&thetas[r.view], *o, m, n)
+    };
+    let b: Vec<f64> = matches
+        .par_iter()
+        .map(|m| {
+            let (t, o, mp, n) = ends(m);
+            residual(t, &o, &mp, &n)
+        })
+        .collect();
+    let sigma = mad_sigma(&b, sigma_floor);
+    let (kappa, scale) = (HUBER_K * sigma, scene_sigma / sigma);
+    let mut rows: Vec<(usize, NormalEquations)> = robot
+        .iter()
+        .map(|r| (r.view, NormalEquations::default()))
+        .collect();
+    // Serial, in match order: a few thousand points, the same sums on any number of threads.
+    for (m, &bi) in matches.iter().zip(&b) {
+        let (t, o, _, n) = ends(m);
+        let a = jacobian_row(&t.rotation, &o, &n) * scale;
+        let w = huber_weight(bi, kappa);
+        rows[m.0].1.add(&a, bi * scale, w);
+    }
+    Some((rows, sigma))
 }
 
 /// For each used view, the other views it shares most of the scene with at `x0`: how many of
@@ -538,6 +708,129 @@ mod tests {
         };
         let fit = refine_eye_in_hand(&views, &x, &p).unwrap();
         assert!(fit.conditioning < 1e-5, "{}", fit.conditioning);
+    }
+
+    /// Six views (about several axes, or about one), the box of the scene (top at z = 0.25 over
+    /// x 0.3-0.5, y 0.2-0.4, its face at x = 0.3) taken as "the robot": its points leave the
+    /// views and are matched to an exact, dense box in the base frame (where each view's joint
+    /// values put the robot's model).
+    fn with_a_robot_box(one_axis: bool) -> (Vec<View>, Vec<RobotView>) {
+        let mut r = Rng::new(6);
+        let s = scene(&mut r);
+        let x = x_true();
+        let views: Vec<View> = links(&mut r, 6, one_axis)
+            .into_iter()
+            .map(|l| view(&s, l, &x, 1e-3, &mut r))
+            .collect();
+        let (mut model, mut normals) = (Vec::new(), Vec::new());
+        for _ in 0..10000 {
+            let (u, v) = (r.uniform() * 0.2, r.uniform() * 0.2);
+            model.push(Point3::new(0.3 + u, 0.2 + v, 0.25));
+            normals.push(Vector3::z());
+            model.push(Point3::new(0.3, 0.2 + u, v * 1.25));
+            normals.push(-Vector3::x());
+        }
+        let mut robot = Vec::new();
+        let scene_only = views
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                let cam = v.link * x;
+                let on_box = |p: &Point3<f64>| {
+                    let w = cam * p;
+                    (0.29..0.51).contains(&w.x) && (0.19..0.41).contains(&w.y) && w.z > 0.01
+                };
+                let (ours, theirs): (Vec<_>, Vec<_>) = v
+                    .points
+                    .iter()
+                    .zip(&v.normals)
+                    .partition(|(p, _)| !on_box(p));
+                robot.push(RobotView {
+                    view: k,
+                    seen: Configuration::new(
+                        theirs.iter().map(|(p, _)| **p).collect(),
+                        model.clone(),
+                        normals.clone(),
+                        vec![0; model.len()],
+                    ),
+                });
+                View {
+                    link: v.link,
+                    points: ours.iter().map(|(p, _)| **p).collect(),
+                    normals: ours.iter().map(|(_, n)| **n).collect(),
+                }
+            })
+            .collect();
+        let seen: Vec<usize> = robot.iter().map(|r| r.seen.observed.len()).collect();
+        assert!(seen.iter().filter(|&&n| n > 300).count() >= 5, "{seen:?}");
+        (scene_only, robot)
+    }
+
+    /// mm and deg from the truth.
+    fn error(f: &MultiViewFit) -> (f64, f64) {
+        let x = x_true();
+        (
+            (f.x.translation.vector - x.translation.vector).norm() * 1e3,
+            f.x.rotation.angle_to(&x.rotation).to_degrees(),
+        )
+    }
+
+    /// The robot seen by the camera is an observation of X, each view's counting as far as its
+    /// pose error (`robot_floor_*`) allows: with the scene's box as the robot (matched to an
+    /// exact model), X lands closer to the truth than from the scene alone (0.36 mm), much
+    /// closer when the model is trusted exactly (floor ~0: 0.09 mm), a little with the
+    /// default 1 mm / 0.05 deg per view (0.32 mm); the robot points are reported.
+    #[test]
+    fn robot_points_sharpen_x_as_far_as_their_floor_allows() {
+        let (views, robot) = with_a_robot_box(false);
+        let off = exp_se3(&Vector6::new(0.005, -0.004, 0.003, 0.01, -0.01, 0.01));
+        let p = MultiViewParams::default();
+        let exact = MultiViewParams {
+            robot_floor_m: 1e-9,
+            robot_floor_deg: 1e-9,
+            ..p
+        };
+        let start = x_true() * off;
+        let without = refine_eye_in_hand(&views, &start, &p).unwrap();
+        let with = refine_with_robot(&views, &robot, &start, &p).unwrap();
+        let trusted = refine_with_robot(&views, &robot, &start, &exact).unwrap();
+        let (e0, e1, e2) = (error(&without).0, error(&with).0, error(&trusted).0);
+        assert!(
+            e2 < 0.15 && error(&trusted).1 < 0.02,
+            "{:?}",
+            error(&trusted)
+        );
+        assert!(e2 < 0.5 * e0, "trusted {e2} mm, scene alone {e0} mm");
+        assert!(e1 < e0 && e1 > e2, "default {e1} mm");
+        assert!(with.robot_matches > 2000, "{}", with.robot_matches);
+        let rs = with.robot_sigma.unwrap();
+        assert!(rs > 5e-4 && rs < 2e-3, "{rs}");
+        assert_eq!((without.robot_matches, without.robot_sigma), (0, None));
+        // A robot view of a view that is not there is an error.
+        let bad = [RobotView {
+            view: 9,
+            seen: Configuration::new(vec![], vec![], vec![], vec![]),
+        }];
+        let e = refine_with_robot(&views, &bad, &x_true(), &p).unwrap_err();
+        assert_eq!(e, MultiViewError::NoSuchView { view: 9, views: 6 });
+    }
+
+    /// Motions about one axis leave the scene's X free (the refinement wanders off and the
+    /// conditioning is near 0); the robot seen in the views pins it, within what its per-view
+    /// pose error allows (1.1 mm / 0.5 deg here: the box's two faces leave its rotation the
+    /// least determined).
+    #[test]
+    fn robot_points_fix_what_the_scene_leaves_free() {
+        let (views, robot) = with_a_robot_box(true);
+        let off = exp_se3(&Vector6::new(0.005, -0.004, 0.003, 0.01, -0.01, 0.01));
+        let p = MultiViewParams::default();
+        let without = refine_eye_in_hand(&views, &(x_true() * off), &p).unwrap();
+        let with = refine_with_robot(&views, &robot, &(x_true() * off), &p).unwrap();
+        assert!(without.conditioning < 1e-5, "{}", without.conditioning);
+        assert!(error(&without).0 > 10.0, "without: {:?}", error(&without));
+        let (dt, dr) = error(&with);
+        assert!(dt < 2.0 && dr < 1.0, "with the robot: {dt} mm {dr} deg");
+        assert!(with.conditioning > 1e-4, "{}", with.conditioning);
     }
 
     #[test]

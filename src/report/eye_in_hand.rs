@@ -48,6 +48,12 @@ pub struct EyeInHandResult {
     /// Robust scale of the views' disagreement (m), matches, iterations, conditioning.
     pub sigma_m: f64,
     pub matches: usize,
+    /// Robot points matched to the robot's model posed at their view (the robot the camera
+    /// saw, used as observations of X), and their robust scale (m; none without them).
+    #[serde(default)]
+    pub robot_matches: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robot_sigma_m: Option<f64>,
     pub iterations: usize,
     pub conditioning: f64,
     /// Spread of the poses' rotation axes (deg).
@@ -100,6 +106,8 @@ impl EyeInHandResult {
             robot_points_removed,
             sigma_m: r.sigma,
             matches: r.matches,
+            robot_matches: r.robot_matches,
+            robot_sigma_m: r.robot_sigma,
             iterations: r.iterations,
             conditioning: r.conditioning,
             axis_spread_deg: fit.axis_spread_deg,
@@ -164,6 +172,13 @@ impl EyeInHandResult {
             self.axis_spread_deg,
             self.conditioning
         );
+        if let Some(rs) = self.robot_sigma_m {
+            s += &format!(
+                "  robot seen: {} points on the posed model, sigma {:.2} mm\n",
+                self.robot_matches,
+                rs * 1e3
+            );
+        }
         match (&self.classic, &self.classic_failed) {
             (Some(c), _) => {
                 s += &format!(

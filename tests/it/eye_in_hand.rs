@@ -118,6 +118,39 @@ fn a_flange_camera_is_calibrated_without_a_prior() {
     assert!(worse_err.contains("camera.mount"), "{worse_err}");
 }
 
+/// Where the flange camera sees the robot (seed 0: its base and first links in 3 of 9 views),
+/// those points are matched to the model posed at each view's joint values and enter the solve:
+/// they lie on it within the sensor's noise (the frames agree: model in the base frame, points
+/// through FK and X), and the result says so.
+#[test]
+fn the_robot_seen_from_the_flange_enters_the_solve() {
+    // Full-size images, as `hydra sim --config config/sim_eye_in_hand.toml`.
+    let cfg = Config::load(&root().join("config/sim_eye_in_hand.toml")).unwrap();
+    assert_eq!(cfg.sim.configurations, 9);
+    let out = hydra::sim::job::run_sim_eye_in_hand(
+        &cfg.robot,
+        &cfg.sim,
+        &hydra::commands::pipeline(&cfg),
+        cfg.sim.camera,
+        "link7",
+        None,
+        0,
+    )
+    .unwrap();
+    let r = &out.result;
+    assert!(r.robot_points_removed > 5000, "{}", r.robot_points_removed);
+    assert!(r.robot_matches > 1000, "{}", r.robot_matches);
+    let sigma = r.robot_sigma_m.unwrap();
+    assert!(sigma > 1e-4 && sigma < 1e-3, "{sigma}");
+    assert!(r.summary().contains("robot seen:"), "{}", r.summary());
+    assert!(
+        out.translation_error_mm < 1.0 && out.rotation_error_deg < 0.1,
+        "{} mm {} deg",
+        out.translation_error_mm,
+        out.rotation_error_deg
+    );
+}
+
 /// Turning only the last joint (about the flange's axis) leaves X's rotation about that axis
 /// and translation along it free: refused before any image is used, naming the axis.
 #[test]

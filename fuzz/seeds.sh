@@ -7,7 +7,7 @@ cd "$(dirname "$0")/.."
 hydra=${1:-target/debug/hydra}
 out=fuzz/seeds
 rm -rf "$out"
-mkdir -p "$out"/{bag,images,robot,config,cdr,files,eye_in_hand,camera_pair}
+mkdir -p "$out"/{bag,images,robot,config,cdr,files,eye_in_hand,camera_pair,daemon_check}
 cp config/*.toml "$out/config/"
 cp tests/fixtures/camera_files/*.y*ml tests/fixtures/xarm7_realsense_folder/{joint_state_0,HT_hydra_robust}.npy "$out/files/"
 head -c 2048 tests/fixtures/xarm7_realsense_folder/depth_0.npy > "$out/files/depth-head.npy"
@@ -32,6 +32,25 @@ for n in (3, 4, 5):
 PY
 # The camera pair check reads the same layout (the first two views).
 cp "$out"/eye_in_hand/* "$out/camera_pair/"
+# The daemon's checks: a 32x24 frame (16UC1 and 32FC1) of a camera 1.2 m in front of the
+# robot looking at it (the target's layout: encoding, width, height, flags, step, 4 + 5 f32 of
+# the camera, 7 + 6 f32 of the joints and the pose, then the depth bytes).
+python3 - "$out/daemon_check" <<'PY'
+import math, struct, sys
+d = sys.argv[1]
+w, h = 32, 24
+a = 2 * math.pi / 3 / math.sqrt(3)
+for enc, pack in ((0, '<H'), (1, '<f')):
+    b = bytearray([enc, w - 1, h - 1, 0, 0])
+    b += struct.pack('<4f', 30.0, 30.0, 16.0, 12.0) + struct.pack('<5f', 0, 0, 0, 0, 0)
+    b += struct.pack('<7f', 0, -0.3, 0, 0.4, 0, 0.7, 0)
+    b += struct.pack('<6f', 1.2, 0.0, 0.4, -a, -a, a)
+    for y in range(h):
+        for x in range(w):
+            mm = 1200 - (500 if 12 <= x < 20 and 4 <= y < 20 else 0)
+            b += struct.pack(pack, mm if enc == 0 else mm * 1e-3)
+    open(f'{d}/frame{enc}', 'wb').write(bytes(b))
+PY
 python3 - "$out/images" <<'PY'
 import struct, sys
 d = sys.argv[1]

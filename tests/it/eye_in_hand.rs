@@ -29,6 +29,24 @@ fn mounted_cell(cfg: &Config, seed: u64) -> (Cell, Isometry3<f64>, Rng) {
     (cell, x, rng)
 }
 
+/// `hydra sim` of the config's cell with the camera on link7 (its session written to `bag`).
+fn simulate_on_link7(
+    cfg: &Config,
+    bag: Option<&Path>,
+    seed: u64,
+) -> hydra::sim::job::EyeInHandOutcome {
+    hydra::sim::job::run_sim_eye_in_hand(
+        &cfg.robot,
+        &cfg.sim,
+        &hydra::commands::pipeline(cfg),
+        cfg.sim.camera,
+        "link7",
+        bag,
+        seed,
+    )
+    .unwrap()
+}
+
 /// No prior: the search starts from nothing but the views and the link poses; the answer
 /// lands within 1 mm / 0.1 deg of the drawn T_link7_camera, and the reported stddev is not
 /// zero.
@@ -38,16 +56,7 @@ fn a_flange_camera_is_calibrated_without_a_prior() {
     cfg.sim.configurations = 7;
     let dir = tmp("eye-in-hand-sim");
     let bag = dir.join("session.mcap");
-    let out = hydra::sim::job::run_sim_eye_in_hand(
-        &cfg.robot,
-        &cfg.sim,
-        &hydra::commands::pipeline(&cfg),
-        cfg.sim.camera,
-        "link7",
-        Some(&bag),
-        2,
-    )
-    .unwrap();
+    let out = simulate_on_link7(&cfg, Some(&bag), 2);
     assert!(
         out.translation_error_mm < 1.0 && out.rotation_error_deg < 0.1,
         "{} mm {} deg",
@@ -127,16 +136,7 @@ fn the_robot_seen_from_the_flange_enters_the_solve() {
     // Full-size images, as `hydra sim --config config/sim_eye_in_hand.toml`.
     let cfg = Config::load(&root().join("config/sim_eye_in_hand.toml")).unwrap();
     assert_eq!(cfg.sim.configurations, 9);
-    let out = hydra::sim::job::run_sim_eye_in_hand(
-        &cfg.robot,
-        &cfg.sim,
-        &hydra::commands::pipeline(&cfg),
-        cfg.sim.camera,
-        "link7",
-        None,
-        0,
-    )
-    .unwrap();
+    let out = simulate_on_link7(&cfg, None, 0);
     let r = &out.result;
     assert!(r.robot_points_removed > 5000, "{}", r.robot_points_removed);
     assert!(r.robot_matches > 1000, "{}", r.robot_matches);

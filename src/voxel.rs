@@ -18,7 +18,9 @@ pub struct Grid {
 }
 
 impl Grid {
-    fn key(&self, p: &Point3<f64>, group: u32) -> (u32, u64) {
+    /// The cube's key: (group, packed cube coordinates) as one number, group first, the cube's
+    /// 63 bits next, bits 0-32 left for an index (`cells`).
+    fn key(&self, p: &Point3<f64>, group: u32) -> u128 {
         let c = |x: f64, f: f64| -> u64 {
             let k = (x / self.size + f).floor();
             let k = if k.is_finite() { k as i64 } else { 0 };
@@ -29,35 +31,51 @@ impl Grid {
             c(p.y, self.phase.y),
             c(p.z, self.phase.z),
         );
-        (group, (x << 42) | (y << 21) | z)
+        ((group as u128) << 96) | ((((x << 42) | (y << 21) | z) as u128) << INDEX_BITS)
     }
 
     /// The points grouped by cube (points of different `group`s never share one), in a fixed
     /// order: by group, then cube; inside a cube by index.
-    pub fn cells(&self, points: &[Point3<f64>], group: &[u32]) -> Vec<Vec<usize>> {
-        let mut keyed: Vec<((u32, u64), usize)> = points
+    pub fn cells(&self, points: &[Point3<f64>], group: &[u32]) -> Cells {
+        // Key and index in one number: sorting it orders by group, cube, then index.
+        let mut keyed: Vec<u128> = points
             .iter()
             .enumerate()
-            .map(|(i, p)| (self.key(p, group.get(i).copied().unwrap_or(0)), i))
+            .map(|(i, p)| self.key(p, group.get(i).copied().unwrap_or(0)) | i as u128)
             .collect();
         keyed.sort_unstable();
-        let mut out: Vec<Vec<usize>> = Vec::new();
+        let mut cells = Cells {
+            order: Vec::with_capacity(keyed.len()),
+            ends: Vec::new(),
+        };
         let mut last = None;
-        for (k, i) in keyed {
-            if last != Some(k) {
-                out.push(Vec::new());
-                last = Some(k);
+        for k in keyed {
+            let cube = k >> INDEX_BITS;
+            if last.is_some_and(|l| l != cube) {
+                cells.ends.push(cells.order.len());
             }
-            if let Some(c) = out.last_mut() {
-                c.push(i);
-            }
+            last = Some(cube);
+            cells.order.push((k & INDEX_MASK) as usize);
         }
-        out
+        if last.is_some() {
+            cells.ends.push(cells.order.len());
+        }
+        cells
     }
 
     /// How many cubes the points occupy.
     pub fn count(&self, points: &[Point3<f64>], group: &[u32]) -> usize {
-        let mut keys: Vec<(u32, u64)> = points
+        if group.is_empty() {
+            // One group: the cube's 63 bits alone (a shorter sort).
+            let mut keys: Vec<u64> = points
+                .iter()
+                .map(|p| (self.key(p, 0) >> INDEX_BITS) as u64)
+                .collect();
+            keys.sort_unstable();
+            keys.dedup();
+            return keys.len();
+        }
+        let mut keys: Vec<u128> = points
             .iter()
             .enumerate()
             .map(|(i, p)| self.key(p, group.get(i).copied().unwrap_or(0)))
@@ -65,6 +83,35 @@ impl Grid {
         keys.sort_unstable();
         keys.dedup();
         keys.len()
+    }
+}
+
+/// Bits of a cell key left for the point's index: more points than this cannot be held in
+/// memory (2^33 points of 24 bytes).
+const INDEX_BITS: u32 = 33;
+const INDEX_MASK: u128 = (1 << INDEX_BITS) - 1;
+
+/// Points grouped by cube: the indices cube after cube, and where each cube's run ends.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Cells {
+    order: Vec<usize>,
+    ends: Vec<usize>,
+}
+
+impl Cells {
+    /// How many cubes.
+    pub fn len(&self) -> usize {
+        self.ends.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.ends.is_empty()
+    }
+
+    /// Each cube's point indices, in order.
+    pub fn iter(&self) -> impl Iterator<Item = &[usize]> + '_ {
+        let starts = std::iter::once(0).chain(self.ends.iter().copied());
+        starts.zip(&self.ends).map(move |(s, &e)| &self.order[s..e])
     }
 }
 

@@ -130,9 +130,11 @@ impl Search {
         let (mut sum, mut n) = (0.0, 0usize);
         for (j, k, a) in &self.motions {
             let m = xi * a * x;
+            // As a matrix: one product per point instead of a quaternion's.
+            let (r, t) = (m.rotation.to_rotation_matrix(), m.translation.vector);
             for o in &self.points[*j] {
                 sum += self.trees[*k]
-                    .nearest_within(&(m * o), self.truncation)
+                    .nearest_within(&(r * o + t), self.truncation)
                     .map_or(t2, |(_, d2)| d2.min(t2));
                 n += 1;
             }

@@ -64,11 +64,22 @@ impl KdTree {
         radius: f64,
         hint: Option<usize>,
     ) -> Option<(usize, f64)> {
+        self.nearest_within_squared(q, radius * radius, hint)
+    }
+
+    /// Nearest point at a squared distance of at most `radius2` (e.g. the best found so far
+    /// in another tree), from an optional guess as in `nearest_within_hint`.
+    pub fn nearest_within_squared(
+        &self,
+        q: &Point3<f64>,
+        radius2: f64,
+        hint: Option<usize>,
+    ) -> Option<(usize, f64)> {
         if self.nodes.is_empty() {
             return None;
         }
         let q = [q.x, q.y, q.z];
-        let mut best = (u32::MAX, radius * radius);
+        let mut best = (u32::MAX, radius2);
         if let Some(&k) = hint.and_then(|h| self.slot.get(h)) {
             let d = dist2(&self.points[k as usize], &q);
             if d <= best.1 {

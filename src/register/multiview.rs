@@ -218,17 +218,21 @@ pub fn refine_with_robot(
             .flat_map_iter(|(&k, others)| {
                 let theta = thetas[k];
                 let trees = &trees;
+                let r2 = p.max_distance * p.max_distance;
                 views[k].points.iter().filter_map(move |o| {
                     let w = theta * o;
-                    let (_, j, i) = others
-                        .iter()
-                        .filter_map(|&j| {
-                            trees[j]
-                                .nearest_within(&w, p.max_distance)
-                                .map(|(i, d2)| (d2, j, i))
-                        })
-                        .min_by(|a, b| a.0.total_cmp(&b.0))?;
-                    Some((k, *o, j, i))
+                    // The nearest over the partners, the first of equals: each tree searched
+                    // only within the best distance found so far.
+                    let mut best: Option<(f64, usize, usize)> = None;
+                    for &j in others {
+                        let bound = best.map_or(r2, |b| b.0);
+                        if let Some((i, d2)) = trees[j].nearest_within_squared(&w, bound, None) {
+                            if best.is_none_or(|b| d2 < b.0) {
+                                best = Some((d2, j, i));
+                            }
+                        }
+                    }
+                    best.map(|(_, j, i)| (k, *o, j, i))
                 })
             })
             .collect();

@@ -56,13 +56,37 @@ pub fn normal_equations(
     max_distance: f64,
     sigma_floor: f64,
 ) -> (usize, f64, NormalEquations) {
-    let matches: Vec<(Point3<f64>, usize)> = source
+    let matches = matched(source, tree, b, max_distance);
+    let (sigma, ne) = on_matches(&matches, target, b, sigma_floor);
+    (matches.len(), sigma, ne)
+}
+
+/// Each point of `source` that `b` maps within `max_distance` of a target point, with the
+/// index of the nearest.
+fn matched(
+    source: &[Point3<f64>],
+    tree: &KdTree,
+    b: &Isometry3<f64>,
+    max_distance: f64,
+) -> Vec<(Point3<f64>, usize)> {
+    // As a matrix: one product per point instead of a quaternion's.
+    let (r, t) = (b.rotation.to_rotation_matrix(), b.translation.vector);
+    source
         .iter()
         .filter_map(|o| {
-            tree.nearest_within(&(b * o), max_distance)
+            tree.nearest_within(&(r * o + t), max_distance)
                 .map(|(i, _)| (*o, i))
         })
-        .collect();
+        .collect()
+}
+
+/// The robust scale and Huber-weighted normal equations of fixed matches at `b`.
+fn on_matches(
+    matches: &[(Point3<f64>, usize)],
+    target: &Surface,
+    b: &Isometry3<f64>,
+    sigma_floor: f64,
+) -> (f64, NormalEquations) {
     let r: Vec<f64> = matches
         .iter()
         .map(|(o, i)| residual(b, o, &target.0[*i], &target.1[*i]))
@@ -73,7 +97,7 @@ pub fn normal_equations(
         let a = jacobian_row(&b.rotation, o, &target.1[*i]);
         ne.add(&a, ri, huber_weight(ri, HUBER_K * sigma));
     }
-    (matches.len(), sigma, ne)
+    (sigma, ne)
 }
 
 /// B registering `source` (view j's points) to `target` (view k's points with normals, and
@@ -87,18 +111,24 @@ pub fn register_pair(
 ) -> Option<PairFit> {
     let mut b = *b0;
     let mut last = None;
+    // The matchings of the last two steps: a step that comes back to the one before the last
+    // has entered a two-step cycle (the step alternates between two matchings and never
+    // shrinks): it stops there.
+    let mut before: [Vec<(Point3<f64>, usize)>; 2] = Default::default();
     for it in 1..=p.max_iterations.max(1) {
-        let (matched, sigma, ne) =
-            normal_equations(source, target, tree, &b, p.max_distance, p.sigma_floor);
-        if matched < 6 {
+        let matches = matched(source, tree, &b, p.max_distance);
+        if matches.len() < 6 {
             return None;
         }
+        let (sigma, ne) = on_matches(&matches, target, &b, p.sigma_floor);
         let delta = ne.solve()?;
         b *= exp_se3(&delta);
-        last = Some((it, sigma, matched));
-        if delta.norm() < p.tolerance {
+        last = Some((it, sigma, matches.len()));
+        let cycle = matches == before[0] && matches != before[1];
+        if delta.norm() < p.tolerance || cycle {
             break;
         }
+        before = [std::mem::take(&mut before[1]), matches];
     }
     let (iterations, sigma, n) = last?;
     Some(PairFit {

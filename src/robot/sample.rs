@@ -52,8 +52,8 @@ pub fn sample_surfaces(meshes: &[TriMesh], count: usize) -> SurfaceSamples {
         .par_iter()
         .map(|l| {
             let mut out = SurfaceSamples::default();
-            for cell in (voxel::Grid { size, phase }).cells(&l.points, &[]) {
-                let i = voxel::medoid(&l.points, &cell);
+            for cell in (voxel::Grid { size, phase }).cells(&l.points, &[]).iter() {
+                let i = voxel::medoid(&l.points, cell);
                 out.link.push(l.link[i]);
                 out.points.push(l.points[i]);
                 out.normals.push(l.normals[i]);

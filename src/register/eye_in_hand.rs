@@ -10,7 +10,10 @@
 //!    score wins. Deterministic: no random starts.
 //! 3. Pairwise ICP of every pair of views that overlap, started from X⁻¹ A X of the search's
 //!    X: the camera motions B; Park-Martin's AX = XB on (A, B) is the classic estimate.
-//! 4. The joint multi-view refinement (`multiview::refine_with_robot`) from it: the answer.
+//! 4. The joint multi-view refinement (`multiview::refine_with_robot`), coarse then fine, from
+//!    the classic or the search's X, whichever the views agree with better; where the two lie
+//!    in different basins (`basin_m`, `basin_deg` apart) from both, coarsely, and on from the
+//!    better: the answer.
 //!    What the caller's `prune` says is the robot's own surface leaves the views and, where it
 //!    gives the robot's model there, enters as points on the posed model.
 
@@ -40,6 +43,10 @@ pub struct EyeInHandParams {
     pub min_overlap: f64,
     /// Views' points averaged over cubes of this edge before the refinement (m).
     pub source_voxel: f64,
+    /// The classic and the search's X farther apart than this (m, deg) are different basins:
+    /// each is refined coarsely and the better kept.
+    pub basin_m: f64,
+    pub basin_deg: f64,
     pub pair: PairParams,
     pub multiview: MultiViewParams,
     pub limits: HandEyeLimits,
@@ -54,6 +61,8 @@ impl Default for EyeInHandParams {
             pair_voxel: 0.01,
             min_overlap: 0.3,
             source_voxel: 0.015,
+            basin_m: 0.10,
+            basin_deg: 10.0,
             pair: PairParams::default(),
             multiview: MultiViewParams::default(),
             limits: HandEyeLimits::default(),
@@ -300,13 +309,28 @@ pub fn solve(
     let classic = solve_ax_xb(&motions, &p.limits);
 
     // 4. The joint refinement, from whichever of the two the views agree with better.
-    let start = match &classic {
-        Ok(c) if search.score(&c.x) <= search_score => c.x,
-        _ => x_search,
+    let from = |x0: &Isometry3<f64>| -> Result<Started, EyeInHandError> {
+        let (pruned, robot) = prune(views, x0);
+        let kept: Vec<&View> = pruned.iter().collect();
+        let x = refine_coarse(&kept, &robot, x0, p)?;
+        Ok((pruned, robot, x))
     };
-    let (pruned, robot) = prune(views, &start);
+    let (pruned, robot, x_coarse) = match &classic {
+        // Two starts in different basins: a coarse score at the starts can prefer a wrong
+        // classic (one 277 mm off scored below the search's X), so each is refined on the
+        // coarse views first and the one the views then agree with better goes on.
+        Ok(c) if !same_basin(&c.x, &x_search, p) => {
+            let searched = from(&x_search)?;
+            match from(&c.x) {
+                Ok(classic) if search.score(&classic.2) < search.score(&searched.2) => classic,
+                _ => searched,
+            }
+        }
+        Ok(c) if search.score(&c.x) <= search_score => from(&c.x)?,
+        _ => from(&x_search)?,
+    };
     let kept: Vec<&View> = pruned.iter().collect();
-    let refined = refine(&kept, &robot, &start, p)?;
+    let refined = refine_fine(&kept, &robot, &x_coarse, p)?;
     Ok(EyeInHandFit {
         refined,
         classic,
@@ -318,36 +342,57 @@ pub fn solve(
     })
 }
 
-/// The joint refinement of X from `x0`, each view's points averaged over cubes of
-/// `source_voxel` first; `robot` (points on the robot's model, by index into `views`) as they
-/// are.
-pub fn refine(
+/// What a start leaves to refine: the views pruned through it, the robot's points seen in
+/// them, and X after the coarse stage.
+type Started = (Vec<View>, Vec<RobotView>, Isometry3<f64>);
+
+/// Whether two estimates of X lie in one basin of the refinement: within `basin_m` and
+/// `basin_deg` of each other.
+fn same_basin(a: &Isometry3<f64>, b: &Isometry3<f64>, p: &EyeInHandParams) -> bool {
+    (a.translation.vector - b.translation.vector).norm() <= p.basin_m
+        && a.rotation.angle_to(&b.rotation).to_degrees() <= p.basin_deg
+}
+
+/// Each view's points averaged over cubes of `size`.
+fn thinned(views: &[&View], size: f64) -> Vec<View> {
+    views
+        .par_iter()
+        .map(|v| {
+            let (points, normals) = voxel_surface(&v.points, &v.normals, size);
+            View {
+                link: v.link,
+                points,
+                normals,
+            }
+        })
+        .collect()
+}
+
+/// The joint refinement's coarse stage from `x0`: each view's points averaged over cubes of
+/// 3 `source_voxel`, to a 1e-5 step; `robot` (points on the robot's model, by index into
+/// `views`) as they are.
+fn refine_coarse(
     views: &[&View],
     robot: &[RobotView],
     x0: &Isometry3<f64>,
     p: &EyeInHandParams,
-) -> Result<MultiViewFit, EyeInHandError> {
-    let thinned = |size: f64| -> Vec<View> {
-        views
-            .par_iter()
-            .map(|v| {
-                let (points, normals) = voxel_surface(&v.points, &v.normals, size);
-                View {
-                    link: v.link,
-                    points,
-                    normals,
-                }
-            })
-            .collect()
-    };
-    // Coarse until converged, then at full density.
+) -> Result<Isometry3<f64>, EyeInHandError> {
     let coarse = MultiViewParams {
         tolerance: 1e-5,
         ..p.multiview
     };
-    let x = refine_with_robot(&thinned(3.0 * p.source_voxel), robot, x0, &coarse)
-        .map_err(EyeInHandError::MultiView)?
-        .x;
-    refine_with_robot(&thinned(p.source_voxel), robot, &x, &p.multiview)
+    refine_with_robot(&thinned(views, 3.0 * p.source_voxel), robot, x0, &coarse)
+        .map(|f| f.x)
+        .map_err(EyeInHandError::MultiView)
+}
+
+/// The fine stage from the coarse stage's X: `source_voxel` cubes, the multi-view parameters.
+fn refine_fine(
+    views: &[&View],
+    robot: &[RobotView],
+    x: &Isometry3<f64>,
+    p: &EyeInHandParams,
+) -> Result<MultiViewFit, EyeInHandError> {
+    refine_with_robot(&thinned(views, p.source_voxel), robot, x, &p.multiview)
         .map_err(EyeInHandError::MultiView)
 }

@@ -16,6 +16,7 @@ use crate::register::se3::exp_se3;
 pub struct PairParams {
     /// Matches farther apart are not the same surface (m).
     pub max_distance: f64,
+    /// At most this many matchings (30, as Open3D's ICP).
     pub max_iterations: usize,
     /// Stop when the step (twist norm) is below this.
     pub tolerance: f64,
@@ -27,7 +28,7 @@ impl Default for PairParams {
     fn default() -> Self {
         Self {
             max_distance: 0.03,
-            max_iterations: 40,
+            max_iterations: 30,
             tolerance: 1e-6,
             sigma_floor: 2e-4,
         }

@@ -315,20 +315,13 @@ pub fn solve(
         let x = refine_coarse(&kept, &robot, x0, p)?;
         Ok((pruned, robot, x))
     };
-    let (pruned, robot, x_coarse) = match &classic {
-        // Two starts in different basins: a coarse score at the starts can prefer a wrong
-        // classic (one 277 mm off scored below the search's X), so each is refined on the
-        // coarse views first and the one the views then agree with better goes on.
-        Ok(c) if !same_basin(&c.x, &x_search, p) => {
-            let searched = from(&x_search)?;
-            match from(&c.x) {
-                Ok(classic) if search.score(&classic.2) < search.score(&searched.2) => classic,
-                _ => searched,
-            }
-        }
-        Ok(c) if search.score(&c.x) <= search_score => from(&c.x)?,
-        _ => from(&x_search)?,
-    };
+    let ((pruned, robot), x_coarse) = start_from(
+        classic.as_ref().ok().map(|c| &c.x),
+        (&x_search, search_score),
+        p,
+        |x| search.score(x),
+        |x0| from(x0).map(|(pruned, robot, x)| ((pruned, robot), x)),
+    )?;
     let kept: Vec<&View> = pruned.iter().collect();
     let refined = refine_fine(&kept, &robot, &x_coarse, p)?;
     Ok(EyeInHandFit {
@@ -340,6 +333,32 @@ pub fn solve(
         pairs_tried: pairs.len(),
         axis_spread_deg,
     })
+}
+
+/// Step 4's start: the classic when the search's `score` prefers it to the search's X (`search`
+/// with its score), the search's X otherwise; where the two lie in different basins a coarse
+/// score at the starts can prefer a wrong classic (one 277 mm off scored below the search's
+/// X), so `coarse` runs from each and the one the views then agree with better goes on.
+/// `coarse` prunes and refines from a start: what it leaves, and X after the coarse stage.
+fn start_from<T>(
+    classic: Option<&Isometry3<f64>>,
+    search: (&Isometry3<f64>, f64),
+    p: &EyeInHandParams,
+    score: impl Fn(&Isometry3<f64>) -> f64,
+    coarse: impl Fn(&Isometry3<f64>) -> Result<(T, Isometry3<f64>), EyeInHandError>,
+) -> Result<(T, Isometry3<f64>), EyeInHandError> {
+    let (x_search, search_score) = search;
+    match classic {
+        Some(c) if !same_basin(c, x_search, p) => {
+            let searched = coarse(x_search)?;
+            match coarse(c) {
+                Ok(classic) if score(&classic.1) < score(&searched.1) => Ok(classic),
+                _ => Ok(searched),
+            }
+        }
+        Some(c) if score(c) <= search_score => coarse(c),
+        _ => coarse(x_search),
+    }
 }
 
 /// What a start leaves to refine: the views pruned through it, the robot's points seen in
@@ -395,4 +414,85 @@ fn refine_fine(
 ) -> Result<MultiViewFit, EyeInHandError> {
     refine_with_robot(&thinned(views, p.source_voxel), robot, x, &p.multiview)
         .map_err(EyeInHandError::MultiView)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::cell::RefCell;
+
+    fn at(x: f64) -> Isometry3<f64> {
+        Isometry3::translation(x, 0.0, 0.0)
+    }
+
+    /// A toy landscape along x: the views agree best at 0 (score x²); the coarse stage walks
+    /// a start to the nearest of two minima, the true one at 0 and a wrong one at 0.3 m.
+    fn walk(x0: &Isometry3<f64>) -> Result<((), Isometry3<f64>), EyeInHandError> {
+        let x = x0.translation.x;
+        Ok(((), at(if x > 0.15 { 0.3 } else { 0.0 })))
+    }
+
+    fn score(x: &Isometry3<f64>) -> f64 {
+        x.translation.x.powi(2)
+    }
+
+    #[test]
+    fn a_far_classic_that_scores_well_at_its_start_does_not_decide_the_start() {
+        let p = EyeInHandParams::default();
+        let starts = RefCell::new(Vec::new());
+        let coarse = |x0: &Isometry3<f64>| {
+            starts.borrow_mut().push(x0.translation.x);
+            walk(x0)
+        };
+        // The classic 0.28 m out scores below the search's X (as the 277 mm Panda classic did):
+        // the old rule started from it and ended in the wrong basin.
+        let search = (at(-0.02), 0.09);
+        let classic = at(0.28);
+        let (_, x) = start_from(
+            Some(&classic),
+            (&search.0, search.1),
+            &p,
+            |x| {
+                if x.translation.x == 0.28 {
+                    0.01
+                } else {
+                    score(x)
+                }
+            },
+            coarse,
+        )
+        .unwrap();
+        assert_eq!(x.translation.x, 0.0, "went on from the wrong basin");
+        assert_eq!(*starts.borrow(), vec![-0.02, 0.28], "both starts refined");
+        // Within one basin: one coarse stage, from the classic when it scores better.
+        starts.borrow_mut().clear();
+        let near = at(0.05);
+        let (_, x) = start_from(Some(&near), (&search.0, 1.0), &p, score, coarse).unwrap();
+        assert_eq!(
+            (x.translation.x, starts.borrow().clone()),
+            (0.0, vec![0.05])
+        );
+        // No classic: the search's X.
+        starts.borrow_mut().clear();
+        start_from(None, (&search.0, search.1), &p, score, coarse).unwrap();
+        assert_eq!(*starts.borrow(), vec![-0.02]);
+    }
+
+    #[test]
+    fn a_far_classic_that_the_views_prefer_after_refinement_is_kept() {
+        let p = EyeInHandParams::default();
+        // The search's X sits in the wrong basin; the far classic in the true one.
+        let (_, x) = start_from(Some(&at(0.02)), (&at(0.25), 0.0), &p, score, walk).unwrap();
+        assert_eq!(x.translation.x, 0.0);
+        // A classic whose coarse stage fails leaves the search's result.
+        let failing = |x0: &Isometry3<f64>| {
+            if x0.translation.x == 0.02 {
+                Err(EyeInHandError::TooFewViews(0))
+            } else {
+                walk(x0)
+            }
+        };
+        let (_, x) = start_from(Some(&at(0.02)), (&at(0.25), 0.0), &p, score, failing).unwrap();
+        assert_eq!(x.translation.x, 0.3);
+    }
 }

@@ -121,6 +121,9 @@ fn rotation_grid() -> Vec<UnitQuaternion<f64>> {
     out
 }
 
+/// Steps of the search's descent per scale, at most (100 steps of 10 deg or 4 cm).
+const MAX_DESCENT_STEPS: usize = 100;
+
 /// The coarse views and every ordered pair's link motion, for the score.
 struct Search {
     points: Vec<Vec<Point3<f64>>>,
@@ -153,12 +156,14 @@ impl Search {
 
     /// `x` improved by coordinate steps: of the rotation vector (the 26 neighbours on a cube of
     /// `step_deg`) or of the translation (the 6 along the axes, `step_m`), each step halved
-    /// three times.
+    /// three times, at most `MAX_DESCENT_STEPS` steps per scale.
     fn descend(&self, x: Isometry3<f64>, step_deg: f64, step_m: f64) -> (Isometry3<f64>, f64) {
         let mut best = (x, self.score(&x));
         let (mut rot, mut tra) = (step_deg.to_radians(), step_m);
         for _ in 0..3 {
-            loop {
+            // A few steps per scale on real views; hostile ones can improve the score by
+            // crumbs for ever (a fuzz input walked for a minute): bounded.
+            for _ in 0..MAX_DESCENT_STEPS {
                 let base = best.0;
                 let turns = (0..27).filter(|&i| i != 13).map(|i| {
                     let d = Vector3::new(

@@ -314,18 +314,18 @@ pub fn solve(
     let classic = solve_ax_xb(&motions, &p.limits);
 
     // 4. The joint refinement, from whichever of the two the views agree with better.
-    let from = |x0: &Isometry3<f64>| -> Result<Started, EyeInHandError> {
-        let (pruned, robot) = prune(views, x0);
-        let kept: Vec<&View> = pruned.iter().collect();
-        let x = refine_coarse(&kept, &robot, x0, p)?;
-        Ok((pruned, robot, x))
-    };
     let ((pruned, robot), x_coarse) = start_from(
         classic.as_ref().ok().map(|c| &c.x),
         (&x_search, search_score),
         p,
         |x| search.score(x),
-        |x0| from(x0).map(|(pruned, robot, x)| ((pruned, robot), x)),
+        // A start's pruned views and robot points, and X after the coarse stage from it.
+        |x0| {
+            let (pruned, robot) = prune(views, x0);
+            let kept: Vec<&View> = pruned.iter().collect();
+            let x = refine_coarse(&kept, &robot, x0, p)?;
+            Ok(((pruned, robot), x))
+        },
     )?;
     let kept: Vec<&View> = pruned.iter().collect();
     let refined = refine_fine(&kept, &robot, &x_coarse, p)?;
@@ -365,10 +365,6 @@ fn start_from<T>(
         _ => coarse(x_search),
     }
 }
-
-/// What a start leaves to refine: the views pruned through it, the robot's points seen in
-/// them, and X after the coarse stage.
-type Started = (Vec<View>, Vec<RobotView>, Isometry3<f64>);
 
 /// Whether two estimates of X lie in one basin of the refinement: within `basin_m` and
 /// `basin_deg` of each other.

@@ -454,6 +454,14 @@ impl<'a> Planner<'a> {
         n
     }
 
+    /// Forgets what the camera saw. A session starts with this: a room seen in an earlier one
+    /// was placed through that session's estimate, which the camera may have moved away from
+    /// since (a daemon recalibrates because it did), so it can judge neither the start pose
+    /// nor the first moves.
+    pub fn forget_room(&self) {
+        *self.scene.write().expect("scene lock") = None;
+    }
+
     /// A move from `from` (where the robot is) to `to`: the goal and every configuration on
     /// the straight joint-space path at `path_step` pass limits and collisions. Near what the
     /// camera saw, no link comes closer than it is at `from` (or at `to` too, on the way

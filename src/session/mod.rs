@@ -390,6 +390,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
         let mut stats = Stats::default();
         let js = self.robot.joint_states().borrow().clone();
         let start = positions(&names, &js)?;
+        self.planner.forget_room();
         if let Err(r) = self.planner.check_pose(&start) {
             return Err(Abort::UnsafeStart(r.to_string()).into());
         }

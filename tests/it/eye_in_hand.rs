@@ -763,3 +763,80 @@ fn the_scene_check_takes_hostile_frames_without_panicking() {
         assert!(e.to_string().contains("live frame"), "{what}: {e}");
     }
 }
+
+/// A room seen through a transform that no longer holds does not judge the next session. A
+/// daemon's planner outlives its sessions: one recalibration attempt that sees the room and
+/// fails leaves that room to the next. Here the room is what a camera knocked 5 cm / 10 deg
+/// since the last estimate sees from the start pose, placed through the old estimate: the
+/// robot's own links in view land off the model, in front of them, and the start pose reads as
+/// unsafe against it. The session forgets it, starts and calibrates.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_room_seen_through_a_stale_transform_does_not_refuse_the_next_session() {
+    use hydra::session::Session;
+    use hydra::sim::devices::SimRobot;
+    use std::sync::Arc;
+    let mut cfg = eye_in_hand_config();
+    cfg.session.max_poses = 5;
+    cfg.session.min_poses = 5;
+    let m = hydra::pipeline::load_robot(&cfg.robot).unwrap();
+    let planner = Planner::new(&m, cfg.plan.clone()).unwrap();
+    let link = m.robot.link_index("link7").unwrap();
+    let (cell, truth, mut rng) = mounted_cell(&cfg, 3);
+    let cell = Arc::new(cell);
+    // A start pose from which the camera sees part of the robot, as the daemon's did.
+    let robot_pixels = |q: &[f64]| {
+        let f = cell.render(q);
+        f.object
+            .iter()
+            .filter(|&&o| o == hydra::sim::scene::ROBOT)
+            .count()
+    };
+    let q0 = (0..1000)
+        .map(|_| cell.aimed_configuration(&mut rng))
+        .find(|q| cell.above_floor(q) && cell.sees_scene(q) && robot_pixels(q) > 5000)
+        .unwrap();
+    eprintln!(
+        "start pose: {} pixels of the robot in view",
+        robot_pixels(&q0)
+    );
+    let robot = SimRobot::spawn(cell.clone(), &q0, 0.5, 3);
+    let camera = robot.camera(cfg.cell.sim_fps, 4);
+    let start = m.robot.actuated_values(&q0);
+    planner.check_pose(&start).unwrap();
+    let stale = truth
+        * Isometry3::new(
+            Vector3::new(0.0, 0.05, 0.0),
+            Vector3::new(0.0, 10f64.to_radians(), 0.0),
+        );
+    let (f, depth) = hydra::session::capture::capture(&camera, 1, drivers::msg::Time::default())
+        .await
+        .unwrap();
+    let k = hydra::camera::Intrinsics::from_camera_info(&f.camera_info, "test").unwrap();
+    let placed = m.robot.link_poses(&q0)[link] * stale;
+    let seen = planner.see_posed(&[(&depth, &k, q0.as_slice(), placed)], 0.0, None);
+    let refused = planner
+        .check_pose(&start)
+        .expect_err("the stale room refuses the start");
+    eprintln!("stale room: {seen} voxels; the start against it: {refused}");
+    let (_tx, stop) = tokio::sync::watch::channel(false);
+    let session = Session {
+        settings: &cfg.session,
+        stale_after: cfg.cell.stale_after,
+        pipeline: hydra::commands::pipeline(&cfg),
+        model: &m,
+        planner: &planner,
+        robot: &robot,
+        camera: &camera,
+        more_cameras: &[],
+        stop,
+        prior: None,
+        seed: cfg.seed,
+    };
+    let out = session
+        .run_eye_in_hand("link7", |m| eprintln!("{m}"))
+        .await
+        .unwrap();
+    let (dt, dr) = difference(&out.result.transform(), &truth);
+    eprintln!("calibrated past the stale room: {dt:.3} mm {dr:.4} deg");
+    assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
+}

@@ -809,11 +809,21 @@ pub(crate) async fn wait_for(
         if let Some((t, _)) = log.lock().unwrap().iter().find(|(_, s)| f(s)) {
             return *t;
         }
-        assert!(
-            Instant::now() < end,
-            "waited {limit:?} for {what}: {:?}",
-            log.lock().unwrap().last()
-        );
+        if Instant::now() >= end {
+            // What the daemon said on the way (each message once, in order), then where it is.
+            let l = log.lock().unwrap();
+            let mut said: Vec<String> = Vec::new();
+            for (_, s) in l.iter() {
+                let m = format!("{}: {}", s.state, s.message);
+                if said.last() != Some(&m) {
+                    said.push(m);
+                }
+            }
+            panic!(
+                "waited {limit:?} for {what}: said {said:#?}; last {:?}",
+                l.last()
+            );
+        }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
 }

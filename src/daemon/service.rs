@@ -28,6 +28,7 @@ use crate::daemon::status::{DaemonState, Shared, Status};
 use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs;
+use crate::pipeline::camera_pair::check_captures;
 use crate::pipeline::eye_in_hand::{calibrate_eye_in_hand, mount_link};
 use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
 use crate::plan::{PlanConfig, Planner};
@@ -180,6 +181,9 @@ struct Further {
     detections: usize,
     recalibrations: usize,
     last: (Option<DriftCheck>, Option<DriftCheck>),
+    /// The last recalibration's check against the first camera: robust distance (mm) and
+    /// overlap at the two results.
+    last_pair: Option<(f64, f64)>,
     /// Motion forbidden: its frames at the rest poses the first camera's capture keeps.
     passive: Vec<Capture>,
     /// It sent nothing at the last step.
@@ -231,6 +235,8 @@ impl Further {
             last_background_check: self.last.1.clone(),
             detections: self.detections,
             recalibrations: self.recalibrations,
+            last_pair_sigma_mm: self.last_pair.map(|p| p.0),
+            last_pair_overlap: self.last_pair.map(|p| p.1),
         }
     }
 }
@@ -385,6 +391,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 detections: 0,
                 recalibrations: 0,
                 last: (None, None),
+                last_pair: None,
                 passive: Vec::new(),
                 silent: false,
             });
@@ -872,7 +879,10 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                     self.seed,
                     Stages::new(),
                 )
-                .map(|r| (Held::Fixed(r), self.passive_further())),
+                .map(|r| {
+                    let more = self.passive_further(&r.transform());
+                    (Held::Fixed(r), more)
+                }),
                 Some((l, i)) => calibrate_eye_in_hand(
                     &c.pipeline,
                     self.model,
@@ -941,9 +951,12 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     }
 
     /// Motion forbidden: each further camera calibrated from its frames at the rest poses
-    /// collected, which it hands over (no pair check: that needs a session's start pose).
-    fn passive_further(&mut self) -> Vec<MoreOutcome> {
+    /// collected, which it hands over, and checked against the first camera (its new result
+    /// `first`) on both frames at the first of those poses.
+    fn passive_further(&mut self, first: &nalgebra::Isometry3<f64>) -> Vec<MoreOutcome> {
         let (c, model, seed) = (self.c, self.model, self.seed);
+        // Every camera's frame is kept at each rest pose: the first pose's pair the check.
+        let first_capture = self.passive.captures.first();
         self.further
             .iter_mut()
             .map(|f| {
@@ -952,19 +965,21 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                     captures: std::mem::take(&mut f.passive),
                     skipped: Vec::new(),
                 };
+                let result =
+                    calibrate_recording(&c.pipeline, model, &recording, None, seed, Stages::new())
+                        .map_err(|e| e.to_string());
+                let pair = match (&result, first_capture, recording.captures.first()) {
+                    (Ok(r), Some(a), Some(b)) => check_captures((a, first), (b, &r.transform())),
+                    _ => None,
+                };
+                if let Some(p) = &pair {
+                    tracing::info!("camera `{}` against the first: {}", f.name, p.summary());
+                }
                 MoreOutcome {
                     name: f.name.clone(),
-                    result: calibrate_recording(
-                        &c.pipeline,
-                        model,
-                        &recording,
-                        None,
-                        seed,
-                        Stages::new(),
-                    )
-                    .map_err(|e| e.to_string()),
+                    result,
                     recording,
-                    pair: None,
+                    pair,
                 }
             })
             .collect()
@@ -998,6 +1013,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let mut why = gates.check(&r, None);
         why.extend(m.pair.as_ref().and_then(|p| gates.check_pair(p)));
         let f = &mut self.further[k];
+        f.last_pair = m.pair.as_ref().map(|p| (p.sigma_mm, p.overlap));
         if !why.is_empty() {
             let kept = match outputs::write_rejected(&f.dir, &r, &why) {
                 Ok(p) => format!("kept in {}", p.display()),

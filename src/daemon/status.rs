@@ -94,6 +94,13 @@ pub struct CameraStatus {
     pub last_background_check: Option<DriftCheck>,
     pub detections: usize,
     pub recalibrations: usize,
+    /// The last recalibration's check against the first camera where both see the same
+    /// surface: robust point-to-plane distance at the two results (mm) and the share of this
+    /// camera's surface that overlaps (none: no recalibration yet, or no overlap).
+    #[serde(default)]
+    pub last_pair_sigma_mm: Option<f64>,
+    #[serde(default)]
+    pub last_pair_overlap: Option<f64>,
 }
 
 impl Status {

@@ -432,3 +432,89 @@ async fn the_daemon_names_a_silent_further_camera_and_still_checks_the_first() {
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
 }
+
+/// Motion forbidden, two cameras: the side camera knocked 5 mm is detected; the robot goes
+/// about its own work (rest poses the first camera sees) and the daemon calibrates both
+/// cameras from the frames it kept there, the side camera checked against the first on their
+/// frames at the first kept pose (the pair gate applies; its distance and overlap in the
+/// status). Nothing but the test moves the arm.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_against_the_first()
+{
+    use super::live::{knocked, own_work, spawn_daemon, store_result, store_truth, wait_for};
+    use std::time::Duration;
+    let dir = tmp("daemon-two-cameras-passive");
+    let mut cfg = two_camera_config(&dir);
+    cfg.session.motion_enabled = false;
+    cfg.daemon.passive_poses = 5;
+    let sim = serve_sim(&mut cfg, None, 7).await;
+    store_truth(&dir, &sim.truth);
+    let side = sim.more_truths[0].1;
+    store_result(
+        &camera_dir(&dir, "side"),
+        &side,
+        &hydra::cell::sim_node::more_optical_frame("side"),
+    );
+    let (h, tx, log) = spawn_daemon(&cfg);
+    wait_for(
+        &log,
+        "a check of the side camera",
+        Duration::from_secs(90),
+        |s| s.cameras.len() == 1 && s.cameras[0].last_robot_check.is_some(),
+    )
+    .await;
+    let new_side = knocked(&side, 0.005, 0.0);
+    sim.more_cameras[0].1.edit_pose(|p| *p = new_side);
+    wait_for(
+        &log,
+        "the side camera's knock",
+        Duration::from_secs(30),
+        |s| s.cameras[0].detections >= 1,
+    )
+    .await;
+    let node = drivers::ros_zenoh::Node::open(&cfg.zenoh, "cell user")
+        .await
+        .unwrap();
+    own_work(&sim, &cfg, &node, &log, 23, 8, |s| {
+        s.cameras[0].recalibrations >= 1
+    })
+    .await;
+    wait_for(
+        &log,
+        "the passive recalibration",
+        Duration::from_secs(120),
+        |s| s.cameras[0].recalibrations >= 1,
+    )
+    .await;
+    let r: hydra::report::CalibrationResult = serde_json::from_str(
+        &std::fs::read_to_string(camera_dir(&dir, "side").join("result.json")).unwrap(),
+    )
+    .unwrap();
+    let (dt, dr) = difference(&r.transform(), &new_side);
+    let status = log.lock().unwrap().last().unwrap().1.cameras[0].clone();
+    eprintln!(
+        "passive, two cameras: side {dt:.3} mm {dr:.4} deg from its knocked truth ({} rest poses); against the first camera: {:?} mm, overlap {:?}",
+        r.configurations_used.len(),
+        status.last_pair_sigma_mm,
+        status.last_pair_overlap
+    );
+    assert!(dt < 3.0 && dr < 0.2, "{dt} mm {dr} deg");
+    assert!(r.recording.contains("passive"), "{}", r.recording);
+    // The pair check ran on the kept frames, and its gate let the result through (written).
+    let sigma = status.last_pair_sigma_mm.expect("the pair check ran");
+    assert!(sigma.is_finite() && sigma > 0.0, "{sigma}");
+    assert!(status.last_pair_overlap.unwrap() > 0.05);
+    // It collected the rest poses the test drove the arm to (motion is forbidden: no session).
+    let states: Vec<String> = log
+        .lock()
+        .unwrap()
+        .iter()
+        .map(|(_, s)| s.message.clone())
+        .collect();
+    assert!(
+        states.iter().any(|m| m.contains("rest poses")),
+        "{states:#?}"
+    );
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}

@@ -798,6 +798,45 @@ fn spawn_daemon_with(
     (h, tx, log)
 }
 
+/// The robot's own work, as a cell user's program over zenoh would drive it: up to `rests`
+/// moves to random configurations the first camera sees (drawn from `seed`), resting 3 s at
+/// each, until the daemon announces a status `done` holds for.
+pub(crate) async fn own_work(
+    sim: &hydra::cell::SimNode,
+    cfg: &Config,
+    node: &Arc<Node>,
+    log: &Log,
+    seed: u64,
+    rests: usize,
+    done: impl Fn(&Status) -> bool,
+) {
+    use drivers::Robot as _;
+    let joints = sim.cell.robot.actuated_joints();
+    let robot = drivers::ros_zenoh::ZenohRobot::connect(node.clone(), topics(cfg).robot(joints))
+        .await
+        .unwrap();
+    robot.wait_for_state(Duration::from_secs(5)).await.unwrap();
+    let mut rng = Rng::new(seed);
+    for _ in 0..rests {
+        if log.lock().unwrap().iter().any(|(_, s)| done(s)) {
+            return;
+        }
+        let q = sim.cell.seen_configuration(0.2, &mut rng);
+        let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);
+        let goal = sim.cell.robot.actuated_values(&q);
+        let out = robot
+            .move_to(
+                &goal,
+                Duration::from_secs_f64(t),
+                &drivers::Tolerances::default(),
+            )
+            .await
+            .unwrap();
+        assert_eq!(out, drivers::MoveOutcome::Reached);
+        tokio::time::sleep(Duration::from_secs(3)).await;
+    }
+}
+
 pub(crate) async fn wait_for(
     log: &Log,
     what: &str,
@@ -1124,35 +1163,7 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
             tokio::time::sleep(Duration::from_millis(500)).await;
         }
     });
-    let joints = sim.cell.robot.actuated_joints();
-    let robot = drivers::ros_zenoh::ZenohRobot::connect(node.clone(), topics(&cfg).robot(joints))
-        .await
-        .unwrap();
-    robot.wait_for_state(Duration::from_secs(5)).await.unwrap();
-    let mut rng = Rng::new(19);
-    let mut rests = 0;
-    while rests < 6
-        && log
-            .lock()
-            .unwrap()
-            .iter()
-            .all(|(_, s)| s.recalibrations == 0)
-    {
-        let q = sim.cell.seen_configuration(0.2, &mut rng);
-        let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);
-        let goal = sim.cell.robot.actuated_values(&q);
-        let out = drivers::Robot::move_to(
-            &robot,
-            &goal,
-            Duration::from_secs_f64(t),
-            &drivers::Tolerances::default(),
-        )
-        .await
-        .unwrap();
-        assert_eq!(out, drivers::MoveOutcome::Reached);
-        tokio::time::sleep(Duration::from_secs(3)).await;
-        rests += 1;
-    }
+    own_work(&sim, &cfg, &node, &log, 19, 6, |s| s.recalibrations >= 1).await;
     wait_for(
         &log,
         "the passive recalibration",

@@ -955,7 +955,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     /// `first`) on both frames at the first of those poses.
     fn passive_further(&mut self, first: &nalgebra::Isometry3<f64>) -> Vec<MoreOutcome> {
         let (c, model, seed) = (self.c, self.model, self.seed);
-        // Every camera's frame is kept at each rest pose: the first pose's pair the check.
+        // Every camera's frame is kept at each rest pose: both frames at the first are the
+        // pair check's.
         let first_capture = self.passive.captures.first();
         self.further
             .iter_mut()

@@ -272,19 +272,9 @@ fn configs_that_cannot_work_are_refused() {
 /// the first stays on its own, and both report calibrated again.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
-    use super::live::{knocked, spawn_daemon, store_result, store_truth, wait_for};
+    use super::live::wait_for;
     use std::time::Duration;
-    let dir = tmp("daemon-two-cameras");
-    let mut cfg = two_camera_config(&dir);
-    let sim = serve_sim(&mut cfg, None, 7).await;
-    store_truth(&dir, &sim.truth);
-    let side = sim.more_truths[0].1;
-    store_result(
-        &camera_dir(&dir, "side"),
-        &side,
-        &hydra::cell::sim_node::more_optical_frame("side"),
-    );
-    let (h, tx, log) = spawn_daemon(&cfg);
+    let (sim, _cfg, dir, side, h, tx, log) = watch_two("daemon-two-cameras", |_| {}).await;
     let conclusive = |c: &Option<hydra::daemon::drift::DriftCheck>| {
         c.as_ref()
             .is_some_and(|c| c.matched >= 150 && 2 * c.matched >= c.considered)
@@ -317,15 +307,7 @@ async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
         );
         assert_eq!(last.state, hydra::daemon::DaemonState::Calibrated);
     }
-    let new_side = knocked(&side, 0.005, 0.0);
-    sim.more_cameras[0].1.edit_pose(|p| *p = new_side);
-    wait_for(
-        &log,
-        "the side camera's knock",
-        Duration::from_secs(30),
-        |s| s.cameras[0].detections >= 1,
-    )
-    .await;
+    let new_side = knock_side(&sim, &side, &log).await;
     {
         let l = log.lock().unwrap();
         let first = l
@@ -433,20 +415,25 @@ async fn the_daemon_names_a_silent_further_camera_and_still_checks_the_first() {
     h.await.unwrap().unwrap();
 }
 
-/// Motion forbidden, two cameras: the side camera knocked 5 mm is detected; the robot goes
-/// about its own work (rest poses the first camera sees) and the daemon calibrates both
-/// cameras from the frames it kept there, the side camera checked against the first on their
-/// frames at the first kept pose (the pair gate applies; its distance and overlap in the
-/// status). Nothing but the test moves the arm.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_against_the_first()
-{
-    use super::live::{knocked, own_work, spawn_daemon, store_result, store_truth, wait_for};
-    use std::time::Duration;
-    let dir = tmp("daemon-two-cameras-passive");
+/// The two-camera sim cell (seed 7) served with both truths stored as the calibrations, and a
+/// daemon watching it (`edit` changes the config first): the cell, its config, the output
+/// folder, the side camera's truth and the daemon.
+async fn watch_two(
+    name: &str,
+    edit: impl FnOnce(&mut Config),
+) -> (
+    hydra::cell::SimNode,
+    Config,
+    PathBuf,
+    Isometry3<f64>,
+    tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
+    tokio::sync::watch::Sender<bool>,
+    super::live::Log,
+) {
+    use super::live::{spawn_daemon, store_result, store_truth};
+    let dir = tmp(name);
     let mut cfg = two_camera_config(&dir);
-    cfg.session.motion_enabled = false;
-    cfg.daemon.passive_poses = 5;
+    edit(&mut cfg);
     let sim = serve_sim(&mut cfg, None, 7).await;
     store_truth(&dir, &sim.truth);
     let side = sim.more_truths[0].1;
@@ -456,6 +443,42 @@ async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_
         &hydra::cell::sim_node::more_optical_frame("side"),
     );
     let (h, tx, log) = spawn_daemon(&cfg);
+    (sim, cfg, dir, side, h, tx, log)
+}
+
+/// The side camera knocked 5 mm along x, once the daemon has seen it; its new pose.
+async fn knock_side(
+    sim: &hydra::cell::SimNode,
+    side: &Isometry3<f64>,
+    log: &super::live::Log,
+) -> Isometry3<f64> {
+    let new_side = super::live::knocked(side, 0.005, 0.0);
+    sim.more_cameras[0].1.edit_pose(|p| *p = new_side);
+    super::live::wait_for(
+        log,
+        "the side camera's knock",
+        std::time::Duration::from_secs(30),
+        |s| s.cameras[0].detections >= 1,
+    )
+    .await;
+    new_side
+}
+
+/// Motion forbidden, two cameras: the side camera knocked 5 mm is detected; the robot goes
+/// about its own work (rest poses the first camera sees) and the daemon calibrates both
+/// cameras from the frames it kept there, the side camera checked against the first on their
+/// frames at the first kept pose (the pair gate applies; its distance and overlap in the
+/// status). Nothing but the test moves the arm.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_against_the_first()
+{
+    use super::live::{own_work, wait_for};
+    use std::time::Duration;
+    let (sim, cfg, dir, side, h, tx, log) = watch_two("daemon-two-cameras-passive", |cfg| {
+        cfg.session.motion_enabled = false;
+        cfg.daemon.passive_poses = 5;
+    })
+    .await;
     wait_for(
         &log,
         "a check of the side camera",
@@ -463,19 +486,19 @@ async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_
         |s| s.cameras.len() == 1 && s.cameras[0].last_robot_check.is_some(),
     )
     .await;
-    let new_side = knocked(&side, 0.005, 0.0);
-    sim.more_cameras[0].1.edit_pose(|p| *p = new_side);
-    wait_for(
-        &log,
-        "the side camera's knock",
-        Duration::from_secs(30),
-        |s| s.cameras[0].detections >= 1,
-    )
-    .await;
+    let new_side = knock_side(&sim, &side, &log).await;
     let node = drivers::ros_zenoh::Node::open(&cfg.zenoh, "cell user")
         .await
         .unwrap();
-    own_work(&sim, &cfg, &node, &log, 23, 8, |s| {
+    // Rest poses the side camera sees well too (as `capture` of a cell seen from it accepts).
+    let mut from_side = (*sim.cell).clone();
+    from_side.t_base_camera = new_side;
+    let sees = |q: &[f64]| {
+        from_side
+            .capture(q, 0, drivers::msg::Time::default(), &mut Rng::new(1))
+            .is_some()
+    };
+    own_work(&sim, &cfg, &node, &log, (23, 8), sees, |s| {
         s.cameras[0].recalibrations >= 1
     })
     .await;

@@ -799,15 +799,15 @@ fn spawn_daemon_with(
 }
 
 /// The robot's own work, as a cell user's program over zenoh would drive it: up to `rests`
-/// moves to random configurations the first camera sees (drawn from `seed`), resting 3 s at
-/// each, until the daemon announces a status `done` holds for.
+/// moves to random configurations the first camera sees and `also` accepts (drawn from
+/// `seed`), resting 3 s at each, until the daemon announces a status `done` holds for.
 pub(crate) async fn own_work(
     sim: &hydra::cell::SimNode,
     cfg: &Config,
     node: &Arc<Node>,
     log: &Log,
-    seed: u64,
-    rests: usize,
+    (seed, rests): (u64, usize),
+    also: impl Fn(&[f64]) -> bool,
     done: impl Fn(&Status) -> bool,
 ) {
     use drivers::Robot as _;
@@ -821,7 +821,10 @@ pub(crate) async fn own_work(
         if log.lock().unwrap().iter().any(|(_, s)| done(s)) {
             return;
         }
-        let q = sim.cell.seen_configuration(0.2, &mut rng);
+        let q = (0..1000)
+            .map(|_| sim.cell.seen_configuration(0.2, &mut rng))
+            .find(|q| also(q))
+            .expect("a rest pose to go to");
         let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);
         let goal = sim.cell.robot.actuated_values(&q);
         let out = robot
@@ -1163,7 +1166,16 @@ async fn daemon_without_motion_recalibrates_from_the_robots_own_poses_on_request
             tokio::time::sleep(Duration::from_millis(500)).await;
         }
     });
-    own_work(&sim, &cfg, &node, &log, 19, 6, |s| s.recalibrations >= 1).await;
+    own_work(
+        &sim,
+        &cfg,
+        &node,
+        &log,
+        (19, 6),
+        |_| true,
+        |s| s.recalibrations >= 1,
+    )
+    .await;
     wait_for(
         &log,
         "the passive recalibration",

@@ -28,7 +28,8 @@ use crate::daemon::status::{DaemonState, Shared, Status};
 use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs;
-use crate::pipeline::camera_pair::check_captures;
+use crate::pipeline::camera_pair::check;
+use crate::pipeline::decode::decode;
 use crate::pipeline::eye_in_hand::{calibrate_eye_in_hand, mount_link};
 use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
 use crate::plan::{PlanConfig, Planner};
@@ -956,8 +957,13 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
     fn passive_further(&mut self, first: &nalgebra::Isometry3<f64>) -> Vec<MoreOutcome> {
         let (c, model, seed) = (self.c, self.model, self.seed);
         // Every camera's frame is kept at each rest pose: both frames at the first are the
-        // pair check's.
-        let first_capture = self.passive.captures.first();
+        // pair check's (the first camera's decoded once for all; one that does not decode
+        // leaves no pair check, and its calibration says why).
+        let first_frame = self
+            .passive
+            .captures
+            .first()
+            .and_then(|c| decode(c, "the first camera's rest pose").ok());
         self.further
             .iter_mut()
             .map(|f| {
@@ -969,8 +975,10 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 let result =
                     calibrate_recording(&c.pipeline, model, &recording, None, seed, Stages::new())
                         .map_err(|e| e.to_string());
-                let pair = match (&result, first_capture, recording.captures.first()) {
-                    (Ok(r), Some(a), Some(b)) => check_captures((a, first), (b, &r.transform())),
+                let pair = match (&result, &first_frame, recording.captures.first()) {
+                    (Ok(r), Some(a), Some(b)) => decode(b, "its rest pose")
+                        .ok()
+                        .and_then(|b| check((a, first), (&b, &r.transform()))),
                     _ => None,
                 };
                 if let Some(p) = &pair {

@@ -9,9 +9,7 @@
 use nalgebra::Isometry3;
 use serde::Serialize;
 
-use drivers::Capture;
-
-use crate::pipeline::decode::{decode, DecodedFrame};
+use crate::pipeline::decode::DecodedFrame;
 use crate::pipeline::eye_in_hand::view_points;
 use crate::register::kdtree::KdTree;
 use crate::register::multiview::{voxel_surface, Surface};
@@ -69,17 +67,6 @@ impl PairCheck {
             self.sigma_mm
         )
     }
-}
-
-/// As `check`, on one capture of each camera at the same pose, decoded here; `None` as well
-/// when either does not decode (that camera's calibration says why).
-pub fn check_captures(
-    first: (&Capture, &Isometry3<f64>),
-    this: (&Capture, &Isometry3<f64>),
-) -> Option<PairCheck> {
-    let a = decode(first.0, "the first camera's capture").ok()?;
-    let b = decode(this.0, "the further camera's capture").ok()?;
-    check((&a, first.1), (&b, this.1))
 }
 
 /// A frame's points with normals (camera frame), thinned to cubes of `voxel`.

@@ -465,7 +465,7 @@ async fn knock_side(
 }
 
 /// Motion forbidden, two cameras: the side camera knocked 5 mm is detected; the robot goes
-/// about its own work (rest poses the first camera sees) and the daemon calibrates both
+/// about its own work (rest poses both cameras see) and the daemon calibrates both
 /// cameras from the frames it kept there, the side camera checked against the first on their
 /// frames at the first kept pose (the pair gate applies; its distance and overlap in the
 /// status). Nothing but the test moves the arm.
@@ -528,12 +528,7 @@ async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_
     assert!(sigma.is_finite() && sigma > 0.0, "{sigma}");
     assert!(status.last_pair_overlap.unwrap() > 0.05);
     // It collected the rest poses the test drove the arm to (motion is forbidden: no session).
-    let states: Vec<String> = log
-        .lock()
-        .unwrap()
-        .iter()
-        .map(|(_, s)| s.message.clone())
-        .collect();
+    let states = super::live::states_of(&log);
     assert!(
         states.iter().any(|m| m.contains("rest poses")),
         "{states:#?}"

@@ -374,7 +374,7 @@ fn store_link_result(dir: &Path, x: &Isometry3<f64>) {
     std::fs::write(dir.join("result.json"), r.to_string()).unwrap();
 }
 
-use super::live::{wait_for, Log};
+use super::live::{states_of, wait_for, Log};
 
 /// A simulated eye-in-hand cell served on loopback, `stored` written as its T_link7_camera,
 /// and a daemon watching it (`setup` edits the config first); after six conclusive scene
@@ -459,15 +459,6 @@ fn written_on_link7(dir: &Path) -> (Isometry3<f64>, String) {
         serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
     assert_eq!(r.parent_frame, "link7");
     (r.transform(), r.recording)
-}
-
-/// Every status the daemon announced, as `state: message`.
-fn states_of(log: &Log) -> Vec<String> {
-    log.lock()
-        .unwrap()
-        .iter()
-        .map(|(_, s)| format!("{}: {}", s.state, s.message))
-        .collect()
 }
 
 /// The simulated camera moved on link7 by `knock()`; its new T_link7_camera.

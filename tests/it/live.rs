@@ -840,6 +840,15 @@ pub(crate) async fn own_work(
     }
 }
 
+/// Every status the daemon announced, as `state: message`.
+pub(crate) fn states_of(log: &Log) -> Vec<String> {
+    log.lock()
+        .unwrap()
+        .iter()
+        .map(|(_, s)| format!("{}: {}", s.state, s.message))
+        .collect()
+}
+
 pub(crate) async fn wait_for(
     log: &Log,
     what: &str,
@@ -852,18 +861,13 @@ pub(crate) async fn wait_for(
             return *t;
         }
         if Instant::now() >= end {
-            // What the daemon said on the way (each message once, in order), then where it is.
-            let l = log.lock().unwrap();
-            let mut said: Vec<String> = Vec::new();
-            for (_, s) in l.iter() {
-                let m = format!("{}: {}", s.state, s.message);
-                if said.last() != Some(&m) {
-                    said.push(m);
-                }
-            }
+            // What the daemon said on the way (a message repeated in a row once), then where
+            // it is.
+            let mut said = states_of(log);
+            said.dedup();
             panic!(
                 "waited {limit:?} for {what}: said {said:#?}; last {:?}",
-                l.last()
+                log.lock().unwrap().last()
             );
         }
         tokio::time::sleep(Duration::from_millis(100)).await;

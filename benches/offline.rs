@@ -108,7 +108,6 @@ fn main() {
 /// 3-of-5 rule).
 fn drift(reps: usize) {
     use drivers::RgbdFrame;
-    use hydra::daemon::drift::DriftParams;
     use hydra::daemon::monitor::Monitor;
     use hydra::daemon::Checker;
     use hydra::sim::cell::Cell;
@@ -144,7 +143,7 @@ fn drift(reps: usize) {
         .unwrap();
         let q = cell.seen_configuration(0.2, &mut rng);
         let truth = cell.t_base_camera;
-        let mut checker = Checker::new(&model, 150);
+        let mut checker = Checker::new(150);
         checker
             .set_reference(&model, &frame_of(&cell, &q, &mut rng), &q, &truth)
             .unwrap();
@@ -179,7 +178,7 @@ fn drift(reps: usize) {
                 let t0 = Instant::now();
                 let (r, b) = checker.check(&model, &f, &q, &truth).unwrap();
                 cost.push(t0.elapsed().as_secs_f64() * 1e3);
-                m.update(Some(&r), b.as_ref(), &DriftParams::default());
+                m.update(Some(&r), b.as_ref());
             }
             if m.moved {
                 counts[k] += 1;

@@ -107,7 +107,7 @@ fuzz_target!(|data: &[u8]| {
             ..Default::default()
         },
     };
-    let mut fixed = Checker::new(m, 50);
+    let mut fixed = Checker::new(50);
     if let Ok((robot, background)) = fixed.check_with_reference(m, &frame, &q, &t) {
         assert!(sound(&robot), "{robot:?}");
         if let Some(b) = background {

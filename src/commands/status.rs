@@ -105,7 +105,7 @@ pub fn table(cells: &[CellStatus], now: f64) -> String {
                 age(s.checked_at, now),
                 s.last_robot_check
                     .as_ref()
-                    .map(|d| format!("{:.2}", d.displacement_mm))
+                    .map(|d| d.shown())
                     .unwrap_or_else(|| "-".into()),
                 s.message.clone(),
             ],
@@ -220,5 +220,39 @@ mod tests {
             "{t}"
         );
         assert!(lines[2].contains("unreadable"), "{t}");
+        // A check too few points matched says nothing: no figure is shown for it.
+        let check = |conclusive| {
+            let s = Status {
+                cell: "c".into(),
+                last_robot_check: Some(crate::daemon::drift::DriftCheck {
+                    displacement_mm: 25.31,
+                    matched: 51,
+                    considered: 1060,
+                    conclusive,
+                    ..Default::default()
+                }),
+                ..Default::default()
+            };
+            let c = CellStatus {
+                key: "k".into(),
+                status: Ok(s.clone()),
+            };
+            let d = s.diagnostics();
+            let v = |k: &str| {
+                d.status[0]
+                    .values
+                    .iter()
+                    .find(|kv| kv.key == k)
+                    .map(|kv| kv.value.clone())
+            };
+            (table(&[c], 0.0), v("drift_mm"), v("drift_matched"))
+        };
+        let (t, mm, of) = check(false);
+        assert!(t.contains("inconclusive") && !t.contains("25.3"), "{t}");
+        assert_eq!(mm.as_deref(), Some("inconclusive"));
+        assert_eq!(of.as_deref(), Some("51 of 1060"));
+        let (t, mm, _) = check(true);
+        assert!(t.contains("25.310"), "{t}");
+        assert_eq!(mm.as_deref(), Some("25.310"));
     }
 }

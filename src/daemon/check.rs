@@ -2,33 +2,43 @@
 //! current joint state, and the static background of a reference frame.
 
 use drivers::RgbdFrame;
+use std::sync::Mutex;
+
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::camera::Intrinsics;
-use crate::daemon::drift::{
-    background_points, projective_icp, robot_points, DriftCheck, DriftParams,
-};
+use crate::daemon::drift::{background_points, pixel_of, projective_icp, DriftCheck, DriftParams};
 use crate::error::HydraError;
 use crate::observe::{depth_of_camera, DepthMap};
 use crate::robot::RobotModel;
-use crate::segment::model_masks::link_ids;
+use crate::segment::model_masks::{link_depth, link_ids};
+
+/// The robot's surface points in view a check registers (about as many as a fixed camera
+/// seeing the whole arm had from every sixth sample).
+const ROBOT_POINTS: usize = 1000;
+
+/// A surface sample within this of the robot's rendered surface at its pixel is seen (m).
+const VISIBLE: f64 = 0.005;
+
+/// Joint values (rad) and camera poses (m, rad) this close are the same view of the robot.
+const SAME_POSE: f64 = 1e-4;
 
 /// The two drift statistics of one live frame against the calibration `t`.
 pub struct Checker {
     pub params: DriftParams,
-    /// Every k-th surface sample (a few thousand are plenty).
-    stride: usize,
+    /// The last check's view of the robot, kept while it holds.
+    seen: Mutex<Option<Seen>>,
     reference: Option<Vec<(Point3<f64>, Vector3<f64>)>>,
 }
 
 impl Checker {
-    pub fn new(model: &RobotModel, min_matches: usize) -> Self {
+    pub fn new(min_matches: usize) -> Self {
         Self {
             params: DriftParams {
                 min_matches,
                 ..Default::default()
             },
-            stride: (model.samples.points.len() / 3000).max(1),
+            seen: Mutex::new(None),
             reference: None,
         }
     }
@@ -76,20 +86,116 @@ impl Checker {
         t: &Isometry3<f64>,
     ) -> Result<(DriftCheck, Option<DriftCheck>), HydraError> {
         let (k, depth) = decode(frame, "live frame")?;
+        let seen = self.seen(model, q, t, &k, &depth);
         let poses = model.robot.link_poses(q);
         let s = &model.samples;
-        let (mut p, mut n) = (Vec::new(), Vec::new());
-        for i in (0..s.points.len()).step_by(self.stride) {
-            let l = s.link[i] as usize;
-            p.push(poses[l] * s.points[i]);
-            n.push(poses[l] * s.normals[i]);
-        }
-        let robot = projective_icp(&robot_points(&p, &n, t), &depth, &k, &self.params);
+        let inv = t.inverse();
+        let robot: Vec<_> = seen
+            .iter()
+            .map(|&i| {
+                let (i, l) = (i as usize, s.link[i as usize] as usize);
+                (
+                    inv * (poses[l] * s.points[i]),
+                    inv.rotation * (poses[l] * s.normals[i]),
+                )
+            })
+            .collect();
+        let robot = projective_icp(&robot, &depth, &k, &self.params);
         let bg = self
             .reference
             .as_ref()
             .map(|r| projective_icp(r, &depth, &k, &self.params));
         Ok((robot, bg))
+    }
+}
+
+impl Checker {
+    /// The robot's surface samples (indices) the camera sees at joint values `q` from `t`,
+    /// thinned to about `ROBOT_POINTS`: facing it, inside the image, and on the surface the
+    /// meshes render there (a sample another part of the robot hides, or inside a link's
+    /// shell, matched to the surface in front of it, would pull the check off by that
+    /// surface's distance). A camera on a link sees a small part of the robot: thinning
+    /// before this would leave it a few. Rendering is the check's larger cost, so the last
+    /// answer is kept while the arm rests (the same pose, camera and image).
+    fn seen(
+        &self,
+        model: &RobotModel,
+        q: &[f64],
+        t: &Isometry3<f64>,
+        k: &Intrinsics,
+        depth: &DepthMap,
+    ) -> Vec<u32> {
+        let size = (depth.width, depth.height);
+        let mut last = self.seen.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(c) = last.as_ref().filter(|c| c.holds(q, t, k, size)) {
+            return c.samples.clone();
+        }
+        let poses = model.robot.link_poses(q);
+        let s = &model.samples;
+        let inv = t.inverse();
+        let front = link_depth(
+            &model.robot,
+            &model.meshes,
+            q,
+            t,
+            k,
+            depth.width,
+            depth.height,
+        );
+        let visible: Vec<u32> = (0..s.points.len())
+            .filter(|&i| {
+                let l = s.link[i] as usize;
+                let o = inv * (poses[l] * s.points[i]);
+                let n = inv.rotation * (poses[l] * s.normals[i]);
+                n.dot(&o.coords) < 0.0
+                    && pixel_of(k, depth, &o).is_some_and(|(u, v)| {
+                        front
+                            .get(v * depth.width + u)
+                            .is_some_and(|z| (o.z - z).abs() <= VISIBLE)
+                    })
+            })
+            .map(|i| i as u32)
+            .collect();
+        let samples: Vec<u32> = visible
+            .iter()
+            .step_by((visible.len() / ROBOT_POINTS).max(1))
+            .copied()
+            .collect();
+        *last = Some(Seen {
+            q: q.to_vec(),
+            t: *t,
+            k: k.clone(),
+            size,
+            samples: samples.clone(),
+        });
+        samples
+    }
+}
+
+/// What the camera saw of the robot at the last check.
+struct Seen {
+    q: Vec<f64>,
+    t: Isometry3<f64>,
+    k: Intrinsics,
+    size: (usize, usize),
+    samples: Vec<u32>,
+}
+
+impl Seen {
+    /// Whether it holds for a check at `q` from `t`: the arm where it was (joint noise at
+    /// rest is far below `SAME_POSE`), the camera where it was, the same image.
+    fn holds(&self, q: &[f64], t: &Isometry3<f64>, k: &Intrinsics, size: (usize, usize)) -> bool {
+        let d = self.t.inverse() * t;
+        self.size == size
+            && self.k == *k
+            && self.q.len() == q.len()
+            && self
+                .q
+                .iter()
+                .zip(q)
+                .all(|(a, b)| (a - b).abs() <= SAME_POSE)
+            && d.translation.vector.norm() <= SAME_POSE
+            && d.rotation.angle() <= SAME_POSE
     }
 }
 

@@ -49,12 +49,28 @@ pub struct DriftCheck {
     pub matched: usize,
     pub occluded: usize,
     pub considered: usize,
+    /// Enough of the points in view matched (`min_matches`, `min_matched_fraction`) for the
+    /// displacement to say anything; otherwise it is not evidence either way (a status file
+    /// without it: not known, so not conclusive).
+    #[serde(default)]
+    pub conclusive: bool,
 }
 
 impl DriftCheck {
-    pub fn conclusive(&self, p: &DriftParams) -> bool {
-        self.matched >= p.min_matches
-            && self.matched as f64 >= p.min_matched_fraction * self.considered as f64
+    /// The displacement as a message may state it: its figure (mm) where the check is
+    /// conclusive, `inconclusive` where it is not (too few of the points in view matched for
+    /// the figure to mean anything).
+    pub fn shown(&self) -> String {
+        if self.conclusive {
+            format!("{:.3}", self.displacement_mm)
+        } else {
+            "inconclusive".into()
+        }
+    }
+
+    /// `<matched> of <considered>`.
+    pub fn matched_of(&self) -> String {
+        format!("{} of {}", self.matched, self.considered)
     }
 }
 
@@ -68,6 +84,9 @@ pub fn projective_icp(
     k: &Intrinsics,
     p: &DriftParams,
 ) -> DriftCheck {
+    // Only what the calibrated camera would see counts: a point outside the image can be
+    // neither matched nor missed, and would swing the displacement through its lever arm.
+    let points = in_view(points, k, depth);
     let mut theta = Isometry3::identity();
     let mut last = DriftCheck {
         considered: points.len(),
@@ -78,18 +97,13 @@ pub fn projective_icp(
         // (Jacobian row, residual, depth noise there).
         let mut rows: Vec<(Vector6<f64>, f64, f64)> = Vec::with_capacity(points.len());
         let mut occluded = 0;
-        for (q, n) in points {
+        for (q, n) in points.iter().copied() {
             // Where the point should be seen by the live camera.
             let o = live * q;
-            if o.z < 0.1 {
+            let Some((ui, vi)) = pixel_of(k, depth, &o) else {
                 continue;
-            }
-            let (u, v) = k.project(o.x, o.y, o.z);
-            let (ui, vi) = (u.round(), v.round());
-            if ui < 0.0 || vi < 0.0 || ui >= depth.width as f64 || vi >= depth.height as f64 {
-                continue;
-            }
-            let z = depth.z[vi as usize * depth.width + ui as usize] as f64;
+            };
+            let z = depth.z[vi * depth.width + ui] as f64;
             if !z.is_finite() {
                 continue;
             }
@@ -97,7 +111,7 @@ pub fn projective_icp(
                 occluded += 1;
                 continue;
             }
-            let (x, y) = k.ray(ui, vi);
+            let (x, y) = k.ray(ui as f64, vi as f64);
             let m = Point3::new(x * z, y * z, z);
             let b = residual(&theta, &m, q, n);
             if b.abs() > p.max_residual {
@@ -132,13 +146,12 @@ pub fn projective_icp(
     let live = theta.inverse();
     let mut sum = 0.0;
     let mut n = 0usize;
-    for (q, _) in points.iter() {
-        if q.z < 0.1 {
-            continue;
-        }
+    for (q, _) in &points {
         sum += (live * q - q).norm_squared();
         n += 1;
     }
+    last.conclusive = last.matched >= p.min_matches
+        && last.matched as f64 >= p.min_matched_fraction * last.considered as f64;
     last.displacement_mm = if n > 0 && last.matched >= 6 {
         (sum / n as f64).sqrt() * 1e3
     } else {
@@ -147,20 +160,30 @@ pub fn projective_icp(
     last
 }
 
-/// The robot's surface samples at joint values `q` (base frame) as camera-frame points with
-/// normals facing the camera.
-pub fn robot_points(
-    points: &[Point3<f64>],
-    normals: &[Vector3<f64>],
-    t_base_camera: &Isometry3<f64>,
-) -> Vec<(Point3<f64>, Vector3<f64>)> {
-    let inv = t_base_camera.inverse();
+/// The points (camera frame) the camera with intrinsics `k` sees in an image the size of
+/// `depth` (`pixel_of`).
+fn in_view<'a>(
+    points: &'a [(Point3<f64>, Vector3<f64>)],
+    k: &Intrinsics,
+    depth: &DepthMap,
+) -> Vec<&'a (Point3<f64>, Vector3<f64>)> {
     points
         .iter()
-        .zip(normals)
-        .map(|(p, n)| (inv * p, inv.rotation * n))
-        .filter(|(o, n)| o.z > 0.1 && n.dot(&o.coords) < 0.0)
+        .filter(|(o, _)| pixel_of(k, depth, o).is_some())
         .collect()
+}
+
+/// The pixel (column, row) where the camera with intrinsics `k` sees `o` (camera frame) in
+/// an image the size of `depth`: `o` in front of it (z >= 0.1 m, as the matching needs) and
+/// inside the image; `None` otherwise.
+pub fn pixel_of(k: &Intrinsics, depth: &DepthMap, o: &Point3<f64>) -> Option<(usize, usize)> {
+    if o.z.is_nan() || o.z < 0.1 {
+        return None;
+    }
+    let (u, v) = k.project(o.x, o.y, o.z);
+    let (u, v) = (u.round(), v.round());
+    (u >= 0.0 && v >= 0.0 && u < depth.width as f64 && v < depth.height as f64)
+        .then_some((u as usize, v as usize))
 }
 
 /// Static background of a reference depth frame: every `step`-th pixel not in `exclude`, with
@@ -272,7 +295,7 @@ mod tests {
         let p = DriftParams::default();
         let (map, k, still) = scene(&Isometry3::identity());
         let c = projective_icp(&still, &map, &k, &p);
-        assert!(c.conclusive(&p));
+        assert!(c.conclusive);
         assert!(c.displacement_mm < 0.5, "{c:?}");
         let t = Isometry3::from_parts(
             Translation3::new(0.003, 0.002, 0.004),

@@ -73,7 +73,7 @@ impl SceneChecker {
             let better = match &best {
                 None => true,
                 Some(b) => {
-                    let (cc, bc) = (c.conclusive(&self.params), b.conclusive(&self.params));
+                    let (cc, bc) = (c.conclusive, b.conclusive);
                     (cc && !bc) || (cc == bc && c.matched > b.matched)
                 }
             };

@@ -387,7 +387,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 dir: cdir,
                 current,
                 monitor,
-                checker: Checker::new(model, d.min_matches),
+                checker: Checker::new(d.min_matches),
                 owed: false,
                 detections: 0,
                 recalibrations: 0,
@@ -403,6 +403,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             None => d.background_threshold_mm,
             Some(_) => d.scene_threshold_mm,
         };
+        monitor.agree = link.is_some();
         // A restart never moves the arm on what was pending before it: that waits for a new
         // detection or request, as does a first calibration.
         if current.is_some() && restored.as_ref().is_some_and(|s| s.state.pending()) {
@@ -430,7 +431,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             link,
             current,
             monitor,
-            checker: Checker::new(model, d.min_matches),
+            checker: Checker::new(d.min_matches),
             scene: SceneChecker::new(crate::daemon::drift::DriftParams {
                 min_matches: d.min_matches,
                 ..Default::default()
@@ -697,7 +698,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             .checker
             .check_with_reference(model, frame, q, &r.transform())?;
         let was = f.monitor.moved;
-        f.monitor.update(Some(&rc), bc.as_ref(), &f.checker.params);
+        f.monitor.update(Some(&rc), bc.as_ref());
         f.last = (Some(rc), bc);
         if f.monitor.moved && !was {
             f.detections += 1;
@@ -741,8 +742,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             &t,
         );
         let was = self.monitor.moved;
-        self.monitor
-            .update(Some(&rc), bc.as_ref(), &self.checker.params);
+        self.monitor.update(Some(&rc), bc.as_ref());
         self.shared.edit(|s| {
             s.last_robot_check = Some(rc);
             s.last_background_check = bc;

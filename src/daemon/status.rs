@@ -129,16 +129,24 @@ impl Status {
             values.push(("stddev_mm".into(), v(s)));
         }
         if let Some(c) = &self.last_robot_check {
-            values.push(("drift_mm".into(), format!("{:.3}", c.displacement_mm)));
-            values.push(("drift_matched".into(), c.matched.to_string()));
+            values.push(("drift_mm".into(), c.shown()));
+            values.push(("drift_matched".into(), c.matched_of()));
+        }
+        if let Some(c) = &self.last_background_check {
+            values.push(("background_drift_mm".into(), c.shown()));
+            values.push(("background_matched".into(), c.matched_of()));
         }
         for c in &self.cameras {
             values.push((format!("{}.state", c.name), c.state.clone()));
             if let Some(r) = &c.last_robot_check {
-                values.push((
-                    format!("{}.drift_mm", c.name),
-                    format!("{:.3}", r.displacement_mm),
-                ));
+                values.push((format!("{}.drift_mm", c.name), r.shown()));
+                values.push((format!("{}.drift_matched", c.name), r.matched_of()));
+            }
+            if let Some(p) = c.last_pair_sigma_mm {
+                values.push((format!("{}.pair_mm", c.name), format!("{p:.3}")));
+            }
+            if let Some(o) = c.last_pair_overlap {
+                values.push((format!("{}.pair_overlap", c.name), format!("{o:.3}")));
             }
         }
         for (k, n) in [

@@ -61,6 +61,20 @@ pub fn model_mask(
     }
 }
 
+/// Per pixel of a `width` x `height` image: the depth of the robot's nearest surface at joint
+/// values `q` seen from `t_base_camera` (m; NaN where no link is).
+pub fn link_depth(
+    robot: &Robot,
+    meshes: &[TriMesh],
+    q: &[f64],
+    t_base_camera: &Isometry3<f64>,
+    k: &Intrinsics,
+    width: usize,
+    height: usize,
+) -> Vec<f64> {
+    render_links(robot, meshes, q, t_base_camera, k, width, height).depth
+}
+
 /// Per pixel of a `width` x `height` image: 1 + the index of the link seen there, 0 where no
 /// link is.
 pub fn link_ids(

@@ -422,6 +422,15 @@ async fn watch_link(
     (sim, cfg, dir, h, tx, log)
 }
 
+/// Each status's robot check as the status states it (figure or `inconclusive`, matched of
+/// points in view).
+fn robot_checks(l: &[(tokio::time::Instant, hydra::daemon::Status)]) -> Vec<String> {
+    l.iter()
+        .filter_map(|(_, s)| s.last_robot_check.as_ref())
+        .map(|c| format!("{} ({})", c.shown(), c.matched_of()))
+        .collect()
+}
+
 fn scene_conclusive(s: &hydra::daemon::Status) -> bool {
     s.last_background_check
         .as_ref()
@@ -489,7 +498,7 @@ fn knock() -> Isometry3<f64> {
 async fn the_daemon_notices_a_camera_knocked_on_its_link_and_recalibrates() {
     use std::time::Duration;
     use tokio::time::Instant;
-    let (sim, _cfg, dir, h, tx, log) = watch_link("daemon-eye-in-hand", 3, |x| *x, |_| {}).await;
+    let (sim, cfg, dir, h, tx, log) = watch_link("daemon-eye-in-hand", 3, |x| *x, |_| {}).await;
     let conclusive = scene_conclusive;
     {
         let l = log.lock().unwrap();
@@ -499,6 +508,7 @@ async fn the_daemon_notices_a_camera_knocked_on_its_link_and_recalibrates() {
             .map(|(_, s)| s.last_background_check.as_ref().unwrap().displacement_mm)
             .collect();
         eprintln!("still camera on link7: scene checks {steady:.3?} mm");
+        eprintln!("... robot checks {:?}", robot_checks(&l));
         assert!(
             l.iter().all(|(_, s)| s.detections == 0),
             "false alarm on a still camera"
@@ -524,6 +534,7 @@ async fn the_daemon_notices_a_camera_knocked_on_its_link_and_recalibrates() {
             .map(|(_, s)| s.last_background_check.as_ref().unwrap().displacement_mm)
             .collect();
         eprintln!("still camera, wrist turned {last}/{before} deg: scene checks {there:.3?} mm");
+        eprintln!("... robot checks {:?}", robot_checks(&l[from..]));
         assert!(there.len() >= 3, "{:?}", l.last());
         assert!(
             l.iter().all(|(_, s)| s.detections == 0),
@@ -549,6 +560,25 @@ async fn the_daemon_notices_a_camera_knocked_on_its_link_and_recalibrates() {
     eprintln!("recalibrated on link7: {dt:.3} mm {dr:.4} deg from the knocked truth");
     assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
     assert!(dir.join("history").read_dir().unwrap().count() >= 1);
+    // The robot's parts in view agree with the new result (a status used to carry 23-26 mm
+    // here, from a check too few points matched, shown as a figure).
+    let from = log.lock().unwrap().len();
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    {
+        let l = log.lock().unwrap();
+        eprintln!(
+            "after the recalibration: robot checks {:?}",
+            robot_checks(&l[from..])
+        );
+        assert!(
+            l[from..]
+                .iter()
+                .filter_map(|(_, s)| s.last_robot_check.as_ref())
+                .all(|c| !c.conclusive || c.displacement_mm < cfg.daemon.threshold_mm),
+            "{:?}",
+            robot_checks(&l[from..])
+        );
+    }
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
     let states = states_of(&log);
@@ -723,18 +753,15 @@ fn the_scene_check_takes_hostile_frames_without_panicking() {
     assert!(s.check(&model, &frame(800), &q, &camera).unwrap().is_none());
     assert_eq!(s.references(), 1);
     let c = s.check(&model, &frame(800), &q, &camera).unwrap().unwrap();
-    assert!(c.conclusive(&s.params) && c.displacement_mm < 0.01, "{c:?}");
+    assert!(c.conclusive && c.displacement_mm < 0.01, "{c:?}");
     for (mm, what) in [(0u16, "zero"), (65535, "beyond range")] {
         let mut fresh = SceneChecker::new(DriftParams::default());
         fresh.check(&model, &frame(mm), &q, &camera).unwrap();
         let c = fresh.check(&model, &frame(mm), &q, &camera).unwrap();
-        assert!(
-            c.as_ref().is_none_or(|c| !c.conclusive(&fresh.params)),
-            "{what}: {c:?}"
-        );
+        assert!(c.as_ref().is_none_or(|c| !c.conclusive), "{what}: {c:?}");
         // Against the wall's reference: nothing to match.
         let c = s.check(&model, &frame(mm), &q, &camera).unwrap().unwrap();
-        assert!(!c.conclusive(&s.params), "{what}: {c:?}");
+        assert!(!c.conclusive, "{what}: {c:?}");
     }
     let mut short = frame(800);
     short.depth.data.truncate(1000);
@@ -830,4 +857,71 @@ async fn a_room_seen_through_a_stale_transform_does_not_refuse_the_next_session(
     let (dt, dr) = difference(&out.result.transform(), &truth);
     eprintln!("calibrated past the stale room: {dt:.3} mm {dr:.4} deg");
     assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
+}
+
+/// The robot check counts only the robot's surface the camera sees. On noise-free depth
+/// rendered at the true transform, every conclusive check of a still camera reads near zero:
+/// a camera on link7 seeing the base and link1 close up (surface samples hidden behind another
+/// link, or inside a link's shell, matched the surface in front of them and read 2.1-2.8 mm at
+/// three of these poses before), and a fixed camera seeing the whole arm.
+#[test]
+fn a_still_camera_s_robot_check_reads_near_zero_on_exact_depth() {
+    use hydra::daemon::check::Checker;
+    let exact = |c: &drivers::capture::Capture, r: &hydra::render::Frame| drivers::RgbdFrame {
+        stamp: Default::default(),
+        frame_id: c.camera_info.header.frame_id.clone(),
+        depth: drivers::msg::Image {
+            height: r.height as u32,
+            width: r.width as u32,
+            encoding: "32FC1".into(),
+            step: 4 * r.width as u32,
+            data: r
+                .depth
+                .iter()
+                .flat_map(|&z| (if z > 0.0 { z as f32 } else { f32::NAN }).to_le_bytes())
+                .collect(),
+            ..Default::default()
+        },
+        color: None,
+        camera_info: c.camera_info.clone(),
+    };
+    let checker = Checker::new(150);
+    let worst = |cell: &Cell, rng: &mut Rng, want: usize| {
+        let m = hydra::pipeline::load_robot(&eye_in_hand_config().robot).unwrap();
+        let (mut n, mut worst) = (0, 0.0f64);
+        for i in 0..2000 {
+            let q = cell.seen_configuration(0.1, rng);
+            let Some(c) = cell.capture(&q, i, Default::default(), rng) else {
+                continue;
+            };
+            let frame = exact(&c, &cell.render(&q));
+            let (rc, _) = checker
+                .check(&m, &frame, &q, &cell.camera_pose(&q))
+                .unwrap();
+            if rc.conclusive {
+                worst = worst.max(rc.displacement_mm);
+                n += 1;
+                if n == want {
+                    break;
+                }
+            }
+        }
+        assert_eq!(n, want, "conclusive poses");
+        worst
+    };
+    let cfg = eye_in_hand_config();
+    let (cell, _, mut rng) = mounted_cell(&cfg, 3);
+    let on_link = worst(&cell, &mut rng, 12);
+    let mut rng = Rng::new(0);
+    let fixed = Cell::new(
+        cell.robot.clone(),
+        cell.meshes.clone(),
+        &cfg.sim,
+        cfg.sim.camera,
+        &mut rng,
+    )
+    .unwrap();
+    let whole = worst(&fixed, &mut rng, 6);
+    eprintln!("worst conclusive check at the truth: on link7 {on_link:.3} mm, fixed {whole:.3} mm");
+    assert!(on_link < 0.3 && whole < 0.3, "{on_link} mm, {whole} mm");
 }

@@ -480,7 +480,7 @@ fn frames_claiming_more_pixels_than_they_hold_are_refused_before_allocation() {
     );
     // The daemon's check of such a live frame is an error, not a panic.
     let model = hydra::pipeline::load_robot(&sim_config().robot).unwrap();
-    let checker = hydra::daemon::Checker::new(&model, 150);
+    let checker = hydra::daemon::Checker::new(150);
     let frame = drivers::RgbdFrame {
         stamp: Default::default(),
         frame_id: "cam".into(),

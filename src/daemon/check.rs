@@ -11,7 +11,7 @@ use crate::daemon::drift::{background_points, pixel_of, projective_icp, DriftChe
 use crate::error::HydraError;
 use crate::observe::{depth_of_camera, DepthMap};
 use crate::robot::RobotModel;
-use crate::segment::model_masks::{link_depth, link_ids};
+use crate::segment::model_masks::{link_ids, render_links};
 
 /// The robot's surface points in view a check registers (about as many as a fixed camera
 /// seeing the whole arm had from every sixth sample).
@@ -133,7 +133,7 @@ impl Checker {
         let poses = model.robot.link_poses(q);
         let s = &model.samples;
         let inv = t.inverse();
-        let front = link_depth(
+        let front = render_links(
             &model.robot,
             &model.meshes,
             q,
@@ -141,7 +141,8 @@ impl Checker {
             k,
             depth.width,
             depth.height,
-        );
+        )
+        .depth;
         let visible: Vec<u32> = (0..s.points.len())
             .filter(|&i| {
                 let l = s.link[i] as usize;

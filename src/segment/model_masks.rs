@@ -9,8 +9,9 @@ use crate::observe::{DepthMap, Mask};
 use crate::render::{render, Frame, Scene};
 use crate::robot::{Robot, TriMesh};
 
-/// The robot at joint values `q` rendered from `t_base_camera`, object id = 1 + link index.
-fn render_links(
+/// The robot at joint values `q` rendered from `t_base_camera`, object id = 1 + link index
+/// (depth: the nearest surface, m; NaN where no link is).
+pub fn render_links(
     robot: &Robot,
     meshes: &[TriMesh],
     q: &[f64],
@@ -59,20 +60,6 @@ pub fn model_mask(
             .map(|(&r, &z)| r.is_finite() && z.is_finite() && (z as f64 - r).abs() <= tolerance)
             .collect(),
     }
-}
-
-/// Per pixel of a `width` x `height` image: the depth of the robot's nearest surface at joint
-/// values `q` seen from `t_base_camera` (m; NaN where no link is).
-pub fn link_depth(
-    robot: &Robot,
-    meshes: &[TriMesh],
-    q: &[f64],
-    t_base_camera: &Isometry3<f64>,
-    k: &Intrinsics,
-    width: usize,
-    height: usize,
-) -> Vec<f64> {
-    render_links(robot, meshes, q, t_base_camera, k, width, height).depth
 }
 
 /// Per pixel of a `width` x `height` image: 1 + the index of the link seen there, 0 where no

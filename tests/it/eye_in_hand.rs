@@ -925,3 +925,40 @@ fn a_still_camera_s_robot_check_reads_near_zero_on_exact_depth() {
     eprintln!("worst conclusive check at the truth: on link7 {on_link:.3} mm, fixed {whole:.3} mm");
     assert!(on_link < 0.3 && whole < 0.3, "{on_link} mm, {whole} mm");
 }
+
+/// The robot's samples a check keeps from the last one hold only at the same view: after
+/// checks at other poses (a camera on link7: its pose moves with the arm), a check agrees
+/// with a fresh checker's at that pose.
+#[test]
+fn a_check_at_a_new_pose_does_not_reuse_the_last_view_of_the_robot() {
+    use hydra::daemon::check::Checker;
+    let cfg = eye_in_hand_config();
+    let m = hydra::pipeline::load_robot(&cfg.robot).unwrap();
+    let (cell, _, mut rng) = mounted_cell(&cfg, 3);
+    let kept = Checker::new(150);
+    let mut conclusive = 0;
+    for i in 0..400 {
+        if conclusive == 5 {
+            break;
+        }
+        let q = cell.seen_configuration(0.1, &mut rng);
+        let Some(c) = cell.capture(&q, i, Default::default(), &mut rng) else {
+            continue;
+        };
+        let f = drivers::RgbdFrame {
+            stamp: Default::default(),
+            frame_id: c.camera_info.header.frame_id.clone(),
+            depth: c.depth,
+            color: None,
+            camera_info: c.camera_info,
+        };
+        let t = cell.camera_pose(&q);
+        let (a, _) = kept.check(&m, &f, &q, &t).unwrap();
+        let (b, _) = Checker::new(150).check(&m, &f, &q, &t).unwrap();
+        assert_eq!(a, b, "pose {i}");
+        // Again at the same view: the kept samples, the same answer.
+        assert_eq!(kept.check(&m, &f, &q, &t).unwrap().0, a, "pose {i} again");
+        conclusive += a.conclusive as usize;
+    }
+    assert_eq!(conclusive, 5, "conclusive checks");
+}

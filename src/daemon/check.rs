@@ -86,19 +86,11 @@ impl Checker {
         t: &Isometry3<f64>,
     ) -> Result<(DriftCheck, Option<DriftCheck>), HydraError> {
         let (k, depth) = decode(frame, "live frame")?;
-        let seen = self.seen(model, q, t, &k, &depth);
-        let poses = model.robot.link_poses(q);
-        let s = &model.samples;
-        let inv = t.inverse();
-        let robot: Vec<_> = seen
+        let view = SampleView::new(model, q, t);
+        let robot: Vec<_> = self
+            .seen(model, &view, q, t, &k, &depth)
             .iter()
-            .map(|&i| {
-                let (i, l) = (i as usize, s.link[i as usize] as usize);
-                (
-                    inv * (poses[l] * s.points[i]),
-                    inv.rotation * (poses[l] * s.normals[i]),
-                )
-            })
+            .map(|&i| view.sample(i as usize))
             .collect();
         let robot = projective_icp(&robot, &depth, &k, &self.params);
         let bg = self
@@ -107,9 +99,7 @@ impl Checker {
             .map(|r| projective_icp(r, &depth, &k, &self.params));
         Ok((robot, bg))
     }
-}
 
-impl Checker {
     /// The robot's surface samples (indices) the camera sees at joint values `q` from `t`,
     /// thinned to about `ROBOT_POINTS`: facing it, inside the image, and on the surface the
     /// meshes render there (a sample another part of the robot hides, or inside a link's
@@ -120,6 +110,7 @@ impl Checker {
     fn seen(
         &self,
         model: &RobotModel,
+        view: &SampleView,
         q: &[f64],
         t: &Isometry3<f64>,
         k: &Intrinsics,
@@ -130,9 +121,6 @@ impl Checker {
         if let Some(c) = last.as_ref().filter(|c| c.holds(q, t, k, size)) {
             return c.samples.clone();
         }
-        let poses = model.robot.link_poses(q);
-        let s = &model.samples;
-        let inv = t.inverse();
         let front = render_links(
             &model.robot,
             &model.meshes,
@@ -143,11 +131,9 @@ impl Checker {
             depth.height,
         )
         .depth;
-        let visible: Vec<u32> = (0..s.points.len())
+        let visible: Vec<u32> = (0..model.samples.points.len())
             .filter(|&i| {
-                let l = s.link[i] as usize;
-                let o = inv * (poses[l] * s.points[i]);
-                let n = inv.rotation * (poses[l] * s.normals[i]);
+                let (o, n) = view.sample(i);
                 n.dot(&o.coords) < 0.0
                     && pixel_of(k, depth, &o).is_some_and(|(u, v)| {
                         front
@@ -170,6 +156,33 @@ impl Checker {
             samples: samples.clone(),
         });
         samples
+    }
+}
+
+/// The robot's surface samples at joint values `q` as seen from a camera at `t`.
+struct SampleView<'a> {
+    model: &'a RobotModel,
+    poses: Vec<Isometry3<f64>>,
+    inv: Isometry3<f64>,
+}
+
+impl<'a> SampleView<'a> {
+    fn new(model: &'a RobotModel, q: &[f64], t: &Isometry3<f64>) -> Self {
+        Self {
+            model,
+            poses: model.robot.link_poses(q),
+            inv: t.inverse(),
+        }
+    }
+
+    /// Sample `i`'s point and normal in the camera frame.
+    fn sample(&self, i: usize) -> (Point3<f64>, Vector3<f64>) {
+        let s = &self.model.samples;
+        let pose = &self.poses[s.link[i] as usize];
+        (
+            self.inv * (pose * s.points[i]),
+            self.inv.rotation * (pose * s.normals[i]),
+        )
     }
 }
 

@@ -859,6 +859,17 @@ async fn a_room_seen_through_a_stale_transform_does_not_refuse_the_next_session(
     assert!(dt < 2.0 && dr < 0.2, "{dt} mm {dr} deg");
 }
 
+/// A simulated capture as the daemon receives it: depth and camera_info, no colour.
+fn live_frame(c: drivers::capture::Capture) -> drivers::RgbdFrame {
+    drivers::RgbdFrame {
+        stamp: c.stamp,
+        frame_id: c.camera_info.header.frame_id.clone(),
+        depth: c.depth,
+        color: None,
+        camera_info: c.camera_info,
+    }
+}
+
 /// The robot check counts only the robot's surface the camera sees. On noise-free depth
 /// rendered at the true transform, every conclusive check of a still camera reads near zero:
 /// a camera on link7 seeing the base and link1 close up (surface samples hidden behind another
@@ -867,9 +878,7 @@ async fn a_room_seen_through_a_stale_transform_does_not_refuse_the_next_session(
 #[test]
 fn a_still_camera_s_robot_check_reads_near_zero_on_exact_depth() {
     use hydra::daemon::check::Checker;
-    let exact = |c: &drivers::capture::Capture, r: &hydra::render::Frame| drivers::RgbdFrame {
-        stamp: Default::default(),
-        frame_id: c.camera_info.header.frame_id.clone(),
+    let exact = |c: drivers::capture::Capture, r: &hydra::render::Frame| drivers::RgbdFrame {
         depth: drivers::msg::Image {
             height: r.height as u32,
             width: r.width as u32,
@@ -882,19 +891,19 @@ fn a_still_camera_s_robot_check_reads_near_zero_on_exact_depth() {
                 .collect(),
             ..Default::default()
         },
-        color: None,
-        camera_info: c.camera_info.clone(),
+        ..live_frame(c)
     };
     let checker = Checker::new(150);
+    let cfg = eye_in_hand_config();
+    let m = hydra::pipeline::load_robot(&cfg.robot).unwrap();
     let worst = |cell: &Cell, rng: &mut Rng, want: usize| {
-        let m = hydra::pipeline::load_robot(&eye_in_hand_config().robot).unwrap();
         let (mut n, mut worst) = (0, 0.0f64);
         for i in 0..2000 {
             let q = cell.seen_configuration(0.1, rng);
             let Some(c) = cell.capture(&q, i, Default::default(), rng) else {
                 continue;
             };
-            let frame = exact(&c, &cell.render(&q));
+            let frame = exact(c, &cell.render(&q));
             let (rc, _) = checker
                 .check(&m, &frame, &q, &cell.camera_pose(&q))
                 .unwrap();
@@ -909,7 +918,6 @@ fn a_still_camera_s_robot_check_reads_near_zero_on_exact_depth() {
         assert_eq!(n, want, "conclusive poses");
         worst
     };
-    let cfg = eye_in_hand_config();
     let (cell, _, mut rng) = mounted_cell(&cfg, 3);
     let on_link = worst(&cell, &mut rng, 12);
     let mut rng = Rng::new(0);
@@ -945,13 +953,7 @@ fn a_check_at_a_new_pose_does_not_reuse_the_last_view_of_the_robot() {
         let Some(c) = cell.capture(&q, i, Default::default(), &mut rng) else {
             continue;
         };
-        let f = drivers::RgbdFrame {
-            stamp: Default::default(),
-            frame_id: c.camera_info.header.frame_id.clone(),
-            depth: c.depth,
-            color: None,
-            camera_info: c.camera_info,
-        };
+        let f = live_frame(c);
         let t = cell.camera_pose(&q);
         let (a, _) = kept.check(&m, &f, &q, &t).unwrap();
         let (b, _) = Checker::new(150).check(&m, &f, &q, &t).unwrap();

@@ -93,6 +93,30 @@ fn main() {
             }),
         );
     }
+    // The nearest-neighbour search the ICP spends most of its time in: every observed point
+    // of 9 configurations, at the solution, against its configuration's model (one thread).
+    let refs: Vec<&Configuration> = configs.iter().take(9).collect();
+    let at = register(&refs, &params, &mut Rng::stream(0, 2))
+        .unwrap()
+        .transform;
+    let queries: Vec<_> = refs
+        .iter()
+        .map(|c| c.observed.iter().map(|o| at * o).collect::<Vec<_>>())
+        .collect();
+    let n: usize = queries.iter().map(Vec::len).sum();
+    row(
+        &format!("nearest neighbours, {n} points, 3 cm"),
+        time(reps, || {
+            refs.iter()
+                .zip(&queries)
+                .map(|(c, q)| {
+                    q.iter()
+                        .filter(|q| c.tree().nearest_within(q, 0.03).is_some())
+                        .count()
+                })
+                .sum::<usize>()
+        }),
+    );
     row(
         "whole hydra offline (10 configurations)",
         time(reps.min(5), || calibrate(&cfg, None, None).unwrap()),

@@ -41,6 +41,11 @@ impl Configuration {
         self
     }
 
+    /// The KD-tree over the model points.
+    pub fn tree(&self) -> &KdTree {
+        &self.tree
+    }
+
     /// The screws of link `link` (none when the link does not move with a joint parameter).
     pub fn link_screws(&self, link: u32) -> &[LinkScrew] {
         self.screws.get(link as usize).map_or(&[], Vec::as_slice)

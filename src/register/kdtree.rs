@@ -4,27 +4,40 @@
 use nalgebra::Point3;
 
 const LEAF: usize = 24;
+/// Marks a leaf in `Node::a` (the rest of `a` is its first point).
+const LEAF_FLAG: u32 = 1 << 31;
+/// The nodes waiting are at most one per level of the current path, and a median split
+/// halves its points: a tree of fewer than 2³¹ points is at most 31 levels deep.
+const STACK: usize = 64;
 
-#[derive(Clone, Debug)]
-enum Node {
-    Leaf {
-        start: u32,
-        end: u32,
-    },
-    Split {
-        dim: u8,
-        value: f64,
-        left: u32,
-        right: u32,
-    },
+/// A split (its left child the next node, its right `b`) or a leaf (`a` = `LEAF_FLAG` | first
+/// point, `b` = one past its last), with the tight box of its points.
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    lo: [f64; 3],
+    hi: [f64; 3],
+    a: u32,
+    b: u32,
+}
+
+impl Node {
+    /// Squared distance from `q` to the box: the sum of the squares of the per-axis gaps
+    /// (0 inside). Floating-point rounding is monotonic and a box's faces are coordinates
+    /// of its points, so this never exceeds the computed squared distance of any of them.
+    #[inline]
+    fn gap2(&self, q: &[f64; 3]) -> f64 {
+        let gap = |d: usize| (self.lo[d] - q[d]).max(q[d] - self.hi[d]).max(0.0);
+        gap(0).powi(2) + gap(1).powi(2) + gap(2).powi(2)
+    }
 }
 
 #[derive(Clone, Debug)]
 pub struct KdTree {
-    /// Points in tree order, and the original index of each.
-    points: Vec<[f64; 3]>,
+    /// Coordinates in tree order, one array per axis (a leaf's are contiguous), and the
+    /// original index of each point.
+    xyz: [Vec<f64>; 3],
     index: Vec<u32>,
-    /// Position in `points` of each original index.
+    /// Position in tree order of each original index.
     slot: Vec<u32>,
     nodes: Vec<Node>,
 }
@@ -40,11 +53,9 @@ impl KdTree {
         for (k, &i) in order.iter().enumerate() {
             slot[i as usize] = k as u32;
         }
+        let axis = |d: usize| order.iter().map(|&i| points[i as usize][d]).collect();
         KdTree {
-            points: order
-                .iter()
-                .map(|&i| points[i as usize].coords.into())
-                .collect(),
+            xyz: [axis(0), axis(1), axis(2)],
             index: order,
             slot,
             nodes,
@@ -75,70 +86,86 @@ impl KdTree {
         radius2: f64,
         hint: Option<usize>,
     ) -> Option<(usize, f64)> {
-        if self.nodes.is_empty() {
-            return None;
-        }
+        let root = self.nodes.first()?;
         let q = [q.x, q.y, q.z];
         let mut best = (u32::MAX, radius2);
         if let Some(&k) = hint.and_then(|h| self.slot.get(h)) {
-            let d = dist2(&self.points[k as usize], &q);
+            let d = self.dist2(k as usize, &q);
             if d <= best.1 {
                 best = (self.index[k as usize], d);
             }
         }
-        self.search(0, &q, &mut best);
+        let g = root.gap2(&q);
+        if g <= best.1 {
+            self.search(&q, g, &mut best);
+        }
         (best.0 != u32::MAX).then_some((best.0 as usize, best.1))
     }
 
-    fn search(&self, node: u32, q: &[f64; 3], best: &mut (u32, f64)) {
-        match &self.nodes[node as usize] {
-            Node::Leaf { start, end } => {
-                for k in *start as usize..*end as usize {
-                    let d = dist2(&self.points[k], q);
-                    // Ties go to the lower original index, so results do not depend on layout.
-                    if d < best.1 || (d == best.1 && self.index[k] < best.0) {
-                        *best = (self.index[k], d);
-                    }
-                }
+    #[inline]
+    fn dist2(&self, k: usize, q: &[f64; 3]) -> f64 {
+        let [x, y, z] = &self.xyz;
+        (x[k] - q[0]).powi(2) + (y[k] - q[1]).powi(2) + (z[k] - q[2]).powi(2)
+    }
+
+    /// Depth first from the root (at squared distance `root_gap`), the nearer child's box
+    /// first; a box farther than the best found by then is skipped (no point in it can be
+    /// nearer), so the answer is exactly the exhaustive search's.
+    fn search(&self, q: &[f64; 3], root_gap: f64, best: &mut (u32, f64)) {
+        let mut stack = [(0u32, 0.0f64); STACK];
+        stack[0].1 = root_gap;
+        let mut top = 1;
+        while top > 0 {
+            top -= 1;
+            let (mut node, gap) = stack[top];
+            if gap > best.1 {
+                continue;
             }
-            Node::Split {
-                dim,
-                value,
-                left,
-                right,
-            } => {
-                let diff = q[*dim as usize] - value;
-                let (near, far) = if diff < 0.0 {
-                    (*left, *right)
-                } else {
-                    (*right, *left)
-                };
-                self.search(near, q, best);
-                if diff * diff <= best.1 {
-                    self.search(far, q, best);
+            loop {
+                let n = &self.nodes[node as usize];
+                if n.a & LEAF_FLAG != 0 {
+                    self.scan((n.a & !LEAF_FLAG) as usize, n.b as usize, q, best);
+                    break;
                 }
+                let (left, right) = (node + 1, n.b);
+                let gl = self.nodes[left as usize].gap2(q);
+                let gr = self.nodes[right as usize].gap2(q);
+                let ((near, gn), (far, gf)) = if gl <= gr {
+                    ((left, gl), (right, gr))
+                } else {
+                    ((right, gr), (left, gl))
+                };
+                if gn > best.1 {
+                    break;
+                }
+                debug_assert!(top < STACK);
+                if gf <= best.1 && top < STACK {
+                    stack[top] = (far, gf);
+                    top += 1;
+                }
+                node = near;
+            }
+        }
+    }
+
+    /// The leaf's points `start..end` against the best so far.
+    #[inline]
+    fn scan(&self, start: usize, end: usize, q: &[f64; 3], best: &mut (u32, f64)) {
+        for k in start..end {
+            let d = self.dist2(k, q);
+            // Ties go to the lower original index, so results do not depend on layout.
+            if d < best.1 || (d == best.1 && self.index[k] < best.0) {
+                *best = (self.index[k], d);
             }
         }
     }
 }
 
-#[inline]
-fn dist2(p: &[f64; 3], q: &[f64; 3]) -> f64 {
-    (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)
-}
-
 /// Splits `order` (indices into `points`; the slice starting at `offset` of the final order) at
-/// the median of its widest axis.
+/// the median of its widest axis; the left subtree's nodes follow the split's.
 fn build(points: &[Point3<f64>], order: &mut [u32], offset: usize, nodes: &mut Vec<Node>) -> u32 {
     let id = nodes.len() as u32;
     let n = order.len();
-    if n <= LEAF {
-        nodes.push(Node::Leaf {
-            start: offset as u32,
-            end: (offset + n) as u32,
-        });
-        return id;
-    }
     let mut lo = [f64::INFINITY; 3];
     let mut hi = [f64::NEG_INFINITY; 3];
     for &i in order.iter() {
@@ -147,6 +174,15 @@ fn build(points: &[Point3<f64>], order: &mut [u32], offset: usize, nodes: &mut V
             lo[d] = lo[d].min(p[d]);
             hi[d] = hi[d].max(p[d]);
         }
+    }
+    if n <= LEAF {
+        nodes.push(Node {
+            lo,
+            hi,
+            a: LEAF_FLAG | offset as u32,
+            b: (offset + n) as u32,
+        });
+        return id;
     }
     let dim = (0..3)
         .max_by(|&a, &b| (hi[a] - lo[a]).total_cmp(&(hi[b] - lo[b])))
@@ -157,17 +193,16 @@ fn build(points: &[Point3<f64>], order: &mut [u32], offset: usize, nodes: &mut V
             .total_cmp(&points[b as usize][dim])
             .then(a.cmp(&b))
     });
-    let value = points[order[mid] as usize][dim];
-    nodes.push(Node::Leaf { start: 0, end: 0 }); // replaced below
+    nodes.push(Node {
+        lo,
+        hi,
+        a: 0,
+        b: 0, // the right child, set below
+    });
     let (l, r) = order.split_at_mut(mid);
-    let left = build(points, l, offset, nodes);
+    build(points, l, offset, nodes);
     let right = build(points, r, offset + mid, nodes);
-    nodes[id as usize] = Node::Split {
-        dim: dim as u8,
-        value,
-        left,
-        right,
-    };
+    nodes[id as usize].b = right;
     id
 }
 
@@ -198,5 +233,42 @@ mod tests {
         assert!(KdTree::new(&[])
             .nearest_within(&Point3::origin(), 1.0)
             .is_none());
+    }
+
+    /// Points on a coarse lattice, each twice: many exact ties in distance and on the split
+    /// planes. The answer is the lowest index among the nearest, as the exhaustive search's.
+    #[test]
+    fn ties_go_to_the_lowest_index_as_in_brute_force() {
+        let mut r = Rng::new(7);
+        let mut pts: Vec<Point3<f64>> = (0..1500)
+            .map(|_| {
+                let c = |r: &mut Rng| r.below(8) as f64 * 0.01;
+                Point3::new(c(&mut r), c(&mut r), c(&mut r))
+            })
+            .collect();
+        pts.extend(pts.clone());
+        let t = KdTree::new(&pts);
+        for _ in 0..2000 {
+            // Queries on the lattice, half-way between its points, or anywhere.
+            let q = match r.below(3) {
+                0 => pts[r.below(pts.len())],
+                1 => Point3::new(0.005, 0.015, 0.025) + pts[r.below(pts.len())].coords,
+                _ => Point3::new(r.uniform(), r.uniform(), r.uniform()) * 0.08,
+            };
+            let radius = [0.004, 0.0087, 0.03][r.below(3)];
+            let brute = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i, (p - q).norm_squared()))
+                .filter(|(_, d)| *d <= radius * radius)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let found = t.nearest_within(&q, radius);
+            assert_eq!(found.map(|f| f.0), brute.map(|b| b.0), "query {q:?}");
+            let hint = Some(r.below(pts.len()));
+            assert_eq!(
+                t.nearest_within_hint(&q, radius, hint).map(|f| f.0),
+                brute.map(|b| b.0)
+            );
+        }
     }
 }

@@ -57,26 +57,34 @@ pub fn normal_equations(
     max_distance: f64,
     sigma_floor: f64,
 ) -> (usize, f64, NormalEquations) {
-    let matches = matched(source, tree, b, max_distance);
+    let matches = matched(source, tree, b, max_distance, &mut Vec::new());
     let (sigma, ne) = on_matches(&matches, target, b, sigma_floor);
     (matches.len(), sigma, ne)
 }
 
 /// Each point of `source` that `b` maps within `max_distance` of a target point, with the
-/// index of the nearest.
+/// index of the nearest. `hints` keeps each point's last match (a warm start of the search
+/// that does not change its answer; resized to `source` when it is not).
 fn matched(
     source: &[Point3<f64>],
     tree: &KdTree,
     b: &Isometry3<f64>,
     max_distance: f64,
+    hints: &mut Vec<u32>,
 ) -> Vec<(Point3<f64>, usize)> {
+    if hints.len() != source.len() {
+        *hints = vec![u32::MAX; source.len()];
+    }
     // As a matrix: one product per point instead of a quaternion's.
     let (r, t) = (b.rotation.to_rotation_matrix(), b.translation.vector);
     source
         .iter()
-        .filter_map(|o| {
-            tree.nearest_within(&(r * o + t), max_distance)
-                .map(|(i, _)| (*o, i))
+        .zip(hints.iter_mut())
+        .filter_map(|(o, hint)| {
+            let guess = (*hint != u32::MAX).then_some(*hint as usize);
+            let (i, _) = tree.nearest_within_hint(&(r * o + t), max_distance, guess)?;
+            *hint = i as u32;
+            Some((*o, i))
         })
         .collect()
 }
@@ -116,8 +124,9 @@ pub fn register_pair(
     // has entered a two-step cycle (the step alternates between two matchings and never
     // shrinks): it stops there.
     let mut before: [Vec<(Point3<f64>, usize)>; 2] = Default::default();
+    let mut hints = Vec::new();
     for it in 1..=p.max_iterations.max(1) {
-        let matches = matched(source, tree, &b, p.max_distance);
+        let matches = matched(source, tree, &b, p.max_distance, &mut hints);
         if matches.len() < 6 {
             return None;
         }

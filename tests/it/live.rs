@@ -1208,7 +1208,7 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
         tx,
         log,
         cfg,
-        ..
+        dir,
     } = watched("daemon-camera", 10, |cfg, _| {
         cfg.daemon.policy = Policy::OnRequest
     })
@@ -1232,6 +1232,14 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
             .await
             .unwrap(),
     );
+    // And as a ROS 2 monitoring tool Hydra did not write would (tests/peers/diagnostics_peer.py:
+    // the official zenoh binding and rosbags' CDR), until its standard input is closed.
+    let port = cfg.zenoh.connect[0].rsplit(':').next().unwrap().to_string();
+    let key = viewer.layout.pattern(
+        &cfg.cell.diagnostics_topic,
+        "diagnostic_msgs/msg/DiagnosticArray",
+    );
+    let mut peer = spawn_peer("diagnostics_peer.py", &[port, key]);
     tokio::time::sleep(Duration::from_secs(3)).await;
     let f = sim.robot.faults();
     f.set(&f.camera_stopped, true);
@@ -1305,6 +1313,55 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
         o.iter().all(|(w, h, e)| *w > 0 && *h > 0 && e == "rgb8"),
         "{o:?}"
     );
+    // The peer decoded every sample, found nothing wrong in them (its checks: levels, stamps,
+    // numbers), and saw the same story: calibrated, the camera's error, calibrated again, with
+    // the stored result's numbers.
+    drop(peer.stdin.take());
+    let report = tokio::task::spawn_blocking(move || peer_report(peer, "the diagnostics peer"))
+        .await
+        .unwrap();
+    assert!(report["samples"].as_u64().unwrap() > 0, "{report}");
+    assert_eq!(report["decoded"], report["samples"], "{report}");
+    let statuses = report["statuses"].as_array().unwrap();
+    let levels: Vec<&str> = statuses
+        .iter()
+        .map(|s| s["level"].as_str().unwrap())
+        .collect();
+    eprintln!(
+        "the diagnostics peer: {} samples, levels in order {levels:?}",
+        report["samples"]
+    );
+    let error = statuses
+        .iter()
+        .position(|s| s["level"] == "ERROR" && s["message"].as_str().unwrap().contains("camera"))
+        .unwrap_or_else(|| panic!("no ERROR naming the camera: {report}"));
+    assert!(
+        statuses[..error].iter().any(|s| s["level"] == "OK")
+            && statuses[error..].iter().any(|s| s["level"] == "OK"),
+        "OK before and after the error: {levels:?}"
+    );
+    let stored: hydra::report::CalibrationResult =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
+    let t = stored.transform().translation.vector;
+    for s in statuses.iter().filter(|s| s["level"] == "OK") {
+        assert_eq!(
+            s["name"].as_str().unwrap(),
+            format!("hydra: {name} camera calibration")
+        );
+        let got: Vec<f64> = s["values"]["translation_m"]
+            .as_str()
+            .unwrap()
+            .split_whitespace()
+            .map(|x| x.parse().unwrap())
+            .collect();
+        for k in 0..3 {
+            assert!((got[k] - t[k]).abs() < 1e-6, "{got:?} vs {t:?}");
+        }
+    }
+    let keys = report["keys"].to_string();
+    for k in ["drift_mm", "drift_matched", "stddev_mm", "quaternion_xyzw"] {
+        assert!(keys.contains(k), "the peer saw no `{k}`: {keys}");
+    }
 }
 
 /// Puts on the trigger key every half second until `until` (zenoh may lose the first put of

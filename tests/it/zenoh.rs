@@ -725,3 +725,60 @@ async fn an_independent_client_moves_the_sim_node_arm_in_both_layouts() {
         assert!(off < 0.01, "{layout}: the arm is {off} rad from the goal");
     }
 }
+
+/// The diagnostics peer (tests/peers/diagnostics_peer.py, which the daemon's test relies on) is
+/// no rubber stamp: a DiagnosticArray a monitor could not read (a level none of the constants,
+/// two numbers for a translation, a negative drift, more matched than seen, a count that is
+/// not one) makes it fail, naming each.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_diagnostics_peer_names_what_a_monitor_could_not_read() {
+    let port = free_port();
+    let node = Node::open(&ZenohSettings::loopback(port, true), "hydra_test")
+        .await
+        .unwrap();
+    let topic = "/diagnostics";
+    let key = node
+        .layout
+        .pattern(topic, "diagnostic_msgs/msg/DiagnosticArray");
+    let mut peer = spawn_peer("diagnostics_peer.py", &[port.to_string(), key]);
+    let publisher = node
+        .publisher::<drivers::msg::DiagnosticArray>(topic)
+        .await
+        .unwrap();
+    let bad = hydra::cell::ros_outputs::status(
+        "cell",
+        7,
+        "broken",
+        "camera_frame",
+        vec![
+            ("translation_m".into(), "0.1 0.2".into()),
+            ("drift_mm".into(), "-1.000".into()),
+            ("drift_matched".into(), "12 of 10".into()),
+            ("detections".into(), "many".into()),
+        ],
+    );
+    // The peer's interpreter starts meanwhile; zenoh may lose puts before it subscribed.
+    for _ in 0..15 {
+        publisher.put(&bad).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
+    drop(peer.stdin.take());
+    let out = tokio::task::spawn_blocking(move || peer.wait_with_output().unwrap())
+        .await
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "the peer passed it: {stdout}");
+    let report: serde_json::Value =
+        serde_json::from_str(stdout.lines().last().unwrap_or_default()).unwrap();
+    assert!(report["decoded"].as_u64().unwrap() > 0, "{report}");
+    let failures = report["failures"].to_string();
+    for what in [
+        "level 7",
+        "translation_m",
+        "drift_mm",
+        "matches more than it sees",
+        "detections",
+    ] {
+        assert!(failures.contains(what), "`{what}` not named: {failures}");
+    }
+}

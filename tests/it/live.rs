@@ -1289,30 +1289,6 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
     // The cell's status key is namespaced by its name (a fleet's cells apart).
     let name = cfg.cell.cell_name();
     assert_eq!(cfg.daemon.status_key, format!("hydra/{name}/status"));
-    let d = diagnostics.lock().unwrap();
-    let level = |l: u8, what: &str| {
-        d.iter().any(|m| {
-            m.status.len() == 1
-                && m.status[0].level == l
-                && m.status[0].message.contains(what)
-                && m.status[0].name == format!("hydra: {name} camera calibration")
-        })
-    };
-    assert!(
-        level(drivers::msg::diagnostic_level::ERROR, "camera"),
-        "no ERROR for the silent camera in {} diagnostics",
-        d.len()
-    );
-    assert!(level(drivers::msg::diagnostic_level::OK, ""), "no OK");
-    assert!(d
-        .iter()
-        .any(|m| m.status[0].values.iter().any(|kv| kv.key == "drift_mm")));
-    let o = overlays.lock().unwrap();
-    assert!(!o.is_empty(), "no overlay published");
-    assert!(
-        o.iter().all(|(w, h, e)| *w > 0 && *h > 0 && e == "rgb8"),
-        "{o:?}"
-    );
     // The peer decoded every sample, found nothing wrong in them (its checks: levels, stamps,
     // numbers), and saw the same story: calibrated, the camera's error, calibrated again, with
     // the stored result's numbers.
@@ -1362,6 +1338,30 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
     for k in ["drift_mm", "drift_matched", "stddev_mm", "quaternion_xyzw"] {
         assert!(keys.contains(k), "the peer saw no `{k}`: {keys}");
     }
+    let d = diagnostics.lock().unwrap();
+    let level = |l: u8, what: &str| {
+        d.iter().any(|m| {
+            m.status.len() == 1
+                && m.status[0].level == l
+                && m.status[0].message.contains(what)
+                && m.status[0].name == format!("hydra: {name} camera calibration")
+        })
+    };
+    assert!(
+        level(drivers::msg::diagnostic_level::ERROR, "camera"),
+        "no ERROR for the silent camera in {} diagnostics",
+        d.len()
+    );
+    assert!(level(drivers::msg::diagnostic_level::OK, ""), "no OK");
+    assert!(d
+        .iter()
+        .any(|m| m.status[0].values.iter().any(|kv| kv.key == "drift_mm")));
+    let o = overlays.lock().unwrap();
+    assert!(!o.is_empty(), "no overlay published");
+    assert!(
+        o.iter().all(|(w, h, e)| *w > 0 && *h > 0 && e == "rgb8"),
+        "{o:?}"
+    );
 }
 
 /// Puts on the trigger key every half second until `until` (zenoh may lose the first put of

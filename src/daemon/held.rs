@@ -62,11 +62,21 @@ impl Held {
         }
     }
 
-    /// (translation m, quaternion xyzw, translation stddev mm).
-    pub fn numbers(&self) -> ([f64; 3], [f64; 4], [f64; 3]) {
+    /// (translation m, quaternion xyzw, translation stddev mm, rotation stddev deg).
+    pub fn numbers(&self) -> ([f64; 3], [f64; 4], [f64; 3], [f64; 3]) {
         match self {
-            Held::Fixed(r) => (r.translation_m, r.quaternion_xyzw, r.stddev_mm),
-            Held::Link(r, _) => (r.translation_m, r.quaternion_xyzw, r.stddev_mm),
+            Held::Fixed(r) => (
+                r.translation_m,
+                r.quaternion_xyzw,
+                r.stddev_mm,
+                r.stddev_deg,
+            ),
+            Held::Link(r, _) => (
+                r.translation_m,
+                r.quaternion_xyzw,
+                r.stddev_mm,
+                r.stddev_deg,
+            ),
         }
     }
 

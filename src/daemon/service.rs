@@ -232,6 +232,7 @@ impl Further {
             translation_m: self.current.as_ref().map(|r| r.translation_m),
             quaternion_xyzw: self.current.as_ref().map(|r| r.quaternion_xyzw),
             stddev_mm: self.current.as_ref().map(|r| r.stddev_mm),
+            stddev_deg: self.current.as_ref().map(|r| r.stddev_deg),
             last_robot_check: self.last.0.clone(),
             last_background_check: self.last.1.clone(),
             detections: self.detections,

@@ -56,6 +56,9 @@ pub struct Status {
     pub translation_m: Option<[f64; 3]>,
     pub quaternion_xyzw: Option<[f64; 4]>,
     pub stddev_mm: Option<[f64; 3]>,
+    /// About the parent's axes (absent in a status written before it was reported).
+    #[serde(default)]
+    pub stddev_deg: Option<[f64; 3]>,
     /// When the current result was written (s since the epoch, the file's time).
     #[serde(default)]
     pub result_written: Option<f64>,
@@ -90,6 +93,9 @@ pub struct CameraStatus {
     pub translation_m: Option<[f64; 3]>,
     pub quaternion_xyzw: Option<[f64; 4]>,
     pub stddev_mm: Option<[f64; 3]>,
+    /// About the parent's axes (absent in a status written before it was reported).
+    #[serde(default)]
+    pub stddev_deg: Option<[f64; 3]>,
     pub last_robot_check: Option<DriftCheck>,
     pub last_background_check: Option<DriftCheck>,
     pub detections: usize,
@@ -127,6 +133,9 @@ impl Status {
         }
         if let Some(s) = &self.stddev_mm {
             values.push(("stddev_mm".into(), v(s)));
+        }
+        if let Some(s) = &self.stddev_deg {
+            values.push(("stddev_deg".into(), v(s)));
         }
         if let Some(c) = &self.last_robot_check {
             values.push(("drift_mm".into(), c.shown()));
@@ -184,7 +193,7 @@ impl Shared {
     }
 
     pub fn set_result(&self, path: PathBuf, r: &Held) {
-        let (translation, quaternion, stddev) = r.numbers();
+        let (translation, quaternion, stddev, stddev_deg) = r.numbers();
         let written = std::fs::metadata(&path)
             .and_then(|m| m.modified())
             .ok()
@@ -198,6 +207,7 @@ impl Shared {
             st.translation_m = Some(translation);
             st.quaternion_xyzw = Some(quaternion);
             st.stddev_mm = Some(stddev);
+            st.stddev_deg = Some(stddev_deg);
         })
     }
 }

@@ -1335,7 +1335,13 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
         }
     }
     let keys = report["keys"].to_string();
-    for k in ["drift_mm", "drift_matched", "stddev_mm", "quaternion_xyzw"] {
+    for k in [
+        "drift_mm",
+        "drift_matched",
+        "stddev_mm",
+        "stddev_deg",
+        "quaternion_xyzw",
+    ] {
         assert!(keys.contains(k), "the peer saw no `{k}`: {keys}");
     }
     let d = diagnostics.lock().unwrap();

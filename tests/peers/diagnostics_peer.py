@@ -7,9 +7,10 @@ diagnostic aggregator or rqt_robot_monitor relies on checked:
 - every status has a level of the message's constants (OK 0, WARN 1, ERROR 2, STALE 3), a
   name, and unique keys;
 - numbers are numbers: `translation_m` three of them, `quaternion_xyzw` four of unit norm,
-  `stddev_mm` three non-negative ones (along x, y, z), `drift_mm` (and each `*.drift_mm`) a
-  non-negative number or `inconclusive`, `drift_matched` "<matched> of <in view>" with
-  matched <= in view, and the counters non-negative integers.
+  `stddev_mm` and `stddev_deg` three non-negative ones each (along and about x, y, z),
+  `drift_mm` (and each `*.drift_mm`) a non-negative number or `inconclusive`,
+  `drift_matched` "<matched> of <in view>" with matched <= in view, and the counters
+  non-negative integers.
 
 Usage: diagnostics_peer.py PORT KEY
 Listens until its standard input is closed, then prints a JSON report on stdout (the statuses
@@ -50,10 +51,11 @@ def check_values(values, failures):
         v = numbers(q, 4, "quaternion_xyzw", failures)
         if v is not None and abs(math.sqrt(sum(x * x for x in v)) - 1.0) > 1e-3:
             failures.append(f"quaternion_xyzw `{q}` is not a unit quaternion")
-    if (s := values.get("stddev_mm")) is not None:
-        v = numbers(s, 3, "stddev_mm", failures)
-        if v is not None and min(v) < 0:
-            failures.append(f"stddev_mm `{s}` has a negative entry")
+    for key in ("stddev_mm", "stddev_deg"):
+        if (s := values.get(key)) is not None:
+            v = numbers(s, 3, key, failures)
+            if v is not None and min(v) < 0:
+                failures.append(f"{key} `{s}` has a negative entry")
     for key, text in values.items():
         if key == "drift_mm" or key.endswith(".drift_mm") or key == "background_drift_mm":
             if text != "inconclusive":

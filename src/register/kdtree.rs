@@ -87,6 +87,11 @@ impl KdTree {
         hint: Option<usize>,
     ) -> Option<(usize, f64)> {
         let root = self.nodes.first()?;
+        // No distance to a NaN compares: nothing is within any radius (every box would be
+        // entered, at the cost of the whole tree).
+        if q.coords.iter().any(|v| v.is_nan()) {
+            return None;
+        }
         let q = [q.x, q.y, q.z];
         let mut best = (u32::MAX, radius2);
         if let Some(&k) = hint.and_then(|h| self.slot.get(h)) {
@@ -232,6 +237,9 @@ mod tests {
         }
         assert!(KdTree::new(&[])
             .nearest_within(&Point3::origin(), 1.0)
+            .is_none());
+        assert!(t
+            .nearest_within_hint(&Point3::new(0.5, f64::NAN, 0.1), 1.0, Some(3))
             .is_none());
     }
 

@@ -4,6 +4,8 @@
 use nalgebra::Point3;
 
 const LEAF: usize = 24;
+/// A point's kept match before it has one (`nearest_within_kept`).
+const NO_MATCH: u32 = u32::MAX;
 /// Marks a leaf in `Node::a` (the rest of `a` is its first point).
 const LEAF_FLAG: u32 = 1 << 31;
 /// The nodes waiting are at most one per level of the current path, and a median split
@@ -76,6 +78,22 @@ impl KdTree {
         hint: Option<usize>,
     ) -> Option<(usize, f64)> {
         self.nearest_within_squared(q, radius * radius, hint)
+    }
+
+    /// `nearest_within_hint` from the match `kept` holds (a point's last one, or none yet),
+    /// which then holds this search's when it found one.
+    pub fn nearest_within_kept(
+        &self,
+        q: &Point3<f64>,
+        radius: f64,
+        kept: &mut u32,
+    ) -> Option<(usize, f64)> {
+        let hint = (*kept != NO_MATCH).then_some(*kept as usize);
+        let found = self.nearest_within_hint(q, radius, hint);
+        if let Some((i, _)) = found {
+            *kept = i as u32;
+        }
+        found
     }
 
     /// Nearest point at a squared distance of at most `radius2` (e.g. the best found so far
@@ -163,6 +181,14 @@ impl KdTree {
                 *best = (self.index[k], d);
             }
         }
+    }
+}
+
+/// Sizes the kept matches of `points` query points for `KdTree::nearest_within_kept`: none
+/// kept when they were kept for another number of points.
+pub fn keep_matches(kept: &mut Vec<u32>, points: usize) {
+    if kept.len() != points {
+        *kept = vec![NO_MATCH; points];
     }
 }
 

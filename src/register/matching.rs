@@ -5,6 +5,7 @@ use nalgebra::Isometry3;
 use rayon::prelude::*;
 
 use crate::register::configuration::Configuration;
+use crate::register::kdtree::keep_matches;
 use crate::register::objective::Match;
 
 /// Matches of every configuration. `hints` keeps each point's last match (a warm start of the
@@ -23,17 +24,13 @@ pub fn correspondences(
         .zip(hints.par_iter_mut())
         .enumerate()
         .map(|(ci, (c, hint))| {
-            if hint.len() != c.observed.len() {
-                *hint = vec![u32::MAX; c.observed.len()];
-            }
+            keep_matches(hint, c.observed.len());
             let mut out = Vec::with_capacity(c.observed.len() / stride[ci] + 1);
             for (k, o) in c.observed.iter().enumerate().step_by(stride[ci]) {
-                let guess = (hint[k] != u32::MAX).then_some(hint[k] as usize);
                 let q = theta * nalgebra::Point3::from(o.coords * scale);
-                let Some((j, _)) = c.tree.nearest_within_hint(&q, dmax, guess) else {
+                let Some((j, _)) = c.tree.nearest_within_kept(&q, dmax, &mut hint[k]) else {
                     continue;
                 };
-                hint[k] = j as u32;
                 out.push(Match {
                     o: *o,
                     m: c.model_points[j],

@@ -6,7 +6,7 @@
 
 use nalgebra::{Isometry3, Point3};
 
-use crate::register::kdtree::KdTree;
+use crate::register::kdtree::{keep_matches, KdTree};
 use crate::register::multiview::Surface;
 use crate::register::objective::{jacobian_row, residual, NormalEquations};
 use crate::register::robust::{huber_weight, mad_sigma, HUBER_K};
@@ -72,18 +72,14 @@ fn matched(
     max_distance: f64,
     hints: &mut Vec<u32>,
 ) -> Vec<(Point3<f64>, usize)> {
-    if hints.len() != source.len() {
-        *hints = vec![u32::MAX; source.len()];
-    }
+    keep_matches(hints, source.len());
     // As a matrix: one product per point instead of a quaternion's.
     let (r, t) = (b.rotation.to_rotation_matrix(), b.translation.vector);
     source
         .iter()
         .zip(hints.iter_mut())
-        .filter_map(|(o, hint)| {
-            let guess = (*hint != u32::MAX).then_some(*hint as usize);
-            let (i, _) = tree.nearest_within_hint(&(r * o + t), max_distance, guess)?;
-            *hint = i as u32;
+        .filter_map(|(o, kept)| {
+            let (i, _) = tree.nearest_within_kept(&(r * o + t), max_distance, kept)?;
             Some((*o, i))
         })
         .collect()

@@ -4,6 +4,9 @@
 //! observed band and the model surface are both thinned this way (issue 11: the sample must not
 //! decide the answer).
 
+use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
+
 use nalgebra::{Point3, Vector3};
 
 /// Cube coordinates are clamped to ±2²⁰, so a key packs into 63 bits.
@@ -19,77 +22,122 @@ pub struct Grid {
 
 impl Grid {
     /// The cube's key: (group, packed cube coordinates) as one number, group first, the cube's
-    /// 63 bits next, bits 0-32 left for an index (`cells`).
+    /// 63 bits after it.
     fn key(&self, p: &Point3<f64>, group: u32) -> u128 {
         let c = |x: f64, f: f64| -> u64 {
-            let k = (x / self.size + f).floor();
-            let k = if k.is_finite() { k as i64 } else { 0 };
-            (k.clamp(-KEY_RANGE + 1, KEY_RANGE - 1) + KEY_RANGE) as u64
+            (floor_i64(x / self.size + f).clamp(-KEY_RANGE + 1, KEY_RANGE - 1) + KEY_RANGE) as u64
         };
         let (x, y, z) = (
             c(p.x, self.phase.x),
             c(p.y, self.phase.y),
             c(p.z, self.phase.z),
         );
-        ((group as u128) << 96) | ((((x << 42) | (y << 21) | z) as u128) << INDEX_BITS)
+        ((group as u128) << 63) | ((x << 42) | (y << 21) | z) as u128
+    }
+
+    /// Each point's cube as a number from 0 in order of first appearance, and each cube's key.
+    fn cubes(&self, points: &[Point3<f64>], group: &[u32]) -> (Vec<u32>, Vec<u128>) {
+        let mut slot: HashMap<u128, u32, BuildHasherDefault<KeyHasher>> = HashMap::default();
+        let mut keys = Vec::new();
+        let mut last: Option<(u128, u32)> = None;
+        let ids = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let k = self.key(p, group.get(i).copied().unwrap_or(0));
+                // Neighbours in an image often share a cube: the last cube is not looked up.
+                if let Some((_, id)) = last.filter(|&(lk, _)| lk == k) {
+                    return id;
+                }
+                // A cube's number fits 32 bits: more points than that (96 GiB of them) are
+                // never held.
+                let id = *slot.entry(k).or_insert_with(|| {
+                    keys.push(k);
+                    (keys.len() - 1) as u32
+                });
+                last = Some((k, id));
+                id
+            })
+            .collect();
+        (ids, keys)
     }
 
     /// The points grouped by cube (points of different `group`s never share one), in a fixed
     /// order: by group, then cube; inside a cube by index.
     pub fn cells(&self, points: &[Point3<f64>], group: &[u32]) -> Cells {
-        // Key and index in one number: sorting it orders by group, cube, then index.
-        let mut keyed: Vec<u128> = points
-            .iter()
-            .enumerate()
-            .map(|(i, p)| self.key(p, group.get(i).copied().unwrap_or(0)) | i as u128)
-            .collect();
-        keyed.sort_unstable();
-        let mut cells = Cells {
-            order: Vec::with_capacity(keyed.len()),
-            ends: Vec::new(),
-        };
-        let mut last = None;
-        for k in keyed {
-            let cube = k >> INDEX_BITS;
-            if last.is_some_and(|l| l != cube) {
-                cells.ends.push(cells.order.len());
-            }
-            last = Some(cube);
-            cells.order.push((k & INDEX_MASK) as usize);
+        // Points are grouped by hashing their cube (one pass), the cubes (far fewer) sorted by
+        // key, and the indices placed cube after cube in index order (a counting sort).
+        let (ids, keys) = self.cubes(points, group);
+        let mut by_key: Vec<u32> = (0..keys.len() as u32).collect();
+        by_key.sort_unstable_by_key(|&c| keys[c as usize]);
+        let mut rank = vec![0u32; keys.len()];
+        for (r, &c) in by_key.iter().enumerate() {
+            rank[c as usize] = r as u32;
         }
-        if last.is_some() {
-            cells.ends.push(cells.order.len());
+        let mut ends = vec![0usize; keys.len()];
+        for &c in &ids {
+            ends[rank[c as usize] as usize] += 1;
         }
-        cells
+        let mut next = Vec::with_capacity(keys.len());
+        let mut total = 0;
+        for e in ends.iter_mut() {
+            next.push(total);
+            total += *e;
+            *e = total;
+        }
+        let mut order = vec![0usize; ids.len()];
+        for (i, &c) in ids.iter().enumerate() {
+            let r = rank[c as usize] as usize;
+            order[next[r]] = i;
+            next[r] += 1;
+        }
+        Cells { order, ends }
     }
 
     /// How many cubes the points occupy.
     pub fn count(&self, points: &[Point3<f64>], group: &[u32]) -> usize {
-        if group.is_empty() {
-            // One group: the cube's 63 bits alone (a shorter sort).
-            let mut keys: Vec<u64> = points
-                .iter()
-                .map(|p| (self.key(p, 0) >> INDEX_BITS) as u64)
-                .collect();
-            keys.sort_unstable();
-            keys.dedup();
-            return keys.len();
-        }
-        let mut keys: Vec<u128> = points
-            .iter()
-            .enumerate()
-            .map(|(i, p)| self.key(p, group.get(i).copied().unwrap_or(0)))
-            .collect();
-        keys.sort_unstable();
-        keys.dedup();
-        keys.len()
+        self.cubes(points, group).1.len()
     }
 }
 
-/// Bits of a cell key left for the point's index: more points than this cannot be held in
-/// memory (2^33 points of 24 bytes).
-const INDEX_BITS: u32 = 33;
-const INDEX_MASK: u128 = (1 << INDEX_BITS) - 1;
+/// `x.floor() as i64` for a finite `x` (saturating), 0 for a NaN or an infinity; without a
+/// call to libm's `floor` (the baseline x86-64 target has no rounding instruction).
+fn floor_i64(x: f64) -> i64 {
+    if !x.is_finite() {
+        return 0;
+    }
+    let t = x as i64;
+    if (t as f64) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
+/// Hashes a cube key (the `HashMap` of `Grid::cubes`): the key's two halves folded and mixed
+/// by splitmix64's finaliser, as its low bits (zero for a cube key's group part) would
+/// otherwise pick the buckets.
+#[derive(Default)]
+struct KeyHasher(u64);
+
+impl Hasher for KeyHasher {
+    fn finish(&self) -> u64 {
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = self.0.rotate_left(8) ^ u64::from(b);
+        }
+    }
+
+    fn write_u128(&mut self, k: u128) {
+        self.0 ^= (k as u64) ^ ((k >> 64) as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+    }
+}
 
 /// Points grouped by cube: the indices cube after cube, and where each cube's run ends.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -184,6 +232,57 @@ mod tests {
         assert_eq!(cells, g.cells(&p, &[]));
         // A 0.1 m square on a 1 cm grid at a phase: 10 or 11 cubes a side.
         assert!((100..=121).contains(&cells.len()), "{}", cells.len());
+    }
+
+    /// The cells are those of sorting the points by (group, cube, index), which the grid's
+    /// first version did (the answer of every user of the grid rests on this order).
+    #[test]
+    fn cells_are_in_the_order_of_a_sort_by_group_cube_and_index() {
+        let mut r = crate::rng::Rng::new(5);
+        let p: Vec<Point3<f64>> = (0..5000)
+            .map(|_| Point3::new(r.normal(), r.normal(), r.uniform()) * 0.2)
+            .collect();
+        let group: Vec<u32> = (0..p.len()).map(|i| (i % 7 == 0) as u32 * 3).collect();
+        for size in [0.003, 0.02, 0.3] {
+            let g = Grid {
+                size,
+                phase: Vector3::new(0.1, 0.5, 0.9),
+            };
+            for grp in [&[][..], &group[..]] {
+                let mut sorted: Vec<usize> = (0..p.len()).collect();
+                let key = |i: usize| g.key(&p[i], grp.get(i).copied().unwrap_or(0));
+                sorted.sort_by_key(|&i| (key(i), i));
+                let cells = g.cells(&p, grp);
+                let flat: Vec<usize> = cells.iter().flatten().copied().collect();
+                assert_eq!(flat, sorted);
+                let mut cubes: Vec<u128> = sorted.iter().map(|&i| key(i)).collect();
+                cubes.dedup();
+                assert_eq!(cells.len(), cubes.len());
+                assert_eq!(g.count(&p, grp), cubes.len());
+                assert!(cells.iter().all(|c| c.iter().all(|&i| key(i) == key(c[0]))));
+            }
+        }
+    }
+
+    #[test]
+    fn floor_is_libms_floor() {
+        let mut r = crate::rng::Rng::new(2);
+        let mut xs = vec![
+            0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 1e300, -1e300, 9.3e18, -9.3e18,
+        ];
+        xs.extend([
+            f64::MIN_POSITIVE,
+            -f64::MIN_POSITIVE,
+            4503599627370495.5,
+            -4503599627370495.5,
+        ]);
+        xs.extend((0..10000).map(|_| r.normal() * 10f64.powi((r.uniform() * 30.0) as i32 - 10)));
+        for x in xs {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x}");
+        }
+        for x in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(floor_i64(x), 0);
+        }
     }
 
     #[test]

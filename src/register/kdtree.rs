@@ -12,8 +12,11 @@ const LEAF_FLAG: u32 = 1 << 31;
 /// halves its points: a tree of fewer than 2³¹ points is at most 31 levels deep.
 const STACK: usize = 64;
 
-/// A split (its left child the next node, its right `b`) or a leaf (`a` = `LEAF_FLAG` | first
-/// point, `b` = one past its last), with the tight box of its points.
+/// No parent (the root's).
+const NONE: u32 = u32::MAX;
+
+/// A split (its left child the next node, its right `b`, `a` the axis) or a leaf (`a` =
+/// `LEAF_FLAG` | first point, `b` = one past its last), with the tight box of its points.
 #[derive(Clone, Copy, Debug)]
 struct Node {
     lo: [f64; 3],
@@ -33,6 +36,29 @@ impl Node {
     }
 }
 
+/// The region only a node's points can lie in: every other point lies on or beyond one of its
+/// faces, each a coordinate of a point (the near face of the sibling's box at each split above).
+#[derive(Clone, Copy, Debug)]
+struct Cell {
+    lo: [f64; 3],
+    hi: [f64; 3],
+}
+
+impl Cell {
+    /// Whether every point within squared distance `r2` of `q` (in computed distances)
+    /// lies strictly inside: then no point outside the node can be as near. The same
+    /// monotonic-rounding argument as `Node::gap2`.
+    #[inline]
+    fn holds(&self, q: &[f64; 3], r2: f64) -> bool {
+        (0..3).all(|d| {
+            q[d] > self.lo[d]
+                && q[d] < self.hi[d]
+                && (q[d] - self.lo[d]).powi(2) > r2
+                && (self.hi[d] - q[d]).powi(2) > r2
+        })
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct KdTree {
     /// Coordinates in tree order, one array per axis (a leaf's are contiguous), and the
@@ -42,6 +68,11 @@ pub struct KdTree {
     /// Position in tree order of each original index.
     slot: Vec<u32>,
     nodes: Vec<Node>,
+    /// Per node: its parent (`NONE` for the root) and its cell.
+    up: Vec<u32>,
+    cells: Vec<Cell>,
+    /// The leaf holding each position of tree order.
+    leaf: Vec<u32>,
 }
 
 impl KdTree {
@@ -56,11 +87,37 @@ impl KdTree {
             slot[i as usize] = k as u32;
         }
         let axis = |d: usize| order.iter().map(|&i| points[i as usize][d]).collect();
+        let everywhere = Cell {
+            lo: [f64::NEG_INFINITY; 3],
+            hi: [f64::INFINITY; 3],
+        };
+        let mut up = vec![NONE; nodes.len()];
+        let mut cells = vec![everywhere; nodes.len()];
+        let mut leaf = vec![0; points.len()];
+        // A node comes before its children.
+        for (id, n) in nodes.iter().enumerate() {
+            if n.a & LEAF_FLAG != 0 {
+                leaf[(n.a & !LEAF_FLAG) as usize..n.b as usize].fill(id as u32);
+                continue;
+            }
+            let (l, r, d) = (id + 1, n.b as usize, n.a as usize);
+            up[l] = id as u32;
+            up[r] = id as u32;
+            // Every point of the right child lies at or beyond its box's low face on the
+            // split axis, every point of the left at or below its box's high face.
+            cells[l] = cells[id];
+            cells[l].hi[d] = nodes[r].lo[d];
+            cells[r] = cells[id];
+            cells[r].lo[d] = nodes[l].hi[d];
+        }
         KdTree {
             xyz: [axis(0), axis(1), axis(2)],
             index: order,
             slot,
             nodes,
+            up,
+            cells,
+            leaf,
         }
     }
 
@@ -69,8 +126,9 @@ impl KdTree {
         self.nearest_within_hint(q, radius, None)
     }
 
-    /// The same, starting from a guess (e.g. the previous iteration's match): the guess only
-    /// tightens the search bound, so the answer is exactly that of `nearest_within`.
+    /// The same, starting from a guess (e.g. the previous iteration's match): a guess within
+    /// `radius` bounds the search and starts it at its leaf (`search_up`), so the answer is
+    /// exactly that of `nearest_within`.
     pub fn nearest_within_hint(
         &self,
         q: &Point3<f64>,
@@ -116,13 +174,41 @@ impl KdTree {
             let d = self.dist2(k as usize, &q);
             if d <= best.1 {
                 best = (self.index[k as usize], d);
+                self.search_up(&q, self.leaf[k as usize], &mut best);
+                return Some((best.0 as usize, best.1));
             }
         }
         let g = root.gap2(&q);
         if g <= best.1 {
-            self.search(&q, g, &mut best);
+            self.search(&q, 0, g, &mut best);
         }
         (best.0 != u32::MAX).then_some((best.0 as usize, best.1))
+    }
+
+    /// From the leaf of the best so far up: the leaf, then at each split the other child
+    /// (when its box is not farther than the best), until the node's cell holds every point
+    /// as near as the best: nothing outside it can be, so the answer is the exhaustive
+    /// search's. A guess near the answer ends in its leaf or a few levels up.
+    fn search_up(&self, q: &[f64; 3], leaf: u32, best: &mut (u32, f64)) {
+        let n = &self.nodes[leaf as usize];
+        self.scan((n.a & !LEAF_FLAG) as usize, n.b as usize, q, best);
+        let mut node = leaf;
+        while !self.cells[node as usize].holds(q, best.1) {
+            let parent = self.up[node as usize];
+            if parent == NONE {
+                break;
+            }
+            let other = if node == parent + 1 {
+                self.nodes[parent as usize].b
+            } else {
+                parent + 1
+            };
+            let g = self.nodes[other as usize].gap2(q);
+            if g <= best.1 {
+                self.search(q, other, g, best);
+            }
+            node = parent;
+        }
     }
 
     #[inline]
@@ -131,12 +217,12 @@ impl KdTree {
         (x[k] - q[0]).powi(2) + (y[k] - q[1]).powi(2) + (z[k] - q[2]).powi(2)
     }
 
-    /// Depth first from the root (at squared distance `root_gap`), the nearer child's box
+    /// Depth first from `start` (at squared distance `start_gap`), the nearer child's box
     /// first; a box farther than the best found by then is skipped (no point in it can be
-    /// nearer), so the answer is exactly the exhaustive search's.
-    fn search(&self, q: &[f64; 3], root_gap: f64, best: &mut (u32, f64)) {
+    /// nearer), so the answer is exactly the exhaustive search's over `start`'s points.
+    fn search(&self, q: &[f64; 3], start: u32, start_gap: f64, best: &mut (u32, f64)) {
         let mut stack = [(0u32, 0.0f64); STACK];
-        stack[0].1 = root_gap;
+        stack[0] = (start, start_gap);
         let mut top = 1;
         while top > 0 {
             top -= 1;
@@ -227,7 +313,7 @@ fn build(points: &[Point3<f64>], order: &mut [u32], offset: usize, nodes: &mut V
     nodes.push(Node {
         lo,
         hi,
-        a: 0,
+        a: dim as u32,
         b: 0, // the right child, set below
     });
     let (l, r) = order.split_at_mut(mid);
@@ -270,13 +356,15 @@ mod tests {
     }
 
     /// Points on a coarse lattice, each twice: many exact ties in distance and on the split
-    /// planes. The answer is the lowest index among the nearest, as the exhaustive search's.
+    /// planes (the lattice's step a power of two, so half-way points and their distances are
+    /// exact: a tie with a point on a cell's face at the best distance is a tie).  The answer
+    /// is the lowest index among the nearest, as the exhaustive search's.
     #[test]
     fn ties_go_to_the_lowest_index_as_in_brute_force() {
         let mut r = Rng::new(7);
         let mut pts: Vec<Point3<f64>> = (0..1500)
             .map(|_| {
-                let c = |r: &mut Rng| r.below(8) as f64 * 0.01;
+                let c = |r: &mut Rng| r.below(8) as f64 / 128.0;
                 Point3::new(c(&mut r), c(&mut r), c(&mut r))
             })
             .collect();
@@ -284,10 +372,14 @@ mod tests {
         let t = KdTree::new(&pts);
         for _ in 0..2000 {
             // Queries on the lattice, half-way between its points, or anywhere.
-            let q = match r.below(3) {
+            let h = 1.0 / 256.0;
+            let mut axis = nalgebra::Vector3::zeros();
+            axis[r.below(3)] = h;
+            let q = match r.below(4) {
                 0 => pts[r.below(pts.len())],
-                1 => Point3::new(0.005, 0.015, 0.025) + pts[r.below(pts.len())].coords,
-                _ => Point3::new(r.uniform(), r.uniform(), r.uniform()) * 0.08,
+                1 => Point3::new(h, 3.0 * h, 5.0 * h) + pts[r.below(pts.len())].coords,
+                2 => pts[r.below(pts.len())] + axis,
+                _ => Point3::new(r.uniform(), r.uniform(), r.uniform()) * 0.064,
             };
             let radius = [0.004, 0.0087, 0.03][r.below(3)];
             let brute = pts
@@ -298,11 +390,57 @@ mod tests {
                 .min_by(|a, b| a.1.total_cmp(&b.1));
             let found = t.nearest_within(&q, radius);
             assert_eq!(found.map(|f| f.0), brute.map(|b| b.0), "query {q:?}");
-            let hint = Some(r.below(pts.len()));
-            assert_eq!(
-                t.nearest_within_hint(&q, radius, hint).map(|f| f.0),
-                brute.map(|b| b.0)
-            );
+            // Guesses anywhere, at the answer, and at the answer of a query nearby (the
+            // kept match of a point that moved a little).
+            let near = Point3::new(r.normal(), r.normal(), r.normal()) * 0.005 + q.coords;
+            let hints = [
+                Some(r.below(pts.len())),
+                brute.map(|b| b.0),
+                t.nearest_within(&near, 0.03).map(|f| f.0),
+            ];
+            for hint in hints {
+                assert_eq!(
+                    t.nearest_within_hint(&q, radius, hint).map(|f| f.0),
+                    brute.map(|b| b.0),
+                    "query {q:?}, guess {hint:?}"
+                );
+            }
+        }
+    }
+
+    /// Points on two noisy planes meeting at an edge (leaf boxes flat, as on a scanned
+    /// surface), queries off them, each from the match of the query before it on a path:
+    /// the guided search gives the exhaustive search's answer and distance.
+    #[test]
+    fn a_guided_search_along_a_path_is_exhaustive() {
+        let mut r = Rng::new(11);
+        let pts: Vec<Point3<f64>> = (0..6000)
+            .map(|i| {
+                let (u, v, e) = (r.uniform(), r.uniform(), r.normal() * 2e-4);
+                if i % 2 == 0 {
+                    Point3::new(u * 0.3, v * 0.3, e)
+                } else {
+                    Point3::new(u * 0.3, e, v * 0.3)
+                }
+            })
+            .collect();
+        let t = KdTree::new(&pts);
+        let mut kept = NO_MATCH;
+        let mut q = Point3::new(0.01, 0.01, 0.002);
+        for _ in 0..3000 {
+            q += nalgebra::Vector3::new(r.normal(), r.normal(), r.normal()) * 0.004;
+            q = q.map(|c| c.clamp(-0.02, 0.32));
+            let radius = [0.002, 0.01, 0.05][r.below(3)];
+            let brute = pts
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (i, (p - q).norm_squared()))
+                .filter(|(_, d)| *d <= radius * radius)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            assert_eq!(t.nearest_within_kept(&q, radius, &mut kept), brute);
+            if let Some((i, _)) = brute {
+                assert_eq!(kept as usize, i);
+            }
         }
     }
 }

@@ -21,7 +21,7 @@ use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use rayon::prelude::*;
 
 use crate::register::handeye::{check_motions, solve_ax_xb, HandEye, HandEyeError, HandEyeLimits};
-use crate::register::kdtree::KdTree;
+use crate::register::kdtree::{keep_matches, KdTree};
 use crate::register::multiview::{
     refine_with_robot, voxel_surface, MultiViewError, MultiViewFit, MultiViewParams, RobotView,
     Surface, View,
@@ -137,28 +137,42 @@ impl Search {
     /// Mean over every point of every view of the squared distance (truncated) to the
     /// nearest point of each other view, at X.
     fn score(&self, x: &Isometry3<f64>) -> f64 {
+        self.score_from(x, &[]).0
+    }
+
+    /// The score, each point's search started from its match in `from` (per motion, per
+    /// point, as this returns them; empty: none), which does not change the answer
+    /// (`KdTree::nearest_within_kept`); with the matches at `x`.
+    fn score_from(&self, x: &Isometry3<f64>, from: &[Vec<u32>]) -> (f64, Vec<Vec<u32>>) {
         let t2 = self.truncation * self.truncation;
         let xi = x.inverse();
         let (mut sum, mut n) = (0.0, 0usize);
-        for (j, k, a) in &self.motions {
+        let mut matches = Vec::with_capacity(self.motions.len());
+        for (m_idx, (j, k, a)) in self.motions.iter().enumerate() {
             let m = xi * a * x;
             // As a matrix: one product per point instead of a quaternion's.
             let (r, t) = (m.rotation.to_rotation_matrix(), m.translation.vector);
-            for o in &self.points[*j] {
+            let mut kept = from.get(m_idx).cloned().unwrap_or_default();
+            keep_matches(&mut kept, self.points[*j].len());
+            for (o, kept) in self.points[*j].iter().zip(kept.iter_mut()) {
                 sum += self.trees[*k]
-                    .nearest_within(&(r * o + t), self.truncation)
+                    .nearest_within_kept(&(r * o + t), self.truncation, kept)
                     .map_or(t2, |(_, d2)| d2.min(t2));
                 n += 1;
             }
+            matches.push(kept);
         }
-        sum / n.max(1) as f64
+        (sum / n.max(1) as f64, matches)
     }
 
     /// `x` improved by coordinate steps: of the rotation vector (the 26 neighbours on a cube of
     /// `step_deg`) or of the translation (the 6 along the axes, `step_m`), each step halved
     /// three times, at most `MAX_DESCENT_STEPS` steps per scale.
     fn descend(&self, x: Isometry3<f64>, step_deg: f64, step_m: f64) -> (Isometry3<f64>, f64) {
-        let mut best = (x, self.score(&x));
+        // Each neighbour's searches start from the best's matches (the same scores, found
+        // sooner).
+        let (score, mut matches) = self.score_from(&x, &[]);
+        let mut best = (x, score);
         let (mut rot, mut tra) = (step_deg.to_radians(), step_m);
         for _ in 0..3 {
             // A few steps per scale on real views; hostile ones can improve the score by
@@ -182,18 +196,19 @@ impl Search {
                     Isometry3::from_parts((base.translation.vector + d).into(), base.rotation)
                 });
                 // Scored in parallel, the first of equal minima taken as in order.
-                let scored: Vec<(Isometry3<f64>, f64)> = turns
+                let scored: Vec<_> = turns
                     .chain(shifts)
                     .collect::<Vec<_>>()
                     .into_par_iter()
-                    .map(|x| (x, self.score(&x)))
+                    .map(|x| (x, self.score_from(&x, &matches)))
                     .collect();
                 let cand = scored
                     .into_iter()
-                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .min_by(|a, b| a.1 .0.total_cmp(&b.1 .0))
                     .expect("32 neighbours");
-                if cand.1 < best.1 {
-                    best = cand;
+                if cand.1 .0 < best.1 {
+                    best = (cand.0, cand.1 .0);
+                    matches = cand.1 .1;
                 } else {
                     break;
                 }

@@ -145,17 +145,34 @@ impl Status {
             values.push(("background_drift_mm".into(), c.shown()));
             values.push(("background_matched".into(), c.matched_of()));
         }
+        // Each further camera under its name, as the first camera's (its result and checks).
         for c in &self.cameras {
-            values.push((format!("{}.state", c.name), c.state.clone()));
+            let key = |k: &str| format!("{}.{k}", c.name);
+            values.push((key("state"), c.state.clone()));
+            let numbers = [
+                ("translation_m", c.translation_m.as_ref().map(|t| v(t))),
+                ("quaternion_xyzw", c.quaternion_xyzw.as_ref().map(|q| v(q))),
+                ("stddev_mm", c.stddev_mm.as_ref().map(|s| v(s))),
+                ("stddev_deg", c.stddev_deg.as_ref().map(|s| v(s))),
+            ];
+            for (k, n) in numbers {
+                if let Some(n) = n {
+                    values.push((key(k), n));
+                }
+            }
             if let Some(r) = &c.last_robot_check {
-                values.push((format!("{}.drift_mm", c.name), r.shown()));
-                values.push((format!("{}.drift_matched", c.name), r.matched_of()));
+                values.push((key("drift_mm"), r.shown()));
+                values.push((key("drift_matched"), r.matched_of()));
+            }
+            if let Some(b) = &c.last_background_check {
+                values.push((key("background_drift_mm"), b.shown()));
+                values.push((key("background_matched"), b.matched_of()));
             }
             if let Some(p) = c.last_pair_sigma_mm {
-                values.push((format!("{}.pair_mm", c.name), format!("{p:.3}")));
+                values.push((key("pair_mm"), format!("{p:.3}")));
             }
             if let Some(o) = c.last_pair_overlap {
-                values.push((format!("{}.pair_overlap", c.name), format!("{o:.3}")));
+                values.push((key("pair_overlap"), format!("{o:.3}")));
             }
         }
         for (k, n) in [

@@ -274,7 +274,18 @@ fn configs_that_cannot_work_are_refused() {
 async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
     use super::live::wait_for;
     use std::time::Duration;
-    let (sim, _cfg, dir, side, h, tx, log) = watch_two("daemon-two-cameras", |_| {}).await;
+    let (sim, cfg, dir, side, h, tx, log) = watch_two("daemon-two-cameras", |_| {}).await;
+    // A ROS 2 monitor's view of /diagnostics (tests/peers/diagnostics_peer.py: the official
+    // zenoh binding and rosbags' CDR), until its standard input is closed.
+    let viewer = drivers::ros_zenoh::Node::open(&cfg.zenoh, "viewer")
+        .await
+        .unwrap();
+    let port = cfg.zenoh.connect[0].rsplit(':').next().unwrap().to_string();
+    let key = viewer.layout.pattern(
+        &cfg.cell.diagnostics_topic,
+        "diagnostic_msgs/msg/DiagnosticArray",
+    );
+    let mut peer = spawn_peer("diagnostics_peer.py", &[port, key]);
     let conclusive = |c: &Option<hydra::daemon::drift::DriftCheck>| {
         c.as_ref()
             .is_some_and(|c| c.matched >= 150 && 2 * c.matched >= c.considered)
@@ -359,6 +370,47 @@ async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
     }
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
+    // The monitor read every sample and found nothing wrong in them; it saw the side camera
+    // moved, then calibrated with the new result's numbers under its name.
+    drop(peer.stdin.take());
+    let report = tokio::task::spawn_blocking(move || peer_report(peer, "the diagnostics peer"))
+        .await
+        .unwrap();
+    assert!(report["samples"].as_u64().unwrap() > 0, "{report}");
+    assert_eq!(report["decoded"], report["samples"], "{report}");
+    let statuses = report["statuses"].as_array().unwrap();
+    let side_state = |s: &serde_json::Value| s["values"]["side.state"].as_str().map(str::to_owned);
+    let moved = statuses
+        .iter()
+        .position(|s| side_state(s).as_deref() == Some("moved"))
+        .unwrap_or_else(|| panic!("the side camera never shown moved: {report}"));
+    let back = statuses[moved..]
+        .iter()
+        .rfind(|s| s["level"] == "OK" && side_state(s).as_deref() == Some("calibrated"))
+        .unwrap_or_else(|| panic!("the side camera not shown calibrated again: {report}"));
+    let numbers = |k: &str| -> Vec<f64> {
+        back["values"][k]
+            .as_str()
+            .unwrap_or_else(|| panic!("no {k}: {back}"))
+            .split_whitespace()
+            .map(|x| x.parse().unwrap())
+            .collect()
+    };
+    let t = r.transform().translation.vector;
+    let shown = numbers("side.translation_m");
+    for k in 0..3 {
+        assert!((shown[k] - t[k]).abs() < 1e-6, "{shown:?} vs {t:?}");
+    }
+    let q = r.transform().rotation;
+    let got = numbers("side.quaternion_xyzw");
+    let dot = got[0] * q.i + got[1] * q.j + got[2] * q.k + got[3] * q.w;
+    assert!(dot.abs() > 1.0 - 1e-6, "{got:?} vs {q:?}");
+    assert_eq!(numbers("side.stddev_mm").len(), 3);
+    assert_eq!(numbers("side.stddev_deg").len(), 3);
+    eprintln!(
+        "the diagnostics peer: {} samples; side moved, then calibrated at {shown:?}",
+        report["samples"]
+    );
 }
 
 /// A further camera that sends nothing: the daemon says so, naming it, keeps checking the

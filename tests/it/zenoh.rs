@@ -729,7 +729,8 @@ async fn an_independent_client_moves_the_sim_node_arm_in_both_layouts() {
 /// The diagnostics peer (tests/peers/diagnostics_peer.py, which the daemon's test relies on) is
 /// no rubber stamp: a DiagnosticArray a monitor could not read (a level none of the constants,
 /// two numbers for a translation, a negative drift, more matched than seen, a count that is
-/// not one) makes it fail, naming each.
+/// not one; a further camera's quaternion not of unit norm and an overlap above 1) makes it
+/// fail, naming each.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_diagnostics_peer_names_what_a_monitor_could_not_read() {
     let port = free_port();
@@ -755,6 +756,8 @@ async fn the_diagnostics_peer_names_what_a_monitor_could_not_read() {
             ("drift_mm".into(), "-1.000".into()),
             ("drift_matched".into(), "12 of 10".into()),
             ("detections".into(), "many".into()),
+            ("side.quaternion_xyzw".into(), "0 0 0 2".into()),
+            ("side.pair_overlap".into(), "1.700".into()),
         ],
     );
     // The peer's interpreter starts meanwhile; zenoh may lose puts before it subscribed.
@@ -778,6 +781,8 @@ async fn the_diagnostics_peer_names_what_a_monitor_could_not_read() {
         "drift_mm",
         "matches more than it sees",
         "detections",
+        "side.quaternion_xyzw",
+        "side.pair_overlap",
     ] {
         assert!(failures.contains(what), "`{what}` not named: {failures}");
     }

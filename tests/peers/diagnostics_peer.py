@@ -8,9 +8,11 @@ diagnostic aggregator or rqt_robot_monitor relies on checked:
   name, and unique keys;
 - numbers are numbers: `translation_m` three of them, `quaternion_xyzw` four of unit norm,
   `stddev_mm` and `stddev_deg` three non-negative ones each (along and about x, y, z),
-  `drift_mm` (and each `*.drift_mm`) a non-negative number or `inconclusive`,
-  `drift_matched` "<matched> of <in view>" with matched <= in view, and the counters
-  non-negative integers.
+  `drift_mm` and `background_drift_mm` a non-negative number or `inconclusive`,
+  `drift_matched` and `background_matched` "<matched> of <in view>" with matched <= in view,
+  `pair_mm` and `pair_overlap` non-negative numbers (the overlap at most 1), and the
+  counters non-negative integers. A further camera's values are the same keys under its
+  name (`<name>.translation_m`, ...), checked the same way.
 
 Usage: diagnostics_peer.py PORT KEY
 Listens until its standard input is closed, then prints a JSON report on stdout (the statuses
@@ -45,26 +47,31 @@ def numbers(text, n, what, failures):
 
 def check_values(values, failures):
     """The checks above on one status's key-value pairs (a dict)."""
-    if (t := values.get("translation_m")) is not None:
-        numbers(t, 3, "translation_m", failures)
-    if (q := values.get("quaternion_xyzw")) is not None:
-        v = numbers(q, 4, "quaternion_xyzw", failures)
-        if v is not None and abs(math.sqrt(sum(x * x for x in v)) - 1.0) > 1e-3:
-            failures.append(f"quaternion_xyzw `{q}` is not a unit quaternion")
-    for key in ("stddev_mm", "stddev_deg"):
-        if (s := values.get(key)) is not None:
-            v = numbers(s, 3, key, failures)
-            if v is not None and min(v) < 0:
-                failures.append(f"{key} `{s}` has a negative entry")
     for key, text in values.items():
-        if key == "drift_mm" or key.endswith(".drift_mm") or key == "background_drift_mm":
+        # `<camera>.<what>` for a further camera: the same checks on `<what>`.
+        what = key.rsplit(".", 1)[-1]
+        if what == "translation_m":
+            numbers(text, 3, key, failures)
+        if what == "quaternion_xyzw":
+            v = numbers(text, 4, key, failures)
+            if v is not None and abs(math.sqrt(sum(x * x for x in v)) - 1.0) > 1e-3:
+                failures.append(f"{key} `{text}` is not a unit quaternion")
+        if what in ("stddev_mm", "stddev_deg"):
+            v = numbers(text, 3, key, failures)
+            if v is not None and min(v) < 0:
+                failures.append(f"{key} `{text}` has a negative entry")
+        if what in ("pair_mm", "pair_overlap"):
+            v = numbers(text, 1, key, failures)
+            if v is not None and not (v[0] >= 0 and (what == "pair_mm" or v[0] <= 1)):
+                failures.append(f"{key} `{text}` is out of range")
+        if what in ("drift_mm", "background_drift_mm"):
             if text != "inconclusive":
                 try:
                     if not float(text) >= 0:
                         failures.append(f"{key}: `{text}` is negative or not a number")
                 except ValueError:
                     failures.append(f"{key}: `{text}` is neither a number nor `inconclusive`")
-        if key.endswith("drift_matched") or key == "background_matched":
+        if what in ("drift_matched", "background_matched"):
             m = MATCHED.match(text)
             if m is None:
                 failures.append(f"{key}: `{text}` is not `<matched> of <in view>`")

@@ -5,7 +5,7 @@
 //! statistic is how far that correction moves the points (RMS, mm). Points the live depth
 //! sees in front of them (a person walking through) are left out rather than matched.
 
-use nalgebra::{Isometry3, Point3, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3x6, Matrix6, Point3, Vector3, Vector6};
 
 use crate::camera::Intrinsics;
 use crate::observe::DepthMap;
@@ -54,6 +54,13 @@ pub struct DriftCheck {
     /// without it: not known, so not conclusive).
     #[serde(default)]
     pub conclusive: bool,
+    /// The displacement the depth noise alone would show at a still camera (mm, RMS): the
+    /// correction's covariance (the robust scale of the residuals over the normal equations)
+    /// mapped to the points. A displacement near it is noise, not a move. Pixels' noise is
+    /// taken as independent: where it is correlated (a real sensor's is) the figure is low.
+    /// 0 in a status file written before it was reported.
+    #[serde(default)]
+    pub noise_mm: f64,
 }
 
 impl DriftCheck {
@@ -63,6 +70,15 @@ impl DriftCheck {
     pub fn shown(&self) -> String {
         if self.conclusive {
             format!("{:.3}", self.displacement_mm)
+        } else {
+            "inconclusive".into()
+        }
+    }
+
+    /// The noise floor as a message may state it (`inconclusive` as `shown`).
+    pub fn noise_shown(&self) -> String {
+        if self.conclusive {
+            format!("{:.3}", self.noise_mm)
         } else {
             "inconclusive".into()
         }
@@ -92,6 +108,8 @@ pub fn projective_icp(
         considered: points.len(),
         ..Default::default()
     };
+    // The last step's covariance (twist (ω, τ)), for the noise floor.
+    let mut covariance: Option<Matrix6<f64>> = None;
     for _ in 0..p.iterations.max(1) {
         let live = theta.inverse();
         // (Jacobian row, residual, depth noise there).
@@ -128,12 +146,17 @@ pub fn projective_icp(
         // Huber weights (eq. 12) on residuals in units of the depth noise, the scale from
         // their MAD (eq. 13); the noise also weights each row.
         let scaled: Vec<f64> = rows.iter().map(|(_, b, s)| b / s).collect();
-        let kappa = HUBER_K * mad_sigma(&scaled, 0.1);
+        let scale = mad_sigma(&scaled, 0.1);
+        let kappa = HUBER_K * scale;
         let mut ne = NormalEquations::default();
         for ((a, b, s), bs) in rows.iter().zip(&scaled) {
             ne.add(a, *b, huber_weight(*bs, kappa) / (s * s));
         }
         // Damped: a correction the data barely constrain stays small.
+        let damping = Matrix6::identity() * (ne.h.trace() * 1e-4 + 1e-9);
+        covariance = (ne.h + damping)
+            .try_inverse()
+            .map(|inv| inv * (scale * scale));
         let Some(step) = ne.solve_damped(ne.h.trace() * 1e-4 + 1e-9) else {
             break;
         };
@@ -145,17 +168,30 @@ pub fn projective_icp(
     // How far the correction moves the points.
     let live = theta.inverse();
     let mut sum = 0.0;
+    let mut noise = 0.0;
     let mut n = 0usize;
     for (q, _) in &points {
         sum += (live * q - q).norm_squared();
+        // A small correction (ω, τ) moves q by -(ω × q + τ) = J δ.
+        if let Some(c) = &covariance {
+            let mut j = Matrix3x6::zeros();
+            j.fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&q.coords.cross_matrix());
+            j.fixed_view_mut::<3, 3>(0, 3)
+                .copy_from(&-nalgebra::Matrix3::identity());
+            noise += (j * c * j.transpose()).trace();
+        }
         n += 1;
     }
     last.conclusive = last.matched >= p.min_matches
         && last.matched as f64 >= p.min_matched_fraction * last.considered as f64;
-    last.displacement_mm = if n > 0 && last.matched >= 6 {
-        (sum / n as f64).sqrt() * 1e3
+    (last.displacement_mm, last.noise_mm) = if n > 0 && last.matched >= 6 {
+        (
+            (sum / n as f64).sqrt() * 1e3,
+            (noise / n as f64).max(0.0).sqrt() * 1e3,
+        )
     } else {
-        0.0
+        (0.0, 0.0)
     };
     last
 }
@@ -304,5 +340,52 @@ mod tests {
         let (map, k, moved) = scene(&t);
         let c = projective_icp(&moved, &map, &k, &p);
         assert!(c.displacement_mm > 3.0, "{c:?}");
+    }
+
+    /// A still camera whose live depth has independent noise of the model's sigma: the
+    /// displacements of many checks scatter as the reported noise floor says (their RMS
+    /// within a factor of 1.6 of it), and a 12 mm move along the view stands far above it.
+    /// (The floor here is 2-3 mm: 5 mm per pixel at 1.5 m, and a plane with two steps leaves
+    /// sliding along it weakly determined.)
+    #[test]
+    fn the_noise_floor_is_what_a_still_camera_shows() {
+        let p = DriftParams::default();
+        let (clean, k, still) = scene(&Isometry3::identity());
+        let mut r = crate::rng::Rng::new(3);
+        let noisy = |r: &mut crate::rng::Rng, map: &DepthMap| DepthMap {
+            z: map
+                .z
+                .iter()
+                .map(|&z| {
+                    let s = p.noise[0] + p.noise[1] * (z as f64).powi(2);
+                    (z as f64 + r.normal() * s) as f32
+                })
+                .collect(),
+            ..map.clone()
+        };
+        let (mut shown, mut floor) = (Vec::new(), Vec::new());
+        for _ in 0..30 {
+            let c = projective_icp(&still, &noisy(&mut r, &clean), &k, &p);
+            assert!(c.conclusive && c.noise_mm > 0.0, "{c:?}");
+            shown.push(c.displacement_mm);
+            floor.push(c.noise_mm);
+        }
+        let rms = (shown.iter().map(|d| d * d).sum::<f64>() / shown.len() as f64).sqrt();
+        let mean_floor = floor.iter().sum::<f64>() / floor.len() as f64;
+        assert!(
+            rms < 1.6 * mean_floor && rms > mean_floor / 1.6,
+            "displacement rms {rms:.3} mm, floor {mean_floor:.3} mm"
+        );
+        let t = Isometry3::from_parts(
+            Translation3::new(0.0, 0.0, 0.012),
+            UnitQuaternion::identity(),
+        );
+        let (map, k, moved) = scene(&t);
+        let c = projective_icp(&moved, &noisy(&mut r, &map), &k, &p);
+        assert!(c.displacement_mm > 3.0 * c.noise_mm, "{c:?}");
+        eprintln!(
+            "still: displacement rms {rms:.3} mm, floor {mean_floor:.3} mm; moved 12 mm: {:.3} mm, floor {:.3} mm",
+            c.displacement_mm, c.noise_mm
+        );
     }
 }

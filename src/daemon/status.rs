@@ -139,10 +139,12 @@ impl Status {
         }
         if let Some(c) = &self.last_robot_check {
             values.push(("drift_mm".into(), c.shown()));
+            values.push(("drift_noise_mm".into(), c.noise_shown()));
             values.push(("drift_matched".into(), c.matched_of()));
         }
         if let Some(c) = &self.last_background_check {
             values.push(("background_drift_mm".into(), c.shown()));
+            values.push(("background_noise_mm".into(), c.noise_shown()));
             values.push(("background_matched".into(), c.matched_of()));
         }
         // Each further camera under its name, as the first camera's (its result and checks).
@@ -162,10 +164,12 @@ impl Status {
             }
             if let Some(r) = &c.last_robot_check {
                 values.push((key("drift_mm"), r.shown()));
+                values.push((key("drift_noise_mm"), r.noise_shown()));
                 values.push((key("drift_matched"), r.matched_of()));
             }
             if let Some(b) = &c.last_background_check {
                 values.push((key("background_drift_mm"), b.shown()));
+                values.push((key("background_noise_mm"), b.noise_shown()));
                 values.push((key("background_matched"), b.matched_of()));
             }
             if let Some(p) = c.last_pair_sigma_mm {

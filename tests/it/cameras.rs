@@ -411,6 +411,18 @@ async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
         "the diagnostics peer: {} samples; side moved, then calibrated at {shown:?}",
         report["samples"]
     );
+    let v = |k: &str| back["values"][k].as_str().unwrap_or("-").to_owned();
+    eprintln!(
+        "checks (mm, noise floor): first robot {} ({}), background {} ({}); side robot {} ({}), background {} ({})",
+        v("drift_mm"),
+        v("drift_noise_mm"),
+        v("background_drift_mm"),
+        v("background_noise_mm"),
+        v("side.drift_mm"),
+        v("side.drift_noise_mm"),
+        v("side.background_drift_mm"),
+        v("side.background_noise_mm")
+    );
 }
 
 /// A further camera that sends nothing: the daemon says so, naming it, keeps checking the

@@ -1337,6 +1337,7 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
     let keys = report["keys"].to_string();
     for k in [
         "drift_mm",
+        "drift_noise_mm",
         "drift_matched",
         "stddev_mm",
         "stddev_deg",

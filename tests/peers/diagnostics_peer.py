@@ -8,7 +8,8 @@ diagnostic aggregator or rqt_robot_monitor relies on checked:
   name, and unique keys;
 - numbers are numbers: `translation_m` three of them, `quaternion_xyzw` four of unit norm,
   `stddev_mm` and `stddev_deg` three non-negative ones each (along and about x, y, z),
-  `drift_mm` and `background_drift_mm` a non-negative number or `inconclusive`,
+  `drift_mm` and `background_drift_mm` (and their noise floors `drift_noise_mm`,
+  `background_noise_mm`) a non-negative number or `inconclusive`,
   `drift_matched` and `background_matched` "<matched> of <in view>" with matched <= in view,
   `pair_mm` and `pair_overlap` non-negative numbers (the overlap at most 1), and the
   counters non-negative integers. A further camera's values are the same keys under its
@@ -64,7 +65,7 @@ def check_values(values, failures):
             v = numbers(text, 1, key, failures)
             if v is not None and not (v[0] >= 0 and (what == "pair_mm" or v[0] <= 1)):
                 failures.append(f"{key} `{text}` is out of range")
-        if what in ("drift_mm", "background_drift_mm"):
+        if what in ("drift_mm", "background_drift_mm", "drift_noise_mm", "background_noise_mm"):
             if text != "inconclusive":
                 try:
                     if not float(text) >= 0:

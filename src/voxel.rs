@@ -4,8 +4,9 @@
 //! observed band and the model surface are both thinned this way (issue 11: the sample must not
 //! decide the answer).
 
+use std::collections::hash_map::RandomState;
 use std::collections::HashMap;
-use std::hash::{BuildHasherDefault, Hasher};
+use std::hash::{BuildHasher, Hasher};
 
 use nalgebra::{Point3, Vector3};
 
@@ -37,7 +38,7 @@ impl Grid {
 
     /// Each point's cube as a number from 0 in order of first appearance, and each cube's key.
     fn cubes(&self, points: &[Point3<f64>], group: &[u32]) -> (Vec<u32>, Vec<u128>) {
-        let mut slot: HashMap<u128, u32, BuildHasherDefault<KeyHasher>> = HashMap::default();
+        let mut slot: HashMap<u128, u32, KeyHashing> = HashMap::with_hasher(KeyHashing::new());
         let mut keys = Vec::new();
         let mut last: Option<(u128, u32)> = None;
         let ids = points
@@ -114,10 +115,26 @@ fn floor_i64(x: f64) -> i64 {
     }
 }
 
-/// Hashes a cube key (the `HashMap` of `Grid::cubes`): the key's two halves folded and mixed
-/// by splitmix64's finaliser, as its low bits (zero for a cube key's group part) would
-/// otherwise pick the buckets.
-#[derive(Default)]
+/// Hashes a cube key (the `HashMap` of `Grid::cubes`): the key's two halves folded, a secret
+/// drawn per map added, mixed by splitmix64's finaliser (its low bits alone would otherwise
+/// pick the buckets). The secret keeps points crafted to fall in one bucket from making the
+/// grouping quadratic; the cells' order does not depend on it (the cubes are sorted by key).
+struct KeyHashing(u64);
+
+impl KeyHashing {
+    fn new() -> Self {
+        KeyHashing(RandomState::new().hash_one(0x5eed_u64))
+    }
+}
+
+impl BuildHasher for KeyHashing {
+    type Hasher = KeyHasher;
+
+    fn build_hasher(&self) -> KeyHasher {
+        KeyHasher(self.0)
+    }
+}
+
 struct KeyHasher(u64);
 
 impl Hasher for KeyHasher {

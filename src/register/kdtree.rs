@@ -328,6 +328,15 @@ mod tests {
     use super::*;
     use crate::rng::Rng;
 
+    /// The exhaustive search: the first of the nearest points within `radius`.
+    fn brute_force(pts: &[Point3<f64>], q: &Point3<f64>, radius: f64) -> Option<(usize, f64)> {
+        pts.iter()
+            .enumerate()
+            .map(|(i, p)| (i, (p - q).norm_squared()))
+            .filter(|(_, d)| *d <= radius * radius)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
     #[test]
     fn matches_brute_force() {
         let mut r = Rng::new(5);
@@ -337,12 +346,7 @@ mod tests {
         let t = KdTree::new(&pts);
         for _ in 0..500 {
             let q = Point3::new(r.uniform() * 1.2 - 0.1, r.uniform(), r.uniform() * 0.3);
-            let brute = pts
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (i, (p - q).norm_squared()))
-                .filter(|(_, d)| *d <= 0.05f64.powi(2))
-                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let brute = brute_force(&pts, &q, 0.05);
             assert_eq!(t.nearest_within(&q, 0.05), brute);
             let hint = Some(r.below(pts.len()));
             assert_eq!(t.nearest_within_hint(&q, 0.05, hint), brute);
@@ -382,12 +386,7 @@ mod tests {
                 _ => Point3::new(r.uniform(), r.uniform(), r.uniform()) * 0.064,
             };
             let radius = [0.004, 0.0087, 0.03][r.below(3)];
-            let brute = pts
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (i, (p - q).norm_squared()))
-                .filter(|(_, d)| *d <= radius * radius)
-                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let brute = brute_force(&pts, &q, radius);
             let found = t.nearest_within(&q, radius);
             assert_eq!(found.map(|f| f.0), brute.map(|b| b.0), "query {q:?}");
             // Guesses anywhere, at the answer, and at the answer of a query nearby (the
@@ -431,12 +430,7 @@ mod tests {
             q += nalgebra::Vector3::new(r.normal(), r.normal(), r.normal()) * 0.004;
             q = q.map(|c| c.clamp(-0.02, 0.32));
             let radius = [0.002, 0.01, 0.05][r.below(3)];
-            let brute = pts
-                .iter()
-                .enumerate()
-                .map(|(i, p)| (i, (p - q).norm_squared()))
-                .filter(|(_, d)| *d <= radius * radius)
-                .min_by(|a, b| a.1.total_cmp(&b.1));
+            let brute = brute_force(&pts, &q, radius);
             assert_eq!(t.nearest_within_kept(&q, radius, &mut kept), brute);
             if let Some((i, _)) = brute {
                 assert_eq!(kept as usize, i);

@@ -285,7 +285,7 @@ async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
         &cfg.cell.diagnostics_topic,
         "diagnostic_msgs/msg/DiagnosticArray",
     );
-    let mut peer = spawn_peer("diagnostics_peer.py", &[port, key]);
+    let peer = spawn_peer("diagnostics_peer.py", &[port, key]);
     let conclusive = |c: &Option<hydra::daemon::drift::DriftCheck>| {
         c.as_ref()
             .is_some_and(|c| c.matched >= 150 && 2 * c.matched >= c.considered)
@@ -372,12 +372,7 @@ async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
     h.await.unwrap().unwrap();
     // The monitor read every sample and found nothing wrong in them; it saw the side camera
     // moved, then calibrated with the new result's numbers under its name.
-    drop(peer.stdin.take());
-    let report = tokio::task::spawn_blocking(move || peer_report(peer, "the diagnostics peer"))
-        .await
-        .unwrap();
-    assert!(report["samples"].as_u64().unwrap() > 0, "{report}");
-    assert_eq!(report["decoded"], report["samples"], "{report}");
+    let report = diagnostics_peer_report(peer).await;
     let statuses = report["statuses"].as_array().unwrap();
     let side_state = |s: &serde_json::Value| s["values"]["side.state"].as_str().map(str::to_owned);
     let moved = statuses

@@ -1239,7 +1239,7 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
         &cfg.cell.diagnostics_topic,
         "diagnostic_msgs/msg/DiagnosticArray",
     );
-    let mut peer = spawn_peer("diagnostics_peer.py", &[port, key]);
+    let peer = spawn_peer("diagnostics_peer.py", &[port, key]);
     tokio::time::sleep(Duration::from_secs(3)).await;
     let f = sim.robot.faults();
     f.set(&f.camera_stopped, true);
@@ -1292,12 +1292,7 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
     // The peer decoded every sample, found nothing wrong in them (its checks: levels, stamps,
     // numbers), and saw the same story: calibrated, the camera's error, calibrated again, with
     // the stored result's numbers.
-    drop(peer.stdin.take());
-    let report = tokio::task::spawn_blocking(move || peer_report(peer, "the diagnostics peer"))
-        .await
-        .unwrap();
-    assert!(report["samples"].as_u64().unwrap() > 0, "{report}");
-    assert_eq!(report["decoded"], report["samples"], "{report}");
+    let report = diagnostics_peer_report(peer).await;
     let statuses = report["statuses"].as_array().unwrap();
     let levels: Vec<&str> = statuses
         .iter()

@@ -170,6 +170,18 @@ pub fn peer_report(child: std::process::Child, what: &str) -> serde_json::Value 
     serde_json::from_str(last).unwrap_or_else(|e| panic!("{what}: {e}: {stdout}"))
 }
 
+/// The diagnostics peer (tests/peers/diagnostics_peer.py) told to stop (its stdin closed):
+/// its report, once it decoded every sample it got and found nothing wrong in them.
+pub async fn diagnostics_peer_report(mut peer: std::process::Child) -> serde_json::Value {
+    drop(peer.stdin.take());
+    let report = tokio::task::spawn_blocking(move || peer_report(peer, "the diagnostics peer"))
+        .await
+        .unwrap();
+    assert!(report["samples"].as_u64().unwrap() > 0, "{report}");
+    assert_eq!(report["decoded"], report["samples"], "{report}");
+    report
+}
+
 /// The report of tests/peers/bag_reader.py (rosbags and Foxglove's mcap reader) on the bag at
 /// `path`; panics with their findings when they refuse it.
 pub fn read_bag_with_peers(path: &Path) -> serde_json::Value {

@@ -36,31 +36,29 @@ impl Grid {
         ((group as u128) << 63) | ((x << 42) | (y << 21) | z) as u128
     }
 
-    /// Each point's cube as a number from 0 in order of first appearance, and each cube's key.
-    fn cubes(&self, points: &[Point3<f64>], group: &[u32]) -> (Vec<u32>, Vec<u128>) {
+    /// Each cube's key, numbered from 0 in order of first appearance; `each` gets every
+    /// point's cube number in point order.
+    fn cubes(&self, points: &[Point3<f64>], group: &[u32], mut each: impl FnMut(u32)) -> Vec<u128> {
         let mut slot: HashMap<u128, u32, KeyHashing> = HashMap::with_hasher(KeyHashing::new());
         let mut keys = Vec::new();
         let mut last: Option<(u128, u32)> = None;
-        let ids = points
-            .iter()
-            .enumerate()
-            .map(|(i, p)| {
-                let k = self.key(p, group.get(i).copied().unwrap_or(0));
-                // Neighbours in an image often share a cube: the last cube is not looked up.
-                if let Some((_, id)) = last.filter(|&(lk, _)| lk == k) {
-                    return id;
-                }
-                // A cube's number fits 32 bits: more points than that (96 GiB of them) are
-                // never held.
-                let id = *slot.entry(k).or_insert_with(|| {
-                    keys.push(k);
-                    (keys.len() - 1) as u32
-                });
-                last = Some((k, id));
-                id
-            })
-            .collect();
-        (ids, keys)
+        for (i, p) in points.iter().enumerate() {
+            let k = self.key(p, group.get(i).copied().unwrap_or(0));
+            // Neighbours in an image often share a cube: the last cube is not looked up.
+            if let Some((_, id)) = last.filter(|&(lk, _)| lk == k) {
+                each(id);
+                continue;
+            }
+            // A cube's number fits 32 bits: more points than that (96 GiB of them) are
+            // never held.
+            let id = *slot.entry(k).or_insert_with(|| {
+                keys.push(k);
+                (keys.len() - 1) as u32
+            });
+            last = Some((k, id));
+            each(id);
+        }
+        keys
     }
 
     /// The points grouped by cube (points of different `group`s never share one), in a fixed
@@ -68,7 +66,8 @@ impl Grid {
     pub fn cells(&self, points: &[Point3<f64>], group: &[u32]) -> Cells {
         // Points are grouped by hashing their cube (one pass), the cubes (far fewer) sorted by
         // key, and the indices placed cube after cube in index order (a counting sort).
-        let (ids, keys) = self.cubes(points, group);
+        let mut ids = Vec::with_capacity(points.len());
+        let keys = self.cubes(points, group, |id| ids.push(id));
         let mut by_key: Vec<u32> = (0..keys.len() as u32).collect();
         by_key.sort_unstable_by_key(|&c| keys[c as usize]);
         let mut rank = vec![0u32; keys.len()];
@@ -97,7 +96,7 @@ impl Grid {
 
     /// How many cubes the points occupy.
     pub fn count(&self, points: &[Point3<f64>], group: &[u32]) -> usize {
-        self.cubes(points, group).1.len()
+        self.cubes(points, group, |_| {}).len()
     }
 }
 

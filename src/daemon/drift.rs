@@ -108,8 +108,8 @@ pub fn projective_icp(
         considered: points.len(),
         ..Default::default()
     };
-    // The last step's covariance (twist (ω, τ)), for the noise floor.
-    let mut covariance: Option<Matrix6<f64>> = None;
+    // The last step's normal equations, damping and residual scale, for the noise floor.
+    let mut system: Option<(NormalEquations, f64, f64)> = None;
     for _ in 0..p.iterations.max(1) {
         let live = theta.inverse();
         // (Jacobian row, residual, depth noise there).
@@ -153,11 +153,9 @@ pub fn projective_icp(
             ne.add(a, *b, huber_weight(*bs, kappa) / (s * s));
         }
         // Damped: a correction the data barely constrain stays small.
-        let damping = Matrix6::identity() * (ne.h.trace() * 1e-4 + 1e-9);
-        covariance = (ne.h + damping)
-            .try_inverse()
-            .map(|inv| inv * (scale * scale));
-        let Some(step) = ne.solve_damped(ne.h.trace() * 1e-4 + 1e-9) else {
+        let lambda = ne.h.trace() * 1e-4 + 1e-9;
+        system = Some((ne, lambda, scale));
+        let Some(step) = ne.solve_damped(lambda) else {
             break;
         };
         theta *= exp_se3(&step);
@@ -165,6 +163,12 @@ pub fn projective_icp(
             break;
         }
     }
+    // The last step's covariance (twist (ω, τ)).
+    let covariance = system.and_then(|(ne, lambda, scale)| {
+        (ne.h + Matrix6::identity() * lambda)
+            .try_inverse()
+            .map(|inv| inv * (scale * scale))
+    });
     // How far the correction moves the points.
     let live = theta.inverse();
     let mut sum = 0.0;

@@ -18,6 +18,7 @@ pub mod scene;
 pub mod service;
 pub mod settings;
 pub mod status;
+pub mod still;
 pub mod systemd;
 
 pub use check::Checker;

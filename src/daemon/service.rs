@@ -25,6 +25,7 @@ use crate::daemon::scene::SceneChecker;
 use crate::daemon::settings::{DaemonConfig, Policy};
 use crate::daemon::status::CameraStatus;
 use crate::daemon::status::{DaemonState, Shared, Status};
+use crate::daemon::still::held_still;
 use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs;
@@ -58,10 +59,6 @@ enum Step {
     NoFrame,
     /// A stop cut the step short.
     Stopped,
-}
-
-fn at_rest(js: &JointState, v: f64) -> bool {
-    js.velocity.is_empty() || js.velocity.iter().all(|x| x.abs() <= v)
 }
 
 /// A wedged main loop stops the watchdog pings after this long without progress (a session's
@@ -544,12 +541,6 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             self.adopt(r).await;
         }
         let js = self.cell.robot.joint_states().borrow().clone();
-        let resting = at_rest(&js, self.c.session.settle_velocity);
-        self.idle_since = match (resting, self.idle_since) {
-            (true, None) => Some(Instant::now()),
-            (true, s) => s,
-            (false, _) => None,
-        };
         let before = self.shared.get().state;
         let wait = Duration::from_secs_f64(self.c.topics.cell.frame_timeout + 1.0);
         // Every camera's frame at once; a further camera silent at the last step is given
@@ -606,6 +597,16 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             self.shared.set(state, message);
         }
         let more = self.more_frames(more);
+        let after = self.cell.robot.joint_states().borrow().clone();
+        let stamps: Vec<Time> = std::iter::once(frame.stamp)
+            .chain(more.iter().flatten().map(|f| f.stamp))
+            .collect();
+        let resting = held_still(&js, &after, &stamps, self.c.session.settle_velocity);
+        self.idle_since = match (resting, self.idle_since) {
+            (true, None) => Some(Instant::now()),
+            (true, s) => s,
+            (false, _) => None,
+        };
         if let (true, Some(q)) = (resting, self.joint_values(&js)) {
             self.check(&frame, &js, &q)?;
             for (k, f) in more.iter().enumerate() {
@@ -791,13 +792,11 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         for (f, m) in self.further.iter_mut().zip(more.iter().flatten()) {
             f.passive.push(capture_of(index, m, js));
         }
+        let n = self.passive.captures.len();
+        self.shared.edit(|s| s.rest_poses = n);
         self.shared.set(
             DaemonState::Collecting,
-            format!(
-                "{} of {} rest poses",
-                self.passive.captures.len(),
-                d.passive_poses
-            ),
+            format!("{n} of {} rest poses", d.passive_poses),
         );
     }
 
@@ -898,6 +897,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         };
         self.passive.captures.clear();
         self.further.iter_mut().for_each(|f| f.passive.clear());
+        self.shared.edit(|s| s.rest_poses = 0);
         match result {
             Ok((r, more)) => {
                 let why = match &r {

@@ -80,6 +80,10 @@ pub struct Status {
     /// Recalibration requests accepted (over `[daemon.operators]`).
     pub requests: usize,
     pub recalibrations: usize,
+    /// Motion forbidden: the rest poses kept so far towards the owed recalibration (0 once
+    /// it ran or while none is owed).
+    #[serde(default)]
+    pub rest_poses: usize,
     pub stamp: f64,
 }
 
@@ -183,6 +187,7 @@ impl Status {
             ("detections", self.detections),
             ("requests", self.requests),
             ("recalibrations", self.recalibrations),
+            ("rest_poses", self.rest_poses),
         ] {
             values.push((k.into(), n.to_string()));
         }

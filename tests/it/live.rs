@@ -817,6 +817,7 @@ pub(crate) async fn own_work(
         .unwrap();
     robot.wait_for_state(Duration::from_secs(5)).await.unwrap();
     let mut rng = Rng::new(seed);
+    let mut kept = rest_poses(log);
     for _ in 0..rests {
         if log.lock().unwrap().iter().any(|(_, s)| done(s)) {
             return;
@@ -836,8 +837,24 @@ pub(crate) async fn own_work(
             .await
             .unwrap();
         assert_eq!(out, drivers::MoveOutcome::Reached);
-        tokio::time::sleep(Duration::from_secs(3)).await;
+        // The daemon keeps a rest pose once it has seen the arm still there: wait until it
+        // says so (bounded: a pose too close to one kept is not kept), so that which poses it
+        // keeps does not hang on how loaded the machine is.
+        let end = Instant::now() + Duration::from_secs(20);
+        while Instant::now() < end {
+            let now = log.lock().unwrap().last().map(|(_, s)| s.clone());
+            if now.is_some_and(|s| done(&s) || s.rest_poses != kept) {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        kept = rest_poses(log);
     }
+}
+
+/// The rest poses the daemon last said it kept.
+fn rest_poses(log: &Log) -> usize {
+    log.lock().unwrap().last().map_or(0, |(_, s)| s.rest_poses)
 }
 
 /// Every status the daemon announced, as `state: message`.

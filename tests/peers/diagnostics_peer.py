@@ -78,7 +78,7 @@ def check_values(values, failures):
                 failures.append(f"{key}: `{text}` is not `<matched> of <in view>`")
             elif int(m.group(1)) > int(m.group(2)):
                 failures.append(f"{key}: `{text}` matches more than it sees")
-        if key in ("detections", "requests", "recalibrations") and not text.isdigit():
+        if key in ("detections", "requests", "recalibrations", "rest_poses") and not text.isdigit():
             failures.append(f"{key}: `{text}` is not a count")
 
 

@@ -30,7 +30,7 @@ use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs;
 use crate::pipeline::camera_pair::check;
-use crate::pipeline::decode::decode;
+use crate::pipeline::decode::{decode, DecodedFrame};
 use crate::pipeline::eye_in_hand::{calibrate_eye_in_hand, mount_link};
 use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
 use crate::plan::{PlanConfig, Planner};
@@ -954,17 +954,18 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
 
     /// Motion forbidden: each further camera calibrated from its frames at the rest poses
     /// collected, which it hands over, and checked against the first camera (its new result
-    /// `first`) on both frames at the first of those poses.
+    /// `first`) on both cameras' frames at every one of those poses.
     fn passive_further(&mut self, first: &nalgebra::Isometry3<f64>) -> Vec<MoreOutcome> {
         let (c, model, seed) = (self.c, self.model, self.seed);
-        // Every camera's frame is kept at each rest pose: both frames at the first are the
-        // pair check's (the first camera's decoded once for all; one that does not decode
-        // leaves no pair check, and its calibration says why).
-        let first_frame = self
+        // Every camera's frame is kept at each rest pose, in the same order: the first
+        // camera's decoded once for all (a pose where one camera's frame does not decode is
+        // left out of the pair check; the calibrations say why).
+        let first_frames: Vec<Option<DecodedFrame>> = self
             .passive
             .captures
-            .first()
-            .and_then(|c| decode(c, "the first camera's rest pose").ok());
+            .iter()
+            .map(|c| decode(c, "the first camera's rest pose").ok())
+            .collect();
         self.further
             .iter_mut()
             .map(|f| {
@@ -976,12 +977,19 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 let result =
                     calibrate_recording(&c.pipeline, model, &recording, None, seed, Stages::new())
                         .map_err(|e| e.to_string());
-                let pair = match (&result, &first_frame, recording.captures.first()) {
-                    (Ok(r), Some(a), Some(b)) => decode(b, "its rest pose")
-                        .ok()
-                        .and_then(|b| check((a, first), (&b, &r.transform()))),
-                    _ => None,
-                };
+                let pair = result.as_ref().ok().and_then(|r| {
+                    let these: Vec<Option<DecodedFrame>> = recording
+                        .captures
+                        .iter()
+                        .map(|b| decode(b, "its rest pose").ok())
+                        .collect();
+                    let frames: Vec<(&DecodedFrame, &DecodedFrame)> = first_frames
+                        .iter()
+                        .zip(&these)
+                        .filter_map(|(a, b)| a.as_ref().zip(b.as_ref()))
+                        .collect();
+                    check(&frames, first, &r.transform())
+                });
                 if let Some(p) = &pair {
                     tracing::info!("camera `{}` against the first: {}", f.name, p.summary());
                 }

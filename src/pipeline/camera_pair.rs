@@ -4,7 +4,9 @@
 //! land on the first's. The overlap's robust scale at the two results says how well they
 //! agree, and a direct point-to-plane registration of the views (`register::pairwise`, started
 //! from the two results) says by how much the scene would move the camera-to-camera transform,
-//! where the shared surface determines it.
+//! where the shared surface determines it. Both cameras' frames at every robot configuration of
+//! the session enter together (the relative pose is the same at each; the robot seen at
+//! several configurations determines it where one view of the floor would not).
 
 use nalgebra::Isometry3;
 use serde::Serialize;
@@ -13,7 +15,7 @@ use crate::pipeline::decode::DecodedFrame;
 use crate::pipeline::eye_in_hand::view_points;
 use crate::register::kdtree::KdTree;
 use crate::register::multiview::{voxel_surface, Surface};
-use crate::register::pairwise::{normal_equations, register_pair, PairParams};
+use crate::register::pairwise::{normal_equations_of, register_pairs, PairParams, ViewPair};
 
 /// Cubes the views are thinned to (m): the first camera's surface, the second's points.
 const TARGET_VOXEL: f64 = 0.01;
@@ -22,6 +24,11 @@ const SOURCE_VOXEL: f64 = 0.015;
 const MAX_DISTANCE: f64 = 0.03;
 /// The robust scale of the distances at the two results never goes below this (m).
 const SIGMA_FLOOR: f64 = 1e-4;
+/// Matchings of the direct registration. Its robust scale settles within a few (a result
+/// 15 mm / 1 deg off: 8.0 -> 4.42 mm after 4, 4.38 after 30); after that it only creeps along
+/// what the shared surface leaves loose (steps of 1e-4..5e-4, the overlap growing at its
+/// edge), at about 8 ms a matching per configuration of 1280x720 D435 frames.
+const ITERATIONS: usize = 10;
 /// Below this many matched points the views do not overlap.
 const MIN_MATCHES: usize = 200;
 /// Smallest over largest eigenvalue of the overlap's normal equations below which the shared
@@ -47,6 +54,8 @@ pub struct PairCheck {
     pub scene_moves_mm: Option<f64>,
     pub scene_moves_deg: Option<f64>,
     pub scene_sigma_mm: Option<f64>,
+    /// Robot configurations whose two frames entered (with a surface each).
+    pub configurations: usize,
 }
 
 impl PairCheck {
@@ -75,57 +84,93 @@ fn surface(f: &DecodedFrame, voxel: f64) -> Surface {
     voxel_surface(&p, &n, voxel)
 }
 
-/// The further camera (`this`: its frame at a pose and its result T_base_camera) against the
-/// first (`first`, at the same pose); `None` when the views do not overlap.
-pub fn check(
-    first: (&DecodedFrame, &Isometry3<f64>),
-    this: (&DecodedFrame, &Isometry3<f64>),
-) -> Option<PairCheck> {
-    let target = surface(first.0, TARGET_VOXEL);
-    let source = surface(this.0, SOURCE_VOXEL).0;
-    if target.0.len() < 6 || source.is_empty() {
-        return None;
+/// Both cameras' surfaces at each robot configuration: the first camera's points with
+/// normals and their tree, the further camera's points.
+pub struct PairViews {
+    pairs: Vec<(Vec<nalgebra::Point3<f64>>, Surface, KdTree)>,
+}
+
+impl PairViews {
+    /// `frames`: the first camera's and the further camera's frame at each configuration (a
+    /// configuration where either shows no surface is left out).
+    pub fn new(frames: &[(&DecodedFrame, &DecodedFrame)]) -> Self {
+        let pairs = frames
+            .iter()
+            .filter_map(|(first, this)| {
+                let target = surface(first, TARGET_VOXEL);
+                let source = surface(this, SOURCE_VOXEL).0;
+                if target.0.len() < 6 || source.is_empty() {
+                    return None;
+                }
+                let tree = KdTree::new(&target.0);
+                Some((source, target, tree))
+            })
+            .collect();
+        Self { pairs }
     }
-    let tree = KdTree::new(&target.0);
-    let b0 = first.1.inverse() * this.1;
-    let (n, sigma, ne) = normal_equations(&source, &target, &tree, &b0, MAX_DISTANCE, SIGMA_FLOOR);
-    if n < MIN_MATCHES {
-        return None;
-    }
-    let cond = ne.conditioning();
-    let fit = register_pair(
-        &source,
-        &target,
-        &tree,
-        &b0,
-        &PairParams {
-            max_distance: MAX_DISTANCE,
-            ..Default::default()
-        },
-    );
-    let m = b0.to_homogeneous();
-    let mut t = [[0.0; 4]; 4];
-    for (r, row) in t.iter_mut().enumerate() {
-        for (c, v) in row.iter_mut().enumerate() {
-            *v = m[(r, c)];
+
+    /// The further camera's result `this` (T_base_camera) against the first's `first`, on
+    /// every configuration's two frames at once; `None` when the views do not overlap.
+    pub fn check(&self, first: &Isometry3<f64>, this: &Isometry3<f64>) -> Option<PairCheck> {
+        let pairs: Vec<ViewPair> = self
+            .pairs
+            .iter()
+            .map(|(s, t, tree)| (s.as_slice(), t, tree))
+            .collect();
+        if pairs.is_empty() {
+            return None;
         }
+        let b0 = first.inverse() * this;
+        let (n, sigma, ne) = normal_equations_of(&pairs, &b0, MAX_DISTANCE, SIGMA_FLOOR);
+        if n < MIN_MATCHES {
+            return None;
+        }
+        let cond = ne.conditioning();
+        let fit = register_pairs(
+            &pairs,
+            &b0,
+            &PairParams {
+                max_distance: MAX_DISTANCE,
+                max_iterations: ITERATIONS,
+                ..Default::default()
+            },
+        );
+        let m = b0.to_homogeneous();
+        let mut t = [[0.0; 4]; 4];
+        for (r, row) in t.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = m[(r, c)];
+            }
+        }
+        let moved = fit.map(|f| {
+            let d = b0.inverse() * f.b;
+            (
+                d.translation.vector.norm() * 1e3,
+                d.rotation.angle().to_degrees(),
+                f.sigma * 1e3,
+            )
+        });
+        let points: usize = pairs.iter().map(|(s, _, _)| s.len()).sum();
+        Some(PairCheck {
+            t_first_this: t,
+            overlap: n as f64 / points as f64,
+            sigma_mm: sigma * 1e3,
+            conditioning: cond,
+            determined: cond >= MIN_PAIR_CONDITIONING,
+            scene_moves_mm: moved.map(|m| m.0),
+            scene_moves_deg: moved.map(|m| m.1),
+            scene_sigma_mm: moved.map(|m| m.2),
+            configurations: pairs.len(),
+        })
     }
-    let moved = fit.map(|f| {
-        let d = b0.inverse() * f.b;
-        (
-            d.translation.vector.norm() * 1e3,
-            d.rotation.angle().to_degrees(),
-            f.sigma * 1e3,
-        )
-    });
-    Some(PairCheck {
-        t_first_this: t,
-        overlap: n as f64 / source.len() as f64,
-        sigma_mm: sigma * 1e3,
-        conditioning: cond,
-        determined: cond >= MIN_PAIR_CONDITIONING,
-        scene_moves_mm: moved.map(|m| m.0),
-        scene_moves_deg: moved.map(|m| m.1),
-        scene_sigma_mm: moved.map(|m| m.2),
-    })
+}
+
+/// The further camera's result `this` against the first's, on both cameras' frames at each
+/// configuration of `frames` (as `PairViews`); `None` when the views do not overlap.
+pub fn check(
+    frames: &[(&DecodedFrame, &DecodedFrame)],
+    first: &Isometry3<f64>,
+    this: &Isometry3<f64>,
+) -> Option<PairCheck> {
+    PairViews::new(frames).check(first, this)
 }

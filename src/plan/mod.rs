@@ -234,6 +234,14 @@ pub struct Planner<'a> {
 /// base frame it was taken from.
 pub type Posed<'f> = (&'f DepthMap, &'f Intrinsics, &'f [f64], Isometry3<f64>);
 
+/// A camera the next pose is chosen for: where it is (as estimated so far) and the
+/// information its views have gathered.
+#[derive(Clone, Copy)]
+pub struct Aim<'a> {
+    pub view: &'a View,
+    pub info: &'a DMatrix<f64>,
+}
+
 /// A picked pose with the information it adds.
 #[derive(Clone, Debug)]
 pub struct Pick {
@@ -592,20 +600,20 @@ impl<'a> Planner<'a> {
     }
 
     /// The next pose from `from`: every candidate passes limits, collisions, its path and, with
-    /// a camera pose, the visibility test; without one it stays within `near` of `start`. The
-    /// best adds the most information to `info` (with a view) or lies farthest from `visited`
-    /// (without). None when no candidate passes.
-    #[allow(clippy::too_many_arguments)]
+    /// a camera pose, the visibility test of the first camera of `aims`; without one it stays
+    /// within `near` of `start`. The best adds the most information (with views: the sum over
+    /// `aims` of each camera's log det, so a pose several cameras see well is preferred) or
+    /// lies farthest from `visited` (without). None when no candidate passes.
     pub fn next(
         &self,
         from: &[f64],
         start: &[f64],
-        view: Option<&View>,
-        info: &DMatrix<f64>,
+        aims: &[Aim],
         visited: &[Vec<f64>],
         rng: &mut Rng,
         stats: &mut Stats,
     ) -> Option<Pick> {
+        let view = aims.first().map(|a| a.view);
         let mut best: Option<(f64, Pick)> = None;
         let model = self.plan_model();
         let reference = self.scene_reference(from);
@@ -630,9 +638,16 @@ impl<'a> Planner<'a> {
                         stats.reject(&Reject::Unseen);
                         continue;
                     }
-                    let gathered = info + &s.information;
+                    let gathered = aims[0].info + &s.information;
+                    let further: f64 = aims[1..]
+                        .iter()
+                        .map(|a| {
+                            let seen = self.view(&q, a.view);
+                            pose_log_det(&(a.info + &seen.information), model.as_ref())
+                        })
+                        .sum();
                     (
-                        pose_log_det(&gathered, model.as_ref()),
+                        pose_log_det(&gathered, model.as_ref()) + further,
                         s.information,
                         s.fraction,
                     )

@@ -46,6 +46,14 @@ pub struct PairFit {
     pub overlap: f64,
 }
 
+/// One pair of views of a joint registration: view j's points, view k's points with normals
+/// and its tree. Several pairs share one B where each pair's two views were taken with the
+/// same relative pose (two fixed cameras at several robot configurations).
+pub type ViewPair<'a> = (&'a [Point3<f64>], &'a Surface, &'a KdTree);
+
+/// Each pair's matches: a source point and the index of its nearest target point.
+type Matches = Vec<Vec<(Point3<f64>, usize)>>;
+
 /// `source` mapped by `b` and matched to the nearest point of `target` within
 /// `max_distance`: how many matched, the robust (MAD, at least `sigma_floor`) scale of their
 /// point-to-plane residuals, and their Huber-weighted normal equations in B.
@@ -57,9 +65,21 @@ pub fn normal_equations(
     max_distance: f64,
     sigma_floor: f64,
 ) -> (usize, f64, NormalEquations) {
-    let matches = matched(source, tree, b, max_distance, &mut Vec::new());
-    let (sigma, ne) = on_matches(&matches, target, b, sigma_floor);
-    (matches.len(), sigma, ne)
+    normal_equations_of(&[(source, target, tree)], b, max_distance, sigma_floor)
+}
+
+/// As `normal_equations`, over every pair of `pairs` at one B: one robust scale over all
+/// their residuals, one sum of normal equations.
+pub fn normal_equations_of(
+    pairs: &[ViewPair],
+    b: &Isometry3<f64>,
+    max_distance: f64,
+    sigma_floor: f64,
+) -> (usize, f64, NormalEquations) {
+    let mut hints = vec![Vec::new(); pairs.len()];
+    let matches = matched_all(pairs, b, max_distance, &mut hints);
+    let (sigma, ne) = on_matches(pairs, &matches, b, sigma_floor);
+    (matches.iter().map(Vec::len).sum(), sigma, ne)
 }
 
 /// Each point of `source` that `b` maps within `max_distance` of a target point, with the
@@ -85,21 +105,44 @@ fn matched(
         .collect()
 }
 
-/// The robust scale and Huber-weighted normal equations of fixed matches at `b`.
+/// `matched` for each pair (with its own hints).
+fn matched_all(
+    pairs: &[ViewPair],
+    b: &Isometry3<f64>,
+    max_distance: f64,
+    hints: &mut [Vec<u32>],
+) -> Matches {
+    pairs
+        .iter()
+        .zip(hints.iter_mut())
+        .map(|((source, _, tree), h)| matched(source, tree, b, max_distance, h))
+        .collect()
+}
+
+/// The robust scale and Huber-weighted normal equations of fixed matches at `b`, each pair's
+/// matches against its own target: one scale over all residuals.
 fn on_matches(
-    matches: &[(Point3<f64>, usize)],
-    target: &Surface,
+    pairs: &[ViewPair],
+    matches: &Matches,
     b: &Isometry3<f64>,
     sigma_floor: f64,
 ) -> (f64, NormalEquations) {
-    let r: Vec<f64> = matches
+    let r: Vec<f64> = pairs
         .iter()
-        .map(|(o, i)| residual(b, o, &target.0[*i], &target.1[*i]))
+        .zip(matches)
+        .flat_map(|((_, target, _), m)| {
+            m.iter()
+                .map(|(o, i)| residual(b, o, &target.0[*i], &target.1[*i]))
+        })
         .collect();
     let sigma = mad_sigma(&r, sigma_floor);
     let mut ne = NormalEquations::default();
-    for ((o, i), &ri) in matches.iter().zip(&r) {
-        let a = jacobian_row(&b.rotation, o, &target.1[*i]);
+    let rows = pairs
+        .iter()
+        .zip(matches)
+        .flat_map(|((_, target, _), m)| m.iter().map(move |(o, i)| (o, &target.1[*i])));
+    for ((o, n), &ri) in rows.zip(&r) {
+        let a = jacobian_row(&b.rotation, o, n);
         ne.add(&a, ri, huber_weight(ri, HUBER_K * sigma));
     }
     (sigma, ne)
@@ -114,22 +157,29 @@ pub fn register_pair(
     b0: &Isometry3<f64>,
     p: &PairParams,
 ) -> Option<PairFit> {
+    register_pairs(&[(source, target, tree)], b0, p)
+}
+
+/// B registering every pair of `pairs` at once (one B shared by all) from `b0`, or `None`
+/// when nothing overlaps within `max_distance`. `overlap` is over all pairs' points.
+pub fn register_pairs(pairs: &[ViewPair], b0: &Isometry3<f64>, p: &PairParams) -> Option<PairFit> {
     let mut b = *b0;
     let mut last = None;
     // The matchings of the last two steps: a step that comes back to the one before the last
     // has entered a two-step cycle (the step alternates between two matchings and never
     // shrinks): it stops there.
-    let mut before: [Vec<(Point3<f64>, usize)>; 2] = Default::default();
-    let mut hints = Vec::new();
+    let mut before: [Matches; 2] = Default::default();
+    let mut hints = vec![Vec::new(); pairs.len()];
     for it in 1..=p.max_iterations.max(1) {
-        let matches = matched(source, tree, &b, p.max_distance, &mut hints);
-        if matches.len() < 6 {
+        let matches = matched_all(pairs, &b, p.max_distance, &mut hints);
+        let n: usize = matches.iter().map(Vec::len).sum();
+        if n < 6 {
             return None;
         }
-        let (sigma, ne) = on_matches(&matches, target, &b, p.sigma_floor);
+        let (sigma, ne) = on_matches(pairs, &matches, &b, p.sigma_floor);
         let delta = ne.solve()?;
         b *= exp_se3(&delta);
-        last = Some((it, sigma, matches.len()));
+        last = Some((it, sigma, n));
         let cycle = matches == before[0] && matches != before[1];
         if delta.norm() < p.tolerance || cycle {
             break;
@@ -137,11 +187,12 @@ pub fn register_pair(
         before = [std::mem::take(&mut before[1]), matches];
     }
     let (iterations, sigma, n) = last?;
+    let points: usize = pairs.iter().map(|(s, _, _)| s.len()).sum();
     Some(PairFit {
         b,
         iterations,
         sigma,
-        overlap: n as f64 / source.len().max(1) as f64,
+        overlap: n as f64 / points.max(1) as f64,
     })
 }
 

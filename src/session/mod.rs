@@ -14,7 +14,7 @@ pub mod settings;
 use std::time::Duration;
 
 use drivers::{Camera, Capture, MoveOutcome, Recording, Robot, Tolerances};
-use nalgebra::Isometry3;
+use nalgebra::{DMatrix, Isometry3};
 use tokio::sync::watch;
 use tokio::time::Instant;
 
@@ -25,7 +25,7 @@ use crate::camera::Intrinsics;
 use crate::error::HydraError;
 use crate::pipeline::{calibrate, DecodedFrame, Inputs, Settings, Stages};
 use crate::plan::view::View;
-use crate::plan::{PlanModel, Planner, Stats, Way};
+use crate::plan::{Aim, PlanModel, Planner, Stats, Way};
 use crate::report::CalibrationResult;
 use crate::rng::{stream, Rng};
 use crate::robot::RobotModel;
@@ -426,7 +426,6 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             .priors(&self.model.robot)
             .map_err(crate::pipeline::InputError::Model)?;
         self.planner.set_model(None);
-        let mut info = self.planner.no_information();
         while got.rec.captures.len() < s.max_poses {
             if self.stop_requested() {
                 let stop = Stop::of(self.robot.stop().await);
@@ -441,18 +440,36 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                     t_base_camera: t,
                     camera: camera.clone(),
                 });
-            if let Some(v) = &view {
-                info = self.planner.information(&visited, v);
-            }
-            let Some(pick) = self.planner.next(
-                &here,
-                &start,
-                view.as_ref(),
-                &info,
-                &visited,
-                &mut rng,
-                &mut stats,
-            ) else {
+            // With the first camera's view, each further camera whose estimate the gates would
+            // pass is aimed for too (its information counts in the choice).
+            let views: Vec<View> = match view {
+                None => Vec::new(),
+                Some(v) => std::iter::once(v)
+                    .chain(more_estimates.iter().zip(&more_got).filter_map(|(e, g)| {
+                        let e = e.as_ref().filter(|e| {
+                            s.gates.stddev_gate(&e.stddev_mm, &e.stddev_deg).is_none()
+                        })?;
+                        Some(View {
+                            t_base_camera: e.transform(),
+                            camera: g.frames.first()?.intrinsics.clone(),
+                        })
+                    }))
+                    .collect(),
+            };
+            let infos: Vec<DMatrix<f64>> = views
+                .iter()
+                .map(|v| self.planner.information(&visited, v))
+                .collect();
+            let aims: Vec<Aim> = views
+                .iter()
+                .zip(&infos)
+                .map(|(view, info)| Aim { view, info })
+                .collect();
+            let near = views.is_empty().then_some(start.as_slice());
+            let Some(pick) = self
+                .planner
+                .next(&here, &start, &aims, &visited, &mut rng, &mut stats)
+            else {
                 if got.rec.captures.len() >= 3 {
                     progress("no further safe pose found");
                     break;
@@ -463,7 +480,6 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                 ))
                 .into());
             };
-            let near = view.is_none().then_some(start.as_slice());
             travel += self
                 .safe_move(&names, &pick.q, near, Way::New, &mut stats)
                 .await?;
@@ -525,7 +541,24 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                             )));
                         }
                         estimate = Some(r);
-                        if goal && n >= s.min_poses {
+                        // Every camera at its goal: a further camera without an estimate, or
+                        // short of it, keeps the session going.
+                        let short: Vec<&str> = more_estimates
+                            .iter()
+                            .zip(self.more_cameras)
+                            .filter(|(e, _)| {
+                                !e.as_ref()
+                                    .is_some_and(|e| s.goal_met(&e.stddev_mm, &e.stddev_deg))
+                            })
+                            .map(|(_, (name, _))| name.as_str())
+                            .collect();
+                        if goal && !short.is_empty() {
+                            progress(&format!(
+                                "the first camera is at its stddev goal; not yet: camera `{}`",
+                                short.join("`, `")
+                            ));
+                        }
+                        if goal && short.is_empty() && n >= s.min_poses {
                             stopped_early = n < s.max_poses;
                             break;
                         }
@@ -553,11 +586,10 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                     .calibrate(&self.pipeline, self.model, self.seed)
                     .map_err(|e| e.to_string()),
             };
+            // Both cameras' frames at every configuration (captured together).
+            let frames: Vec<_> = got.frames.iter().zip(&g.frames).collect();
             let pair = r.as_ref().ok().and_then(|r2| {
-                crate::pipeline::camera_pair::check(
-                    (&got.frames[0], &result.transform()),
-                    (&g.frames[0], &r2.transform()),
-                )
+                crate::pipeline::camera_pair::check(&frames, &result.transform(), &r2.transform())
             });
             if let Some(p) = &pair {
                 progress(&format!(

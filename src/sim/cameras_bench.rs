@@ -5,8 +5,8 @@
 //! as a real session has), and calibrations of each camera from the same random subsets of N:
 //! each camera's error against its truth, whether its stddev covers it (3 sigma, six axes),
 //! the camera-to-camera transform of the two results against the truth's, and the pair
-//! check of `hydra calibrate` (how far registering the two views directly moves it; whether
-//! its gate would refuse).
+//! check of `hydra calibrate` on both cameras' frames at the subset's configurations (how far
+//! registering the views directly moves it; whether its gate would refuse).
 
 use std::time::Instant;
 
@@ -14,7 +14,7 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 
 use crate::error::HydraError;
-use crate::pipeline::camera_pair::check;
+use crate::pipeline::camera_pair::PairViews;
 use crate::pipeline::configurations::masked_configurations_with_depth;
 use crate::pipeline::DecodedFrame;
 use crate::register::{register_with, Configuration, Registration};
@@ -258,11 +258,14 @@ pub fn run(
                     let est = r1.transform.inverse() * rk.transform;
                     let truth = truths[0].inverse() * truths[k];
                     pair_errors.push(Some(errors(&est, &truth)));
-                    let at = subset[0];
-                    let p = check(
-                        (&per_camera[0][at].1, &r1.transform),
-                        (&per_camera[k][at].1, &rk.transform),
-                    );
+                    // Both cameras' frames at every configuration of the subset, as
+                    // `hydra calibrate` checks them.
+                    let frames: Vec<(&DecodedFrame, &DecodedFrame)> = subset
+                        .iter()
+                        .map(|&i| (&per_camera[0][i].1, &per_camera[k][i].1))
+                        .collect();
+                    let views = PairViews::new(&frames);
+                    let p = views.check(&r1.transform, &rk.transform);
                     pair_moves.push(
                         p.as_ref()
                             .and_then(|p| p.scene_moves_mm.zip(p.scene_moves_deg)),
@@ -270,10 +273,7 @@ pub fn run(
                     pair_refused.push(p.as_ref().and_then(|p| gates.check_pair(p)).is_some());
                     pair_sigma.push(sigmas(p.as_ref()));
                     let off = planted(&mut rng) * rk.transform;
-                    let w = check(
-                        (&per_camera[0][at].1, &r1.transform),
-                        (&per_camera[k][at].1, &off),
-                    );
+                    let w = views.check(&r1.transform, &off);
                     planted_refused.push(w.as_ref().and_then(|p| gates.check_pair(p)).is_some());
                     planted_moves.push(
                         w.as_ref()

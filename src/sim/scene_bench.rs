@@ -16,7 +16,7 @@ use crate::error::HydraError;
 use crate::pipeline::{calibrate_recording, decode_all, Settings, Stages};
 use crate::plan::collision::{pose, CollisionModel, EnvBox};
 use crate::plan::view::View;
-use crate::plan::{PlanConfig, Planner, Stats, Way};
+use crate::plan::{Aim, PlanConfig, Planner, Stats, Way};
 use crate::rng::Rng;
 use crate::robot::RobotModel;
 use crate::sim::cell::{random_configuration, Cell, SimConfig, T0};
@@ -283,15 +283,9 @@ pub fn run(
             let info = view.as_ref().map_or(planner.no_information(), |v| {
                 planner.information(&visited, v)
             });
-            let Some(pick) = planner.next(
-                &here,
-                &start,
-                view.as_ref(),
-                &info,
-                &visited,
-                &mut rng,
-                &mut stats,
-            ) else {
+            let aims: Vec<Aim> = view.iter().map(|view| Aim { view, info: &info }).collect();
+            let Some(pick) = planner.next(&here, &start, &aims, &visited, &mut rng, &mut stats)
+            else {
                 break;
             };
             run.count(view.is_some(), touches(&here, &pick.q));

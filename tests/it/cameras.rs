@@ -178,7 +178,7 @@ fn the_pair_check_catches_a_camera_off_by_20_mm() {
     let f1 = decoded(&cell, &q, &cell.t_base_camera);
     let f2 = decoded(&cell, &q, &second);
     let gates = Gates::default();
-    let good = check((&f1, &cell.t_base_camera), (&f2, &second)).expect("overlap");
+    let good = check(&[(&f1, &f2)], &cell.t_base_camera, &second).expect("overlap");
     eprintln!("at the truth: {good:?}");
     assert!(good.determined, "{good:?}");
     assert!(good.scene_moves_mm.unwrap() < 1.0, "{good:?}");
@@ -188,7 +188,7 @@ fn the_pair_check_catches_a_camera_off_by_20_mm() {
             Translation3::new(0.02, 0.0, 0.0),
             UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.5f64.to_radians()),
         );
-    let bad = check((&f1, &cell.t_base_camera), (&f2, &off)).expect("overlap");
+    let bad = check(&[(&f1, &f2)], &cell.t_base_camera, &off).expect("overlap");
     eprintln!("20 mm off: {bad:?}");
     let why = gates.check_pair(&bad).expect("refused");
     assert!(why.contains("disagree"), "{why}");
@@ -203,13 +203,67 @@ fn the_pair_check_catches_a_camera_off_by_20_mm() {
         Translation3::new(0.02, -0.01, 0.0),
         UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 1.5f64.to_radians()),
     ) * second;
-    let flat = check((&g1, &cell.t_base_camera), (&g2, &along)).expect("overlap");
+    let flat = check(&[(&g1, &g2)], &cell.t_base_camera, &along).expect("overlap");
     eprintln!("floor only, moved along it: {flat:?}");
     assert!(!flat.determined, "{flat:?}");
     assert!(gates.check_pair(&flat).is_none(), "{flat:?}");
-    let tilted = check((&g1, &cell.t_base_camera), (&g2, &off)).expect("overlap");
+    let tilted = check(&[(&g1, &g2)], &cell.t_base_camera, &off).expect("overlap");
     eprintln!("floor only, tilted: {tilted:?}");
     assert!(gates.check_pair(&tilted).is_some(), "{tilted:?}");
+}
+
+/// The pair check on both cameras' frames at several configurations at once (as `calibrate`
+/// and the daemon check): one relative pose for all; a configuration where one camera shows
+/// nothing is left out; the truth passes and a result 20 mm / 1.5 deg off is refused.
+#[test]
+fn the_pair_check_takes_every_configuration_both_cameras_saw() {
+    let cell = sim_cell("d435", 4);
+    let cfg = sim_config();
+    let second =
+        hydra::sim::cell::draw_more_cameras(&cfg.sim, &cell.t_base_camera, 1, &mut Rng::new(9))[0];
+    let mut rng = Rng::new(5);
+    let frames: Vec<(DecodedFrame, DecodedFrame)> = (0..3)
+        .map(|_| {
+            let q = cell.seen_configuration(0.1, &mut rng);
+            (
+                decoded(&cell, &q, &cell.t_base_camera),
+                decoded(&cell, &q, &second),
+            )
+        })
+        .collect();
+    let nothing = frame_of(
+        &hydra::render::render(&hydra::render::Scene::default(), &second, &cell.camera),
+        &cell,
+    );
+    let mut pairs: Vec<(&DecodedFrame, &DecodedFrame)> =
+        frames.iter().map(|(a, b)| (a, b)).collect();
+    pairs.push((&frames[0].0, &nothing));
+    let gates = Gates::default();
+    let all = check(&pairs, &cell.t_base_camera, &second).expect("overlap");
+    eprintln!("three configurations at the truth: {all:?}");
+    assert_eq!(all.configurations, 3, "{all:?}");
+    assert!(all.determined, "{all:?}");
+    assert!(all.scene_moves_mm.unwrap() < 1.0, "{all:?}");
+    assert!(gates.check_pair(&all).is_none(), "{all:?}");
+    for (k, p) in pairs.iter().take(3).enumerate() {
+        let one = check(&[*p], &cell.t_base_camera, &second).expect("overlap");
+        eprintln!(
+            "configuration {k} alone: moves {:?} mm {:?} deg, conditioning {:.2e} (all: {:.2e})",
+            one.scene_moves_mm, one.scene_moves_deg, one.conditioning, all.conditioning
+        );
+        assert_eq!(one.configurations, 1);
+    }
+    let off = second
+        * Isometry3::from_parts(
+            Translation3::new(0.02, 0.0, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 1.5f64.to_radians()),
+        );
+    let bad = check(&pairs, &cell.t_base_camera, &off).expect("overlap");
+    eprintln!("three configurations, 20 mm off: {bad:?}");
+    assert!(gates.check_pair(&bad).is_some(), "{bad:?}");
+    // Nothing seen by the further camera anywhere: no check.
+    assert!(check(&[(&frames[0].0, &nothing)], &cell.t_base_camera, &second).is_none());
+    assert!(check(&[], &cell.t_base_camera, &second).is_none());
 }
 
 /// Configs that cannot work are refused before anything connects, each naming its key.

@@ -118,15 +118,12 @@ fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
         camera: cell.camera.clone(),
     };
     let mut stats = hydra::plan::Stats::default();
-    let pick = walled.next(
-        &zero,
-        &zero,
-        Some(&view),
-        &nalgebra::DMatrix::zeros(6, 6),
-        &[],
-        &mut Rng::new(1),
-        &mut stats,
-    );
+    let none = nalgebra::DMatrix::zeros(6, 6);
+    let aim = [hydra::plan::Aim {
+        view: &view,
+        info: &none,
+    }];
+    let pick = walled.next(&zero, &zero, &aim, &[], &mut Rng::new(1), &mut stats);
     assert!(pick.is_none(), "picked a pose the camera cannot see");
     assert!(
         stats.rejected.get("poorly seen").copied().unwrap_or(0) > 0,
@@ -135,17 +132,68 @@ fn planner_refuses_limits_collisions_floor_boxes_and_unseen_poses() {
     // Unwalled, the same view picks a pose, and it is seen.
     let mut stats = hydra::plan::Stats::default();
     let pick = planner
-        .next(
-            &zero,
-            &zero,
-            Some(&view),
-            &nalgebra::DMatrix::zeros(6, 6),
-            &[],
-            &mut Rng::new(1),
-            &mut stats,
-        )
+        .next(&zero, &zero, &aim, &[], &mut Rng::new(1), &mut stats)
         .expect("a visible pose");
     assert!(pick.visible >= 0.5);
+    // A second camera aimed for too: the pick maximises the sum of both cameras' log det
+    // over the same candidates (they pass the same checks), so it never gathers less in sum
+    // than the first camera's own pick, nor more for the first camera alone; and in some
+    // draws it picks a pose that tells the second camera more.
+    use hydra::plan::view::{pose_log_det, View};
+    let second = View {
+        t_base_camera: hydra::sim::cell::draw_more_cameras(
+            &sim_config().sim,
+            &cell.t_base_camera,
+            1,
+            &mut Rng::new(4),
+        )[0],
+        camera: cell.camera.clone(),
+    };
+    let start = vec![zero.clone()];
+    let (info1, info2) = (
+        planner.information(&start, &view),
+        planner.information(&start, &second),
+    );
+    let aims = [
+        hydra::plan::Aim {
+            view: &view,
+            info: &info1,
+        },
+        hydra::plan::Aim {
+            view: &second,
+            info: &info2,
+        },
+    ];
+    let gains = |q: &[f64]| {
+        let g = |v: &View, i: &nalgebra::DMatrix<f64>| {
+            pose_log_det(&(i + &planner.view(q, v).information), None)
+        };
+        (g(&view, &info1), g(&second, &info2))
+    };
+    let mut better_for_second = 0;
+    for seed in 0..6 {
+        let pick = |aims: &[hydra::plan::Aim]| {
+            planner
+                .next(
+                    &zero,
+                    &zero,
+                    aims,
+                    &start,
+                    &mut Rng::new(seed),
+                    &mut hydra::plan::Stats::default(),
+                )
+                .expect("a visible pose")
+                .q
+        };
+        let (one, both) = (gains(&pick(&aims[..1])), gains(&pick(&aims)));
+        eprintln!("seed {seed}: first camera's own pick {one:?}, both cameras' {both:?}");
+        assert!(both.0 + both.1 >= one.0 + one.1 - 1e-9, "{one:?} {both:?}");
+        assert!(one.0 >= both.0 - 1e-9, "{one:?} {both:?}");
+        if both.1 > one.1 + 1e-9 {
+            better_for_second += 1;
+        }
+    }
+    assert!(better_for_second > 0, "the second camera never gained");
 }
 
 #[test]
@@ -207,15 +255,7 @@ fn poses_before_an_estimate_stay_within_near_of_the_start_and_inside_the_margin(
     let mut stats = hydra::plan::Stats::default();
     for _ in 0..6 {
         let p = planner
-            .next(
-                &here,
-                &start,
-                None,
-                &nalgebra::DMatrix::zeros(6, 6),
-                &visited,
-                &mut rng,
-                &mut stats,
-            )
+            .next(&here, &start, &[], &visited, &mut rng, &mut stats)
             .expect("a pose near the start");
         planner.check_near(&start, &p.q).unwrap();
         planner.check_pose(&p.q).unwrap();

@@ -65,6 +65,10 @@ enum Step {
 /// longest step is well under a minute).
 const STALLED: Duration = Duration::from_secs(120);
 
+/// How long a step waits for a joint state newer than the frames (longer: the frames stay
+/// unchecked, as when the arm moves).
+const NEWER_STATE_WAIT: Duration = Duration::from_secs(1);
+
 /// The overlay of the checks is published at most this often.
 const OVERLAY_EVERY: Duration = Duration::from_secs(2);
 
@@ -597,7 +601,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             self.shared.set(state, message);
         }
         let more = self.more_frames(more);
-        let after = self.cell.robot.joint_states().borrow().clone();
+        // A joint state newer than the one before the frames says whether the arm stayed
+        // (waited for, bounded, when the driver publishes slower than the camera).
+        let mut rx = self.cell.robot.joint_states();
+        let mut after = rx.borrow_and_update().clone();
+        if after.header.stamp.nanos() <= js.header.stamp.nanos() {
+            let _ = tokio::time::timeout(NEWER_STATE_WAIT, rx.changed()).await;
+            after = rx.borrow().clone();
+        }
         let stamps: Vec<Time> = std::iter::once(frame.stamp)
             .chain(more.iter().flatten().map(|f| f.stamp))
             .collect();
@@ -1053,6 +1064,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         }
         f.owed = false;
         f.recalibrations += 1;
+        // Its last checks were against the result replaced.
+        f.last = (None, None);
         f.monitor.reset();
         f.checker.clear_reference();
         let published = self
@@ -1101,7 +1114,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             }
         };
         self.shared.set_result(path, &r);
-        self.shared.edit(|s| s.recalibrations += 1);
+        // The last checks were against the result replaced: none is shown until one of the
+        // new result (a status saying `calibrated` beside the old result's drift misleads).
+        self.shared.edit(|s| {
+            s.recalibrations += 1;
+            s.last_robot_check = None;
+            s.last_background_check = None;
+            s.checked_at = None;
+        });
         self.current = Some(r);
         self.main_owed = false;
         self.settle();

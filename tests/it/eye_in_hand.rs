@@ -652,7 +652,10 @@ async fn without_motion_a_camera_on_a_link_is_recalibrated_from_the_robots_own_p
     })
     .await;
     // The robot's own work: rest poses turned about joints 7 and 6, each at least 15 deg from
-    // the others; the daemon keeps one frame at each.
+    // the others; the daemon keeps one frame at each (the pose it rested at when it noticed
+    // the move first; each next move once it said it kept the last).
+    let done = |s: &hydra::daemon::Status| s.recalibrations >= 1;
+    let mut kept = super::live::kept_after(&log, 0, done).await;
     for (last, before) in [
         (15.0, 0.0),
         (0.0, 15.0),
@@ -660,16 +663,11 @@ async fn without_motion_a_camera_on_a_link_is_recalibrated_from_the_robots_own_p
         (0.0, -30.0),
         (15.0, 0.0),
     ] {
-        tokio::time::sleep(Duration::from_secs(2)).await;
-        if log
-            .lock()
-            .unwrap()
-            .iter()
-            .any(|(_, s)| s.recalibrations >= 1)
-        {
+        if log.lock().unwrap().iter().any(|(_, s)| done(s)) {
             break;
         }
         turn_wrist(&sim, last, before).await;
+        kept = super::live::kept_after(&log, kept, done).await;
     }
     wait_for(&log, "a recalibration", Duration::from_secs(120), |s| {
         s.recalibrations >= 1

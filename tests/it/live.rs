@@ -877,23 +877,28 @@ pub(crate) async fn own_work(
             .await
             .unwrap();
         assert_eq!(out, drivers::MoveOutcome::Reached);
-        // The daemon keeps a rest pose once it has seen the arm still there: wait until it
-        // says so (bounded: a pose too close to one kept is not kept), so that which poses it
-        // keeps does not hang on how loaded the machine is.
-        let end = Instant::now() + Duration::from_secs(20);
-        while Instant::now() < end {
-            let now = log.lock().unwrap().last().map(|(_, s)| s.clone());
-            if now.is_some_and(|s| done(&s) || s.rest_poses != kept) {
-                break;
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
-        kept = rest_poses(log);
+        kept = kept_after(log, kept, &done).await;
     }
 }
 
+/// The daemon keeps a rest pose once it has seen the arm still there: waits until it says
+/// it kept another than `kept` (bounded: a pose too close to one kept is not kept), or `done`,
+/// so that which poses it keeps does not hang on how loaded the machine is. The rest poses
+/// it then says it kept.
+pub(crate) async fn kept_after(log: &Log, kept: usize, done: impl Fn(&Status) -> bool) -> usize {
+    let end = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < end {
+        let now = log.lock().unwrap().last().map(|(_, s)| s.clone());
+        if now.is_some_and(|s| done(&s) || s.rest_poses != kept) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    rest_poses(log)
+}
+
 /// The rest poses the daemon last said it kept.
-fn rest_poses(log: &Log) -> usize {
+pub(crate) fn rest_poses(log: &Log) -> usize {
     log.lock().unwrap().last().map_or(0, |(_, s)| s.rest_poses)
 }
 

@@ -54,22 +54,10 @@ pub type ViewPair<'a> = (&'a [Point3<f64>], &'a Surface, &'a KdTree);
 /// Each pair's matches: a source point and the index of its nearest target point.
 type Matches = Vec<Vec<(Point3<f64>, usize)>>;
 
-/// `source` mapped by `b` and matched to the nearest point of `target` within
-/// `max_distance`: how many matched, the robust (MAD, at least `sigma_floor`) scale of their
-/// point-to-plane residuals, and their Huber-weighted normal equations in B.
-pub fn normal_equations(
-    source: &[Point3<f64>],
-    target: &Surface,
-    tree: &KdTree,
-    b: &Isometry3<f64>,
-    max_distance: f64,
-    sigma_floor: f64,
-) -> (usize, f64, NormalEquations) {
-    normal_equations_of(&[(source, target, tree)], b, max_distance, sigma_floor)
-}
-
-/// As `normal_equations`, over every pair of `pairs` at one B: one robust scale over all
-/// their residuals, one sum of normal equations.
+/// Every pair of `pairs` mapped by `b`, each source point matched to the nearest point of
+/// its target within `max_distance`: how many matched, the robust (MAD, at least
+/// `sigma_floor`) scale of all their point-to-plane residuals, and the sum of their
+/// Huber-weighted normal equations in B.
 pub fn normal_equations_of(
     pairs: &[ViewPair],
     b: &Isometry3<f64>,

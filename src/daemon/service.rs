@@ -25,7 +25,7 @@ use crate::daemon::scene::SceneChecker;
 use crate::daemon::settings::{DaemonConfig, Policy};
 use crate::daemon::status::CameraStatus;
 use crate::daemon::status::{DaemonState, Shared, Status};
-use crate::daemon::still::held_still;
+use crate::daemon::still::{held_still, Stillness};
 use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs;
@@ -290,6 +290,8 @@ struct Daemon<'a, F: FnMut(&Status)> {
     failures: u32,
     passive: Recording,
     idle_since: Option<Instant>,
+    /// Since when the steps have seen the arm still, and where.
+    still: Stillness,
     /// When the last overlay was published.
     overlay_at: Option<Instant>,
     /// A recalibration that passed the gates but could not be written yet (retried).
@@ -449,6 +451,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 skipped: Vec::new(),
             },
             idle_since: None,
+            still: Stillness::default(),
             overlay_at: None,
             unsaved: None,
             notifier: notifier.clone(),
@@ -612,7 +615,9 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let stamps: Vec<Time> = std::iter::once(frame.stamp)
             .chain(more.iter().flatten().map(|f| f.stamp))
             .collect();
-        let resting = held_still(&js, &after, &stamps, self.c.session.settle_velocity);
+        let since = self.still.since(&js);
+        let resting = held_still(&js, &after, &stamps, since, self.c.session.settle_velocity);
+        self.still.update(resting, since, &js);
         self.idle_since = match (resting, self.idle_since) {
             (true, None) => Some(Instant::now()),
             (true, s) => s,

@@ -79,27 +79,26 @@ impl DenseSystem {
         }
     }
 
-    /// Adds one row (sparse, one entry per index) with residual `b` and weight `w`: the lower
+    /// Adds one row `a` (one entry per parameter) with residual `b` and weight `w`: the upper
     /// triangle of h only (`symmetrize` fills the rest).
     #[inline]
-    pub fn add(&mut self, row: &[(usize, f64)], b: f64, w: f64) {
+    pub fn add(&mut self, a: &[f64], b: f64, w: f64) {
         let n = self.g.len();
         let h = self.h.as_mut_slice();
         let g = self.g.as_mut_slice();
-        for (p, &(i, ai)) in row.iter().enumerate() {
+        for (i, &ai) in a.iter().enumerate() {
             let wa = w * ai;
             g[i] += wa * b;
-            for &(j, aj) in &row[..=p] {
-                // Column-major: (max, min) lies in the lower triangle.
-                let (r, c) = if i >= j { (i, j) } else { (j, i) };
-                h[c * n + r] += wa * aj;
+            // Column-major: column i holds the entries (j, i), j <= i, of the upper triangle.
+            for (hji, &aj) in h[i * n..i * n + i + 1].iter_mut().zip(a) {
+                *hji += wa * aj;
             }
         }
     }
 
-    /// Copies the lower triangle onto the upper one.
+    /// Copies the upper triangle onto the lower one.
     pub fn symmetrize(mut self) -> Self {
-        self.h.fill_upper_triangle_with_lower_triangle();
+        self.h.fill_lower_triangle_with_upper_triangle();
         self
     }
 
@@ -158,14 +157,105 @@ pub fn residuals(
     theta: &Isometry3<f64>,
     x: &Extension,
 ) -> Vec<f64> {
-    configs
-        .iter()
-        .zip(matches)
-        .flat_map(|(c, ms)| {
+    let per: Vec<Vec<f64>> = configs
+        .par_iter()
+        .zip(matches.par_iter())
+        .map(|(c, ms)| {
             ms.iter()
                 .map(|m| extended_residual(theta, m, c.link_screws(m.cluster & 0xffff), x))
+                .collect()
+        })
+        .collect();
+    per.concat()
+}
+
+/// One configuration's matches linearised: each residual and its row (`n` entries each, in
+/// `a`, match after match).
+pub struct Rows {
+    pub b: Vec<f64>,
+    pub a: Vec<f64>,
+    pub n: usize,
+}
+
+impl Rows {
+    /// The Huber-weighted system of these rows (no prior): `DenseSystem::add` of each row,
+    /// in fixed-size blocks when there are at most 16 parameters (the same sums, several
+    /// times faster: the loops have a constant length the compiler unrolls).
+    fn system(&self, kappa: f64) -> DenseSystem {
+        if self.n <= 8 {
+            return self.system_fixed::<8>(kappa);
+        }
+        if self.n <= 16 {
+            return self.system_fixed::<16>(kappa);
+        }
+        let mut sys = DenseSystem::zeros(self.n);
+        for (a, &b) in self.a.chunks_exact(self.n).zip(&self.b) {
+            sys.add(a, b, huber_weight(b, kappa));
+        }
+        sys.symmetrize()
+    }
+
+    fn system_fixed<const N: usize>(&self, kappa: f64) -> DenseSystem {
+        let n = self.n;
+        let mut h = vec![[0.0f64; N]; N];
+        let mut g = [0.0f64; N];
+        let mut a = [0.0f64; N];
+        for (row, &b) in self.a.chunks_exact(n).zip(&self.b) {
+            a[..n].copy_from_slice(row);
+            let w = huber_weight(b, kappa);
+            for (hi, (gi, &ai)) in h.iter_mut().zip(g.iter_mut().zip(&a)) {
+                let wa = w * ai;
+                *gi += wa * b;
+                for (hij, &aj) in hi.iter_mut().zip(&a) {
+                    *hij += wa * aj;
+                }
+            }
+        }
+        // h[i][j] = Σ (w aᵢ) aⱼ: for j <= i, the entry (j, i) `add` sums.
+        let mut sys = DenseSystem::zeros(n);
+        for (i, hi) in h.iter().enumerate().take(n) {
+            sys.g[i] = g[i];
+            for (j, &hij) in hi.iter().enumerate().take(i + 1) {
+                sys.h[(j, i)] = hij;
+            }
+        }
+        sys.symmetrize()
+    }
+}
+
+/// Each configuration's matches linearised at (`theta`, `x`).
+pub fn rows(
+    configs: &[&Configuration],
+    matches: &[Vec<Match>],
+    theta: &Isometry3<f64>,
+    x: &Extension,
+    layout: &Layout,
+) -> Vec<Rows> {
+    let n = layout.len();
+    configs
+        .par_iter()
+        .zip(matches.par_iter())
+        .map(|(c, ms)| {
+            let mut out = Rows {
+                b: Vec::with_capacity(ms.len()),
+                a: Vec::with_capacity(ms.len() * n),
+                n,
+            };
+            let mut row = Vec::with_capacity(n);
+            for m in ms {
+                let screws = c.link_screws(m.cluster & 0xffff);
+                out.b
+                    .push(extended_row(theta, m, screws, x, layout, &mut row));
+                out.a.extend_from_slice(&row);
+            }
+            out
         })
         .collect()
+}
+
+/// The Huber-weighted system of each configuration's rows alone (no prior).
+fn systems_of(rows: &[Rows], kappa: f64) -> Vec<DenseSystem> {
+    rows.par_iter().map(|r| r.system(kappa)).collect()
 }
 
 /// The Huber-weighted system of each configuration's matches alone (no prior).
@@ -177,20 +267,7 @@ pub fn systems(
     layout: &Layout,
     kappa: f64,
 ) -> Vec<DenseSystem> {
-    configs
-        .par_iter()
-        .zip(matches.par_iter())
-        .map(|(c, ms)| {
-            let mut sys = DenseSystem::zeros(layout.len());
-            let mut row = Vec::with_capacity(layout.len());
-            for m in ms {
-                let screws = c.link_screws(m.cluster & 0xffff);
-                let b = extended_row(theta, m, screws, x, layout, &mut row);
-                sys.add(&row, b, huber_weight(b, kappa));
-            }
-            sys.symmetrize()
-        })
-        .collect()
+    systems_of(&rows(configs, matches, theta, x, layout), kappa)
 }
 
 fn total(systems: &[DenseSystem], n: usize) -> DenseSystem {
@@ -268,8 +345,10 @@ pub fn refine(
         let before = values(&layout, &x);
         let theta_before = theta;
         for _ in 0..p.max_inner_iterations {
-            let sigma = mad_sigma(&residuals(configs, &matches, &theta, &x), p.sigma_floor);
-            let sys = systems(configs, &matches, &theta, &x, &layout, p.huber_k * sigma);
+            let rows = rows(configs, &matches, &theta, &x, &layout);
+            let b: Vec<f64> = rows.iter().flat_map(|r| r.b.iter().copied()).collect();
+            let sigma = mad_sigma(&b, p.sigma_floor);
+            let sys = systems_of(&rows, p.huber_k * sigma);
             let mut sys = total(&sys, layout.len());
             let lambda = prior_precision(priors, sigma, prior.rho);
             let gap = values(&layout, &x) - &mean;
@@ -340,7 +419,8 @@ pub fn covariance(
     let layout = priors.layout();
     let n = layout.len();
     let (theta, x) = (&run.theta, &run.x);
-    let per = systems(configs, &run.matches, theta, x, &layout, kappa);
+    let rows = rows(configs, &run.matches, theta, x, &layout);
+    let per = systems_of(&rows, kappa);
     let lambda = DMatrix::from_diagonal(&prior_precision(priors, sigma, prior.rho));
     let h = total(&per, n).h + &lambda;
     let h_inv = h
@@ -349,30 +429,23 @@ pub fn covariance(
         .map(|c| c.inverse())
         .unwrap_or_else(|| DMatrix::from_diagonal_element(n, n, f64::INFINITY));
 
-    let mut clusters: std::collections::BTreeMap<u32, DVector<f64>> = Default::default();
-    let mut row = Vec::with_capacity(n);
-    for (c, ms) in configs.iter().zip(&run.matches) {
-        for m in ms {
-            let b = extended_row(
-                theta,
-                m,
-                c.link_screws(m.cluster & 0xffff),
-                x,
-                &layout,
-                &mut row,
-            );
+    // Each (configuration, link)'s score Σ w b a, in that order.
+    let mut clusters: Vec<DVector<f64>> = Vec::new();
+    for (r, ms) in rows.iter().zip(&run.matches) {
+        let links = ms.iter().map(|m| (m.cluster & 0xffff) as usize + 1).max();
+        let mut scores: Vec<Option<DVector<f64>>> = vec![None; links.unwrap_or(0)];
+        for ((a, &b), m) in r.a.chunks_exact(n).zip(&r.b).zip(ms) {
             let w = huber_weight(b, kappa);
-            let g = clusters
-                .entry(m.cluster)
-                .or_insert_with(|| DVector::zeros(n));
-            for &(k, a) in &row {
-                g[k] += a * w * b;
+            let g = scores[(m.cluster & 0xffff) as usize].get_or_insert_with(|| DVector::zeros(n));
+            for (gk, &ak) in g.iter_mut().zip(a) {
+                *gk += ak * w * b;
             }
         }
+        clusters.extend(scores.into_iter().flatten());
     }
     let count = clusters.len() as f64;
     let mut meat = clusters
-        .values()
+        .iter()
         .fold(DMatrix::zeros(n, n), |acc, s| acc + s * s.transpose())
         * (count / (count - 1.0).max(1.0));
     // The prior as one more independent term: its score ρΛ(x - μ) has variance ρ²σ²Λ.
@@ -405,5 +478,50 @@ pub fn covariance(
             .collect(),
         inflation: (6..n).map(|k| h_inv[(k, k)] * h[(k, k)]).collect(),
         pose_information: pose_block(&h),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rows of `n` entries with some zeros (a joint off the link's chain), residuals beyond
+    /// the Huber corner among them.
+    fn rows_of(n: usize, m: usize) -> Rows {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut a = Vec::with_capacity(n * m);
+        let mut b = Vec::with_capacity(m);
+        for i in 0..m {
+            for k in 0..n {
+                a.push(if (i + k) % 5 == 0 { 0.0 } else { next() });
+            }
+            b.push(next() * 0.01);
+        }
+        Rows { b, a, n }
+    }
+
+    #[test]
+    fn the_blocked_system_is_the_sum_of_its_rows() {
+        // Through the 8- and 16-entry blocks and the general case.
+        for n in [6, 7, 8, 9, 14, 16, 17, 23] {
+            let rows = rows_of(n, 257);
+            let kappa = 0.002;
+            let mut one_by_one = DenseSystem::zeros(n);
+            for (a, &b) in rows.a.chunks_exact(n).zip(&rows.b) {
+                one_by_one.add(a, b, huber_weight(b, kappa));
+            }
+            let one_by_one = one_by_one.symmetrize();
+            let blocked = rows.system(kappa);
+            // The same products summed in the same order: equal, not merely close.
+            assert_eq!(blocked.h, one_by_one.h, "n = {n}");
+            assert_eq!(blocked.g, one_by_one.g, "n = {n}");
+            assert_eq!(blocked.h, blocked.h.transpose(), "n = {n}");
+        }
     }
 }

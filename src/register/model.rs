@@ -160,35 +160,31 @@ pub fn extended_residual(
     residual(theta, &c.o, &c.m, &c.n)
 }
 
-/// The residual and its row a (b(x + δ) ≈ b - aᵀδ) as (parameter index, value) pairs, the six
-/// pose entries first, one entry per index. `row` is cleared and refilled.
+/// The residual and its row a (b(x + δ) ≈ b - aᵀδ), one entry per parameter of `layout` (0
+/// where the match does not depend on it). `row` is cleared and refilled.
 pub fn extended_row(
     theta: &Isometry3<f64>,
     m: &Match,
     screws: &[LinkScrew],
     x: &Extension,
     layout: &Layout,
-    row: &mut Vec<(usize, f64)>,
+    row: &mut Vec<f64>,
 ) -> f64 {
     let c = corrected(m, screws, x);
     let b = residual(theta, &c.o, &c.m, &c.n);
     row.clear();
-    let a = jacobian_row(&theta.rotation, &c.o, &c.n);
-    row.extend((0..6).map(|k| (k, a[k])));
+    row.extend_from_slice(jacobian_row(&theta.rotation, &c.o, &c.n).as_slice());
+    row.resize(layout.len(), 0.0);
     let gap = c.m - theta * c.o;
     for s in screws {
         let Some(k) = layout.joint(s.slot) else {
             continue;
         };
-        let v = -(s.omega.cross(&m.n).dot(&gap) + c.n.dot(&(s.omega.cross(&m.m.coords) + s.v)));
-        // A mimic joint and its master in one chain share a parameter: one entry each.
-        match row.iter_mut().find(|e| e.0 == k) {
-            Some(e) => e.1 += v,
-            None => row.push((k, v)),
-        }
+        // A mimic joint and its master in one chain share a parameter: their terms add.
+        row[k] += -(s.omega.cross(&m.n).dot(&gap) + c.n.dot(&(s.omega.cross(&m.m.coords) + s.v)));
     }
     if let Some(k) = layout.depth_index() {
-        row.push((k, c.n.dot(&(theta.rotation * m.o.coords))));
+        row[k] = c.n.dot(&(theta.rotation * m.o.coords));
     }
     b
 }
@@ -276,7 +272,7 @@ mod tests {
         let b = extended_row(&theta, &m, &screws, &x, &layout, &mut row);
         assert_eq!(row.len(), layout.len());
         assert!((b - extended_residual(&theta, &m, &screws, &x)).abs() < 1e-15);
-        for &(k, a) in &row {
+        for (k, &a) in row.iter().enumerate() {
             let h = 1e-6;
             let fd = (moved(&theta, &m, &screws, &x, &layout, k, h)
                 - moved(&theta, &m, &screws, &x, &layout, k, -h))
@@ -300,6 +296,6 @@ mod tests {
         let mut row = Vec::new();
         extended_row(&theta, &m, &[], &x, &layout, &mut row);
         let a = m.jacobian_row(&theta);
-        assert!(row.iter().all(|&(k, v)| v == a[k]));
+        assert_eq!(row.as_slice(), a.as_slice());
     }
 }

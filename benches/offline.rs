@@ -165,7 +165,7 @@ fn drift(reps: usize) {
             &mut rng,
         )
         .unwrap();
-        let q = cell.seen_configuration(0.2, &mut rng);
+        let q = cell.seen_configuration(0.2, &mut rng).unwrap();
         let truth = cell.t_base_camera;
         let mut checker = Checker::new(150);
         checker

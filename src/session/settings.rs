@@ -42,6 +42,11 @@ pub struct SessionConfig {
     pub gates: gates::Gates,
 }
 
+/// Poses of one session, at most (each is a capture kept in memory and in the bag).
+pub const MAX_POSES: usize = 200;
+/// Depth frames per capture, at most (each is held until their median is taken).
+pub const MAX_FRAMES: usize = 60;
+
 impl Default for SessionConfig {
     fn default() -> Self {
         Self {
@@ -86,6 +91,33 @@ impl SessionConfig {
         }
         if self.max_poses < 3 || self.min_poses > self.max_poses || self.frames == 0 {
             return Err("`session.max_poses` must be >= 3 and >= min_poses; `frames` >= 1".into());
+        }
+        if self.max_poses > MAX_POSES || self.frames > MAX_FRAMES {
+            return Err(format!(
+                "`session.max_poses` ({}) must be at most {MAX_POSES}, `frames` ({}) at most {MAX_FRAMES}",
+                self.max_poses, self.frames
+            ));
+        }
+        let within = |k: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!("`session.{k}` is {v:?}: must be within [{lo}, {hi}]"))
+            }
+        };
+        // At rest means still: a looser bound takes frames of an arm in motion.
+        within("settle_velocity", self.settle_velocity, 1e-6, 0.1)?;
+        within("settle_time", self.settle_time, 0.0, 60.0)?;
+        within("stddev_goal_mm", self.stddev_goal_mm, 0.0, 1000.0)?;
+        within("stddev_goal_deg", self.stddev_goal_deg, 0.0, 90.0)?;
+        // A move that ends this far from its goal has not reached it.
+        within("position_tolerance", self.position_tolerance, 1e-6, 0.1)?;
+        within("goal_time_tolerance", self.goal_time_tolerance, 0.0, 600.0)?;
+        if self.min_free_mb > 100_000_000 {
+            return Err(format!(
+                "`session.min_free_mb` is {}: at most 100000000 (100 TB)",
+                self.min_free_mb
+            ));
         }
         Ok(())
     }

@@ -133,27 +133,112 @@ impl Default for SimConfig {
 }
 
 impl SimConfig {
-    /// The systematic errors stay within what the model and the sensors' datasheets cover.
+    /// Every field bounded before anything is drawn or allocated: sizes a renderer can hold,
+    /// ranges low <= high, probabilities within [0, 1], and systematic errors within what the
+    /// model and the sensors' datasheets cover. The error names the field.
     pub fn validate(&self) -> Result<(), String> {
-        let within = |k: &str, v: f64, bound: f64| {
-            if v.is_finite() && v.abs() <= bound {
+        let within = |k: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
                 Ok(())
             } else {
-                Err(format!("`sim.{k}` is {v}: must be within ±{bound}"))
+                Err(format!("`sim.{k}` is {v:?}: must be within [{lo}, {hi}]"))
             }
         };
+        let range = |k: &str, r: [f64; 2], lo: f64, hi: f64| {
+            within(k, r[0], lo, hi)?;
+            within(k, r[1], lo, hi)?;
+            if r[0] > r[1] {
+                return Err(format!("`sim.{k}` is {r:?}: low above high"));
+            }
+            Ok(())
+        };
+        let count = |k: &str, v: usize, lo: usize, hi: usize| {
+            if (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("`sim.{k}` is {v:?}: must be within [{lo}, {hi}]"))
+            }
+        };
+        // 0 = the camera's default.
+        if self.width != 0 || self.height != 0 {
+            count("width", self.width, MIN_IMAGE_SIDE, MAX_IMAGE_SIDE)?;
+            count("height", self.height, MIN_IMAGE_SIDE, MAX_IMAGE_SIDE)?;
+        }
+        if self.fx != 0.0 {
+            within("fx", self.fx, 10.0, 100_000.0)?;
+        }
+        range("distance", self.distance, 0.2, 20.0)?;
+        range("elevation_deg", self.elevation_deg, -90.0, 90.0)?;
+        range("azimuth_deg", self.azimuth_deg, -360.0, 360.0)?;
+        for v in self.target {
+            within("target", v, -10.0, 10.0)?;
+        }
+        count(
+            "configurations",
+            self.configurations,
+            1,
+            MAX_SIM_CONFIGURATIONS,
+        )?;
+        within("joint_margin", self.joint_margin, 0.0, std::f64::consts::PI)?;
+        // A robot covering more than half the image leaves no room for the scene.
+        within("min_robot_fraction", self.min_robot_fraction, 0.0, 0.5)?;
+        count("boxes", self.boxes, 0, 100)?;
+        within("encoder_noise", self.encoder_noise, 0.0, 0.1)?;
+        if self.joint_offsets.len() > 1000 {
+            return Err(format!(
+                "`sim.joint_offsets` has {} values: a robot has far fewer joints",
+                self.joint_offsets.len()
+            ));
+        }
+        for &v in &self.joint_offsets {
+            within("joint_offsets", v, -0.2, 0.2)?;
+        }
         within(
             "joint_offset_random_deg",
             self.joint_offset_random_deg,
+            0.0,
             10.0,
         )?;
-        within("d435.depth_scale", self.d435.depth_scale, 0.2)?;
-        within("d435.bias_field", self.d435.bias_field, 0.2)?;
-        within("zed.depth_scale", self.zed.depth_scale, 0.2)?;
-        within("zed.bias_field", self.zed.bias_field, 0.2)?;
-        if self.joint_offset_random_deg < 0.0 {
-            return Err("`sim.joint_offset_random_deg` must not be negative".into());
+        let d = &self.d435;
+        within("d435.axial_noise", d.axial_noise, 0.0, 0.1)?;
+        within("d435.quantization", d.quantization, 0.0, 0.1)?;
+        within("d435.edge_jump", d.edge_jump, 0.0, 10.0)?;
+        for (k, v) in [
+            ("d435.edge_hole_probability", d.edge_hole_probability),
+            ("d435.flying_probability", d.flying_probability),
+            ("d435.thin_dropout_probability", d.thin_dropout_probability),
+            ("d435.dropout_probability", d.dropout_probability),
+        ] {
+            within(k, v, 0.0, 1.0)?;
         }
+        count("d435.thin_pixels", d.thin_pixels, 0, 64)?;
+        within("d435.depth_scale", d.depth_scale, -0.2, 0.2)?;
+        within("d435.bias_field", d.bias_field, -0.2, 0.2)?;
+        let z = &self.zed;
+        count("zed.downsample", z.downsample, 1, 16)?;
+        within("zed.axial_noise", z.axial_noise, 0.0, 0.1)?;
+        count("zed.smoothing", z.smoothing, 0, 16)?;
+        within("zed.depth_scale", z.depth_scale, -0.2, 0.2)?;
+        within("zed.bias_field", z.bias_field, -0.2, 0.2)?;
+        let e = &self.eye_in_hand;
+        range("eye_in_hand.offset", e.offset, 0.0, 1.0)?;
+        within("eye_in_hand.tilt_deg", e.tilt_deg, 0.0, 90.0)?;
+        count("eye_in_hand.scene_boxes", e.scene_boxes, 0, 100)?;
+        for v in e.scene_centre {
+            within("eye_in_hand.scene_centre", v, -10.0, 10.0)?;
+        }
+        within("eye_in_hand.scene_radius", e.scene_radius, 0.0, 10.0)?;
+        range("eye_in_hand.view_distance", e.view_distance, 0.0, 20.0)?;
+        if e.view_distance[0] == e.view_distance[1] {
+            return Err("`sim.eye_in_hand.view_distance` is an empty range".into());
+        }
+        within("eye_in_hand.aim_deg", e.aim_deg, 0.0, 180.0)?;
+        within(
+            "eye_in_hand.max_robot_fraction",
+            e.max_robot_fraction,
+            0.0,
+            1.0,
+        )?;
         Ok(())
     }
 
@@ -307,6 +392,15 @@ pub fn draw_more_cameras(
     }
     out
 }
+
+/// A simulated image's side (px), at least and at most (a D435 streams 1280x720, a ZED 2
+/// 2208x1242).
+pub const MIN_IMAGE_SIDE: usize = 16;
+pub const MAX_IMAGE_SIDE: usize = 4096;
+/// Random configurations `Cell::seen_configuration` draws before it gives up.
+pub const SEEN_TRIES: usize = 2000;
+/// Configurations of one simulated session, at most.
+pub const MAX_SIM_CONFIGURATIONS: usize = 1000;
 
 /// Azimuth between two simulated fixed cameras of one cell (deg), where the ranges allow.
 pub const MIN_CAMERA_SEPARATION_DEG: f64 = 30.0;
@@ -571,14 +665,18 @@ impl Cell {
     }
 
     /// A random configuration (limits less `margin`) above the floor that the camera sees
-    /// well, as `capture` would accept it.
-    pub fn seen_configuration(&self, margin: f64, rng: &mut Rng) -> Vec<f64> {
-        loop {
+    /// well, as `capture` would accept it; an error after `SEEN_TRIES` draws none of which it
+    /// sees (the camera looks elsewhere, or `[sim]` asks for more than a robot can cover).
+    pub fn seen_configuration(&self, margin: f64, rng: &mut Rng) -> Result<Vec<f64>, String> {
+        for _ in 0..SEEN_TRIES {
             let q = random_configuration(&self.robot, margin, rng);
             if self.above_floor(&q) && self.aims_at_scene(&q) && self.in_view(&self.render(&q)) {
-                return q;
+                return Ok(q);
             }
         }
+        Err(format!(
+            "none of {SEEN_TRIES} random configurations was in view: move the camera"
+        ))
     }
 
     /// The measured capture of a rendered frame (sensor model, mask, colour, camera info).

@@ -154,7 +154,9 @@ pub fn run(
             let (rec, _) = match kind {
                 Kind::Spread => cell.session(protocol.configurations, 1.7e9, &mut rng),
                 Kind::Overlapping => {
-                    let centre = cell.seen_configuration(cell.joint_margin, &mut rng);
+                    let centre = cell
+                        .seen_configuration(cell.joint_margin, &mut rng)
+                        .map_err(HydraError::Sim)?;
                     let margin = cell.joint_margin;
                     cell.session_with(protocol.configurations, 1.7e9, &mut rng, |r, g| {
                         near_configuration(r, &centre, OVERLAP_RAD, margin, g)

@@ -174,7 +174,7 @@ fn the_pair_check_catches_a_camera_off_by_20_mm() {
     let cfg = sim_config();
     let second =
         hydra::sim::cell::draw_more_cameras(&cfg.sim, &cell.t_base_camera, 1, &mut Rng::new(9))[0];
-    let q = cell.seen_configuration(0.1, &mut Rng::new(2));
+    let q = cell.seen_configuration(0.1, &mut Rng::new(2)).unwrap();
     let f1 = decoded(&cell, &q, &cell.t_base_camera);
     let f2 = decoded(&cell, &q, &second);
     let gates = Gates::default();
@@ -224,7 +224,7 @@ fn the_pair_check_takes_every_configuration_both_cameras_saw() {
     let mut rng = Rng::new(5);
     let frames: Vec<(DecodedFrame, DecodedFrame)> = (0..3)
         .map(|_| {
-            let q = cell.seen_configuration(0.1, &mut rng);
+            let q = cell.seen_configuration(0.1, &mut rng).unwrap();
             (
                 decoded(&cell, &q, &cell.t_base_camera),
                 decoded(&cell, &q, &second),

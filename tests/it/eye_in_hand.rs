@@ -897,7 +897,7 @@ fn a_still_camera_s_robot_check_reads_near_zero_on_exact_depth() {
     let worst = |cell: &Cell, rng: &mut Rng, want: usize| {
         let (mut n, mut worst) = (0, 0.0f64);
         for i in 0..2000 {
-            let q = cell.seen_configuration(0.1, rng);
+            let q = cell.seen_configuration(0.1, rng).unwrap();
             let Some(c) = cell.capture(&q, i, Default::default(), rng) else {
                 continue;
             };
@@ -947,7 +947,7 @@ fn a_check_at_a_new_pose_does_not_reuse_the_last_view_of_the_robot() {
         if conclusive == 5 {
             break;
         }
-        let q = cell.seen_configuration(0.1, &mut rng);
+        let q = cell.seen_configuration(0.1, &mut rng).unwrap();
         let Some(c) = cell.capture(&q, i, Default::default(), &mut rng) else {
             continue;
         };

@@ -362,6 +362,107 @@ fn result_is_written_atomically_and_kept_on_failure() {
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
 }
 
+/// Values a config can hold that would make the simulated cell allocate without bound, draw
+/// forever or judge a moving arm at rest: each refused when the config loads, naming the key.
+#[test]
+fn out_of_range_values_are_refused_at_load_naming_the_key() {
+    let base = "[robot]\nurdf = \"x.urdf\"\n";
+    for (section, line, key) in [
+        // A 4e9 x 4e9 image panicked in the renderer's allocation.
+        (
+            "sim",
+            "width = 4000000000\nheight = 4000000000",
+            "sim.width",
+        ),
+        ("sim", "width = 640", "sim.height"),
+        // A robot cannot cover more than the image: every draw was rendered and refused.
+        ("sim", "min_robot_fraction = 2.0", "sim.min_robot_fraction"),
+        ("sim", "fx = 1e-300", "sim.fx"),
+        ("sim", "fx = nan", "sim.fx"),
+        ("sim", "configurations = 1000000000", "sim.configurations"),
+        ("sim", "configurations = 0", "sim.configurations"),
+        ("sim", "boxes = 100000000", "sim.boxes"),
+        ("sim", "distance = [1.5, 1.1]", "sim.distance"),
+        ("sim", "distance = [-1.0, 1e308]", "sim.distance"),
+        ("sim", "elevation_deg = [0.0, inf]", "sim.elevation_deg"),
+        ("sim", "target = [0.0, nan, 0.3]", "sim.target"),
+        ("sim", "encoder_noise = -1.0", "sim.encoder_noise"),
+        ("sim", "joint_offsets = [0.0, 7.0]", "sim.joint_offsets"),
+        ("sim", "joint_margin = inf", "sim.joint_margin"),
+        (
+            "sim.d435",
+            "dropout_probability = 1.5",
+            "sim.d435.dropout_probability",
+        ),
+        ("sim.d435", "thin_pixels = 100000", "sim.d435.thin_pixels"),
+        ("sim.zed", "downsample = 0", "sim.zed.downsample"),
+        ("sim.zed", "smoothing = 100000", "sim.zed.smoothing"),
+        (
+            "sim.eye_in_hand",
+            "view_distance = [0.4, inf]",
+            "sim.eye_in_hand.view_distance",
+        ),
+        (
+            "sim.eye_in_hand",
+            "scene_centre = [nan, 0.0, 0.0]",
+            "sim.eye_in_hand.scene_centre",
+        ),
+        (
+            "sim.eye_in_hand",
+            "max_robot_fraction = -0.5",
+            "sim.eye_in_hand.max_robot_fraction",
+        ),
+        (
+            "session",
+            "max_poses = 18446744073709551615",
+            "session.max_poses",
+        ),
+        ("session", "frames = 100000", "frames"),
+        (
+            "session",
+            "settle_velocity = 10.0",
+            "session.settle_velocity",
+        ),
+        (
+            "session",
+            "settle_velocity = nan",
+            "session.settle_velocity",
+        ),
+        (
+            "session",
+            "position_tolerance = 3.0",
+            "session.position_tolerance",
+        ),
+        (
+            "session",
+            "goal_time_tolerance = -1.0",
+            "session.goal_time_tolerance",
+        ),
+        (
+            "session",
+            "min_free_mb = 18446744073709551615",
+            "session.min_free_mb",
+        ),
+    ] {
+        let text = format!("{base}[{section}]\n{line}\n");
+        let e = Config::from_str(&text, Path::new("/cfg/c.toml"))
+            .expect_err(line)
+            .to_string();
+        assert!(e.contains(key) && e.contains("c.toml"), "{line}: {e}");
+    }
+    // The shipped configs stay within them.
+    for name in [
+        "sim",
+        "sim_biased",
+        "sim_eye_in_hand",
+        "sim_two_cameras",
+        "cell",
+        "xarm7_realsense",
+    ] {
+        Config::load(&root().join(format!("config/{name}.toml"))).unwrap();
+    }
+}
+
 #[test]
 fn unknown_values_are_named_with_the_allowed_ones() {
     let base = "[robot]\nurdf = \"x.urdf\"\n";

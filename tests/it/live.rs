@@ -863,7 +863,7 @@ pub(crate) async fn own_work(
             return;
         }
         let q = (0..1000)
-            .map(|_| sim.cell.seen_configuration(0.2, &mut rng))
+            .map(|_| sim.cell.seen_configuration(0.2, &mut rng).unwrap())
             .find(|q| also(q))
             .expect("a rest pose to go to");
         let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);

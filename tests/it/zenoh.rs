@@ -373,7 +373,7 @@ async fn offline_on_a_recorded_sim_node_session_finds_the_truth() {
     let mut rng = Rng::new(11);
     let mut visited = 0;
     while visited < 6 {
-        let q = sim.cell.seen_configuration(0.2, &mut rng);
+        let q = sim.cell.seen_configuration(0.2, &mut rng).unwrap();
         let goal = sim.cell.robot.actuated_values(&q);
         // Long enough for the arm's velocity limits (as a planner would ask).
         let t = hydra::sim::cell::move_seconds(&sim.cell.robot, &sim.robot.true_joint_values(), &q);

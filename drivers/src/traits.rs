@@ -22,7 +22,10 @@ pub struct RgbdFrame {
 }
 
 pub trait Camera: Send + Sync {
-    /// The next frame taken after this call.
+    /// The next frame to arrive after this call. It may have been taken before the call (by
+    /// the camera's pipeline latency, or a network's): `stamp` says when it was taken, and a
+    /// caller that needs a frame taken after some moment compares stamps (as the daemon's
+    /// `held_still` does).
     fn next_frame(&self) -> impl Future<Output = Result<RgbdFrame, Error>> + Send;
 }
 

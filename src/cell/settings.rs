@@ -58,6 +58,9 @@ pub struct CellConfig {
     pub diagnostics_topic: String,
 }
 
+/// `cell.stale_after` at most (s): joint states arrive at 10 Hz or more.
+pub const MAX_STALE_AFTER: f64 = 5.0;
+
 impl Default for CellConfig {
     fn default() -> Self {
         Self {
@@ -77,17 +80,30 @@ impl Default for CellConfig {
 
 impl CellConfig {
     pub fn validate(&self) -> Result<(), String> {
-        for (k, v) in [
-            ("stale_after", self.stale_after),
-            ("frame_timeout", self.frame_timeout),
-            ("call_timeout", self.call_timeout),
-            ("sim_fps", self.sim_fps),
+        // Seconds become `Duration`s, which cannot hold 1e300 s. Joint states older than
+        // `stale_after` stop motion: a long one lets the arm move on what it no longer reports.
+        for (k, v, hi) in [
+            ("stale_after", self.stale_after, MAX_STALE_AFTER),
+            ("frame_timeout", self.frame_timeout, 600.0),
+            ("call_timeout", self.call_timeout, 600.0),
         ] {
-            if !(v > 0.0 && v.is_finite()) {
+            if !(v > 0.0 && v <= hi) {
                 return Err(format!(
-                    "`cell.{k}` must be a positive number of seconds, not {v}"
+                    "`cell.{k}` must be a positive number of seconds up to {hi}, not {v:?}"
                 ));
             }
+        }
+        if !(self.sim_fps > 0.0 && self.sim_fps <= 240.0) {
+            return Err(format!(
+                "`cell.sim_fps` must be a frame rate within (0, 240], not {:?}",
+                self.sim_fps
+            ));
+        }
+        if !(self.tf_wait >= 0.0 && self.tf_wait <= 600.0) {
+            return Err(format!(
+                "`cell.tf_wait` must be within [0, 600] s, not {:?}",
+                self.tf_wait
+            ));
         }
         if !self.action.starts_with('/') {
             return Err(format!(

@@ -4,6 +4,7 @@
 use serde::Deserialize;
 
 use crate::daemon::operators::Operators;
+use crate::session::settings::MAX_POSES;
 
 /// When a recalibration may start once the camera moved.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -26,6 +27,9 @@ impl std::fmt::Display for Policy {
         })
     }
 }
+
+/// Checks a move is judged over, at most.
+pub const MAX_WINDOW: usize = 1000;
 
 /// `[daemon]`.
 #[derive(Clone, Debug, Deserialize)]
@@ -97,6 +101,43 @@ impl DaemonConfig {
             return Err(
                 "`daemon.check_period` > 0 and 1 <= `trigger` <= `window` are needed".into(),
             );
+        }
+        // Seconds become `Duration`s (which cannot hold 1e300 s), counts become buffers.
+        let within = |k: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!(
+                    "`daemon.{k}` is {v:?}: must be within [{lo}, {hi}]"
+                ))
+            }
+        };
+        within("check_period", self.check_period, 1e-3, 3600.0)?;
+        within("idle_seconds", self.idle_seconds, 0.0, 86_400.0)?;
+        within(
+            "passive_min_change",
+            self.passive_min_change,
+            0.0,
+            std::f64::consts::PI,
+        )?;
+        if self.window > MAX_WINDOW {
+            return Err(format!(
+                "`daemon.window` is {}: at most {MAX_WINDOW} checks",
+                self.window
+            ));
+        }
+        // Every rest pose's frames are kept until the recalibration.
+        if self.passive_poses > MAX_POSES {
+            return Err(format!(
+                "`daemon.passive_poses` is {}: at most {MAX_POSES}",
+                self.passive_poses
+            ));
+        }
+        if self.min_matches > 10_000_000 {
+            return Err(format!(
+                "`daemon.min_matches` is {}: a frame has fewer points",
+                self.min_matches
+            ));
         }
         for (key, v) in [
             ("threshold_mm", self.threshold_mm),

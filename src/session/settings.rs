@@ -102,7 +102,9 @@ impl SessionConfig {
             if v.is_finite() && v >= lo && v <= hi {
                 Ok(())
             } else {
-                Err(format!("`session.{k}` is {v:?}: must be within [{lo}, {hi}]"))
+                Err(format!(
+                    "`session.{k}` is {v:?}: must be within [{lo}, {hi}]"
+                ))
             }
         };
         // At rest means still: a looser bound takes frames of an arm in motion.

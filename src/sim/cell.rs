@@ -397,8 +397,11 @@ pub fn draw_more_cameras(
 /// 2208x1242).
 pub const MIN_IMAGE_SIDE: usize = 16;
 pub const MAX_IMAGE_SIDE: usize = 4096;
-/// Random configurations `Cell::seen_configuration` draws before it gives up.
-pub const SEEN_TRIES: usize = 2000;
+/// Random configurations `Cell::seen_configuration` draws before it gives up: most are
+/// refused before rendering (below the floor, or a link camera looking away: a camera on the
+/// flange of the eye-in-hand test cell sees its scene in 1 of 240 draws, median, and 1 of
+/// 2006 at worst over 165 searches).
+pub const SEEN_TRIES: usize = 100_000;
 /// Configurations of one simulated session, at most.
 pub const MAX_SIM_CONFIGURATIONS: usize = 1000;
 

@@ -443,6 +443,25 @@ fn out_of_range_values_are_refused_at_load_naming_the_key() {
             "min_free_mb = 18446744073709551615",
             "session.min_free_mb",
         ),
+        // Seconds beyond what a `Duration` holds panicked where they became one.
+        ("daemon", "check_period = 1e300", "daemon.check_period"),
+        ("daemon", "idle_seconds = inf", "daemon.idle_seconds"),
+        (
+            "daemon",
+            "passive_min_change = nan",
+            "daemon.passive_min_change",
+        ),
+        ("daemon", "window = 100000000", "daemon.window"),
+        (
+            "daemon",
+            "passive_poses = 100000000",
+            "daemon.passive_poses",
+        ),
+        ("cell", "frame_timeout = 1e300", "cell.frame_timeout"),
+        ("cell", "call_timeout = 1e300", "cell.call_timeout"),
+        ("cell", "stale_after = 60.0", "cell.stale_after"),
+        ("cell", "tf_wait = inf", "cell.tf_wait"),
+        ("cell", "sim_fps = 1e9", "cell.sim_fps"),
     ] {
         let text = format!("{base}[{section}]\n{line}\n");
         let e = Config::from_str(&text, Path::new("/cfg/c.toml"))

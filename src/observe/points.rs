@@ -11,6 +11,9 @@ use crate::observe::images::{DepthMap, Mask};
 use crate::rng::Rng;
 
 /// How depth and mask become points (`[observe]` of the config).
+/// The band's dilation and erosion windows at most (px).
+pub const MAX_WINDOW: usize = 200;
+
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObserveParams {
@@ -49,6 +52,18 @@ impl ObserveParams {
             return Err(format!(
                 "`observe.z_min` .. `observe.z_max` ({} .. {}) is not a range",
                 self.z_min, self.z_max
+            ));
+        }
+        if self.dilate > MAX_WINDOW || self.erode > MAX_WINDOW {
+            return Err(format!(
+                "`observe.dilate` ({}) and `erode` ({}) must be at most {MAX_WINDOW} px",
+                self.dilate, self.erode
+            ));
+        }
+        if !(self.edge_threshold >= 0.0 && self.edge_threshold.is_finite()) {
+            return Err(format!(
+                "`observe.edge_threshold` is {:?}: a depth step in m, 0 or more",
+                self.edge_threshold
             ));
         }
         Ok(())

@@ -99,6 +99,28 @@ impl RegisterParams {
                     .into(),
             );
         }
+        // Each hypothesis is a start the search keeps (1e8 of them exhausted the memory).
+        for (k, v, hi) in [
+            ("hypotheses", self.hypotheses, 1000),
+            ("max_outer_iterations", self.max_outer_iterations, 10_000),
+            ("max_inner_iterations", self.max_inner_iterations, 1000),
+            ("coarse_iterations", self.coarse_iterations, 10_000),
+        ] {
+            if v > hi {
+                return Err(format!("`registration.{k}` is {v}: at most {hi}"));
+            }
+        }
+        for (k, v, hi) in [
+            ("hypothesis_angle_deg", self.hypothesis_angle_deg, 180.0),
+            ("hypothesis_shift", self.hypothesis_shift, 10.0),
+            ("escalate_below", self.escalate_below, 1.0),
+        ] {
+            if !(v >= 0.0 && v <= hi) {
+                return Err(format!(
+                    "`registration.{k}` is {v:?}: must be within [0, {hi}]"
+                ));
+            }
+        }
         Ok(())
     }
 }

@@ -83,6 +83,27 @@ impl SegmentConfig {
         if self.motion_support == 0 {
             return Err("`segment.motion_support` must be at least 1 frame".into());
         }
+        // Each model-guided round is a registration; an opening a pass over the image.
+        for (k, v, hi) in [
+            ("motion_support", self.motion_support, 1000),
+            ("motion_open", self.motion_open, 200),
+            ("model_rounds", self.model_rounds, 20),
+            ("sam2.threads", self.sam2.threads, 256),
+        ] {
+            if v > hi {
+                return Err(format!("`segment.{k}` is {v}: at most {hi}"));
+            }
+        }
+        for (k, v, hi) in [
+            ("motion_threshold", self.motion_threshold, 10.0),
+            ("motion_noise", self.motion_noise, 10.0),
+            ("motion_min_region", self.motion_min_region, 1.0),
+            ("model_tolerance", self.model_tolerance, 10.0),
+        ] {
+            if !(v >= 0.0 && v <= hi) {
+                return Err(format!("`segment.{k}` is {v:?}: must be within [0, {hi}]"));
+            }
+        }
         if self.method == SegmentMethod::Sam2 && !self.sam2.configured() {
             return Err(
                 "`segment.method` `sam2` needs `segment.sam2.encoder` and `segment.sam2.decoder`"

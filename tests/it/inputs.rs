@@ -462,6 +462,40 @@ fn out_of_range_values_are_refused_at_load_naming_the_key() {
         ("cell", "stale_after = 60.0", "cell.stale_after"),
         ("cell", "tf_wait = inf", "cell.tf_wait"),
         ("cell", "sim_fps = 1e9", "cell.sim_fps"),
+        // 1e8 hypotheses exhausted the memory.
+        (
+            "registration",
+            "hypotheses = 100000000",
+            "registration.hypotheses",
+        ),
+        (
+            "registration",
+            "hypothesis_angle_deg = nan",
+            "registration.hypothesis_angle_deg",
+        ),
+        (
+            "registration",
+            "hypothesis_shift = inf",
+            "registration.hypothesis_shift",
+        ),
+        (
+            "registration",
+            "escalate_below = nan",
+            "registration.escalate_below",
+        ),
+        ("observe", "dilate = 1000000000000000000", "observe.dilate"),
+        ("observe", "edge_threshold = nan", "observe.edge_threshold"),
+        (
+            "segment",
+            "model_rounds = 1000000000000",
+            "segment.model_rounds",
+        ),
+        (
+            "segment",
+            "motion_threshold = nan",
+            "segment.motion_threshold",
+        ),
+        ("segment.sam2", "threads = 1000000", "segment.sam2.threads"),
     ] {
         let text = format!("{base}[{section}]\n{line}\n");
         let e = Config::from_str(&text, Path::new("/cfg/c.toml"))

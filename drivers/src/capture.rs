@@ -44,6 +44,25 @@ impl Default for DwellParams {
     }
 }
 
+impl DwellParams {
+    /// Each value finite and within what "at rest" and "the same frame" can mean: a loose
+    /// velocity or motion bound takes frames of an arm in motion as rest; the error names the
+    /// key.
+    pub fn validate(&self) -> Result<(), String> {
+        for (k, v, lo, hi) in [
+            ("max_velocity", self.max_velocity, 0.0, 0.5),
+            ("max_motion", self.max_motion, 0.0, 0.2),
+            ("min_rest", self.min_rest, 0.0, 60.0),
+            ("match_tolerance", self.match_tolerance, 0.0, 1.0),
+        ] {
+            if !(v >= lo && v <= hi) {
+                return Err(format!("`dwell.{k}` is {v:?}: must be within [{lo}, {hi}]"));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// One robot configuration as observed.
 #[derive(Clone, Debug)]
 pub struct Capture {

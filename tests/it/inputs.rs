@@ -496,6 +496,11 @@ fn out_of_range_values_are_refused_at_load_naming_the_key() {
             "segment.motion_threshold",
         ),
         ("segment.sam2", "threads = 1000000", "segment.sam2.threads"),
+        // A moving arm taken as at rest.
+        ("dwell", "max_velocity = 1e9", "dwell.max_velocity"),
+        ("dwell", "max_motion = nan", "dwell.max_motion"),
+        ("dwell", "min_rest = -5.0", "dwell.min_rest"),
+        ("dwell", "match_tolerance = 1e300", "dwell.match_tolerance"),
     ] {
         let text = format!("{base}[{section}]\n{line}\n");
         let e = Config::from_str(&text, Path::new("/cfg/c.toml"))

@@ -5,6 +5,7 @@
 //! `register`, `segment`, `plan`; `pipeline`; `session`, `daemon`, `cell`, `sim`; `commands`.
 //! `config` gathers the sections the stages own; only the commands see all of it.
 
+pub mod bounds;
 pub mod camera;
 pub mod cell;
 pub mod commands;

@@ -103,15 +103,7 @@ impl DaemonConfig {
             );
         }
         // Seconds become `Duration`s (which cannot hold 1e300 s), counts become buffers.
-        let within = |k: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(format!(
-                    "`daemon.{k}` is {v:?}: must be within [{lo}, {hi}]"
-                ))
-            }
-        };
+        let within = |k: &str, v, lo, hi| crate::bounds::within(&format!("daemon.{k}"), v, lo, hi);
         within("check_period", self.check_period, 1e-3, 3600.0)?;
         within("idle_seconds", self.idle_seconds, 0.0, 86_400.0)?;
         within(

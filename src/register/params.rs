@@ -106,20 +106,14 @@ impl RegisterParams {
             ("max_inner_iterations", self.max_inner_iterations, 1000),
             ("coarse_iterations", self.coarse_iterations, 10_000),
         ] {
-            if v > hi {
-                return Err(format!("`registration.{k}` is {v}: at most {hi}"));
-            }
+            crate::bounds::count(&format!("registration.{k}"), v, 0, hi)?;
         }
         for (k, v, hi) in [
             ("hypothesis_angle_deg", self.hypothesis_angle_deg, 180.0),
             ("hypothesis_shift", self.hypothesis_shift, 10.0),
             ("escalate_below", self.escalate_below, 1.0),
         ] {
-            if !(v >= 0.0 && v <= hi) {
-                return Err(format!(
-                    "`registration.{k}` is {v:?}: must be within [0, {hi}]"
-                ));
-            }
+            crate::bounds::within(&format!("registration.{k}"), v, 0.0, hi)?;
         }
         Ok(())
     }

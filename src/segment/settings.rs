@@ -90,9 +90,7 @@ impl SegmentConfig {
             ("model_rounds", self.model_rounds, 20),
             ("sam2.threads", self.sam2.threads, 256),
         ] {
-            if v > hi {
-                return Err(format!("`segment.{k}` is {v}: at most {hi}"));
-            }
+            crate::bounds::count(&format!("segment.{k}"), v, 0, hi)?;
         }
         for (k, v, hi) in [
             ("motion_threshold", self.motion_threshold, 10.0),
@@ -100,9 +98,7 @@ impl SegmentConfig {
             ("motion_min_region", self.motion_min_region, 1.0),
             ("model_tolerance", self.model_tolerance, 10.0),
         ] {
-            if !(v >= 0.0 && v <= hi) {
-                return Err(format!("`segment.{k}` is {v:?}: must be within [0, {hi}]"));
-            }
+            crate::bounds::within(&format!("segment.{k}"), v, 0.0, hi)?;
         }
         if self.method == SegmentMethod::Sam2 && !self.sam2.configured() {
             return Err(

@@ -98,15 +98,7 @@ impl SessionConfig {
                 self.max_poses, self.frames
             ));
         }
-        let within = |k: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && v >= lo && v <= hi {
-                Ok(())
-            } else {
-                Err(format!(
-                    "`session.{k}` is {v:?}: must be within [{lo}, {hi}]"
-                ))
-            }
-        };
+        let within = |k: &str, v, lo, hi| crate::bounds::within(&format!("session.{k}"), v, lo, hi);
         // At rest means still: a looser bound takes frames of an arm in motion.
         within("settle_velocity", self.settle_velocity, 1e-6, 0.1)?;
         within("settle_time", self.settle_time, 0.0, 60.0)?;

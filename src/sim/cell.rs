@@ -8,6 +8,7 @@ use serde::Deserialize;
 use drivers::msg::{CameraInfo, Header, Image, JointState, Time};
 use drivers::{Capture, ImageData, Recording};
 
+use crate::bounds;
 use crate::camera::Intrinsics;
 use crate::render::{render, Frame, Scene};
 use crate::rng::Rng;
@@ -137,28 +138,9 @@ impl SimConfig {
     /// ranges low <= high, probabilities within [0, 1], and systematic errors within what the
     /// model and the sensors' datasheets cover. The error names the field.
     pub fn validate(&self) -> Result<(), String> {
-        let within = |k: &str, v: f64, lo: f64, hi: f64| {
-            if v.is_finite() && (lo..=hi).contains(&v) {
-                Ok(())
-            } else {
-                Err(format!("`sim.{k}` is {v:?}: must be within [{lo}, {hi}]"))
-            }
-        };
-        let range = |k: &str, r: [f64; 2], lo: f64, hi: f64| {
-            within(k, r[0], lo, hi)?;
-            within(k, r[1], lo, hi)?;
-            if r[0] > r[1] {
-                return Err(format!("`sim.{k}` is {r:?}: low above high"));
-            }
-            Ok(())
-        };
-        let count = |k: &str, v: usize, lo: usize, hi: usize| {
-            if (lo..=hi).contains(&v) {
-                Ok(())
-            } else {
-                Err(format!("`sim.{k}` is {v:?}: must be within [{lo}, {hi}]"))
-            }
-        };
+        let within = |k: &str, v, lo, hi| bounds::within(&format!("sim.{k}"), v, lo, hi);
+        let range = |k: &str, r, lo, hi| bounds::range(&format!("sim.{k}"), r, lo, hi);
+        let count = |k: &str, v, lo, hi| bounds::count(&format!("sim.{k}"), v, lo, hi);
         // 0 = the camera's default.
         if self.width != 0 || self.height != 0 {
             count("width", self.width, MIN_IMAGE_SIDE, MAX_IMAGE_SIDE)?;

@@ -179,8 +179,10 @@ pub struct Rows {
 
 impl Rows {
     /// The Huber-weighted system of these rows (no prior): `DenseSystem::add` of each row,
-    /// in fixed-size blocks when there are at most 16 parameters (the same sums, several
-    /// times faster: the loops have a constant length the compiler unrolls).
+    /// in fixed-size blocks when there are at most 16 parameters (the same sums in fewer
+    /// instructions, the loops having a constant length: measured with callgrind on the
+    /// bundled recording's N=9 extended solve, 1.08 -> 0.82 G in the accumulation, 3.43 ->
+    /// 3.12 G for the whole solve).
     fn system(&self, kappa: f64) -> DenseSystem {
         if self.n <= 8 {
             return self.system_fixed::<8>(kappa);
@@ -256,18 +258,6 @@ pub fn rows(
 /// The Huber-weighted system of each configuration's rows alone (no prior).
 fn systems_of(rows: &[Rows], kappa: f64) -> Vec<DenseSystem> {
     rows.par_iter().map(|r| r.system(kappa)).collect()
-}
-
-/// The Huber-weighted system of each configuration's matches alone (no prior).
-pub fn systems(
-    configs: &[&Configuration],
-    matches: &[Vec<Match>],
-    theta: &Isometry3<f64>,
-    x: &Extension,
-    layout: &Layout,
-    kappa: f64,
-) -> Vec<DenseSystem> {
-    systems_of(&rows(configs, matches, theta, x, layout), kappa)
 }
 
 fn total(systems: &[DenseSystem], n: usize) -> DenseSystem {

@@ -29,7 +29,7 @@ use crate::daemon::still::{held_still, Stillness};
 use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs;
-use crate::pipeline::camera_pair::check;
+use crate::pipeline::camera_pair::{FirstViews, PairViews};
 use crate::pipeline::decode::{decode, DecodedFrame};
 use crate::pipeline::eye_in_hand::{calibrate_eye_in_hand, mount_link};
 use crate::pipeline::{calibrate_recording, load_robot, Settings, Stages};
@@ -982,6 +982,8 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             .iter()
             .map(|c| decode(c, "the first camera's rest pose").ok())
             .collect();
+        // Their surfaces, built once for all further cameras (and only for a result to check).
+        let firsts = std::cell::OnceCell::new();
         self.further
             .iter_mut()
             .map(|f| {
@@ -999,12 +1001,14 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                         .iter()
                         .map(|b| decode(b, "its rest pose").ok())
                         .collect();
-                    let frames: Vec<(&DecodedFrame, &DecodedFrame)> = first_frames
-                        .iter()
-                        .zip(&these)
-                        .filter_map(|(a, b)| a.as_ref().zip(b.as_ref()))
-                        .collect();
-                    check(&frames, first, &r.transform())
+                    let these: Vec<Option<&DecodedFrame>> =
+                        these.iter().map(Option::as_ref).collect();
+                    let firsts = firsts.get_or_init(|| {
+                        let frames: Vec<Option<&DecodedFrame>> =
+                            first_frames.iter().map(Option::as_ref).collect();
+                        FirstViews::new(&frames)
+                    });
+                    PairViews::new(firsts, &these).check(first, &r.transform())
                 });
                 if let Some(p) = &pair {
                     tracing::info!("camera `{}` against the first: {}", f.name, p.summary());

@@ -84,26 +84,48 @@ fn surface(f: &DecodedFrame, voxel: f64) -> Surface {
     voxel_surface(&p, &n, voxel)
 }
 
-/// Both cameras' surfaces at each robot configuration: the first camera's points with
-/// normals and their tree, the further camera's points.
-pub struct PairViews {
-    pairs: Vec<(Vec<nalgebra::Point3<f64>>, Surface, KdTree)>,
+/// The first camera's surface and its tree at each robot configuration (`None` where its frame
+/// shows too little): built once, shared by the checks of every further camera.
+pub struct FirstViews {
+    views: Vec<Option<(Surface, KdTree)>>,
 }
 
-impl PairViews {
-    /// `frames`: the first camera's and the further camera's frame at each configuration (a
-    /// configuration where either shows no surface is left out).
-    pub fn new(frames: &[(&DecodedFrame, &DecodedFrame)]) -> Self {
-        let pairs = frames
+impl FirstViews {
+    /// `frames`: the first camera's frame at each configuration (`None`: none there).
+    pub fn new(frames: &[Option<&DecodedFrame>]) -> Self {
+        let views = frames
             .iter()
-            .filter_map(|(first, this)| {
-                let target = surface(first, TARGET_VOXEL);
-                let source = surface(this, SOURCE_VOXEL).0;
-                if target.0.len() < 6 || source.is_empty() {
+            .map(|f| {
+                let target = surface((*f)?, TARGET_VOXEL);
+                if target.0.len() < 6 {
                     return None;
                 }
                 let tree = KdTree::new(&target.0);
-                Some((source, target, tree))
+                Some((target, tree))
+            })
+            .collect();
+        Self { views }
+    }
+}
+
+/// Both cameras' surfaces at each robot configuration: the first camera's points with
+/// normals and their tree, the further camera's points.
+pub struct PairViews<'a> {
+    pairs: Vec<(Vec<nalgebra::Point3<f64>>, &'a Surface, &'a KdTree)>,
+}
+
+impl<'a> PairViews<'a> {
+    /// A further camera's frame at each configuration of `first` (the same order; `None`: none
+    /// there). A configuration where either camera shows no surface is left out.
+    pub fn new(first: &'a FirstViews, these: &[Option<&DecodedFrame>]) -> Self {
+        let pairs = first
+            .views
+            .iter()
+            .zip(these)
+            .filter_map(|(first, this)| {
+                let (target, tree) = first.as_ref()?;
+                let source = surface((*this)?, SOURCE_VOXEL).0;
+                (!source.is_empty()).then_some((source, target, tree))
             })
             .collect();
         Self { pairs }
@@ -115,7 +137,7 @@ impl PairViews {
         let pairs: Vec<ViewPair> = self
             .pairs
             .iter()
-            .map(|(s, t, tree)| (s.as_slice(), t, tree))
+            .map(|(s, t, tree)| (s.as_slice(), *t, *tree))
             .collect();
         if pairs.is_empty() {
             return None;
@@ -172,5 +194,6 @@ pub fn check(
     first: &Isometry3<f64>,
     this: &Isometry3<f64>,
 ) -> Option<PairCheck> {
-    PairViews::new(frames).check(first, this)
+    let (a, b): (Vec<_>, Vec<_>) = frames.iter().map(|(a, b)| (Some(*a), Some(*b))).unzip();
+    PairViews::new(&FirstViews::new(&a), &b).check(first, this)
 }

@@ -23,6 +23,7 @@ pub use settings::SessionConfig;
 
 use crate::camera::Intrinsics;
 use crate::error::HydraError;
+use crate::pipeline::camera_pair::{FirstViews, PairViews};
 use crate::pipeline::{calibrate, DecodedFrame, Inputs, Settings, Stages};
 use crate::plan::view::View;
 use crate::plan::{Aim, PlanModel, Planner, Stats, Way};
@@ -575,6 +576,7 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
             _ => got.calibrate(&self.pipeline, self.model, self.seed)?,
         };
         let mut more = Vec::new();
+        let firsts = std::cell::OnceCell::new();
         for ((g, e), (name, _)) in more_got
             .into_iter()
             .zip(more_estimates)
@@ -586,10 +588,15 @@ impl<R: Robot, C: Camera> Session<'_, R, C> {
                     .calibrate(&self.pipeline, self.model, self.seed)
                     .map_err(|e| e.to_string()),
             };
-            // Both cameras' frames at every configuration (captured together).
-            let frames: Vec<_> = got.frames.iter().zip(&g.frames).collect();
+            // Both cameras' frames at every configuration (captured together); the first
+            // camera's surfaces built once for all further cameras.
             let pair = r.as_ref().ok().and_then(|r2| {
-                crate::pipeline::camera_pair::check(&frames, &result.transform(), &r2.transform())
+                let firsts = firsts.get_or_init(|| {
+                    let frames: Vec<_> = got.frames.iter().map(Some).collect();
+                    FirstViews::new(&frames)
+                });
+                let these: Vec<_> = g.frames.iter().map(Some).collect();
+                PairViews::new(firsts, &these).check(&result.transform(), &r2.transform())
             });
             if let Some(p) = &pair {
                 progress(&format!(

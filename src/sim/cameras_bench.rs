@@ -14,7 +14,7 @@ use nalgebra::Isometry3;
 use serde::Serialize;
 
 use crate::error::HydraError;
-use crate::pipeline::camera_pair::PairViews;
+use crate::pipeline::camera_pair::{FirstViews, PairViews};
 use crate::pipeline::configurations::masked_configurations_with_depth;
 use crate::pipeline::DecodedFrame;
 use crate::register::{register_with, Configuration, Registration};
@@ -244,6 +244,11 @@ pub fn run(
                 let mut planted_refused = Vec::new();
                 let mut planted_moves = Vec::new();
                 let mut planted_sigma = Vec::new();
+                // The first camera's surfaces at the subset's configurations, for every
+                // further camera's check.
+                let first: Vec<Option<&DecodedFrame>> =
+                    subset.iter().map(|&i| Some(&per_camera[0][i].1)).collect();
+                let firsts = FirstViews::new(&first);
                 for k in 1..cells.len() {
                     let (Some(r1), Some(rk)) = (&regs[0], &regs[k]) else {
                         pair_errors.push(None);
@@ -260,11 +265,9 @@ pub fn run(
                     pair_errors.push(Some(errors(&est, &truth)));
                     // Both cameras' frames at every configuration of the subset, as
                     // `hydra calibrate` checks them.
-                    let frames: Vec<(&DecodedFrame, &DecodedFrame)> = subset
-                        .iter()
-                        .map(|&i| (&per_camera[0][i].1, &per_camera[k][i].1))
-                        .collect();
-                    let views = PairViews::new(&frames);
+                    let these: Vec<Option<&DecodedFrame>> =
+                        subset.iter().map(|&i| Some(&per_camera[k][i].1)).collect();
+                    let views = PairViews::new(&firsts, &these);
                     let p = views.check(&r1.transform, &rk.transform);
                     pair_moves.push(
                         p.as_ref()

@@ -29,7 +29,8 @@ pub struct ObserveParams {
     /// stddev, and the registration thins its own early stages deterministically.
     pub max_points: usize,
     /// Drop "flying" pixels whose depth differs from a 3x3 neighbour by more than this
-    /// (m; default 0 = keep them).
+    /// (m; default 0 = keep them), or by more than `EDGE_NOISE_K` times the image's own
+    /// pixel-to-pixel noise where that is larger (`edge_step`).
     pub edge_threshold: f64,
 }
 
@@ -109,6 +110,7 @@ pub fn observe(
         return Err(bad("the robot mask is empty".into()));
     }
     let (cx, cy, band) = band::boundary_band_cropped(mask, p.dilate, p.erode);
+    let step = (p.edge_threshold > 0.0).then(|| edge_step(depth, mask, &band, cx, cy, p));
     let mut points = Vec::new();
     let mut band_pixels = 0;
     for (j, &inb) in band.data.iter().enumerate() {
@@ -122,7 +124,7 @@ pub fn observe(
         if !(z >= p.z_min && z <= p.z_max) {
             continue;
         }
-        if p.edge_threshold > 0.0 && depth_edge(depth, i, z, p.edge_threshold) {
+        if step.is_some_and(|t| depth_edge(depth, i, z, t)) {
             continue;
         }
         let (x, y) = k.ray((i % depth.width) as f64, (i / depth.width) as f64);
@@ -139,6 +141,55 @@ pub fn observe(
         band_pixels,
         valid_points,
     })
+}
+
+/// A depth step between neighbours that noise alone makes this rarely: with independent
+/// pixel noise σ a neighbour differs by more than 4·√2·σ about once in 16 000.
+const EDGE_NOISE_K: f64 = 4.0;
+
+/// The step `depth_edge` treats as an edge on this image: `edge_threshold`, or `EDGE_NOISE_K`
+/// times the robust scale (MAD) of the depth differences between horizontal neighbours inside
+/// the mask away from its outline (the mask less the band: the robot's own smooth surface)
+/// where that is larger. A fixed step that clears a smooth sensor's edges (ZED: 1 cm) falls
+/// inside a noisy one's noise: a D435's σ_z reaches 4 mm at 1.5 m, so a 1 cm step dropped
+/// about half of its valid pixels and left some configurations almost empty. The band itself
+/// does not tell the noise: a smoothing sensor's ramps across the outline fill most of it.
+fn edge_step(
+    depth: &DepthMap,
+    mask: &Mask,
+    band: &Mask,
+    cx: usize,
+    cy: usize,
+    p: &ObserveParams,
+) -> f64 {
+    let valid = |z: f32| {
+        let z = z as f64;
+        z >= p.z_min && z <= p.z_max
+    };
+    let in_band = |i: usize| {
+        let (x, y) = (i % depth.width, i / depth.width);
+        x >= cx
+            && y >= cy
+            && x - cx < band.width
+            && y - cy < band.height
+            && band.data[(y - cy) * band.width + x - cx]
+    };
+    let mut diffs: Vec<f64> = Vec::new();
+    for (i, &m) in mask.data.iter().enumerate() {
+        if !m || (i + 1) % depth.width == 0 || !mask.data[i + 1] || in_band(i) || in_band(i + 1) {
+            continue;
+        }
+        let (a, b) = (depth.z[i], depth.z[i + 1]);
+        if valid(a) && valid(b) {
+            diffs.push((a as f64 - b as f64).abs());
+        }
+    }
+    if diffs.is_empty() {
+        return p.edge_threshold;
+    }
+    let mid = diffs.len() / 2;
+    let (_, median, _) = diffs.select_nth_unstable_by(mid, f64::total_cmp);
+    (EDGE_NOISE_K * 1.4826 * *median).max(p.edge_threshold)
 }
 
 /// Whether a 3x3 neighbour's depth (valid or not) differs from `z` by more than `t`.
@@ -158,4 +209,120 @@ fn depth_edge(d: &DepthMap, i: usize, z: f64, t: f64) -> bool {
         }
     }
     false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const W: usize = 80;
+    const H: usize = 60;
+
+    /// The robot a plane at 1 m over columns 20..60 and rows 15..45, the background at 2 m, and
+    /// across the outline a smoothing sensor's ramp (4 px, 0.25 m per px); `noise` σ (m) on
+    /// every pixel. The mask is the plane's rectangle.
+    fn scene(noise: f64) -> (DepthMap, Mask) {
+        let mut r = Rng::new(5);
+        let mut z = vec![0f32; W * H];
+        let mut data = vec![false; W * H];
+        for y in 0..H {
+            for x in 0..W {
+                // Pixels from the rectangle (0 inside).
+                let dx = (20i64 - x as i64).max(x as i64 - 59).max(0);
+                let dy = (15i64 - y as i64).max(y as i64 - 44).max(0);
+                let out = dx.max(dy) as f64;
+                z[y * W + x] = (1.0 + (0.25 * out).min(1.0) + noise * r.normal()) as f32;
+                data[y * W + x] = out == 0.0;
+            }
+        }
+        (
+            DepthMap {
+                width: W,
+                height: H,
+                z,
+            },
+            Mask {
+                width: W,
+                height: H,
+                data,
+            },
+        )
+    }
+
+    fn intrinsics() -> Intrinsics {
+        Intrinsics {
+            width: W,
+            height: H,
+            fx: 100.0,
+            fy: 100.0,
+            cx: 40.0,
+            cy: 30.0,
+            skew: 0.0,
+            distortion: None,
+        }
+    }
+
+    fn points(d: &DepthMap, m: &Mask, t: f64) -> Vec<Point3<f64>> {
+        let p = ObserveParams {
+            edge_threshold: t,
+            ..Default::default()
+        };
+        observe(d, m, &intrinsics(), &p, &mut Rng::new(0), "test")
+            .unwrap()
+            .points
+    }
+
+    #[test]
+    fn the_edge_filter_drops_a_smoothing_sensors_ramp() {
+        let (d, m) = scene(0.0);
+        let all = points(&d, &m, 0.0);
+        assert!(all.iter().any(|p| p.z > 1.1), "the band holds ramp pixels");
+        let kept = points(&d, &m, 0.01);
+        assert!(!kept.is_empty());
+        assert!(
+            kept.iter().all(|p| (p.z - 1.0).abs() < 1e-6),
+            "a ramp pixel kept"
+        );
+        // Only the plane's pixels next to the ramp went too: the rest of the band stays.
+        let plane = all.iter().filter(|p| p.z == 1.0).count();
+        assert!(kept.len() * 10 >= plane * 6, "{} of {plane}", kept.len());
+    }
+
+    #[test]
+    fn the_edge_step_follows_the_noise_of_a_noisy_sensor() {
+        // 4 mm per pixel (a D435 at 1.5 m): a fixed 1 cm step would take about half of the
+        // plane's pixels for edges.
+        let (d, m) = scene(0.004);
+        let band = band::boundary_band_cropped(&m, 3, 10);
+        let step = edge_step(&d, &m, &band.2, band.0, band.1, &ObserveParams::default());
+        // 4 · √2 · 4 mm, from the mask's interior.
+        assert!((step - 4.0 * 2f64.sqrt() * 0.004).abs() < 0.004, "{step}");
+        let p = ObserveParams {
+            edge_threshold: 0.01,
+            ..Default::default()
+        };
+        let at = |d: &DepthMap| edge_step(d, &m, &band.2, band.0, band.1, &p);
+        assert_eq!(at(&scene(0.0).0), 0.01, "no noise: the configured step");
+        let kept = points(&d, &m, 0.01);
+        let plane = points(&d, &m, 0.0)
+            .iter()
+            .filter(|p| (p.z - 1.0).abs() < 0.02)
+            .count();
+        assert!(kept.len() * 10 >= plane * 6, "{} of {plane}", kept.len());
+        assert!(
+            kept.iter().all(|p| (p.z - 1.0).abs() < 0.05),
+            "a ramp pixel kept"
+        );
+        // The fixed step alone on the same pixels.
+        let fixed = (0..W * H)
+            .filter(|&i| {
+                let z = d.z[i] as f64;
+                m.data[i] && (z - 1.0).abs() < 0.02 && !depth_edge(&d, i, z, 0.01)
+            })
+            .count();
+        let inside = (0..W * H)
+            .filter(|&i| m.data[i] && (d.z[i] as f64 - 1.0).abs() < 0.02)
+            .count();
+        assert!(fixed * 10 < inside * 6, "{fixed} of {inside}");
+    }
 }

@@ -236,6 +236,7 @@ impl SimRobot {
             period: Duration::from_secs_f64(1.0 / fps.max(0.1)),
             rng: Mutex::new(Rng::new(seed)),
             fixed_at: None,
+            focal_error: Arc::new(Mutex::new(0.0)),
         }
     }
 
@@ -371,6 +372,9 @@ pub struct SimCamera {
     rng: Mutex<Rng>,
     /// A further camera: its pose and optical frame (none: the cell's own camera).
     fixed_at: Option<(Arc<RwLock<nalgebra::Isometry3<f64>>>, String)>,
+    /// The focal lengths its camera info states are off by this (relative; 0: exact): a camera
+    /// whose intrinsics are wrong (for the daemon's tests).
+    focal_error: Arc<Mutex<f64>>,
 }
 
 impl SimCamera {
@@ -380,6 +384,12 @@ impl SimCamera {
         if let Some((pose, _)) = &self.fixed_at {
             f(&mut pose.write().expect("pose lock"))
         }
+    }
+
+    /// From the next frame on, its camera info states focal lengths `1 + error` times the
+    /// true ones (the image is rendered with the true intrinsics).
+    pub fn set_focal_error(&self, error: f64) {
+        *self.focal_error.lock().expect("focal error lock") = error;
     }
 }
 
@@ -424,12 +434,22 @@ impl Camera for SimCamera {
         })
         .await
         .map_err(|e| Error::Other(format!("simulated camera: {e}")))?;
+        let mut camera_info = capture.camera_info;
+        let e = *self.focal_error.lock().expect("focal error lock");
+        if e != 0.0 {
+            for i in [0, 4] {
+                camera_info.k[i] *= 1.0 + e;
+            }
+            for i in [0, 5] {
+                camera_info.p[i] *= 1.0 + e;
+            }
+        }
         Ok(RgbdFrame {
             stamp,
             frame_id,
             depth: capture.depth,
             color: capture.color,
-            camera_info: capture.camera_info,
+            camera_info,
         })
     }
 }

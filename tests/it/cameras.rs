@@ -649,3 +649,101 @@ async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_
     tx.send(true).unwrap();
     h.await.unwrap().unwrap();
 }
+
+/// Motion forbidden, two cameras: the side camera knocked 5 mm and from then on stating
+/// focal lengths 5 % too long (its intrinsics wrong: its points shrink towards the image
+/// centre). Its passive recalibration from the rest poses is refused, the pair gate among the
+/// reasons (its view no longer lands on the first camera's), kept in `rejected.json`, and its
+/// previous result stays published. Measured: with 4 % the result landed 7.61 mm / 0.497 deg
+/// from the truth, pair distance 6.8-7.0 mm at the two results against 4.6 mm once registered
+/// directly (the gate's 1.3 times: refused; the stddev gate, 5.4-6.3 mm, only just); with 2 %
+/// it landed 1.39 mm / 0.113 deg off and was accepted (pair 4.75 mm), as its stddev allows.
+/// With 5 % (here) one run's result landed 2.14 mm / 0.256 deg off, pair 7.72 against 4.73 mm:
+/// the pose came out near, but a view with wrong intrinsics cannot land on the first's, and
+/// the pair gate says so (the rest poses differ from run to run: 5 % keeps its ratio, 1.5-1.6
+/// measured, clear of the 1.3 limit).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_further_camera_whose_passive_result_disagrees_with_the_first_is_refused() {
+    use super::live::{own_work, wait_for};
+    use std::time::Duration;
+    let (sim, cfg, dir, side, h, tx, log) = watch_two("daemon-two-cameras-refused", |cfg| {
+        cfg.session.motion_enabled = false;
+        cfg.daemon.passive_poses = 5;
+    })
+    .await;
+    wait_for(
+        &log,
+        "a check of the side camera",
+        Duration::from_secs(90),
+        |s| s.cameras.len() == 1 && s.cameras[0].last_robot_check.is_some(),
+    )
+    .await;
+    let before = std::fs::read_to_string(camera_dir(&dir, "side").join("result.json")).unwrap();
+    let new_side = knock_side(&sim, &side, &log).await;
+    sim.more_cameras[0].1.set_focal_error(0.05);
+    let node = drivers::ros_zenoh::Node::open(&cfg.zenoh, "cell user")
+        .await
+        .unwrap();
+    let mut from_side = (*sim.cell).clone();
+    from_side.t_base_camera = new_side;
+    let sees = |q: &[f64]| {
+        from_side
+            .capture(q, 0, drivers::msg::Time::default(), &mut Rng::new(1))
+            .is_some()
+    };
+    let refused = |s: &hydra::daemon::Status| {
+        s.message.contains("camera `side`: recalibration rejected")
+            || s.cameras[0].recalibrations >= 1
+    };
+    own_work(&sim, &cfg, &node, &log, (23, 8), sees, refused).await;
+    wait_for(
+        &log,
+        "the passive recalibration's verdict",
+        Duration::from_secs(120),
+        refused,
+    )
+    .await;
+    let status = log
+        .lock()
+        .unwrap()
+        .iter()
+        .find(|(_, s)| refused(s))
+        .unwrap()
+        .1
+        .clone();
+    eprintln!(
+        "passive, side camera with wrong intrinsics: {}; pair {:?} mm, overlap {:?}",
+        status.message, status.cameras[0].last_pair_sigma_mm, status.cameras[0].last_pair_overlap
+    );
+    if status.cameras[0].recalibrations > 0 {
+        let r: hydra::report::CalibrationResult = serde_json::from_str(
+            &std::fs::read_to_string(camera_dir(&dir, "side").join("result.json")).unwrap(),
+        )
+        .unwrap();
+        let (dt, dr) = difference(&r.transform(), &new_side);
+        panic!(
+            "accepted {dt:.2} mm {dr:.3} deg from its truth: {}",
+            status.message
+        );
+    }
+    assert!(
+        status.message.contains("disagree"),
+        "not refused by the pair gate: {}",
+        status.message
+    );
+    let rejected: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(camera_dir(&dir, "side").join("rejected.json")).unwrap(),
+    )
+    .unwrap();
+    let why = rejected["rejected_because"].to_string();
+    assert!(why.contains("disagree"), "{why}");
+    let r: hydra::report::CalibrationResult =
+        serde_json::from_value(rejected["result"].clone()).unwrap();
+    let (dt, dr) = difference(&r.transform(), &new_side);
+    eprintln!("the refused result: {dt:.2} mm {dr:.3} deg from the side camera's truth");
+    // The previous result is still the side camera's.
+    let after = std::fs::read_to_string(camera_dir(&dir, "side").join("result.json")).unwrap();
+    assert_eq!(before, after);
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}

@@ -577,6 +577,44 @@ async fn knock_side(
     new_side
 }
 
+/// Motion forbidden, 5 rest poses kept per recalibration: the two-camera daemon
+/// (`watch_two`) once it has checked the side camera, the side camera then knocked
+/// (`knock_side`); with a cell user's node, and which joint values the knocked side camera
+/// sees the robot from (as `capture` of a cell seen from it accepts).
+async fn passive_two_knocked(
+    name: &str,
+) -> (
+    hydra::cell::SimNode,
+    Config,
+    PathBuf,
+    Isometry3<f64>,
+    tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
+    tokio::sync::watch::Sender<bool>,
+    super::live::Log,
+    std::sync::Arc<drivers::ros_zenoh::Node>,
+    hydra::sim::Cell,
+) {
+    let (sim, cfg, dir, side, h, tx, log) = watch_two(name, |cfg| {
+        cfg.session.motion_enabled = false;
+        cfg.daemon.passive_poses = 5;
+    })
+    .await;
+    super::live::wait_for(
+        &log,
+        "a check of the side camera",
+        std::time::Duration::from_secs(90),
+        |s| s.cameras.len() == 1 && s.cameras[0].last_robot_check.is_some(),
+    )
+    .await;
+    let new_side = knock_side(&sim, &side, &log).await;
+    let node = drivers::ros_zenoh::Node::open(&cfg.zenoh, "cell user")
+        .await
+        .unwrap();
+    let mut from_side = (*sim.cell).clone();
+    from_side.t_base_camera = new_side;
+    (sim, cfg, dir, new_side, h, tx, log, node, from_side)
+}
+
 /// Motion forbidden, two cameras: the side camera knocked 5 mm is detected; the robot goes
 /// about its own work (rest poses both cameras see) and the daemon calibrates both
 /// cameras from the frames it kept there, the side camera checked against the first on their
@@ -587,25 +625,9 @@ async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_
 {
     use super::live::{own_work, wait_for};
     use std::time::Duration;
-    let (sim, cfg, dir, side, h, tx, log) = watch_two("daemon-two-cameras-passive", |cfg| {
-        cfg.session.motion_enabled = false;
-        cfg.daemon.passive_poses = 5;
-    })
-    .await;
-    wait_for(
-        &log,
-        "a check of the side camera",
-        Duration::from_secs(90),
-        |s| s.cameras.len() == 1 && s.cameras[0].last_robot_check.is_some(),
-    )
-    .await;
-    let new_side = knock_side(&sim, &side, &log).await;
-    let node = drivers::ros_zenoh::Node::open(&cfg.zenoh, "cell user")
-        .await
-        .unwrap();
-    // Rest poses the side camera sees well too (as `capture` of a cell seen from it accepts).
-    let mut from_side = (*sim.cell).clone();
-    from_side.t_base_camera = new_side;
+    let (sim, cfg, dir, new_side, h, tx, log, node, from_side) =
+        passive_two_knocked("daemon-two-cameras-passive").await;
+    // Rest poses the side camera sees well too.
     let sees = |q: &[f64]| {
         from_side
             .capture(q, 0, drivers::msg::Time::default(), &mut Rng::new(1))
@@ -666,26 +688,11 @@ async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_
 async fn a_further_camera_whose_passive_result_disagrees_with_the_first_is_refused() {
     use super::live::{own_work, wait_for};
     use std::time::Duration;
-    let (sim, cfg, dir, side, h, tx, log) = watch_two("daemon-two-cameras-refused", |cfg| {
-        cfg.session.motion_enabled = false;
-        cfg.daemon.passive_poses = 5;
-    })
-    .await;
-    wait_for(
-        &log,
-        "a check of the side camera",
-        Duration::from_secs(90),
-        |s| s.cameras.len() == 1 && s.cameras[0].last_robot_check.is_some(),
-    )
-    .await;
+    let (sim, cfg, dir, new_side, h, tx, log, node, from_side) =
+        passive_two_knocked("daemon-two-cameras-refused").await;
+    // The stored result (the truth before the knock, not recalibrated yet).
     let before = std::fs::read_to_string(camera_dir(&dir, "side").join("result.json")).unwrap();
-    let new_side = knock_side(&sim, &side, &log).await;
     sim.more_cameras[0].1.set_focal_error(0.05);
-    let node = drivers::ros_zenoh::Node::open(&cfg.zenoh, "cell user")
-        .await
-        .unwrap();
-    let mut from_side = (*sim.cell).clone();
-    from_side.t_base_camera = new_side;
     let sees = |q: &[f64]| {
         from_side
             .capture(q, 0, drivers::msg::Time::default(), &mut Rng::new(1))

@@ -10,10 +10,10 @@ use crate::observe::error::ObserveError;
 use crate::observe::images::{DepthMap, Mask};
 use crate::rng::Rng;
 
-/// How depth and mask become points (`[observe]` of the config).
 /// The band's dilation and erosion windows at most (px).
 pub const MAX_WINDOW: usize = 200;
 
+/// How depth and mask become points (`[observe]` of the config).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObserveParams {
@@ -166,22 +166,19 @@ fn edge_step(
         let z = z as f64;
         z >= p.z_min && z <= p.z_max
     };
-    let in_band = |i: usize| {
-        let (x, y) = (i % depth.width, i / depth.width);
-        x >= cx
-            && y >= cy
-            && x - cx < band.width
-            && y - cy < band.height
-            && band.data[(y - cy) * band.width + x - cx]
-    };
+    // The band's crop holds the whole mask (`boundary_band_cropped`): pairs of horizontal
+    // neighbours inside it, both in the mask and neither in the band.
     let mut diffs: Vec<f64> = Vec::new();
-    for (i, &m) in mask.data.iter().enumerate() {
-        if !m || (i + 1) % depth.width == 0 || !mask.data[i + 1] || in_band(i) || in_band(i + 1) {
-            continue;
-        }
-        let (a, b) = (depth.z[i], depth.z[i + 1]);
-        if valid(a) && valid(b) {
-            diffs.push((a as f64 - b as f64).abs());
+    for by in 0..band.height {
+        for bx in 0..band.width.saturating_sub(1) {
+            let (j, i) = (by * band.width + bx, (cy + by) * depth.width + cx + bx);
+            if !mask.data[i] || !mask.data[i + 1] || band.data[j] || band.data[j + 1] {
+                continue;
+            }
+            let (a, b) = (depth.z[i], depth.z[i + 1]);
+            if valid(a) && valid(b) {
+                diffs.push((a as f64 - b as f64).abs());
+            }
         }
     }
     if diffs.is_empty() {

@@ -236,7 +236,7 @@ impl SimRobot {
             period: Duration::from_secs_f64(1.0 / fps.max(0.1)),
             rng: Mutex::new(Rng::new(seed)),
             fixed_at: None,
-            focal_error: Arc::new(Mutex::new(0.0)),
+            focal_error: Mutex::new(0.0),
         }
     }
 
@@ -374,7 +374,7 @@ pub struct SimCamera {
     fixed_at: Option<(Arc<RwLock<nalgebra::Isometry3<f64>>>, String)>,
     /// The focal lengths its camera info states are off by this (relative; 0: exact): a camera
     /// whose intrinsics are wrong (for the daemon's tests).
-    focal_error: Arc<Mutex<f64>>,
+    focal_error: Mutex<f64>,
 }
 
 impl SimCamera {

@@ -528,13 +528,9 @@ async fn the_daemon_names_a_silent_further_camera_and_still_checks_the_first() {
     h.await.unwrap().unwrap();
 }
 
-/// The two-camera sim cell (seed 7) served with both truths stored as the calibrations, and a
-/// daemon watching it (`edit` changes the config first): the cell, its config, the output
-/// folder, the side camera's truth and the daemon.
-async fn watch_two(
-    name: &str,
-    edit: impl FnOnce(&mut Config),
-) -> (
+/// A two-camera cell watched by a daemon: the cell, its config, the output folder, the side
+/// camera's pose, the daemon, its stop and its status log.
+type Watched = (
     hydra::cell::SimNode,
     Config,
     PathBuf,
@@ -542,7 +538,11 @@ async fn watch_two(
     tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
     tokio::sync::watch::Sender<bool>,
     super::live::Log,
-) {
+);
+
+/// The two-camera sim cell (seed 7) served with both truths stored as the calibrations, and a
+/// daemon watching it (`edit` changes the config first); the side camera's pose is its truth.
+async fn watch_two(name: &str, edit: impl FnOnce(&mut Config)) -> Watched {
     use super::live::{spawn_daemon, store_result, store_truth};
     let dir = tmp(name);
     let mut cfg = two_camera_config(&dir);
@@ -578,19 +578,13 @@ async fn knock_side(
 }
 
 /// Motion forbidden, 5 rest poses kept per recalibration: the two-camera daemon
-/// (`watch_two`) once it has checked the side camera, the side camera then knocked
-/// (`knock_side`); with a cell user's node, and which joint values the knocked side camera
-/// sees the robot from (as `capture` of a cell seen from it accepts).
+/// (`watch_two`, the side camera's pose the knocked one) once it has checked the side camera,
+/// the side camera then knocked (`knock_side`); with a cell user's node, and the cell as the
+/// knocked side camera sees it (its `capture` says which joint values it sees the robot at).
 async fn passive_two_knocked(
     name: &str,
 ) -> (
-    hydra::cell::SimNode,
-    Config,
-    PathBuf,
-    Isometry3<f64>,
-    tokio::task::JoinHandle<Result<(), hydra::HydraError>>,
-    tokio::sync::watch::Sender<bool>,
-    super::live::Log,
+    Watched,
     std::sync::Arc<drivers::ros_zenoh::Node>,
     hydra::sim::Cell,
 ) {
@@ -612,7 +606,7 @@ async fn passive_two_knocked(
         .unwrap();
     let mut from_side = (*sim.cell).clone();
     from_side.t_base_camera = new_side;
-    (sim, cfg, dir, new_side, h, tx, log, node, from_side)
+    ((sim, cfg, dir, new_side, h, tx, log), node, from_side)
 }
 
 /// Motion forbidden, two cameras: the side camera knocked 5 mm is detected; the robot goes
@@ -625,7 +619,7 @@ async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_
 {
     use super::live::{own_work, wait_for};
     use std::time::Duration;
-    let (sim, cfg, dir, new_side, h, tx, log, node, from_side) =
+    let ((sim, cfg, dir, new_side, h, tx, log), node, from_side) =
         passive_two_knocked("daemon-two-cameras-passive").await;
     // Rest poses the side camera sees well too.
     let sees = |q: &[f64]| {
@@ -688,7 +682,7 @@ async fn without_motion_each_camera_is_recalibrated_from_rest_poses_and_checked_
 async fn a_further_camera_whose_passive_result_disagrees_with_the_first_is_refused() {
     use super::live::{own_work, wait_for};
     use std::time::Duration;
-    let (sim, cfg, dir, new_side, h, tx, log, node, from_side) =
+    let ((sim, cfg, dir, new_side, h, tx, log), node, from_side) =
         passive_two_knocked("daemon-two-cameras-refused").await;
     // The stored result (the truth before the knock, not recalibrated yet).
     let before = std::fs::read_to_string(camera_dir(&dir, "side").join("result.json")).unwrap();

@@ -79,6 +79,15 @@ pub fn boundary_band_cropped(
     dilate_size: usize,
     erode_size: usize,
 ) -> (usize, usize, Mask) {
+    let (x0, y0, crop) = crop(m, dilate_size.max(erode_size) + 1);
+    // Outside the crop is background; erosion and dilation cannot reach across the margin, and
+    // where the crop meets the image border the windows are clipped as in `boundary_band`.
+    (x0, y0, boundary_band(&crop, dilate_size, erode_size))
+}
+
+/// The mask's bounding box grown by `grow` px (clipped to the image): (column, row) of its
+/// corner and the mask inside it; an empty mask gives an empty crop.
+pub fn crop(m: &Mask, grow: usize) -> (usize, usize, Mask) {
     let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
     for (i, &b) in m.data.iter().enumerate() {
         if b {
@@ -100,7 +109,6 @@ pub fn boundary_band_cropped(
             },
         );
     }
-    let grow = dilate_size.max(erode_size) + 1;
     let (x0, y0) = (x0.saturating_sub(grow), y0.saturating_sub(grow));
     let (x1, y1) = ((x1 + grow).min(m.width - 1), (y1 + grow).min(m.height - 1));
     let (w, h) = (x1 - x0 + 1, y1 - y0 + 1);
@@ -108,20 +116,14 @@ pub fn boundary_band_cropped(
     for y in y0..=y1 {
         data.extend_from_slice(&m.data[y * m.width + x0..=y * m.width + x1]);
     }
-    // Outside the crop is background; erosion and dilation cannot reach across the margin, and
-    // where the crop meets the image border the windows are clipped as in `boundary_band`.
     (
         x0,
         y0,
-        boundary_band(
-            &Mask {
-                width: w,
-                height: h,
-                data,
-            },
-            dilate_size,
-            erode_size,
-        ),
+        Mask {
+            width: w,
+            height: h,
+            data,
+        },
     )
 }
 

@@ -7,6 +7,7 @@ pub mod free_space;
 pub mod images;
 pub mod normals;
 pub mod points;
+pub mod ramp;
 
 pub use error::ObserveError;
 pub use images::{depth_from_image, depth_of_camera, mask_from_image, DepthMap, Mask};

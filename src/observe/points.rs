@@ -5,9 +5,9 @@ use nalgebra::Point3;
 use serde::Deserialize;
 
 use crate::camera::Intrinsics;
-use crate::observe::band;
 use crate::observe::error::ObserveError;
 use crate::observe::images::{DepthMap, Mask};
+use crate::observe::{band, ramp};
 use crate::rng::Rng;
 
 /// The band's dilation and erosion windows at most (px).
@@ -32,6 +32,11 @@ pub struct ObserveParams {
     /// (m; default 0 = keep them), or by more than `EDGE_NOISE_K` times the image's own
     /// pixel-to-pixel noise where that is larger (`edge_step`).
     pub edge_threshold: f64,
+    /// Widen the band where the depth ramps across the outline (a smoothing sensor's,
+    /// `ramp`): with a ramp w px wide inside the mask the erosion window grows by
+    /// `ramp::WIDEN`·w (default true; false = the paper's band whatever the depth). A sensor
+    /// without a ramp (the bundled D435 recording) keeps the paper's band.
+    pub widen_for_ramps: bool,
 }
 
 impl Default for ObserveParams {
@@ -43,6 +48,7 @@ impl Default for ObserveParams {
             z_max: 4.0,
             max_points: 0,
             edge_threshold: 0.0,
+            widen_for_ramps: true,
         }
     }
 }
@@ -78,6 +84,8 @@ pub struct Observation {
     pub mask_pixels: usize,
     pub band_pixels: usize,
     pub valid_points: usize,
+    /// How many px inside the outline the depth ramps (`ramp::width`; 0 when not looked for).
+    pub ramp: usize,
 }
 
 /// Back-projects the depth inside the mask's boundary band (paper Sec. II-C).
@@ -109,8 +117,19 @@ pub fn observe(
     if mask_pixels == 0 {
         return Err(bad("the robot mask is empty".into()));
     }
-    let (cx, cy, band) = band::boundary_band_cropped(mask, p.dilate, p.erode);
-    let step = (p.edge_threshold > 0.0).then(|| edge_step(depth, mask, &band, cx, cy, p));
+    let (mut cx, mut cy, mut band) = band::boundary_band_cropped(mask, p.dilate, p.erode);
+    // Both steps from the noise of the paper's band's interior.
+    let step = (p.edge_threshold > 0.0)
+        .then(|| edge_step(depth, mask, &band, cx, cy, p, p.edge_threshold));
+    let ramp = if p.widen_for_ramps {
+        let t = edge_step(depth, mask, &band, cx, cy, p, ramp::RAMP_STEP);
+        ramp::width(depth, mask, t, p.z_min, p.z_max)
+    } else {
+        0
+    };
+    if ramp > 0 {
+        (cx, cy, band) = band::boundary_band_cropped(mask, p.dilate, p.erode + ramp::WIDEN * ramp);
+    }
     let mut points = Vec::new();
     let mut band_pixels = 0;
     for (j, &inb) in band.data.iter().enumerate() {
@@ -140,6 +159,7 @@ pub fn observe(
         mask_pixels,
         band_pixels,
         valid_points,
+        ramp,
     })
 }
 
@@ -147,7 +167,7 @@ pub fn observe(
 /// pixel noise σ a neighbour differs by more than 4·√2·σ about once in 16 000.
 const EDGE_NOISE_K: f64 = 4.0;
 
-/// The step `depth_edge` treats as an edge on this image: `edge_threshold`, or `EDGE_NOISE_K`
+/// The step `depth_edge` treats as an edge on this image: `floor`, or `EDGE_NOISE_K`
 /// times the robust scale (MAD) of the depth differences between horizontal neighbours inside
 /// the mask away from its outline (the mask less the band: the robot's own smooth surface)
 /// where that is larger. A fixed step that clears a smooth sensor's edges (ZED: 1 cm) falls
@@ -161,6 +181,7 @@ fn edge_step(
     cx: usize,
     cy: usize,
     p: &ObserveParams,
+    floor: f64,
 ) -> f64 {
     let valid = |z: f32| {
         let z = z as f64;
@@ -182,11 +203,11 @@ fn edge_step(
         }
     }
     if diffs.is_empty() {
-        return p.edge_threshold;
+        return floor;
     }
     let mid = diffs.len() / 2;
     let (_, median, _) = diffs.select_nth_unstable_by(mid, f64::total_cmp);
-    (EDGE_NOISE_K * 1.4826 * *median).max(p.edge_threshold)
+    (EDGE_NOISE_K * 1.4826 * *median).max(floor)
 }
 
 /// Whether a 3x3 neighbour's depth (valid or not) differs from `z` by more than `t`.
@@ -270,6 +291,49 @@ mod tests {
     }
 
     #[test]
+    fn a_ramp_inside_the_outline_widens_the_band_and_a_sharp_edge_keeps_the_papers() {
+        // The plane of `scene`, but the ramp climbs 0.1 m per px over its 3 outermost rings
+        // (a smoothing sensor blends both sides of the outline).
+        let (mut d, m) = scene(0.0);
+        for y in 0..H {
+            for x in 0..W {
+                let inside = (x as i64 - 20)
+                    .min(59 - x as i64)
+                    .min(y as i64 - 15)
+                    .min(44 - y as i64);
+                if (0..3).contains(&inside) {
+                    d.z[y * W + x] = (1.0 + 0.1 * (3 - inside) as f64) as f32;
+                }
+            }
+        }
+        let run = |d: &DepthMap, widen: bool| {
+            let p = ObserveParams {
+                widen_for_ramps: widen,
+                ..Default::default()
+            };
+            observe(d, &m, &intrinsics(), &p, &mut Rng::new(0), "test").unwrap()
+        };
+        let (wide, paper) = (run(&d, true), run(&d, false));
+        assert_eq!((wide.ramp, paper.ramp), (3, 0));
+        // Erosion 10 + 4·3: the band reaches 11 px inside instead of 5 (at the rectangle's
+        // middle row, columns 20.. from the left edge).
+        let deepest = |o: &Observation| {
+            o.points
+                .iter()
+                .filter(|p| p.y.abs() < 0.005 && p.x < 0.0)
+                .map(|p| ((p.x / p.z * 100.0 + 40.0).round() as i64) - 20)
+                .max()
+                .unwrap()
+        };
+        assert_eq!((deepest(&wide), deepest(&paper)), (10, 4));
+        assert!(wide.points.len() > paper.points.len());
+        // Without the ramp both are the paper's band.
+        let (sharp, _) = scene(0.0);
+        let (a, b) = (run(&sharp, true), run(&sharp, false));
+        assert_eq!((a.ramp, a.points), (0, b.points));
+    }
+
+    #[test]
     fn the_edge_filter_drops_a_smoothing_sensors_ramp() {
         let (d, m) = scene(0.0);
         let all = points(&d, &m, 0.0);
@@ -291,14 +355,22 @@ mod tests {
         // plane's pixels for edges.
         let (d, m) = scene(0.004);
         let band = band::boundary_band_cropped(&m, 3, 10);
-        let step = edge_step(&d, &m, &band.2, band.0, band.1, &ObserveParams::default());
+        let step = edge_step(
+            &d,
+            &m,
+            &band.2,
+            band.0,
+            band.1,
+            &ObserveParams::default(),
+            0.0,
+        );
         // 4 · √2 · 4 mm, from the mask's interior.
         assert!((step - 4.0 * 2f64.sqrt() * 0.004).abs() < 0.004, "{step}");
         let p = ObserveParams {
             edge_threshold: 0.01,
             ..Default::default()
         };
-        let at = |d: &DepthMap| edge_step(d, &m, &band.2, band.0, band.1, &p);
+        let at = |d: &DepthMap| edge_step(d, &m, &band.2, band.0, band.1, &p, 0.01);
         assert_eq!(at(&scene(0.0).0), 0.01, "no noise: the configured step");
         let kept = points(&d, &m, 0.01);
         let plane = points(&d, &m, 0.0)

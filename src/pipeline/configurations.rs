@@ -63,6 +63,14 @@ fn observed_configuration(
     let mut rng = Rng::stream(seed, stream::OBSERVE + o.capture.index as u64);
     let f = o.frame;
     let obs = observe(&f.depth, o.mask, &f.intrinsics, params, &mut rng, &what)?;
+    if obs.ramp > 0 {
+        tracing::debug!(
+            "{what}: the depth ramps {} px inside the mask's outline (a smoothing sensor): band eroded by {} px instead of {}",
+            obs.ramp,
+            params.erode + 2 * obs.ramp,
+            params.erode
+        );
+    }
     if obs.points.is_empty() {
         return Err(InputError::NoDepthInBand {
             what,

@@ -183,9 +183,9 @@ fn parameter(
     unit: &str,
     scale: f64,
     value: f64,
-    estimate: Option<(f64, f64, f64)>,
+    estimate: Option<(f64, f64, f64, bool)>,
 ) -> ParameterReport {
-    let Some((stddev, prior, inflation)) = estimate else {
+    let Some((stddev, prior, inflation, considered)) = estimate else {
         return ParameterReport {
             name,
             unit: unit.into(),
@@ -197,6 +197,20 @@ fn parameter(
             note: "not estimated: fixed at its stored value".into(),
         };
     };
+    if considered {
+        return ParameterReport {
+            name,
+            unit: unit.into(),
+            value: value * scale,
+            stddev: stddev * scale,
+            prior: prior * scale,
+            estimated: false,
+            determined: false,
+            note: format!(
+                "not estimated: confounded with the camera pose (variance x{inflation:.0} from the pose alone); kept at its prior mean, its prior's uncertainty is in the pose's stddev"
+            ),
+        };
+    }
     let determined = stddev < 0.7 * prior;
     let note = if determined {
         String::new()
@@ -221,8 +235,17 @@ fn parameter(
 
 /// The report of a fit of the extended model on `robot`.
 pub fn report(robot: &Robot, fit: &ExtensionFit) -> ModelReport {
-    let estimate =
-        |k: Option<usize>| k.map(|k| (fit.stddev[k - 6], fit.prior[k - 6], fit.inflation[k - 6]));
+    let estimate = |k: Option<usize>| {
+        k.map(|k| {
+            let i = k - 6;
+            (
+                fit.stddev[i],
+                fit.prior[i],
+                fit.inflation[i],
+                fit.considered[i],
+            )
+        })
+    };
     let joint_offsets = actuated(robot)
         .into_iter()
         .enumerate()

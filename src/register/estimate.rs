@@ -5,7 +5,7 @@
 use nalgebra::{Isometry3, Matrix6};
 
 use crate::register::configuration::Configuration;
-use crate::register::covariance::{covariances, Covariances};
+use crate::register::covariance::{covariances, psd_max, Covariances};
 use crate::register::error::RegisterError;
 use crate::register::extended::{self, Priors, Tempered};
 use crate::register::icp::{icp, Outcome, Run};
@@ -194,10 +194,25 @@ fn extended_solution(
     let working = strides(configs, Some(p.working_points));
     // The design effect of these data, from the pose-only estimate's covariances.
     let res = residuals(&run.matches, &run.theta);
-    let pose = pose_statistics(&run, &res, p).covariances;
+    let pose = pose_statistics(&run, &res, p);
+    let rho = extended::design_effect(&pose.covariances.links, &pose.covariances.independent);
+    let full = Tempered { priors, rho };
+    // A joint the camera pose explains is not estimated: the data would set it from what
+    // little tells them apart (the base's shape), and every bias there would move the pose
+    // (simulated Panda, ZED: 15.8 mm with the first joint's offset free, 1.7 mm without). It
+    // stays at its prior mean and its prior enters the pose's covariance.
+    let inflation = extended::pose_inflation(
+        configs,
+        &run.matches,
+        &run.theta,
+        &priors.start(),
+        &layout,
+        pose.kappa,
+    );
+    let (reduced, considered) = extended::without_confounded(priors, &inflation);
     let prior = Tempered {
-        priors,
-        rho: extended::design_effect(&pose.links, &pose.independent),
+        priors: &reduced,
+        rho,
     };
     let mut ext = extended::refine(
         configs,
@@ -217,16 +232,23 @@ fn extended_solution(
     let res = extended::residuals(configs, &ext.matches, &ext.theta, &ext.x);
     let sigma = mad_sigma(&res, p.sigma_floor);
     let kappa = p.huber_k * sigma;
-    let cov = extended::covariance(configs, &ext, &prior, sigma, kappa);
+    let mut cov = extended::covariance(configs, &ext, &prior, sigma, kappa);
+    if !considered.is_empty() {
+        let c = extended::consider_covariance(configs, &ext, &full, &considered, sigma, kappa);
+        cov.links += c;
+        cov.configurations += c;
+        cov.reported = psd_max(&cov.links, &cov.configurations);
+    }
     let fit = fit(configs, &ext.matches, &res, sigma, kappa);
-    let extension = ExtensionFit {
+    let extension = ExtensionFit::new(
         layout,
-        values: ext.x,
-        stddev: cov.stddev,
-        prior: priors.stddevs(),
-        inflation: cov.inflation,
-        design_effect: prior.rho,
-    };
+        &reduced.layout(),
+        &considered,
+        ext.x,
+        (cov.stddev, cov.inflation),
+        (priors.stddevs(), inflation),
+        rho,
+    );
     Ok(assemble(
         Solved {
             theta: ext.theta,

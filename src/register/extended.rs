@@ -136,6 +136,106 @@ pub fn design_effect(links: &Matrix6<f64>, independent: &Matrix6<f64>) -> f64 {
         .max(1.0)
 }
 
+/// Above this the camera pose explains an extended parameter almost entirely
+/// (`pose_inflation`): it is not estimated but considered (`considered`).
+pub const CONFOUNDED_WITH_POSE: f64 = 30.0;
+
+/// How much the camera pose inflates each extended parameter's variance in these data alone
+/// (no prior): Hₖₖ / (Hₖₖ − Hₖₚ Hₚₚ⁻¹ Hₚₖ), p the pose's six, the rows linearised at
+/// (`theta`, `x`) on `matches`. Infinite where the pose explains the parameter entirely.
+/// The first joint of an arm whose base is round turns every link but the base as the
+/// camera's yaw about the base axis does: only the base's own shape tells them apart.
+pub fn pose_inflation(
+    configs: &[&Configuration],
+    matches: &[Vec<Match>],
+    theta: &Isometry3<f64>,
+    x: &Extension,
+    layout: &Layout,
+    kappa: f64,
+) -> Vec<f64> {
+    let n = layout.len();
+    let h = total(
+        &systems_of(&rows(configs, matches, theta, x, layout), kappa),
+        n,
+    )
+    .h;
+    let Some(pose) = pose_block(&h).cholesky() else {
+        return vec![f64::INFINITY; n - 6];
+    };
+    (6..n)
+        .map(|k| {
+            let hpk = Vector6::from_fn(|i, _| h[(i, k)]);
+            let left = h[(k, k)] - hpk.dot(&pose.solve(&hpk));
+            if left > 1e-12 * h[(k, k)] {
+                h[(k, k)] / left
+            } else {
+                f64::INFINITY
+            }
+        })
+        .collect()
+}
+
+/// The priors without the joints whose `inflation` (layout order, `pose_inflation`) is above
+/// `CONFOUNDED_WITH_POSE`: those stay at their prior mean. Also the slots taken out.
+pub fn without_confounded(priors: &Priors, inflation: &[f64]) -> (Priors, Vec<u32>) {
+    let layout = priors.layout();
+    let mut reduced = priors.clone();
+    let mut out = Vec::new();
+    for slot in 0..priors.joints.len() as u32 {
+        if let Some(k) = layout.joint(slot) {
+            if inflation[k - 6] > CONFOUNDED_WITH_POSE {
+                reduced.joints[slot as usize] = 0.0;
+                out.push(slot);
+            }
+        }
+    }
+    (reduced, out)
+}
+
+/// The pose covariance (base frame) a considered parameter adds: fixed at its prior mean, a
+/// true value δ off moves the estimate by G δ, G = −H_ee⁻¹ H_ec (e the estimated parameters with
+/// their tempered prior, c the considered ones; H of the data at the solution `run`); with δ
+/// of the prior's stddev σ_c, G diag(σ_c²) Gᵀ (a Schmidt "consider" covariance).
+pub fn consider_covariance(
+    configs: &[&Configuration],
+    run: &ExtendedRun,
+    full: &Tempered,
+    considered: &[u32],
+    sigma: f64,
+    kappa: f64,
+) -> Matrix6<f64> {
+    let layout = full.priors.layout();
+    let n = layout.len();
+    let cols: Vec<usize> = considered.iter().filter_map(|&s| layout.joint(s)).collect();
+    if cols.is_empty() {
+        return Matrix6::zeros();
+    }
+    let rows = rows(configs, &run.matches, &run.theta, &run.x, &layout);
+    let mut h = total(&systems_of(&rows, kappa), n).h;
+    let lambda = prior_precision(full.priors, sigma, full.rho);
+    let est: Vec<usize> = (0..n).filter(|k| !cols.contains(k)).collect();
+    for &k in est.iter().skip(6) {
+        h[(k, k)] += lambda[k];
+    }
+    let hee = DMatrix::from_fn(est.len(), est.len(), |i, j| h[(est[i], est[j])]);
+    let hec = DMatrix::from_fn(est.len(), cols.len(), |i, j| h[(est[i], cols[j])]);
+    let Some(g) = hee.cholesky().map(|c| -c.solve(&hec)) else {
+        return Matrix6::from_diagonal_element(f64::INFINITY);
+    };
+    let sd = full.priors.stddevs();
+    let sc = DMatrix::from_fn(cols.len(), cols.len(), |i, j| {
+        if i == j {
+            sd[cols[i] - 6].powi(2)
+        } else {
+            0.0
+        }
+    });
+    let gp = g.rows(0, 6).into_owned();
+    let c = &gp * sc * gp.transpose();
+    let r = run.theta.rotation.to_rotation_matrix().into_inner();
+    block_rotate(&r, &Matrix6::from_fn(|i, j| c[(i, j)]))
+}
+
 /// The estimated parameters' values in layout order (the pose's six entries 0).
 fn values(layout: &Layout, x: &Extension) -> DVector<f64> {
     let mut v = DVector::zeros(layout.len());

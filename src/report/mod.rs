@@ -106,7 +106,8 @@ pub struct ParameterReport {
     pub value: f64,
     /// Posterior stddev (0 when not estimated).
     pub stddev: f64,
-    /// Prior stddev (0 when not estimated).
+    /// Prior stddev (0 when fixed at a stored value; a considered parameter, not estimated
+    /// because the camera pose explains it, has its prior here and as its stddev).
     pub prior: f64,
     pub estimated: bool,
     /// Whether the data determined it: estimated, with a posterior stddev below 0.7 of its
@@ -303,10 +304,11 @@ impl CalibrationResult {
         );
         if let Some(model) = &self.model {
             for p in model.joint_offsets.iter().chain([&model.depth_scale]) {
-                if !p.estimated && p.value == 0.0 {
+                let considered = !p.estimated && p.prior > 0.0;
+                if !p.estimated && !considered && p.value == 0.0 {
                     continue;
                 }
-                let value = if p.estimated {
+                let value = if p.estimated || considered {
                     format!(
                         "{:+.4} ± {:.4} {} (prior {:.4})",
                         p.value, p.stddev, p.unit, p.prior
@@ -314,7 +316,7 @@ impl CalibrationResult {
                 } else {
                     format!("{:+.4} {} (stored)", p.value, p.unit)
                 };
-                let note = if p.note.is_empty() || !p.estimated {
+                let note = if p.note.is_empty() || !(p.estimated || considered) {
                     String::new()
                 } else {
                     format!(": {}", p.note)

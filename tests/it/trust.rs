@@ -62,6 +62,18 @@ fn the_extended_model_recovers_joint_offsets_and_the_depth_scale() {
         .filter(|p| p.determined)
         .collect();
     assert!(determined.len() >= 4, "{:?}", model.joint_offsets);
+    // The first joint turns every link but the base as the camera's yaw about the base axis
+    // does: not estimated but considered, at its prior mean with its prior as its stddev.
+    let j1 = &model.joint_offsets[0];
+    assert!(
+        !j1.estimated
+            && j1.value == 0.0
+            && j1.stddev == j1.prior
+            && (j1.prior - 0.3).abs() < 1e-9
+            && j1.note.contains("confounded with the camera pose"),
+        "{j1:?}"
+    );
+    assert!(model.joint_offsets[1..].iter().all(|p| p.estimated));
     for (p, off) in model.joint_offsets.iter().zip(offsets) {
         assert_eq!(p.unit, "deg");
         if p.determined {

@@ -30,7 +30,7 @@ pub struct ObserveParams {
     pub max_points: usize,
     /// Drop "flying" pixels whose depth differs from a 3x3 neighbour by more than this
     /// (m; default 0 = keep them), or by more than `EDGE_NOISE_K` times the image's own
-    /// pixel-to-pixel noise where that is larger (`edge_step`).
+    /// pixel-to-pixel noise where that is larger (`noise_step`).
     pub edge_threshold: f64,
     /// Widen the band where the depth ramps across the outline (a smoothing sensor's,
     /// `ramp`): with a ramp w px wide inside the mask the erosion window grows by
@@ -118,17 +118,19 @@ pub fn observe(
         return Err(bad("the robot mask is empty".into()));
     }
     let (mut cx, mut cy, mut band) = band::boundary_band_cropped(mask, p.dilate, p.erode);
-    // Both steps from the noise of the paper's band's interior.
-    let step = (p.edge_threshold > 0.0)
-        .then(|| edge_step(depth, mask, &band, cx, cy, p, p.edge_threshold));
+    // Both steps from the noise of the paper's band's interior, measured once.
+    let noise = (p.edge_threshold > 0.0 || p.widen_for_ramps)
+        .then(|| noise_step(depth, mask, &band, cx, cy, p))
+        .flatten()
+        .unwrap_or(0.0);
+    let step = (p.edge_threshold > 0.0).then(|| noise.max(p.edge_threshold));
     let ramp = if p.widen_for_ramps {
-        let t = edge_step(depth, mask, &band, cx, cy, p, ramp::RAMP_STEP);
-        ramp::width(depth, mask, t, p.z_min, p.z_max)
+        ramp::width(depth, mask, noise.max(ramp::RAMP_STEP), p.z_min, p.z_max)
     } else {
         0
     };
     if ramp > 0 {
-        (cx, cy, band) = band::boundary_band_cropped(mask, p.dilate, p.erode + ramp::WIDEN * ramp);
+        (cx, cy, band) = band::boundary_band_cropped(mask, p.dilate, ramp::erosion(p.erode, ramp));
     }
     let mut points = Vec::new();
     let mut band_pixels = 0;
@@ -167,22 +169,21 @@ pub fn observe(
 /// pixel noise σ a neighbour differs by more than 4·√2·σ about once in 16 000.
 const EDGE_NOISE_K: f64 = 4.0;
 
-/// The step `depth_edge` treats as an edge on this image: `floor`, or `EDGE_NOISE_K`
-/// times the robust scale (MAD) of the depth differences between horizontal neighbours inside
-/// the mask away from its outline (the mask less the band: the robot's own smooth surface)
-/// where that is larger. A fixed step that clears a smooth sensor's edges (ZED: 1 cm) falls
+/// The step noise alone rarely makes on this image: `EDGE_NOISE_K` times the robust scale
+/// (MAD) of the depth differences between horizontal neighbours inside the mask away from its
+/// outline (the mask less the band: the robot's own smooth surface); `None` without such
+/// pairs. `depth_edge` and the ramp test take the larger of it and their own floor. A fixed step that clears a smooth sensor's edges (ZED: 1 cm) falls
 /// inside a noisy one's noise: a D435's σ_z reaches 4 mm at 1.5 m, so a 1 cm step dropped
 /// about half of its valid pixels and left some configurations almost empty. The band itself
 /// does not tell the noise: a smoothing sensor's ramps across the outline fill most of it.
-fn edge_step(
+fn noise_step(
     depth: &DepthMap,
     mask: &Mask,
     band: &Mask,
     cx: usize,
     cy: usize,
     p: &ObserveParams,
-    floor: f64,
-) -> f64 {
+) -> Option<f64> {
     let valid = |z: f32| {
         let z = z as f64;
         z >= p.z_min && z <= p.z_max
@@ -203,11 +204,11 @@ fn edge_step(
         }
     }
     if diffs.is_empty() {
-        return floor;
+        return None;
     }
     let mid = diffs.len() / 2;
     let (_, median, _) = diffs.select_nth_unstable_by(mid, f64::total_cmp);
-    (EDGE_NOISE_K * 1.4826 * *median).max(floor)
+    Some(EDGE_NOISE_K * 1.4826 * *median)
 }
 
 /// Whether a 3x3 neighbour's depth (valid or not) differs from `z` by more than `t`.
@@ -355,23 +356,19 @@ mod tests {
         // plane's pixels for edges.
         let (d, m) = scene(0.004);
         let band = band::boundary_band_cropped(&m, 3, 10);
-        let step = edge_step(
-            &d,
-            &m,
-            &band.2,
-            band.0,
-            band.1,
-            &ObserveParams::default(),
-            0.0,
-        );
+        let step = noise_step(&d, &m, &band.2, band.0, band.1, &ObserveParams::default()).unwrap();
         // 4 · √2 · 4 mm, from the mask's interior.
         assert!((step - 4.0 * 2f64.sqrt() * 0.004).abs() < 0.004, "{step}");
         let p = ObserveParams {
             edge_threshold: 0.01,
             ..Default::default()
         };
-        let at = |d: &DepthMap| edge_step(d, &m, &band.2, band.0, band.1, &p, 0.01);
-        assert_eq!(at(&scene(0.0).0), 0.01, "no noise: the configured step");
+        let at = |d: &DepthMap| noise_step(d, &m, &band.2, band.0, band.1, &p).unwrap();
+        assert_eq!(
+            at(&scene(0.0).0).max(0.01),
+            0.01,
+            "no noise: the configured step"
+        );
         let kept = points(&d, &m, 0.01);
         let plane = points(&d, &m, 0.0)
             .iter()

@@ -26,8 +26,13 @@ pub const MAX_RAMP: usize = 16;
 /// clearly (README, "Depth edges"): so no more than the ramp asks for.
 pub const WIDEN: usize = 4;
 
+/// The erosion window of the band for the configured `erode` and a ramp `width` px wide.
+pub fn erosion(erode: usize, width: usize) -> usize {
+    erode + WIDEN * width
+}
+
 /// The smallest depth step between neighbours (m) that counts as a ramp (the noise-aware step
-/// of `points::edge_step` where the sensor's noise is larger). A ZED's ramp climbs several cm
+/// of `points::noise_step` where the sensor's noise is larger). A ZED's ramp climbs several cm
 /// per pixel (0.3-1 m from robot to background over 4-8 px); a smooth surface seen obliquely
 /// near its silhouette a few mm.
 pub const RAMP_STEP: f64 = 0.01;

@@ -67,7 +67,7 @@ fn observed_configuration(
         tracing::debug!(
             "{what}: the depth ramps {} px inside the mask's outline (a smoothing sensor): band eroded by {} px instead of {}",
             obs.ramp,
-            params.erode + 2 * obs.ramp,
+            crate::observe::ramp::erosion(params.erode, obs.ramp),
             params.erode
         );
     }

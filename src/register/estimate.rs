@@ -243,7 +243,6 @@ fn extended_solution(
     let extension = ExtensionFit::new(
         layout,
         &reduced.layout(),
-        &considered,
         ext.x,
         (cov.stddev, cov.inflation),
         (priors.stddevs(), inflation),

@@ -67,13 +67,12 @@ pub struct ExtensionFit {
 }
 
 impl ExtensionFit {
-    /// From a solve on `estimated` (the `layout` less the `considered` joint slots): its
-    /// (stddev, inflation) in that layout's order, and the priors' stddevs with the pose's
-    /// inflation in `layout`'s.
+    /// From a solve on `estimated` (the `layout` less the considered joints): its (stddev,
+    /// inflation) in that layout's order, and the priors' stddevs with the pose's inflation in
+    /// `layout`'s. A parameter of `layout` that `estimated` lacks is considered.
     pub fn new(
         layout: Layout,
         estimated: &Layout,
-        considered: &[u32],
         values: Extension,
         (stddev, inflation): (Vec<f64>, Vec<f64>),
         (prior, pose_inflation): (Vec<f64>, Vec<f64>),
@@ -103,10 +102,6 @@ impl ExtensionFit {
                 None => fit.considered[k - 6] = true,
             }
         }
-        debug_assert_eq!(
-            fit.considered.iter().filter(|&&c| c).count(),
-            considered.len()
-        );
         fit
     }
 }
@@ -123,7 +118,6 @@ mod tests {
         let fit = ExtensionFit::new(
             layout,
             &estimated,
-            &[1],
             Extension::default(),
             (vec![0.1, 0.3, 0.004], vec![2.0, 3.0, 9.0]),
             (vec![1.0, 2.0, 3.0, 0.01], vec![5.0, 400.0, 6.0, 9.5]),

@@ -104,7 +104,7 @@ pub struct ParameterReport {
     /// `deg`, `mm` or `relative`.
     pub unit: String,
     pub value: f64,
-    /// Posterior stddev (0 when not estimated).
+    /// Posterior stddev (0 when fixed at a stored value; a considered parameter's prior).
     pub stddev: f64,
     /// Prior stddev (0 when fixed at a stored value; a considered parameter, not estimated
     /// because the camera pose explains it, has its prior here and as its stddev).

@@ -279,16 +279,25 @@ pub struct Rows {
 
 impl Rows {
     /// The Huber-weighted system of these rows (no prior): `DenseSystem::add` of each row,
-    /// in fixed-size blocks when there are at most 16 parameters (the same sums in fewer
-    /// instructions, the loops having a constant length: measured with callgrind on the
-    /// bundled recording's N=9 extended solve, 1.08 -> 0.82 G in the accumulation, 3.43 ->
-    /// 3.12 G for the whole solve).
+    /// for up to 16 parameters with loops of a constant length, the exact one, over the lower
+    /// triangle only (the same sums in fewer instructions: measured with callgrind on the
+    /// bundled recording's N=9 extended solve, 1.08 -> 0.82 G in the accumulation and 3.43 ->
+    /// 3.12 G for the whole solve with blocks of 8 or 16; then 2.98 -> 2.69 G with the exact
+    /// size, 14 instead of 16, and 2.66 -> 2.43 G with the triangle).
     fn system(&self, kappa: f64) -> DenseSystem {
-        if self.n <= 8 {
-            return self.system_fixed::<8>(kappa);
-        }
-        if self.n <= 16 {
-            return self.system_fixed::<16>(kappa);
+        match self.n {
+            0..=6 => return self.system_fixed::<6>(kappa),
+            7 => return self.system_fixed::<7>(kappa),
+            8 => return self.system_fixed::<8>(kappa),
+            9 => return self.system_fixed::<9>(kappa),
+            10 => return self.system_fixed::<10>(kappa),
+            11 => return self.system_fixed::<11>(kappa),
+            12 => return self.system_fixed::<12>(kappa),
+            13 => return self.system_fixed::<13>(kappa),
+            14 => return self.system_fixed::<14>(kappa),
+            15 => return self.system_fixed::<15>(kappa),
+            16 => return self.system_fixed::<16>(kappa),
+            _ => {}
         }
         let mut sys = DenseSystem::zeros(self.n);
         for (a, &b) in self.a.chunks_exact(self.n).zip(&self.b) {
@@ -299,27 +308,31 @@ impl Rows {
 
     fn system_fixed<const N: usize>(&self, kappa: f64) -> DenseSystem {
         let n = self.n;
-        let mut h = vec![[0.0f64; N]; N];
+        // Row i of the lower triangle (j <= i) at i (i + 1) / 2: the entry (j, i) `add` sums.
+        let mut h = vec![0.0f64; N * (N + 1) / 2];
         let mut g = [0.0f64; N];
         let mut a = [0.0f64; N];
         for (row, &b) in self.a.chunks_exact(n).zip(&self.b) {
             a[..n].copy_from_slice(row);
             let w = huber_weight(b, kappa);
-            for (hi, (gi, &ai)) in h.iter_mut().zip(g.iter_mut().zip(&a)) {
-                let wa = w * ai;
-                *gi += wa * b;
-                for (hij, &aj) in hi.iter_mut().zip(&a) {
+            let mut off = 0;
+            for i in 0..N {
+                let wa = w * a[i];
+                g[i] += wa * b;
+                for (hij, &aj) in h[off..off + i + 1].iter_mut().zip(&a[..i + 1]) {
                     *hij += wa * aj;
                 }
+                off += i + 1;
             }
         }
-        // h[i][j] = Σ (w aᵢ) aⱼ: for j <= i, the entry (j, i) `add` sums.
         let mut sys = DenseSystem::zeros(n);
-        for (i, hi) in h.iter().enumerate().take(n) {
-            sys.g[i] = g[i];
-            for (j, &hij) in hi.iter().enumerate().take(i + 1) {
-                sys.h[(j, i)] = hij;
+        let mut off = 0;
+        for (i, &gi) in g.iter().enumerate().take(n) {
+            sys.g[i] = gi;
+            for j in 0..=i {
+                sys.h[(j, i)] = h[off + j];
             }
+            off += i + 1;
         }
         sys.symmetrize()
     }

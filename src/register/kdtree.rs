@@ -14,6 +14,98 @@ const STACK: usize = 64;
 
 /// No parent (the root's).
 const NONE: u32 = u32::MAX;
+/// A tracked match is kept without a new search only when it is nearer than this (m) inside
+/// what its bound allows: far above the rounding of distances between points of a cell (a
+/// few 1e-16 m), far below any distance that matters.
+const TRACK_MARGIN: f64 = 1e-9;
+
+/// The best found so far by a search: what it is pruned by and how a point enters.
+trait Best {
+    /// Squared distance beyond which no point can change the answer.
+    fn bound(&self) -> f64;
+    /// Offers the point of original index `i` at squared distance `d`.
+    fn offer(&mut self, i: u32, d: f64);
+}
+
+/// The nearest (original index, squared distance); ties to the lower original index, so
+/// results do not depend on layout.
+impl Best for (u32, f64) {
+    #[inline]
+    fn bound(&self) -> f64 {
+        self.1
+    }
+    #[inline]
+    fn offer(&mut self, i: u32, d: f64) {
+        if d < self.1 || (d == self.1 && i < self.0) {
+            *self = (i, d);
+        }
+    }
+}
+
+/// The nearest as `(u32, f64)` has it, and the smallest squared distance of any other point
+/// (at most the search's radius): the bound a tracked match is kept by.
+#[derive(Clone, Copy, Debug)]
+struct Two {
+    nearest: (u32, f64),
+    other: f64,
+}
+
+impl Best for Two {
+    #[inline]
+    fn bound(&self) -> f64 {
+        self.other
+    }
+    #[inline]
+    fn offer(&mut self, i: u32, d: f64) {
+        let (j, dj) = self.nearest;
+        if i == j {
+            return; // the nearest itself, seen again (from its leaf)
+        }
+        if d < dj || (d == dj && i < j) {
+            self.other = self.other.min(dj);
+            self.nearest = (i, d);
+        } else if d < self.other {
+            self.other = d;
+        }
+    }
+}
+
+/// A query point's match kept from one search to the next (`KdTree::nearest_within_tracked`):
+/// where the last search was made, what it found, and a lower bound on the distance from there
+/// to every other point. A query that moved by δ from there is still nearest to that point
+/// when it lies within the bound less δ: no search is needed (an ICP near convergence moves
+/// its points by micrometres).
+#[derive(Clone, Copy, Debug)]
+pub struct Track {
+    at: [f64; 3],
+    index: u32,
+    other: f64,
+}
+
+impl Track {
+    /// No search made yet, but one to start at point `index` (e.g. a neighbour's match).
+    pub fn guess(index: usize) -> Self {
+        Track {
+            index: index as u32,
+            ..Default::default()
+        }
+    }
+
+    /// Whether a match or a guess is kept.
+    pub fn is_kept(&self) -> bool {
+        self.index != NO_MATCH
+    }
+}
+
+impl Default for Track {
+    fn default() -> Self {
+        Track {
+            at: [f64::NAN; 3],
+            index: NO_MATCH,
+            other: f64::NEG_INFINITY,
+        }
+    }
+}
 
 /// A split (its left child the next node, its right `b`, `a` the axis) or a leaf (`a` =
 /// `LEAF_FLAG` | first point, `b` = one past its last), with the tight box of its points.
@@ -185,15 +277,73 @@ impl KdTree {
         (best.0 != u32::MAX).then_some((best.0 as usize, best.1))
     }
 
+    /// `nearest_within` for a query point whose last match `track` holds (`Track::default()`
+    /// before its first), which then holds this one's. The answer is exactly the exhaustive
+    /// search's: the kept match is returned without a search only when the query lies nearer
+    /// to it, by `TRACK_MARGIN`, than the last search's bound less how far the query moved
+    /// allows any other point to be (the triangle inequality); otherwise the search runs from
+    /// it (`search_up`), finding the nearest and the next nearest within `radius`.
+    pub fn nearest_within_tracked(
+        &self,
+        q: &Point3<f64>,
+        radius: f64,
+        track: &mut Track,
+    ) -> Option<(usize, f64)> {
+        let root = self.nodes.first()?;
+        if q.coords.iter().any(|v| v.is_nan()) {
+            return None;
+        }
+        let q = [q.x, q.y, q.z];
+        let radius2 = radius * radius;
+        let kept = self.slot.get(track.index as usize).map(|&k| k as usize);
+        if let Some(k) = kept {
+            let d = self.dist2(k, &q);
+            let moved = ((q[0] - track.at[0]).powi(2)
+                + (q[1] - track.at[1]).powi(2)
+                + (q[2] - track.at[2]).powi(2))
+            .sqrt();
+            // Every other point lies at least `other - moved` from q.
+            let clear = track.other - moved - TRACK_MARGIN;
+            if d <= radius2 && clear > 0.0 && d < clear * clear {
+                return Some((track.index as usize, d));
+            }
+        }
+        let mut best = Two {
+            nearest: (u32::MAX, radius2),
+            other: radius2,
+        };
+        match kept {
+            Some(k) if self.dist2(k, &q) <= radius2 => {
+                best.nearest = (track.index, self.dist2(k, &q));
+                self.search_up(&q, self.leaf[k], &mut best);
+            }
+            _ => {
+                let g = root.gap2(&q);
+                if g <= best.bound() {
+                    self.search(&q, 0, g, &mut best);
+                }
+            }
+        }
+        let (i, d) = best.nearest;
+        // Nothing within the radius: every point lies beyond it, the kept one too, which stays
+        // as the next search's guess.
+        *track = Track {
+            at: q,
+            index: if i == u32::MAX { track.index } else { i },
+            other: best.other.sqrt(),
+        };
+        (i != u32::MAX).then_some((i as usize, d))
+    }
+
     /// From the leaf of the best so far up: the leaf, then at each split the other child
     /// (when its box is not farther than the best), until the node's cell holds every point
     /// as near as the best: nothing outside it can be, so the answer is the exhaustive
     /// search's. A guess near the answer ends in its leaf or a few levels up.
-    fn search_up(&self, q: &[f64; 3], leaf: u32, best: &mut (u32, f64)) {
+    fn search_up<B: Best>(&self, q: &[f64; 3], leaf: u32, best: &mut B) {
         let n = &self.nodes[leaf as usize];
         self.scan((n.a & !LEAF_FLAG) as usize, n.b as usize, q, best);
         let mut node = leaf;
-        while !self.cells[node as usize].holds(q, best.1) {
+        while !self.cells[node as usize].holds(q, best.bound()) {
             let parent = self.up[node as usize];
             if parent == NONE {
                 break;
@@ -204,7 +354,7 @@ impl KdTree {
                 parent + 1
             };
             let g = self.nodes[other as usize].gap2(q);
-            if g <= best.1 {
+            if g <= best.bound() {
                 self.search(q, other, g, best);
             }
             node = parent;
@@ -220,14 +370,14 @@ impl KdTree {
     /// Depth first from `start` (at squared distance `start_gap`), the nearer child's box
     /// first; a box farther than the best found by then is skipped (no point in it can be
     /// nearer), so the answer is exactly the exhaustive search's over `start`'s points.
-    fn search(&self, q: &[f64; 3], start: u32, start_gap: f64, best: &mut (u32, f64)) {
+    fn search<B: Best>(&self, q: &[f64; 3], start: u32, start_gap: f64, best: &mut B) {
         let mut stack = [(0u32, 0.0f64); STACK];
         stack[0] = (start, start_gap);
         let mut top = 1;
         while top > 0 {
             top -= 1;
             let (mut node, gap) = stack[top];
-            if gap > best.1 {
+            if gap > best.bound() {
                 continue;
             }
             loop {
@@ -244,11 +394,11 @@ impl KdTree {
                 } else {
                     ((right, gr), (left, gl))
                 };
-                if gn > best.1 {
+                if gn > best.bound() {
                     break;
                 }
                 debug_assert!(top < STACK);
-                if gf <= best.1 && top < STACK {
+                if gf <= best.bound() && top < STACK {
                     stack[top] = (far, gf);
                     top += 1;
                 }
@@ -259,13 +409,9 @@ impl KdTree {
 
     /// The leaf's points `start..end` against the best so far.
     #[inline]
-    fn scan(&self, start: usize, end: usize, q: &[f64; 3], best: &mut (u32, f64)) {
+    fn scan<B: Best>(&self, start: usize, end: usize, q: &[f64; 3], best: &mut B) {
         for k in start..end {
-            let d = self.dist2(k, q);
-            // Ties go to the lower original index, so results do not depend on layout.
-            if d < best.1 || (d == best.1 && self.index[k] < best.0) {
-                *best = (self.index[k], d);
-            }
+            best.offer(self.index[k], self.dist2(k, q));
         }
     }
 }
@@ -275,6 +421,14 @@ impl KdTree {
 pub fn keep_matches(kept: &mut Vec<u32>, points: usize) {
     if kept.len() != points {
         *kept = vec![NO_MATCH; points];
+    }
+}
+
+/// Sizes the tracks of `points` query points for `KdTree::nearest_within_tracked`: none kept
+/// when they were kept for another number of points.
+pub fn keep_tracks(tracks: &mut Vec<Track>, points: usize) {
+    if tracks.len() != points {
+        *tracks = vec![Track::default(); points];
     }
 }
 
@@ -404,7 +558,63 @@ mod tests {
                     "query {q:?}, guess {hint:?}"
                 );
             }
+            // Tracked from the query nearby, then asked again at the same point (not moved:
+            // a tie must still not be kept without a search).
+            let mut track = Track::default();
+            t.nearest_within_tracked(&near, 0.03, &mut track);
+            for _ in 0..2 {
+                assert_eq!(
+                    t.nearest_within_tracked(&q, radius, &mut track)
+                        .map(|f| f.0),
+                    brute.map(|b| b.0),
+                    "query {q:?}, tracked from {near:?}"
+                );
+            }
         }
+    }
+
+    /// Points on two noisy planes meeting at an edge, a query wandering off them by steps from
+    /// 1e-7 m (an ICP near convergence: its track is kept without a search) to 5 mm, its
+    /// track now and then replaced by a guess anywhere: every answer and distance is the
+    /// exhaustive search's.
+    #[test]
+    fn a_tracked_search_is_exhaustive() {
+        let mut r = Rng::new(13);
+        let pts: Vec<Point3<f64>> = (0..6000)
+            .map(|i| {
+                let (u, v, e) = (r.uniform(), r.uniform(), r.normal() * 2e-4);
+                if i % 2 == 0 {
+                    Point3::new(u * 0.3, v * 0.3, e)
+                } else {
+                    Point3::new(u * 0.3, e, v * 0.3)
+                }
+            })
+            .collect();
+        let t = KdTree::new(&pts);
+        let mut track = Track::default();
+        let mut q = Point3::new(0.1, 0.02, 0.003);
+        for _ in 0..20_000 {
+            let step = [1e-7, 1e-5, 1e-4, 1e-3, 5e-3][r.below(5)];
+            q += nalgebra::Vector3::new(r.normal(), r.normal(), r.normal()) * step;
+            q = q.map(|c| c.clamp(-0.02, 0.32));
+            if r.below(100) == 0 {
+                track = Track::guess(r.below(pts.len()));
+            }
+            let radius = [0.002, 0.01, 0.05][r.below(3)];
+            let brute = brute_force(&pts, &q, radius);
+            assert_eq!(t.nearest_within_tracked(&q, radius, &mut track), brute);
+        }
+        // Not a number, an empty tree: nothing, and the track survives.
+        assert!(t
+            .nearest_within_tracked(&Point3::new(f64::NAN, 0.0, 0.0), 1.0, &mut track)
+            .is_none());
+        assert_eq!(
+            t.nearest_within_tracked(&q, 0.05, &mut track),
+            brute_force(&pts, &q, 0.05)
+        );
+        assert!(KdTree::new(&[])
+            .nearest_within_tracked(&q, 1.0, &mut Track::default())
+            .is_none());
     }
 
     /// Points on two noisy planes meeting at an edge (leaf boxes flat, as on a scanned

@@ -5,32 +5,40 @@ use nalgebra::Isometry3;
 use rayon::prelude::*;
 
 use crate::register::configuration::Configuration;
-use crate::register::kdtree::keep_matches;
+use crate::register::kdtree::{keep_tracks, Track};
 use crate::register::objective::Match;
 
-/// Matches of every configuration. `hints` keeps each point's last match (a warm start of the
-/// search); `stride[c]` takes every k-th observed point of configuration c; observed points are
-/// scaled by `scale` (the extended model's depth scale, 1 otherwise) before `theta` moves them.
+/// Matches of every configuration. `hints` keeps each point's last match (`Track`: kept
+/// without a search while the point stays near it, a warm start of the search otherwise; a
+/// point without one starts from the match of the point before it, its neighbour in the
+/// image); `stride[c]` takes every k-th observed point of configuration c; observed points
+/// are scaled by `scale` (the extended model's depth scale, 1 otherwise) before `theta` moves
+/// them.
 pub fn correspondences(
     configs: &[&Configuration],
     theta: &Isometry3<f64>,
     scale: f64,
     dmax: f64,
     stride: &[usize],
-    hints: &mut [Vec<u32>],
+    hints: &mut [Vec<Track>],
 ) -> Vec<Vec<Match>> {
     configs
         .par_iter()
         .zip(hints.par_iter_mut())
         .enumerate()
         .map(|(ci, (c, hint))| {
-            keep_matches(hint, c.observed.len());
+            keep_tracks(hint, c.observed.len());
             let mut out = Vec::with_capacity(c.observed.len() / stride[ci] + 1);
+            let mut last = None;
             for (k, o) in c.observed.iter().enumerate().step_by(stride[ci]) {
                 let q = theta * nalgebra::Point3::from(o.coords * scale);
-                let Some((j, _)) = c.tree.nearest_within_kept(&q, dmax, &mut hint[k]) else {
+                if let (false, Some(j)) = (hint[k].is_kept(), last) {
+                    hint[k] = Track::guess(j);
+                }
+                let Some((j, _)) = c.tree.nearest_within_tracked(&q, dmax, &mut hint[k]) else {
                     continue;
                 };
+                last = Some(j);
                 out.push(Match {
                     o: *o,
                     m: c.model_points[j],

@@ -6,7 +6,7 @@
 
 use nalgebra::{Isometry3, Point3};
 
-use crate::register::kdtree::{keep_matches, KdTree};
+use crate::register::kdtree::{keep_tracks, KdTree, Track};
 use crate::register::multiview::Surface;
 use crate::register::objective::{jacobian_row, residual, NormalEquations};
 use crate::register::robust::{huber_weight, mad_sigma, HUBER_K};
@@ -71,23 +71,23 @@ pub fn normal_equations_of(
 }
 
 /// Each point of `source` that `b` maps within `max_distance` of a target point, with the
-/// index of the nearest. `hints` keeps each point's last match (a warm start of the search
-/// that does not change its answer; resized to `source` when it is not).
+/// index of the nearest. `hints` keeps each point's last match (`Track`, which does not change
+/// the answer; resized to `source` when it is not).
 fn matched(
     source: &[Point3<f64>],
     tree: &KdTree,
     b: &Isometry3<f64>,
     max_distance: f64,
-    hints: &mut Vec<u32>,
+    hints: &mut Vec<Track>,
 ) -> Vec<(Point3<f64>, usize)> {
-    keep_matches(hints, source.len());
+    keep_tracks(hints, source.len());
     // As a matrix: one product per point instead of a quaternion's.
     let (r, t) = (b.rotation.to_rotation_matrix(), b.translation.vector);
     source
         .iter()
         .zip(hints.iter_mut())
         .filter_map(|(o, kept)| {
-            let (i, _) = tree.nearest_within_kept(&(r * o + t), max_distance, kept)?;
+            let (i, _) = tree.nearest_within_tracked(&(r * o + t), max_distance, kept)?;
             Some((*o, i))
         })
         .collect()
@@ -98,7 +98,7 @@ fn matched_all(
     pairs: &[ViewPair],
     b: &Isometry3<f64>,
     max_distance: f64,
-    hints: &mut [Vec<u32>],
+    hints: &mut [Vec<Track>],
 ) -> Matches {
     pairs
         .iter()

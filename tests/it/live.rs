@@ -1462,7 +1462,21 @@ async fn a_restart_never_moves_the_arm_on_what_was_pending_before_it() {
         .unwrap();
         let before = sim.robot.true_joint_values();
         let (h, tx, log) = spawn_daemon(&cfg);
+        // At least 6 s, and (stored) until three robot checks were reported: under the full
+        // suite's load on two cores a check can take longer than the daemon's period.
+        let checks = |l: &[(Instant, Status)]| {
+            l.iter()
+                .filter(|(_, s)| s.last_robot_check.is_some())
+                .count()
+        };
+        let start = Instant::now();
         tokio::time::sleep(Duration::from_secs(6)).await;
+        while stored
+            && checks(&log.lock().unwrap()) < 3
+            && start.elapsed() < Duration::from_secs(60)
+        {
+            tokio::time::sleep(Duration::from_millis(250)).await;
+        }
         let l = log.lock().unwrap().clone();
         let last = &l.last().unwrap().1;
         eprintln!(
@@ -1474,10 +1488,10 @@ async fn a_restart_never_moves_the_arm_on_what_was_pending_before_it() {
         if stored {
             assert!(l.iter().any(|(_, s)| s.message.contains("waits for a new")));
             assert!(
-                l.iter()
-                    .filter(|(_, s)| s.last_robot_check.is_some())
-                    .count()
-                    >= 3
+                checks(&l) >= 3,
+                "{} robot checks in {:?}",
+                checks(&l),
+                start.elapsed()
             );
         } else {
             assert_eq!(last.state, DaemonState::Uncalibrated);

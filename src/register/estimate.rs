@@ -9,6 +9,7 @@ use crate::register::covariance::{covariances, psd_max, Covariances};
 use crate::register::error::RegisterError;
 use crate::register::extended::{self, Priors, Tempered};
 use crate::register::icp::{icp, Outcome, Run};
+use crate::register::kdtree::Track;
 use crate::register::matching::strides;
 use crate::register::multistart::{centroid_init, hypotheses, wide_hypotheses, RunnerUp, Search};
 use crate::register::objective::{per_configuration, residuals, Match, NormalEquations};
@@ -76,7 +77,15 @@ fn register_on_pool(
     let working = strides(configs, Some(p.working_points));
     let full = strides(configs, None);
     let thinned = working.iter().any(|&k| k > 1);
-    let mut run = icp(configs, best.theta, p, &refinement(p, &working))?;
+    // Each point's match, kept from one stage to the next (the working points are among all).
+    let mut tracks = vec![Vec::new(); configs.len()];
+    let mut run = icp(
+        configs,
+        best.theta,
+        p,
+        &refinement(p, &working),
+        &mut tracks,
+    )?;
     let searched = Searched {
         wide_search,
         scores,
@@ -84,11 +93,11 @@ fn register_on_pool(
         runner_up,
     };
     if priors.active() {
-        return extended_solution(configs, p, priors, run, thinned, searched);
+        return extended_solution(configs, p, priors, (run, &mut tracks), thinned, searched);
     }
     let mut iterations = run.iterations;
     if thinned {
-        run = icp(configs, run.theta, p, &refinement(p, &full))?;
+        run = icp(configs, run.theta, p, &refinement(p, &full), &mut tracks)?;
         iterations += run.iterations;
     }
     // Statistics at the solution, on the last matches.
@@ -185,7 +194,7 @@ fn extended_solution(
     configs: &[&Configuration],
     p: &RegisterParams,
     priors: &Priors,
-    run: Outcome,
+    (run, tracks): (Outcome, &mut [Vec<Track>]),
     thinned: bool,
     searched: Searched,
 ) -> Result<Registration, RegisterError> {
@@ -216,17 +225,25 @@ fn extended_solution(
     };
     let mut ext = extended::refine(
         configs,
-        run.theta,
-        priors.start(),
+        (run.theta, priors.start()),
         &prior,
         p,
         radius,
         &working,
+        tracks,
     )?;
     let mut iterations = run.iterations + ext.iterations;
     if thinned {
         let full = strides(configs, None);
-        ext = extended::refine(configs, ext.theta, ext.x, &prior, p, radius, &full)?;
+        ext = extended::refine(
+            configs,
+            (ext.theta, ext.x),
+            &prior,
+            p,
+            radius,
+            &full,
+            tracks,
+        )?;
         iterations += ext.iterations;
     }
     let res = extended::residuals(configs, &ext.matches, &ext.theta, &ext.x);

@@ -10,6 +10,7 @@ use rayon::prelude::*;
 use crate::register::configuration::Configuration;
 use crate::register::covariance::{block_rotate, psd_max};
 use crate::register::error::RegisterError;
+use crate::register::kdtree::Track;
 use crate::register::matching::correspondences;
 use crate::register::model::{extended_residual, extended_row, Extension, Layout};
 use crate::register::objective::Match;
@@ -422,25 +423,25 @@ fn apply(theta: &mut Isometry3<f64>, x: &mut Extension, layout: &Layout, d: &DVe
     }
 }
 
-/// The robust ICP of `icp` over the pose and the extended parameters, from `theta0`, `x0`,
-/// on the observed points `stride` picks, matching within `radius`.
+/// The robust ICP of `icp` over the pose and the extended parameters, from `start` (the pose
+/// and the extension), on the observed points `stride` picks, matching within `radius`;
+/// `tracks` as in `icp`.
 pub fn refine(
     configs: &[&Configuration],
-    theta0: Isometry3<f64>,
-    x0: Extension,
+    start: (Isometry3<f64>, Extension),
     prior: &Tempered,
     p: &RegisterParams,
     radius: f64,
     stride: &[usize],
+    tracks: &mut [Vec<Track>],
 ) -> Result<ExtendedRun, RegisterError> {
     let priors = prior.priors;
     let layout = priors.layout();
     let mean = values(&layout, &priors.start());
-    let (mut theta, mut x) = (theta0, x0);
-    let mut hints = vec![Vec::new(); configs.len()];
+    let (mut theta, mut x) = start;
     for outer in 1..=p.max_outer_iterations {
         let scale = 1.0 + x.depth_scale;
-        let matches = correspondences(configs, &theta, scale, radius, stride, &mut hints);
+        let matches = correspondences(configs, &theta, scale, radius, stride, tracks);
         let n: usize = matches.iter().map(Vec::len).sum();
         if n < layout.len() {
             return Err(RegisterError::TooFewMatches(n, radius));

@@ -6,6 +6,7 @@ use nalgebra::{Isometry3, Vector6};
 
 use crate::register::configuration::Configuration;
 use crate::register::error::RegisterError;
+use crate::register::kdtree::Track;
 use crate::register::matching::correspondences;
 use crate::register::objective::{normal_equations, residuals, Match};
 use crate::register::params::RegisterParams;
@@ -44,14 +45,16 @@ fn small(step: &Vector6<f64>, translation: f64, rotation: f64) -> bool {
     step.fixed_rows::<3>(0).norm() < rotation && step.fixed_rows::<3>(3).norm() < translation
 }
 
+/// `tracks` (one per configuration, empty or from an earlier run on the same points: see
+/// `correspondences`) keep each observed point's match from one matching to the next.
 pub fn icp(
     configs: &[&Configuration],
     theta0: Isometry3<f64>,
     p: &RegisterParams,
     run: &Run,
+    tracks: &mut [Vec<Track>],
 ) -> Result<Outcome, RegisterError> {
     let mut theta = theta0;
-    let mut hints = vec![Vec::new(); configs.len()];
     let (outer_t, outer_r) = (
         p.translation_tolerance * run.outer_tolerance,
         p.rotation_tolerance * run.outer_tolerance,
@@ -70,7 +73,7 @@ pub fn icp(
                 merged: Some(k),
             });
         }
-        let matches = correspondences(configs, &theta, 1.0, run.radius, run.stride, &mut hints);
+        let matches = correspondences(configs, &theta, 1.0, run.radius, run.stride, tracks);
         let n: usize = matches.iter().map(Vec::len).sum();
         if n < 6 {
             return Err(RegisterError::TooFewMatches(n, run.radius));

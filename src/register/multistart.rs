@@ -185,7 +185,7 @@ impl Search {
                 outer_tolerance: RANKING_TOLERANCE,
                 known: &self.known,
             };
-            let out = match icp(configs, s, p, &run) {
+            let out = match icp(configs, s, p, &run, &mut vec![Vec::new(); configs.len()]) {
                 Ok(r) => r,
                 Err(RegisterError::TooFewMatches(..)) => {
                     self.scores.push(f64::INFINITY);

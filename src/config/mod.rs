@@ -182,6 +182,7 @@ impl Config {
         self.session.validate()?;
         self.daemon.validate()?;
         self.sim.validate()?;
+        self.bench.validate()?;
         self.dwell.validate()?;
         input::validate_cameras(&self.camera, &self.cameras, &self.cell.camera_link)?;
         // Bounded: the surface lattice behind the samples is up to 16 points per sample.

@@ -6,6 +6,8 @@ use std::path::PathBuf;
 
 use serde::Deserialize;
 
+use crate::bounds;
+use crate::sim::cell::MAX_SIM_CONFIGURATIONS;
 use crate::sim::sensor::CameraModel;
 
 #[derive(Clone, Debug, Deserialize)]
@@ -46,7 +48,42 @@ impl Default for BenchConfig {
     }
 }
 
+/// The most `[bench]` camera poses per robot and camera model, subsets per size, sizes,
+/// robots and camera models: each pose renders a session and each subset is a solve, so a larger value draws
+/// for hours (`configurations` is bounded as `sim.configurations` is: each is a frame kept).
+pub const MAX_BENCH_POSES: usize = 100;
+pub const MAX_BENCH_SUBSETS: usize = 1000;
+pub const MAX_BENCH_SIZES: usize = 32;
+pub const MAX_BENCH_ROBOTS: usize = 32;
+pub const MAX_BENCH_CAMERAS: usize = 8;
+
 impl BenchConfig {
+    /// Each count within its bound, every size a subset of the configurations: an error
+    /// naming the key (`bench.sizes`) otherwise.
+    pub fn validate(&self) -> Result<(), String> {
+        let count = |k: &str, v, lo, hi| bounds::count(&format!("bench.{k}"), v, lo, hi);
+        count("poses", self.poses, 1, MAX_BENCH_POSES)?;
+        count(
+            "configurations",
+            self.configurations,
+            1,
+            MAX_SIM_CONFIGURATIONS,
+        )?;
+        count("subsets", self.subsets, 1, MAX_BENCH_SUBSETS)?;
+        count("sizes", self.sizes.len(), 1, MAX_BENCH_SIZES)?;
+        count("robots", self.robots.len(), 0, MAX_BENCH_ROBOTS)?;
+        count("cameras", self.cameras.len(), 1, MAX_BENCH_CAMERAS)?;
+        for &n in &self.sizes {
+            if n == 0 || n > self.configurations {
+                return Err(format!(
+                    "`bench.sizes` holds {n}: each size must be within [1, {}] (`bench.configurations`)",
+                    self.configurations
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// A quick version for tests: one robot, one camera model, one pose, small images.
     pub fn small(&self) -> Self {
         Self {

@@ -501,6 +501,20 @@ fn out_of_range_values_are_refused_at_load_naming_the_key() {
         ("dwell", "max_motion = nan", "dwell.max_motion"),
         ("dwell", "min_rest = -5.0", "dwell.min_rest"),
         ("dwell", "match_tolerance = 1e300", "dwell.match_tolerance"),
+        // `hydra bench` drawing for ever, or keeping a billion frames.
+        ("bench", "poses = 18446744073709551615", "bench.poses"),
+        ("bench", "subsets = 0", "bench.subsets"),
+        ("bench", "subsets = 100000000", "bench.subsets"),
+        (
+            "bench",
+            "configurations = 1000000000",
+            "bench.configurations",
+        ),
+        ("bench", "sizes = []", "bench.sizes"),
+        ("bench", "sizes = [0]", "bench.sizes"),
+        // A size above the configurations was skipped without a word.
+        ("bench", "configurations = 8\nsizes = [3, 9]", "bench.sizes"),
+        ("bench", "cameras = []", "bench.cameras"),
     ] {
         let text = format!("{base}[{section}]\n{line}\n");
         let e = Config::from_str(&text, Path::new("/cfg/c.toml"))

@@ -573,14 +573,10 @@ mod tests {
         }
     }
 
-    /// Points on two noisy planes meeting at an edge, a query wandering off them by steps from
-    /// 1e-7 m (an ICP near convergence: its track is kept without a search) to 5 mm, its
-    /// track now and then replaced by a guess anywhere: every answer and distance is the
-    /// exhaustive search's.
-    #[test]
-    fn a_tracked_search_is_exhaustive() {
-        let mut r = Rng::new(13);
-        let pts: Vec<Point3<f64>> = (0..6000)
+    /// 6000 points on two noisy (0.2 mm) 0.3 m squares meeting at an edge along x: leaf boxes
+    /// flat, as on a scanned surface.
+    fn two_planes(r: &mut Rng) -> Vec<Point3<f64>> {
+        (0..6000)
             .map(|i| {
                 let (u, v, e) = (r.uniform(), r.uniform(), r.normal() * 2e-4);
                 if i % 2 == 0 {
@@ -589,7 +585,17 @@ mod tests {
                     Point3::new(u * 0.3, e, v * 0.3)
                 }
             })
-            .collect();
+            .collect()
+    }
+
+    /// Points on two noisy planes meeting at an edge, a query wandering off them by steps from
+    /// 1e-7 m (an ICP near convergence: its track is kept without a search) to 5 mm, its
+    /// track now and then replaced by a guess anywhere: every answer and distance is the
+    /// exhaustive search's.
+    #[test]
+    fn a_tracked_search_is_exhaustive() {
+        let mut r = Rng::new(13);
+        let pts = two_planes(&mut r);
         let t = KdTree::new(&pts);
         let mut track = Track::default();
         let mut q = Point3::new(0.1, 0.02, 0.003);
@@ -623,16 +629,7 @@ mod tests {
     #[test]
     fn a_guided_search_along_a_path_is_exhaustive() {
         let mut r = Rng::new(11);
-        let pts: Vec<Point3<f64>> = (0..6000)
-            .map(|i| {
-                let (u, v, e) = (r.uniform(), r.uniform(), r.normal() * 2e-4);
-                if i % 2 == 0 {
-                    Point3::new(u * 0.3, v * 0.3, e)
-                } else {
-                    Point3::new(u * 0.3, e, v * 0.3)
-                }
-            })
-            .collect();
+        let pts = two_planes(&mut r);
         let t = KdTree::new(&pts);
         let mut kept = NO_MATCH;
         let mut q = Point3::new(0.01, 0.01, 0.002);

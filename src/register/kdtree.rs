@@ -295,9 +295,12 @@ impl KdTree {
         }
         let q = [q.x, q.y, q.z];
         let radius2 = radius * radius;
-        let kept = self.slot.get(track.index as usize).map(|&k| k as usize);
-        if let Some(k) = kept {
-            let d = self.dist2(k, &q);
+        // The kept point's slot and squared distance to q.
+        let kept = self.slot.get(track.index as usize).map(|&k| {
+            let k = k as usize;
+            (k, self.dist2(k, &q))
+        });
+        if let Some((_, d)) = kept {
             let moved = ((q[0] - track.at[0]).powi(2)
                 + (q[1] - track.at[1]).powi(2)
                 + (q[2] - track.at[2]).powi(2))
@@ -313,8 +316,8 @@ impl KdTree {
             other: radius2,
         };
         match kept {
-            Some(k) if self.dist2(k, &q) <= radius2 => {
-                best.nearest = (track.index, self.dist2(k, &q));
+            Some((k, d)) if d <= radius2 => {
+                best.nearest = (track.index, d);
                 self.search_up(&q, self.leaf[k], &mut best);
             }
             _ => {

@@ -3,7 +3,7 @@
 //! optional constant offsets), and a camera that renders the cell at the robot's current state.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, RwLock};
+use std::sync::{Arc, Mutex, OnceLock, RwLock};
 use std::time::Duration;
 
 use drivers::msg::{Header, JointState, Time};
@@ -17,6 +17,27 @@ use crate::sim::cell::{Cell, OPTICAL_FRAME};
 
 /// Joint states are published at this rate.
 pub const RATE_HZ: f64 = 100.0;
+
+/// The simulated cameras' own threads. A real camera does not wait for the host's
+/// computations; on the process's shared rayon pool a frame's render (a short parallel job)
+/// waits behind whatever long parallel job holds the pool (a calibration of the same session,
+/// another session in the same process) and the camera falls silent for seconds. As many
+/// threads as the shared pool (so the render's bands, and its frames, are the same); none if
+/// they cannot be made (then the shared pool).
+fn camera_threads() -> Option<&'static rayon::ThreadPool> {
+    static POOL: OnceLock<Option<rayon::ThreadPool>> = OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(rayon::current_num_threads())
+            .thread_name(|i| format!("sim-camera-{i}"))
+            .build()
+            .map_err(|e| {
+                tracing::warn!("simulated camera: own threads: {e}; rendering on the shared pool")
+            })
+            .ok()
+    })
+    .as_ref()
+}
 
 struct Trajectory {
     from: Vec<f64>,
@@ -415,7 +436,7 @@ impl Camera for SimCamera {
             .fixed_at
             .as_ref()
             .map(|(p, f)| (*p.read().expect("pose lock"), f.clone()));
-        let (capture, frame_id) = tokio::task::spawn_blocking(move || match at {
+        let render = move || match at {
             None => {
                 let frame = cell.render(&q);
                 let c = cell.measure(&frame, &q, 0, stamp, &mut Rng::new(seed));
@@ -431,6 +452,10 @@ impl Camera for SimCamera {
                 }
                 (c, frame_id)
             }
+        };
+        let (capture, frame_id) = tokio::task::spawn_blocking(move || match camera_threads() {
+            Some(pool) => pool.install(render),
+            None => render(),
         })
         .await
         .map_err(|e| Error::Other(format!("simulated camera: {e}")))?;

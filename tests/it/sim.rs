@@ -237,3 +237,60 @@ async fn simulated_robot_and_camera_behind_the_driver_traits() {
     let d = depth_from_image(&a.depth, "sim").unwrap();
     assert!(d.z.iter().filter(|z| z.is_finite()).count() > 100_000);
 }
+
+/// A real camera does not wait for the host's computations: while a long parallel job holds
+/// the process's shared pool (a calibration, another session in the same process), the
+/// simulated camera still delivers its frames, each well within the cell's frame timeout
+/// (`cell.frame_timeout`, 3 s by default). On the shared pool a frame waited until the job
+/// ended (8.1 s here, 0.4 s on its own threads).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_simulated_camera_keeps_its_frames_while_the_shared_pool_is_busy() {
+    use drivers::Camera;
+    use hydra::sim::devices::SimRobot;
+    use rayon::prelude::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::Arc;
+    use std::time::{Duration, Instant};
+
+    let cell = Arc::new(sim_cell("d435", 5));
+    let q0 = hydra::sim::cell::random_configuration(&cell.robot, 0.15, &mut Rng::new(12));
+    let robot = SimRobot::spawn(cell.clone(), &q0, 0.5, 1);
+    let camera = robot.camera(5.0, 2);
+    camera.next_frame().await.unwrap();
+    let (busy, done) = (
+        Arc::new(AtomicBool::new(false)),
+        Arc::new(AtomicBool::new(false)),
+    );
+    let (b, d) = (busy.clone(), done.clone());
+    // About 8 s of work on the shared pool, in 4 ms pieces; it ends early once told.
+    let job = std::thread::spawn(move || {
+        (0..2000 * rayon::current_num_threads())
+            .into_par_iter()
+            .for_each(|_| {
+                b.store(true, Ordering::SeqCst);
+                let t = Instant::now();
+                while !d.load(Ordering::SeqCst) && t.elapsed() < Duration::from_millis(4) {
+                    std::hint::spin_loop();
+                }
+            })
+    });
+    while !busy.load(Ordering::SeqCst) {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let mut waits = Vec::new();
+    for _ in 0..3 {
+        let t = Instant::now();
+        let f = camera.next_frame().await.unwrap();
+        waits.push(t.elapsed().as_secs_f64());
+        assert_eq!((f.depth.width, f.depth.height), (1280, 720));
+    }
+    let held = job.is_finished();
+    done.store(true, Ordering::SeqCst);
+    job.join().unwrap();
+    eprintln!("frames while the shared pool was busy after {waits:.2?} s");
+    assert!(waits.iter().all(|&w| w < 3.0), "{waits:?} s");
+    assert!(
+        !held,
+        "the job ended before the frames were taken: nothing was measured"
+    );
+}

@@ -1008,6 +1008,20 @@ fn notify_listener(dir: &Path) -> (Notifier, Notified) {
     (n, got)
 }
 
+/// What systemd heard, once `last` arrived: the listener's thread records a datagram some time
+/// after it was sent (seconds, under load), so what was sent before a service returned may not
+/// be recorded yet when it returns. Up to 20 s; then what was heard.
+async fn heard_until(notified: &Notified, last: &str) -> Vec<(Instant, String)> {
+    let end = Instant::now() + Duration::from_secs(20);
+    loop {
+        let n = notified.lock().unwrap().clone();
+        if n.iter().any(|(_, m)| m == last) || Instant::now() > end {
+            return n;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 /// A recalibration that fails (goals abort) is not run again at once: the status says when,
 /// and nothing moves in the meantime.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -1106,7 +1120,7 @@ async fn daemon_detects_a_knocked_camera_and_recalibrates() {
     assert_eq!(state["state"], "stopping", "{states:#?}");
     // systemd heard READY, a watchdog ping at least every half interval (1 s) all along,
     // through the recalibration with motion, and STOPPING.
-    let n = notified.lock().unwrap().clone();
+    let n = heard_until(&notified, "STOPPING=1").await;
     let ready = n.iter().position(|(_, m)| m == "READY=1").expect("READY");
     let stopping = n
         .iter()
@@ -1756,11 +1770,10 @@ async fn publish_keeps_the_stored_result_on_tf_static() {
     assert!(dt < 1e-6, "a broken file replaced the result: {dt} mm off");
     tx.send(true).unwrap();
     serving.await.unwrap().unwrap();
-    let got: Vec<String> = notified
-        .lock()
-        .unwrap()
-        .iter()
-        .map(|x| x.1.clone())
+    let got: Vec<String> = heard_until(&notified, "STOPPING=1")
+        .await
+        .into_iter()
+        .map(|x| x.1)
         .collect();
     assert!(got.iter().any(|m| m == "WATCHDOG=1"), "{got:?}");
     assert_eq!(

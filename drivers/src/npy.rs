@@ -33,7 +33,7 @@ impl Npy {
     /// and the data's length against the shape (before anything of that size is allocated).
     pub fn parse(b: &[u8]) -> Result<Self, String> {
         let (header, data_start) = header_text(b)?;
-        check_nesting(header)?;
+        check_brackets(header)?;
         check_tuples(header)?;
         let file = npyz::NpyFile::new(b).map_err(|e| e.to_string())?;
         let shape: Vec<usize> = file
@@ -131,29 +131,22 @@ fn header_text(b: &[u8]) -> Result<(&str, usize), String> {
     Ok((text, start + len))
 }
 
-/// Brackets nest at most this deep in a header Hydra reads: the dict, and in it the shape's
-/// tuple (structured dtypes, which Hydra does not read, nest a list of tuples of tuples).
-const MAX_NESTING: usize = 4;
+/// A header Hydra reads has at most this many brackets: the dict and the shape's tuple have
+/// two (structured dtypes, which Hydra does not read, have a list of tuples).
+const MAX_BRACKETS: usize = 8;
 
-/// Refuses a header nested deeper than `MAX_NESTING` (outside quoted strings): npyz's parser
-/// for it (py_literal's pest grammar) backtracks exponentially on nested lists (`[1,[1,...`
-/// 100 deep ran for minutes under the fuzzer).
-fn check_nesting(header: &str) -> Result<(), String> {
-    let (mut depth, mut quote) = (0usize, None);
-    for c in header.chars() {
-        match (quote, c) {
-            (Some(q), c) if c == q => quote = None,
-            (Some(_), _) => {}
-            (None, '\'' | '"') => quote = Some(c),
-            (None, '(' | '[' | '{') => {
-                depth += 1;
-                if depth > MAX_NESTING {
-                    return Err(format!("header nested deeper than {MAX_NESTING} brackets"));
-                }
-            }
-            (None, ')' | ']' | '}') => depth = depth.saturating_sub(1),
-            _ => {}
-        }
+/// Refuses a header with more than `MAX_BRACKETS` opening brackets, counted everywhere, in
+/// strings too: npyz's parser for it (py_literal's pest grammar) backtracks exponentially on
+/// nested brackets (`[1,[1,...` 100 deep ran for minutes under the fuzzer), and a scan that
+/// skipped strings was led astray by an escaped quote (`'a\'b'`) into taking a hundred nested
+/// braces for a string's text (over 2 minutes in npyz). The count bounds the depth whatever the
+/// quotes say.
+fn check_brackets(header: &str) -> Result<(), String> {
+    let n = header.matches(['(', '[', '{']).count();
+    if n > MAX_BRACKETS {
+        return Err(format!(
+            "header has {n} opening brackets (at most {MAX_BRACKETS}; a plain array's has 2)"
+        ));
     }
     Ok(())
 }
@@ -248,10 +241,31 @@ mod tests {
             );
             let t = std::time::Instant::now();
             let e = Npy::parse(&with_header(&dict, &[0; 4])).unwrap_err();
-            assert!(e.contains("nested"), "{unit}: {e}");
+            assert!(e.contains("opening brackets"), "{unit}: {e}");
             assert!(t.elapsed() < std::time::Duration::from_secs(1), "{unit}");
         }
-        // Wide at the allowed depth: a value or an error, quickly.
+        // Nested braces that a scan skipping strings took for a string's text: the escaped
+        // quote (`\'`) does not end the string it is in (the fuzzer's input, reduced).
+        let hidden = format!(
+            "{{'descr': 'de\\'sor', 'x': '', {}1{}, 'shape': (1,), }}",
+            "{".repeat(100),
+            "}".repeat(100)
+        );
+        let t = std::time::Instant::now();
+        let e = Npy::parse(&with_header(&hidden, &[0; 4])).unwrap_err();
+        assert!(e.contains("102 opening brackets"), "{e}");
+        assert!(t.elapsed() < std::time::Duration::from_secs(1));
+        // At the allowed count: the parser's answer, quickly.
+        for unit in ["[1,", "(", "{1:"] {
+            let dict = format!(
+                "{{'descr': '<f4', 'fortran_order': False, 'shape': ({}1,), }}",
+                unit.repeat(MAX_BRACKETS - 2)
+            );
+            let t = std::time::Instant::now();
+            let _ = Npy::parse(&with_header(&dict, &[0; 4]));
+            assert!(t.elapsed() < std::time::Duration::from_secs(1), "{unit}");
+        }
+        // Wide: a value or an error, quickly.
         let wide = format!(
             "{{'descr': '<f4', 'fortran_order': False, 'shape': (1,), 'x': [{}], }}",
             "[1, [2]], ".repeat(300)

@@ -10,7 +10,7 @@ use parry3d::shape::Cuboid;
 
 use crate::camera::Intrinsics;
 use crate::register::extended::DenseSystem;
-use crate::register::model::{extended_row, Extension, Layout, LinkScrew};
+use crate::register::model::{corrected, reduced_row, Layout, LinkMotion, LinkScrew, RowMap};
 use crate::register::objective::Match;
 use crate::register::Priors;
 
@@ -68,7 +68,15 @@ pub fn seen(
     let layout = model.map_or_else(|| Layout::new(&[], false), |(m, _)| m.layout.clone());
     let mut info = DenseSystem::zeros(layout.len());
     let mut row = Vec::with_capacity(layout.len());
-    let none = Extension::default();
+    // Each link's map from a match's reduced row to its row (`RowMap`), and the plain one.
+    let rotation = &view.t_base_camera.rotation;
+    let maps: Vec<RowMap> = model.map_or_else(Vec::new, |(_, screws)| {
+        screws
+            .iter()
+            .map(|s| RowMap::new(rotation, s, &layout))
+            .collect()
+    });
+    let plain = RowMap::new(rotation, &[], &layout);
     let mut visible = 0usize;
     for ((p, n), &link) in points.iter().zip(normals).zip(links) {
         let o = inv * p;
@@ -103,17 +111,12 @@ pub fn seen(
             n: *n,
             cluster: link,
         };
-        let screws = model
-            .and_then(|(_, s)| s.get(link as usize))
-            .map_or(&[][..], Vec::as_slice);
-        extended_row(
-            &view.t_base_camera,
-            &matched,
-            screws,
-            &none,
-            &layout,
-            &mut row,
-        );
+        // At the model's mean of zero: the points as they are.
+        let c = corrected(&matched, &LinkMotion::default(), 1.0);
+        let (_, z) = reduced_row(&view.t_base_camera, &matched, &c);
+        maps.get(link as usize)
+            .unwrap_or(&plain)
+            .apply(&z, &mut row);
         info.add(&row, 0.0, 1.0);
     }
     Seen {

@@ -12,8 +12,10 @@ use crate::register::covariance::{block_rotate, psd_max};
 use crate::register::error::RegisterError;
 use crate::register::kdtree::Track;
 use crate::register::matching::correspondences;
-use crate::register::model::{extended_residual, extended_row, Extension, Layout};
-use crate::register::objective::Match;
+use crate::register::model::{
+    corrected, reduced_row, Extension, Layout, LinkMotion, RowMap, REDUCED,
+};
+use crate::register::objective::{residual, Match};
 use crate::register::params::RegisterParams;
 use crate::register::robust::{huber_weight, mad_sigma};
 use crate::register::se3::{exp_se3, log_se3};
@@ -155,11 +157,8 @@ pub fn pose_inflation(
     kappa: f64,
 ) -> Vec<f64> {
     let n = layout.len();
-    let h = total(
-        &systems_of(&rows(configs, matches, theta, x, layout), kappa),
-        n,
-    )
-    .h;
+    let links = link_systems(configs, matches, theta, x, layout, kappa);
+    let h = total(&systems_of(&links, n), n).h;
     let Some(pose) = pose_block(&h).cholesky() else {
         return vec![f64::INFINITY; n - 6];
     };
@@ -211,8 +210,8 @@ pub fn consider_covariance(
     if cols.is_empty() {
         return Matrix6::zeros();
     }
-    let rows = rows(configs, &run.matches, &run.theta, &run.x, &layout);
-    let mut h = total(&systems_of(&rows, kappa), n).h;
+    let links = link_systems(configs, &run.matches, &run.theta, &run.x, &layout, kappa);
+    let mut h = total(&systems_of(&links, n), n).h;
     let lambda = prior_precision(full.priors, sigma, full.rho);
     let est: Vec<usize> = (0..n).filter(|k| !cols.contains(k)).collect();
     for &k in est.iter().skip(6) {
@@ -258,124 +257,125 @@ pub fn residuals(
     theta: &Isometry3<f64>,
     x: &Extension,
 ) -> Vec<f64> {
+    let scale = 1.0 + x.depth_scale;
     let per: Vec<Vec<f64>> = configs
         .par_iter()
         .zip(matches.par_iter())
         .map(|(c, ms)| {
+            let motions = LinkMotion::of_links(&c.screws, x);
             ms.iter()
-                .map(|m| extended_residual(theta, m, c.link_screws(m.cluster & 0xffff), x))
+                .map(|m| {
+                    let motion = motions
+                        .get((m.cluster & 0xffff) as usize)
+                        .copied()
+                        .unwrap_or_default();
+                    let c = corrected(m, &motion, scale);
+                    residual(theta, &c.o, &c.m, &c.n)
+                })
                 .collect()
         })
         .collect();
     per.concat()
 }
 
-/// One configuration's matches linearised: each residual and its row (`n` entries each, in
-/// `a`, match after match).
-pub struct Rows {
-    pub b: Vec<f64>,
-    pub a: Vec<f64>,
-    pub n: usize,
+/// Σ w z zᵀ and Σ w b z of the reduced rows z (`reduced_row`) of one link's matches in one
+/// configuration.
+struct Reduced {
+    /// The lower triangle, row after row.
+    zz: [f64; REDUCED * (REDUCED + 1) / 2],
+    gz: [f64; REDUCED],
 }
 
-impl Rows {
-    /// The Huber-weighted system of these rows (no prior): `DenseSystem::add` of each row,
-    /// for up to 16 parameters with loops of a constant length, the exact one, over the lower
-    /// triangle only (the same sums in fewer instructions: measured with callgrind on the
-    /// bundled recording's N=9 extended solve, 1.08 -> 0.82 G in the accumulation and 3.43 ->
-    /// 3.12 G for the whole solve with blocks of 8 or 16; then 2.98 -> 2.69 G with the exact
-    /// size, 14 instead of 16, and 2.66 -> 2.43 G with the triangle).
-    fn system(&self, kappa: f64) -> DenseSystem {
-        match self.n {
-            0..=6 => return self.system_fixed::<6>(kappa),
-            7 => return self.system_fixed::<7>(kappa),
-            8 => return self.system_fixed::<8>(kappa),
-            9 => return self.system_fixed::<9>(kappa),
-            10 => return self.system_fixed::<10>(kappa),
-            11 => return self.system_fixed::<11>(kappa),
-            12 => return self.system_fixed::<12>(kappa),
-            13 => return self.system_fixed::<13>(kappa),
-            14 => return self.system_fixed::<14>(kappa),
-            15 => return self.system_fixed::<15>(kappa),
-            16 => return self.system_fixed::<16>(kappa),
-            _ => {}
-        }
-        let mut sys = DenseSystem::zeros(self.n);
-        for (a, &b) in self.a.chunks_exact(self.n).zip(&self.b) {
-            sys.add(a, b, huber_weight(b, kappa));
-        }
-        sys.symmetrize()
-    }
-
-    fn system_fixed<const N: usize>(&self, kappa: f64) -> DenseSystem {
-        let n = self.n;
-        // Row i of the lower triangle (j <= i) at i (i + 1) / 2: the entry (j, i) `add` sums.
-        let mut h = vec![0.0f64; N * (N + 1) / 2];
-        let mut g = [0.0f64; N];
-        let mut a = [0.0f64; N];
-        for (row, &b) in self.a.chunks_exact(n).zip(&self.b) {
-            a[..n].copy_from_slice(row);
-            let w = huber_weight(b, kappa);
+impl Reduced {
+    /// The sums over `rows` (z, b, w).
+    fn of(rows: impl Iterator<Item = ([f64; REDUCED], f64, f64)>) -> Self {
+        let mut zz = [0.0; REDUCED * (REDUCED + 1) / 2];
+        let mut gz = [0.0; REDUCED];
+        for (z, b, w) in rows {
             let mut off = 0;
-            for i in 0..N {
-                let wa = w * a[i];
-                g[i] += wa * b;
-                for (hij, &aj) in h[off..off + i + 1].iter_mut().zip(&a[..i + 1]) {
-                    *hij += wa * aj;
+            for i in 0..REDUCED {
+                let wz = w * z[i];
+                gz[i] += wz * b;
+                for (e, &zj) in zz[off..off + i + 1].iter_mut().zip(&z[..i + 1]) {
+                    *e += wz * zj;
                 }
                 off += i + 1;
             }
         }
-        let mut sys = DenseSystem::zeros(n);
-        let mut off = 0;
-        for (i, &gi) in g.iter().enumerate().take(n) {
-            sys.g[i] = gi;
-            for j in 0..=i {
-                sys.h[(j, i)] = h[off + j];
-            }
-            off += i + 1;
-        }
-        sys.symmetrize()
+        Self { zz, gz }
+    }
+
+    /// The system over all parameters: H = T Z Tᵀ, g = T Σ w b z with T the link's `map`.
+    fn expand(&self, map: &RowMap) -> DenseSystem {
+        let zz = DMatrix::from_fn(REDUCED, REDUCED, |i, j| {
+            let (i, j) = if j <= i { (i, j) } else { (j, i) };
+            self.zz[i * (i + 1) / 2 + j]
+        });
+        let t = DMatrix::from_fn(map.t.len(), REDUCED, |k, j| map.t[k][j]);
+        let h = &t * zz * t.transpose();
+        let g = &t * DVector::from_column_slice(&self.gz);
+        // Exactly symmetric (the products round differently on either side).
+        DenseSystem { h, g }.symmetrize()
     }
 }
 
-/// Each configuration's matches linearised at (`theta`, `x`).
-pub fn rows(
+/// Per configuration, per link: the Huber-weighted system (no prior) of its matches
+/// linearised at (`theta`, `x`), `None` where no match lies on the link. Each link's rows are
+/// its `RowMap` times the matches' reduced rows, so a link's system is summed in the 10
+/// reduced entries and expanded once.
+pub fn link_systems(
     configs: &[&Configuration],
     matches: &[Vec<Match>],
     theta: &Isometry3<f64>,
     x: &Extension,
     layout: &Layout,
-) -> Vec<Rows> {
-    let n = layout.len();
+    kappa: f64,
+) -> Vec<Vec<Option<DenseSystem>>> {
+    let scale = 1.0 + x.depth_scale;
     configs
         .par_iter()
         .zip(matches.par_iter())
         .map(|(c, ms)| {
-            let mut out = Rows {
-                b: Vec::with_capacity(ms.len()),
-                a: Vec::with_capacity(ms.len() * n),
-                n,
-            };
-            let mut row = Vec::with_capacity(n);
+            let motions = LinkMotion::of_links(&c.screws, x);
+            let links = ms.iter().map(|m| (m.cluster & 0xffff) as usize + 1).max();
+            let mut on_link: Vec<Vec<&Match>> = vec![Vec::new(); links.unwrap_or(0)];
             for m in ms {
-                let screws = c.link_screws(m.cluster & 0xffff);
-                out.b
-                    .push(extended_row(theta, m, screws, x, layout, &mut row));
-                out.a.extend_from_slice(&row);
+                on_link[(m.cluster & 0xffff) as usize].push(m);
             }
-            out
+            on_link
+                .iter()
+                .enumerate()
+                .map(|(link, ms)| {
+                    (!ms.is_empty()).then(|| {
+                        let motion = motions.get(link).copied().unwrap_or_default();
+                        let sums = Reduced::of(ms.iter().map(|m| {
+                            let (b, z) = reduced_row(theta, m, &corrected(m, &motion, scale));
+                            (z, b, huber_weight(b, kappa))
+                        }));
+                        let screws = c.link_screws(link as u32);
+                        sums.expand(&RowMap::new(&theta.rotation, screws, layout))
+                    })
+                })
+                .collect()
         })
         .collect()
 }
 
-/// The Huber-weighted system of each configuration's rows alone (no prior).
-fn systems_of(rows: &[Rows], kappa: f64) -> Vec<DenseSystem> {
-    rows.par_iter().map(|r| r.system(kappa)).collect()
+/// The Huber-weighted system of each configuration's matches alone (no prior): the sum of its
+/// links' (`link_systems`).
+fn systems_of(links: &[Vec<Option<DenseSystem>>], n: usize) -> Vec<DenseSystem> {
+    links
+        .iter()
+        .map(|l| total_of(l.iter().flatten(), n))
+        .collect()
+}
+
+fn total_of<'a>(systems: impl Iterator<Item = &'a DenseSystem>, n: usize) -> DenseSystem {
+    systems.fold(DenseSystem::zeros(n), |a, b| a.plus(b))
 }
 
 fn total(systems: &[DenseSystem], n: usize) -> DenseSystem {
-    systems.iter().fold(DenseSystem::zeros(n), |a, b| a.plus(b))
+    total_of(systems.iter(), n)
 }
 
 /// (H + λI)⁻¹ g with a tiny damping relative to the trace, or `None`.
@@ -449,11 +449,10 @@ pub fn refine(
         let before = values(&layout, &x);
         let theta_before = theta;
         for _ in 0..p.max_inner_iterations {
-            let rows = rows(configs, &matches, &theta, &x, &layout);
-            let b: Vec<f64> = rows.iter().flat_map(|r| r.b.iter().copied()).collect();
+            let b = residuals(configs, &matches, &theta, &x);
             let sigma = mad_sigma(&b, p.sigma_floor);
-            let sys = systems_of(&rows, p.huber_k * sigma);
-            let mut sys = total(&sys, layout.len());
+            let links = link_systems(configs, &matches, &theta, &x, &layout, p.huber_k * sigma);
+            let mut sys = total(&systems_of(&links, layout.len()), layout.len());
             let lambda = prior_precision(priors, sigma, prior.rho);
             let gap = values(&layout, &x) - &mean;
             for k in 6..layout.len() {
@@ -523,8 +522,8 @@ pub fn covariance(
     let layout = priors.layout();
     let n = layout.len();
     let (theta, x) = (&run.theta, &run.x);
-    let rows = rows(configs, &run.matches, theta, x, &layout);
-    let per = systems_of(&rows, kappa);
+    let links = link_systems(configs, &run.matches, theta, x, &layout, kappa);
+    let per = systems_of(&links, n);
     let lambda = DMatrix::from_diagonal(&prior_precision(priors, sigma, prior.rho));
     let h = total(&per, n).h + &lambda;
     let h_inv = h
@@ -534,23 +533,11 @@ pub fn covariance(
         .unwrap_or_else(|| DMatrix::from_diagonal_element(n, n, f64::INFINITY));
 
     // Each (configuration, link)'s score Σ w b a, in that order.
-    let mut clusters: Vec<DVector<f64>> = Vec::new();
-    for (r, ms) in rows.iter().zip(&run.matches) {
-        let links = ms.iter().map(|m| (m.cluster & 0xffff) as usize + 1).max();
-        let mut scores: Vec<Option<DVector<f64>>> = vec![None; links.unwrap_or(0)];
-        for ((a, &b), m) in r.a.chunks_exact(n).zip(&r.b).zip(ms) {
-            let w = huber_weight(b, kappa);
-            let g = scores[(m.cluster & 0xffff) as usize].get_or_insert_with(|| DVector::zeros(n));
-            for (gk, &ak) in g.iter_mut().zip(a) {
-                *gk += ak * w * b;
-            }
-        }
-        clusters.extend(scores.into_iter().flatten());
-    }
+    let clusters: Vec<&DVector<f64>> = links.iter().flatten().flatten().map(|s| &s.g).collect();
     let count = clusters.len() as f64;
     let mut meat = clusters
         .iter()
-        .fold(DMatrix::zeros(n, n), |acc, s| acc + s * s.transpose())
+        .fold(DMatrix::zeros(n, n), |acc, s| acc + *s * s.transpose())
         * (count / (count - 1.0).max(1.0));
     // The prior as one more independent term: its score ρΛ(x - μ) has variance ρ²σ²Λ.
     meat += &lambda * (prior.rho * sigma * sigma);
@@ -588,44 +575,99 @@ pub fn covariance(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::register::model::{extended_row, LinkScrew};
+    use crate::register::se3::exp_se3;
+    use nalgebra::{Point3, Vector3};
 
-    /// Rows of `n` entries with some zeros (a joint off the link's chain), residuals beyond
-    /// the Huber corner among them.
-    fn rows_of(n: usize, m: usize) -> Rows {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
-        let mut a = Vec::with_capacity(n * m);
-        let mut b = Vec::with_capacity(m);
-        for i in 0..m {
-            for k in 0..n {
-                a.push(if (i + k) % 5 == 0 { 0.0 } else { next() });
-            }
-            b.push(next() * 0.01);
-        }
-        Rows { b, a, n }
+    fn uniform(state: &mut u64) -> f64 {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        (*state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
     }
 
     #[test]
-    fn the_blocked_system_is_the_sum_of_its_rows() {
-        // Through the 8- and 16-entry blocks and the general case.
-        for n in [6, 7, 8, 9, 14, 16, 17, 23] {
-            let rows = rows_of(n, 257);
-            let kappa = 0.002;
-            let mut one_by_one = DenseSystem::zeros(n);
-            for (a, &b) in rows.a.chunks_exact(n).zip(&rows.b) {
-                one_by_one.add(a, b, huber_weight(b, kappa));
+    fn the_link_systems_are_the_sums_of_their_rows() {
+        // Three links: the base (no screws), one moved by slots 0 and 1, one by slots 0-2 with
+        // a mimic of slot 0; slot 1 fixed (it moves points but has no parameter).
+        let mut st = 0x2545_f491_4f6c_dd1du64;
+        let v3 = |st: &mut u64| Vector3::new(uniform(st), uniform(st), uniform(st));
+        let screw = |slot, st: &mut u64| LinkScrew {
+            slot,
+            omega: v3(st).normalize(),
+            v: v3(st),
+        };
+        let s0 = screw(0, &mut st);
+        let s1 = screw(1, &mut st);
+        let s2 = screw(2, &mut st);
+        let mimic = screw(0, &mut st);
+        let screws = vec![vec![], vec![s0, s1], vec![s0, s1, s2, mimic]];
+        let theta = exp_se3(&nalgebra::Vector6::new(0.3, -0.7, 1.1, 0.4, -0.2, 1.3));
+        let x = Extension {
+            joint_offsets: vec![0.004, -0.002, 0.003],
+            depth_scale: 0.01,
+        };
+        for layout in [
+            Layout::new(&[true, false, true], true),
+            Layout::new(&[true, true, true], false),
+            Layout::new(&[false, false, false], true),
+        ] {
+            let n = layout.len();
+            let mut matches = Vec::new();
+            for i in 0..301 {
+                let o = Point3::from(v3(&mut st) + Vector3::new(0.0, 0.0, 1.5));
+                // Residuals beyond the Huber corner among them.
+                let n = v3(&mut st).normalize();
+                let m = theta * o + n * uniform(&mut st) * 0.02;
+                matches.push(Match {
+                    o,
+                    m,
+                    n,
+                    cluster: (i % 3) as u32,
+                });
             }
-            let one_by_one = one_by_one.symmetrize();
-            let blocked = rows.system(kappa);
-            // The same products summed in the same order: equal, not merely close.
-            assert_eq!(blocked.h, one_by_one.h, "n = {n}");
-            assert_eq!(blocked.g, one_by_one.g, "n = {n}");
-            assert_eq!(blocked.h, blocked.h.transpose(), "n = {n}");
+            let c = Configuration::new(
+                vec![Point3::origin()],
+                vec![Point3::origin()],
+                vec![Vector3::z()],
+                vec![0],
+            )
+            .with_screws(screws.clone());
+            let kappa = 0.004;
+            let links = link_systems(&[&c], &[matches.clone()], &theta, &x, &layout, kappa);
+            let mut row = Vec::new();
+            for (link, sys) in links[0].iter().enumerate() {
+                let sys = sys.as_ref().expect("every link has matches");
+                let mut sum = DenseSystem::zeros(n);
+                for m in matches.iter().filter(|m| m.cluster as usize == link) {
+                    let b = extended_row(&theta, m, &screws[link], &x, &layout, &mut row);
+                    sum.add(&row, b, huber_weight(b, kappa));
+                }
+                let sum = sum.symmetrize();
+                let scale = sum.h.amax();
+                assert!(
+                    (&sys.h - &sum.h).amax() < 1e-12 * scale,
+                    "link {link}, layout {layout:?}"
+                );
+                assert!(
+                    (&sys.g - &sum.g).amax() < 1e-12 * sum.g.amax(),
+                    "link {link}"
+                );
+                assert_eq!(sys.h, sys.h.transpose());
+            }
+            // The residuals `refine` weighs by are those the systems were built from.
+            let b = residuals(&[&c], &[matches.clone()], &theta, &x);
+            for (m, &b) in matches.iter().zip(&b) {
+                let bb = extended_row(
+                    &theta,
+                    m,
+                    &screws[m.cluster as usize],
+                    &x,
+                    &layout,
+                    &mut row,
+                );
+                assert_eq!(b, bb);
+            }
         }
     }
 }

@@ -7,8 +7,11 @@
 //! b(x + δ) ≈ b - aᵀδ extends eq. 9's a (the pose part, computed by `jacobian_row` on the
 //! corrected points) by
 //!   a_δqₖ = -[(ωₖ × n)ᵀ(m' - Θ o') + n'ᵀ(ωₖ × m + vₖ)],   a_s = n'ᵀ R o.
+//! The loops over matches take the sums once per link (`LinkMotion`: Σₖ δqₖ ωₖ and Σₖ δqₖ vₖ)
+//! and the rows in a reduced form of 10 entries per match that one matrix per link maps to the
+//! row (`reduced_row`, `RowMap`); `extended_row` is the two together for one match.
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 
 use crate::register::objective::{jacobian_row, residual, Match};
 use crate::robot::Robot;
@@ -131,24 +134,114 @@ pub struct Corrected {
     pub n: Vector3<f64>,
 }
 
-/// The match's points moved by the extension (`screws` are those of the match's link).
-#[inline]
-pub fn corrected(m: &Match, screws: &[LinkScrew], x: &Extension) -> Corrected {
-    let mut mm = m.m.coords;
-    let mut nn = m.n;
-    for s in screws {
-        let d = x.offset(s.slot);
-        mm += (s.omega.cross(&m.m.coords) + s.v) * d;
-        nn += s.omega.cross(&m.n) * d;
+/// What the extension's joint offsets do to one link, to first order: a point x moves to
+/// x + Ω × x + V, Ω = Σₖ δqₖ ωₖ and V = Σₖ δqₖ vₖ over the link's screws (the module's m' and
+/// n' with the sum taken once per link instead of once per point).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct LinkMotion {
+    pub omega: Vector3<f64>,
+    pub v: Vector3<f64>,
+}
+
+impl LinkMotion {
+    /// The motion of a link with screws `screws` under `x`.
+    pub fn of(screws: &[LinkScrew], x: &Extension) -> Self {
+        screws.iter().fold(Self::default(), |acc, s| {
+            let d = x.offset(s.slot);
+            Self {
+                omega: acc.omega + s.omega * d,
+                v: acc.v + s.v * d,
+            }
+        })
     }
-    Corrected {
-        o: Point3::from(m.o.coords * (1.0 + x.depth_scale)),
-        m: Point3::from(mm),
-        n: nn,
+
+    /// Per link of a configuration (`screws` per link, as `Configuration::screws`).
+    pub fn of_links(screws: &[Vec<LinkScrew>], x: &Extension) -> Vec<Self> {
+        screws.iter().map(|s| Self::of(s, x)).collect()
     }
 }
 
-/// b = n'ᵀ(m' - Θ o') (eq. 10 on the corrected points).
+/// The match's points moved by the extension: its link's `motion`, and the depth scale as
+/// `scale` = 1 + s.
+#[inline]
+pub fn corrected(m: &Match, motion: &LinkMotion, scale: f64) -> Corrected {
+    Corrected {
+        o: Point3::from(m.o.coords * scale),
+        m: Point3::from(m.m.coords + motion.omega.cross(&m.m.coords) + motion.v),
+        n: m.n + motion.omega.cross(&m.n),
+    }
+}
+
+/// The entries every row of the extended linearisation is made of (`REDUCED` per match):
+/// z = [a_pose, α, a_s] with a_pose = [o' × Rᵀn', Rᵀn'] eq. 9's row on the corrected points
+/// (`jacobian_row`), α = n × gap + m × n' (gap = m' - Θ o') and a_s = n'ᵀ R o. A match's row
+/// is a = T z, T its link's `RowMap`: the pose's six entries as they are, and
+/// a_δqₖ = -[ωₖ·α + (Rᵀvₖ)·(Rᵀn')], the module's a_δqₖ rewritten with (ωₖ × n)ᵀgap =
+/// ωₖ·(n × gap) and n'ᵀ(ωₖ × m) = ωₖ·(m × n'). T depends on the link and Θ's rotation only, so
+/// the normal equations of a link's matches are T (Σ w z zᵀ) Tᵀ: 10 entries summed per match
+/// instead of one per parameter.
+pub const REDUCED: usize = 10;
+
+/// The residual b (eq. 10 on the corrected points) and the reduced row z of the match `m`,
+/// corrected to `c`, at Θ.
+#[inline]
+pub fn reduced_row(theta: &Isometry3<f64>, m: &Match, c: &Corrected) -> (f64, [f64; REDUCED]) {
+    let b = residual(theta, &c.o, &c.m, &c.n);
+    let a = jacobian_row(&theta.rotation, &c.o, &c.n);
+    let gap = c.m - theta * c.o;
+    let alpha = m.n.cross(&gap) + m.m.coords.cross(&c.n);
+    let a_s = c.n.dot(&(theta.rotation * m.o.coords));
+    (
+        b,
+        [
+            a[0], a[1], a[2], a[3], a[4], a[5], alpha.x, alpha.y, alpha.z, a_s,
+        ],
+    )
+}
+
+/// T of one link at Θ's rotation `r`: the extended row of a match on it is a = T z
+/// (`reduced_row`); `layout.len()` rows of `REDUCED` entries. A mimic joint and its master in
+/// one chain share a parameter: their terms add.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RowMap {
+    pub t: Vec<[f64; REDUCED]>,
+}
+
+impl RowMap {
+    pub fn new(r: &UnitQuaternion<f64>, screws: &[LinkScrew], layout: &Layout) -> Self {
+        let mut t = vec![[0.0; REDUCED]; layout.len()];
+        for (i, ti) in t.iter_mut().enumerate().take(6) {
+            ti[i] = 1.0;
+        }
+        for s in screws {
+            let Some(k) = layout.joint(s.slot) else {
+                continue;
+            };
+            let v = r.inverse() * s.v;
+            for j in 0..3 {
+                t[k][3 + j] -= v[j];
+                t[k][6 + j] -= s.omega[j];
+            }
+        }
+        if let Some(k) = layout.depth_index() {
+            t[k][9] = 1.0;
+        }
+        Self { t }
+    }
+
+    /// a = T z, into `row` (cleared and refilled).
+    pub fn apply(&self, z: &[f64; REDUCED], row: &mut Vec<f64>) {
+        row.clear();
+        row.extend(
+            self.t
+                .iter()
+                .map(|tk| tk.iter().zip(z).map(|(a, b)| a * b).sum::<f64>()),
+        );
+    }
+}
+
+/// b = n'ᵀ(m' - Θ o') (eq. 10 on the corrected points) of the match `m` on a link with
+/// screws `screws`.
 #[inline]
 pub fn extended_residual(
     theta: &Isometry3<f64>,
@@ -156,12 +249,13 @@ pub fn extended_residual(
     screws: &[LinkScrew],
     x: &Extension,
 ) -> f64 {
-    let c = corrected(m, screws, x);
+    let c = corrected(m, &LinkMotion::of(screws, x), 1.0 + x.depth_scale);
     residual(theta, &c.o, &c.m, &c.n)
 }
 
 /// The residual and its row a (b(x + δ) ≈ b - aᵀδ), one entry per parameter of `layout` (0
-/// where the match does not depend on it). `row` is cleared and refilled.
+/// where the match does not depend on it). `row` is cleared and refilled. Per match, what the
+/// registration's loops compute once per link (`RowMap`) and per match (`reduced_row`).
 pub fn extended_row(
     theta: &Isometry3<f64>,
     m: &Match,
@@ -170,22 +264,9 @@ pub fn extended_row(
     layout: &Layout,
     row: &mut Vec<f64>,
 ) -> f64 {
-    let c = corrected(m, screws, x);
-    let b = residual(theta, &c.o, &c.m, &c.n);
-    row.clear();
-    row.extend_from_slice(jacobian_row(&theta.rotation, &c.o, &c.n).as_slice());
-    row.resize(layout.len(), 0.0);
-    let gap = c.m - theta * c.o;
-    for s in screws {
-        let Some(k) = layout.joint(s.slot) else {
-            continue;
-        };
-        // A mimic joint and its master in one chain share a parameter: their terms add.
-        row[k] += -(s.omega.cross(&m.n).dot(&gap) + c.n.dot(&(s.omega.cross(&m.m.coords) + s.v)));
-    }
-    if let Some(k) = layout.depth_index() {
-        row[k] = c.n.dot(&(theta.rotation * m.o.coords));
-    }
+    let c = corrected(m, &LinkMotion::of(screws, x), 1.0 + x.depth_scale);
+    let (b, z) = reduced_row(theta, m, &c);
+    RowMap::new(&theta.rotation, screws, layout).apply(&z, row);
     b
 }
 

@@ -19,3 +19,5 @@ for t in cdr images config robot bag files align eye_in_hand camera_pair daemon_
   cargo fuzz run -s none "$t" "$corpus" -- -max_total_time="$seconds" \
     -rss_limit_mb=2048 -malloc_limit_mb=1024 -timeout=30 -max_len="$len" 2>&1 | tail -n 3
 done
+# The bag target writes each input to a file of its own process (fuzz_targets/bag.rs).
+rm -f "${TMPDIR:-/tmp}"/hydra-fuzz-bag-*.mcap

@@ -19,7 +19,11 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+#[path = "common/stale.rs"]
+mod stale;
+
 fn tmp(name: &str) -> PathBuf {
+    stale::remove_stale("hydra-rs-");
     let d = std::env::temp_dir().join(format!("hydra-rs-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();

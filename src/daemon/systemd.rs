@@ -90,5 +90,7 @@ mod tests {
         let mut buf = [0u8; 64];
         let n = rx.recv(&mut buf).unwrap();
         assert_eq!(&buf[..n], b"READY=1");
+        drop(rx);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

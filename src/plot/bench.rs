@@ -370,6 +370,7 @@ mod tests {
         write(&p, &report).unwrap();
         let img = image::open(&p).unwrap().to_rgb8();
         assert_eq!(img.dimensions(), SIZE);
+        std::fs::remove_dir_all(&dir).unwrap();
         for c in &crate::plot::PALETTE[..2] {
             let n = img.pixels().filter(|p| p.0 == [c.0, c.1, c.2]).count();
             assert!(n > 300, "{c:?}: {n} pixels");

@@ -2,6 +2,9 @@
 
 #![allow(dead_code)]
 
+#[path = "../common/stale.rs"]
+mod stale;
+
 pub use std::collections::HashMap;
 pub use std::path::{Path, PathBuf};
 pub use std::process::Command;
@@ -39,7 +42,10 @@ pub fn packages() -> HashMap<String, PathBuf> {
         fixtures().join("example-robot-data"),
     )])
 }
+/// A fresh folder for one test, `hydra-test-<pid>-<name>` in the temporary directory (kept
+/// after the test; removed by a later run once this process has ended).
 pub fn tmp(name: &str) -> PathBuf {
+    stale::remove_stale("hydra-test-");
     let d = std::env::temp_dir().join(format!("hydra-test-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();

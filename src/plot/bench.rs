@@ -338,6 +338,7 @@ mod tests {
                         offsets_covered: None,
                         offset_error_deg: None,
                         depth_scale_error: None,
+                        determinable_error_mm: None,
                         solve_seconds: 0.01,
                     });
                 }
@@ -353,6 +354,7 @@ mod tests {
                     median_task_px: 0.0,
                     covered_rate: 1.0,
                     offsets_covered_rate: None,
+                    median_determinable_mm: None,
                     median_solve_ms: 10.0,
                 });
             }

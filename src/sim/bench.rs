@@ -49,6 +49,12 @@ pub struct Run {
     /// With `[model]` estimating the depth scale: estimate minus truth (relative).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub depth_scale_error: Option<f64>,
+    /// When joints at the root were considered (kept at their prior mean, not estimated): the
+    /// error (mm) against the camera pose the data determine, the truth moved as those joints'
+    /// true offsets move the links (`determinable_truth`). What is left is the model's error;
+    /// the rest of `translation_error_mm` is the prior's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub determinable_error_mm: Option<f64>,
     pub solve_seconds: f64,
 }
 
@@ -68,6 +74,9 @@ pub struct Summary {
     /// truth (when offsets are estimated).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub offsets_covered_rate: Option<f64>,
+    /// Median of `Run::determinable_error_mm` over the runs that have it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub median_determinable_mm: Option<f64>,
     pub median_solve_ms: f64,
 }
 
@@ -120,6 +129,60 @@ fn model_errors(reg: &Registration, cell: &Cell) -> ModelErrors {
         offset_error_deg: worst,
         depth_scale_error,
     }
+}
+
+/// The camera pose the data determine when the joints `considered` (actuated slots) stay at
+/// their prior mean of zero: a joint whose parent is the root turns all of its subtree, and
+/// its encoder offset e (the reported value minus the true one) moves those links by
+/// M = O exp(e) O⁻¹ (O the joint's origin) as a move of the camera by M would; the registration
+/// of links that are all in that subtree finds M T_true. `None` when a considered joint is not
+/// at the root (its offset is no camera motion) or there is none.
+pub(crate) fn determinable_truth(
+    robot: &Robot,
+    considered: &[u32],
+    encoder_offsets: &[f64],
+    truth: &Isometry3<f64>,
+) -> Option<Isometry3<f64>> {
+    if considered.is_empty() {
+        return None;
+    }
+    let actuated: Vec<usize> = (0..robot.joints.len())
+        .filter(|&i| robot.joints[i].is_actuated())
+        .collect();
+    let zero = vec![0.0; robot.joints.len()];
+    let before = robot.link_poses(&zero);
+    let mut moved = zero.clone();
+    let mut children = Vec::new();
+    for &slot in considered {
+        let &i = actuated.get(slot as usize)?;
+        let j = &robot.joints[i];
+        if j.parent != robot.root || j.mimic.is_some() {
+            return None;
+        }
+        moved[i] = encoder_offsets.get(slot as usize).copied().unwrap_or(0.0);
+        children.push(j.child);
+    }
+    // One root joint: its motion. Several: they would have to move the camera alike.
+    let after = robot.link_poses(&moved);
+    let m = after[children[0]] * before[children[0]].inverse();
+    children
+        .iter()
+        .all(|&c| {
+            let mc = after[c] * before[c].inverse();
+            (mc.translation.vector - m.translation.vector).norm() < 1e-12
+                && mc.rotation.angle_to(&m.rotation) < 1e-12
+        })
+        .then_some(m * truth)
+}
+
+/// The slots of the joints a registration considered (kept at their prior mean).
+fn considered_slots(reg: &Registration) -> Vec<u32> {
+    let Some(fit) = &reg.extension else {
+        return Vec::new();
+    };
+    (0..fit.layout.joint_index.len() as u32)
+        .filter(|&s| fit.layout.joint(s).is_some_and(|k| fit.considered[k - 6]))
+        .collect()
 }
 
 pub(crate) fn median(mut v: Vec<f64>) -> f64 {
@@ -382,6 +445,13 @@ pub fn run(
                         let solve_seconds = ts.elapsed().as_secs_f64();
                         let est = reg.transform;
                         let (te, re, covered) = scored(&est, &truth, &reg.covariance);
+                        let determinable_error_mm = determinable_truth(
+                            &robot,
+                            &considered_slots(&reg),
+                            &cell.joint_offsets,
+                            &truth,
+                        )
+                        .map(|t| scored(&est, &t, &reg.covariance).0);
                         let (mut px, mut mm, mut held) = (0.0, 0.0, 0);
                         for (i, q) in qs.iter().enumerate() {
                             if subset.contains(&i) {
@@ -418,6 +488,7 @@ pub fn run(
                             offsets_covered: model.offsets_covered,
                             offset_error_deg: model.offset_error_deg,
                             depth_scale_error: model.depth_scale_error,
+                            determinable_error_mm,
                             solve_seconds,
                         });
                     }
@@ -447,6 +518,10 @@ pub fn run(
                         .count() as f64
                         / count
                 }),
+                median_determinable_mm: {
+                    let v: Vec<f64> = rs.iter().filter_map(|r| r.determinable_error_mm).collect();
+                    (!v.is_empty()).then(|| median(v))
+                },
                 median_solve_ms: f(&|r| r.solve_seconds * 1e3),
             }
         })
@@ -486,10 +561,76 @@ impl BenchReport {
                 r.median_solve_ms
             );
         }
+        for r in &self.summary {
+            if let Some(d) = r.median_determinable_mm {
+                s += &format!(
+                    "{} {} N={}: median {d:.2} mm from the camera pose the data determine \
+                     (the truth moved by the true offsets of the joints kept at their prior)\n",
+                    r.robot, r.camera, r.n
+                );
+            }
+        }
         s += &format!(
             "render {:.1} ms per frame (session generation), total {:.1} s\n",
             self.render_ms_per_frame, self.total_seconds
         );
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+
+    /// A base, a first joint off the base's origin about a tilted axis, and a second joint.
+    const ARM: &str = r#"<robot name="arm">
+      <link name="base"/><link name="one"/><link name="two"/>
+      <joint name="j1" type="revolute">
+        <parent link="base"/><child link="one"/>
+        <origin xyz="0.1 -0.05 0.3" rpy="0.1 0.2 0.3"/><axis xyz="0 0.3 1"/>
+        <limit lower="-3" upper="3" velocity="1" effort="1"/>
+      </joint>
+      <joint name="j2" type="revolute">
+        <parent link="one"/><child link="two"/>
+        <origin xyz="0 0.2 0.4" rpy="0 0 0"/><axis xyz="1 0 0"/>
+        <limit lower="-3" upper="3" velocity="1" effort="1"/>
+      </joint>
+    </robot>"#;
+
+    #[test]
+    fn the_determinable_truth_sees_the_links_as_the_reported_joints_place_them() {
+        let robot = Robot::from_urdf_str(
+            ARM,
+            std::path::Path::new("arm.urdf"),
+            None,
+            &Default::default(),
+        )
+        .unwrap();
+        let truth = Isometry3::from_parts(
+            Translation3::new(1.2, -0.3, 0.8),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.4, -1.9, 0.7)),
+        );
+        let offsets = [0.002, -0.003];
+        let t = determinable_truth(&robot, &[0], &offsets, &truth).unwrap();
+        // At any configuration, the links beyond the first joint at the reported values seen
+        // from t are where the true values place them seen from the truth.
+        for q in [[0.3, -0.4], [-1.1, 0.9]] {
+            let truly = robot.link_poses(&q);
+            let reported = robot.link_poses(&[q[0] + offsets[0], q[1]]);
+            for link in [1, 2] {
+                let a = t.inverse() * reported[link];
+                let b = truth.inverse() * truly[link];
+                assert!((a.translation.vector - b.translation.vector).norm() < 1e-12);
+                assert!(a.rotation.angle_to(&b.rotation) < 1e-12);
+            }
+        }
+        // The camera moved by about the offset times its distance from the axis.
+        let moved = (t.translation.vector - truth.translation.vector).norm();
+        assert!(moved > 1e-4 && moved < 0.003 * 2.0, "{moved}");
+        // No joint considered, or one not at the root: no such pose.
+        assert!(determinable_truth(&robot, &[], &offsets, &truth).is_none());
+        assert!(determinable_truth(&robot, &[1], &offsets, &truth).is_none());
+        assert!(determinable_truth(&robot, &[5], &offsets, &truth).is_none());
     }
 }

@@ -329,17 +329,11 @@ async fn the_daemon_watches_each_camera_and_recalibrates_the_knocked_one() {
     use super::live::wait_for;
     use std::time::Duration;
     let (sim, cfg, dir, side, h, tx, log) = watch_two("daemon-two-cameras", |_| {}).await;
-    // A ROS 2 monitor's view of /diagnostics (tests/peers/diagnostics_peer.py: the official
-    // zenoh binding and rosbags' CDR), until its standard input is closed.
+    // A ROS 2 monitor's view of /diagnostics.
     let viewer = drivers::ros_zenoh::Node::open(&cfg.zenoh, "viewer")
         .await
         .unwrap();
-    let port = cfg.zenoh.connect[0].rsplit(':').next().unwrap().to_string();
-    let key = viewer.layout.pattern(
-        &cfg.cell.diagnostics_topic,
-        "diagnostic_msgs/msg/DiagnosticArray",
-    );
-    let peer = spawn_peer("diagnostics_peer.py", &[port, key]);
+    let peer = spawn_diagnostics_peer(&cfg, &viewer.layout);
     let conclusive = |c: &Option<hydra::daemon::drift::DriftCheck>| {
         c.as_ref()
             .is_some_and(|c| c.matched >= 150 && 2 * c.matched >= c.considered)

@@ -1308,14 +1308,8 @@ async fn daemon_reports_a_silent_camera_and_recovers() {
             .await
             .unwrap(),
     );
-    // And as a ROS 2 monitoring tool Hydra did not write would (tests/peers/diagnostics_peer.py:
-    // the official zenoh binding and rosbags' CDR), until its standard input is closed.
-    let port = cfg.zenoh.connect[0].rsplit(':').next().unwrap().to_string();
-    let key = viewer.layout.pattern(
-        &cfg.cell.diagnostics_topic,
-        "diagnostic_msgs/msg/DiagnosticArray",
-    );
-    let peer = spawn_peer("diagnostics_peer.py", &[port, key]);
+    // And as a ROS 2 monitoring tool Hydra did not write would.
+    let peer = spawn_diagnostics_peer(&cfg, &viewer.layout);
     tokio::time::sleep(Duration::from_secs(3)).await;
     let f = sim.robot.faults();
     f.set(&f.camera_stopped, true);

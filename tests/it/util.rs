@@ -176,6 +176,22 @@ pub fn peer_report(child: std::process::Child, what: &str) -> serde_json::Value 
     serde_json::from_str(last).unwrap_or_else(|e| panic!("{what}: {e}: {stdout}"))
 }
 
+/// The diagnostics peer (tests/peers/diagnostics_peer.py: the official zenoh binding and
+/// rosbags' CDR, as a ROS 2 monitoring tool Hydra did not write) listening on `cfg`'s
+/// loopback port to the key `layout` gives `cfg`'s diagnostics topic, until its standard
+/// input is closed (`diagnostics_peer_report`).
+pub fn spawn_diagnostics_peer(
+    cfg: &hydra::config::Config,
+    layout: &drivers::ros_zenoh::keys::Layout,
+) -> std::process::Child {
+    let port = cfg.zenoh.connect[0].rsplit(':').next().unwrap().to_string();
+    let key = layout.pattern(
+        &cfg.cell.diagnostics_topic,
+        "diagnostic_msgs/msg/DiagnosticArray",
+    );
+    spawn_peer("diagnostics_peer.py", &[port, key])
+}
+
 /// The diagnostics peer (tests/peers/diagnostics_peer.py) told to stop (its stdin closed):
 /// its report, once it decoded every sample it got and found nothing wrong in them.
 pub async fn diagnostics_peer_report(mut peer: std::process::Child) -> serde_json::Value {

@@ -340,7 +340,7 @@ fn kalibr(root: &Node) -> Result<CameraInfo, String> {
             Ok(v as u32)
         } else {
             Err(format!(
-                "field `{name}.resolution`: {what} {v} is not a size"
+                "field `{name}.resolution`: {what} {v:?} is not a size"
             ))
         }
     };

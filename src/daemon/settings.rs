@@ -138,7 +138,7 @@ impl DaemonConfig {
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!(
-                    "`daemon.{key}` = {v}: a displacement above 0 mm is needed"
+                    "`daemon.{key}` = {v:?}: a displacement above 0 mm is needed"
                 ));
             }
         }

@@ -56,7 +56,7 @@ fn read_corrections(path: &Path) -> Result<Stored, String> {
     for (name, v) in &joints {
         if v.is_nan() || v.abs() > 10.0 {
             return Err(bad(format!(
-                "joint `{name}` offset {v} is beyond 10 deg / 10 mm"
+                "joint `{name}` offset {v:?} is beyond 10 deg / 10 mm"
             )));
         }
     }
@@ -79,7 +79,7 @@ impl ModelParams {
             ("model.depth_scale_prior", self.depth_scale_prior),
         ] {
             if !(v.is_finite() && v >= 0.0) {
-                return Err(format!("`{k}` must be 0 or a positive number, is {v}"));
+                return Err(format!("`{k}` must be 0 or a positive number, is {v:?}"));
             }
         }
         if self.joint_offset_prior_deg > 10.0 || self.prismatic_offset_prior_mm > 100.0 {
@@ -88,14 +88,14 @@ impl ModelParams {
         if self.depth_scale_prior > 0.2 || self.depth_scale.is_nan() || self.depth_scale.abs() > 0.2
         {
             return Err(format!(
-                "`model.depth_scale` ({}) and `depth_scale_prior` ({}) must be within ±0.2",
+                "`model.depth_scale` ({:?}) and `depth_scale_prior` ({:?}) must be within ±0.2",
                 self.depth_scale, self.depth_scale_prior
             ));
         }
         for (name, v) in &self.joint_offsets {
             if v.is_nan() || v.abs() > 10.0 {
                 return Err(format!(
-                    "`model.joint_offsets.{name}` is {v}: at most 10 deg / 10 mm"
+                    "`model.joint_offsets.{name}` is {v:?}: at most 10 deg / 10 mm"
                 ));
             }
         }

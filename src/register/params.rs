@@ -85,7 +85,7 @@ impl RegisterParams {
         ];
         for (k, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
-                return Err(format!("`{k}` must be a positive number, is {v}"));
+                return Err(format!("`{k}` must be a positive number, is {v:?}"));
             }
         }
         if self.max_outer_iterations == 0

@@ -139,13 +139,13 @@ fn validate_joint(j: &Joint) -> Result<(), String> {
     let bounded = matches!(j.kind, JointKind::Revolute | JointKind::Prismatic);
     if bounded && !(j.lower.is_finite() && j.upper.is_finite() && j.lower <= j.upper) {
         return Err(format!(
-            "limits [{}, {}] are not finite and in order",
+            "limits [{:?}, {:?}] are not finite and in order",
             j.lower, j.upper
         ));
     }
     if j.is_actuated() && !(j.velocity.is_finite() && j.velocity > 0.0) {
         return Err(format!(
-            "velocity limit {} is not a positive number",
+            "velocity limit {:?} is not a positive number",
             j.velocity
         ));
     }

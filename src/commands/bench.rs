@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use crate::commands::{pipeline, write_json, Common};
 use crate::error::HydraError;
+use crate::report::{output_allowed, Output};
 use crate::sim::bench::{self, BenchSections};
 
 #[derive(clap::Args, Debug)]
@@ -47,6 +48,12 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
+    if let Some(out) = &a.output {
+        output_allowed(out, Output::Json)?;
+    }
+    if let Some(p) = &a.plot {
+        output_allowed(p, Output::Png)?;
+    }
     if let Some(cells) = a.scene_cells {
         let model = crate::pipeline::load_robot(&cfg.robot)?;
         let report = crate::sim::scene_bench::run(

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use crate::commands::{pipeline, write_json, Common};
 use crate::error::HydraError;
 use crate::pipeline::recording_path;
+use crate::report::{output_allowed, Output};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -30,6 +31,9 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
+    if let Some(out) = &a.output {
+        output_allowed(out, Output::Json)?;
+    }
     let path = recording_path(&cfg.recording, a.recording.as_deref())?;
     let report = crate::crossval::crossval(
         &cfg.robot,

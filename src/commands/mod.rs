@@ -24,7 +24,7 @@ use crate::cell::{CellKind, SimCell, SimNode, Topics};
 use crate::config::Config;
 use crate::error::HydraError;
 use crate::pipeline::Settings;
-use crate::report::write_atomic;
+use crate::report::{output_allowed, write_atomic, Output};
 
 /// What every subcommand takes: the config file, and a seed to use instead of its own.
 #[derive(clap::Args, Debug)]
@@ -99,6 +99,7 @@ pub async fn cell_settings(
 
 /// Writes `value` as pretty JSON to `path`, atomically.
 pub fn write_json(path: &Path, value: &impl serde::Serialize) -> Result<(), HydraError> {
+    output_allowed(path, Output::Json)?;
     let json = serde_json::to_string_pretty(value).expect("plain data serialises");
     write_atomic(path, json.as_bytes()).map_err(|e| HydraError::io(path, e))
 }

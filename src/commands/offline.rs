@@ -7,7 +7,7 @@ use crate::config::Config;
 use crate::error::HydraError;
 use crate::pipeline::eye_in_hand::calibrate_eye_in_hand;
 use crate::pipeline::{calibrate_recording, load_robot, read_recording, recording_path, Stages};
-use crate::report::CalibrationResult;
+use crate::report::{output_allowed, CalibrationResult, Output};
 
 #[derive(clap::Args, Debug)]
 pub struct Args {
@@ -50,6 +50,10 @@ pub fn run(a: Args) -> Result<(), HydraError> {
         cfg.recording.joint_states = a.joint_states.clone();
     }
     let out = a.output.clone().or_else(|| cfg.output.clone());
+    if let Some(o) = &out {
+        output_allowed(o, Output::Json)?;
+        output_allowed(&refused_path(o), Output::Json)?;
+    }
     if let Some(link) = cfg.camera.mount.link() {
         let mut stages = Stages::new();
         let s = pipeline(&cfg);

@@ -22,6 +22,9 @@ pub struct Args {
 
 pub fn run(a: Args) -> Result<(), HydraError> {
     let cfg = a.common.load()?;
+    if let Some(p) = &a.output {
+        crate::sim::record::replaceable_session(p)?;
+    }
     let camera = a.camera.unwrap_or(cfg.sim.camera);
     if let Some(link) = cfg.camera.mount.link() {
         let out = run_sim_eye_in_hand(

@@ -55,6 +55,7 @@ pub fn write_png(
     (width, height): (u32, u32),
     draw: impl FnOnce(&DrawingArea<BitMapBackend, plotters::coord::Shift>) -> Result<(), String>,
 ) -> Result<(), HydraError> {
+    crate::report::output_allowed(path, crate::report::Output::Png)?;
     register_font()?;
     let mut px = vec![255u8; width as usize * height as usize * 3];
     {

@@ -3,7 +3,7 @@
 pub mod eye_in_hand;
 
 use std::collections::BTreeMap;
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix6};
@@ -352,6 +352,78 @@ pub fn replaceable(path: &Path) -> std::io::Result<()> {
         }
     }
     Ok(())
+}
+
+/// What an output of Hydra's is.
+#[derive(Clone, Copy, Debug)]
+pub enum Output {
+    /// A result or report: a JSON document.
+    Json,
+    /// A plot: a PNG image.
+    Png,
+}
+
+/// A file larger than this is no output of Hydra's (a bench report of 480 runs: 0.25 MB).
+const MAX_OUTPUT: u64 = 256 << 20;
+
+impl Output {
+    fn name(self) -> &'static str {
+        match self {
+            Output::Json => "a JSON document (a result or report Hydra wrote)",
+            Output::Png => "a PNG image",
+        }
+    }
+
+    /// Whether `bytes` (a whole file) are of this kind: a JSON document that parses (a TOML
+    /// file may start with `[` too), a PNG's signature; an empty file holds nothing to lose.
+    fn is(self, bytes: &[u8]) -> bool {
+        if bytes.iter().all(|b| b.is_ascii_whitespace()) {
+            return true;
+        }
+        match self {
+            Output::Json => serde_json::from_slice::<serde::de::IgnoredAny>(bytes).is_ok(),
+            Output::Png => bytes.starts_with(b"\x89PNG\r\n\x1a\n"),
+        }
+    }
+}
+
+/// Whether an output of `kind` may go to `path` (`replaceable_by`), as an error naming it:
+/// asked before the work that makes it, so a mistyped `--output` costs nothing, and again
+/// where it is written.
+pub fn output_allowed(path: &Path, kind: Output) -> Result<(), crate::error::HydraError> {
+    replaceable_by(path, kind).map_err(|e| crate::error::HydraError::io(path, e))
+}
+
+/// `replaceable`, and a regular file already at `path` is replaced only when it is of the
+/// output's kind (or empty): a mistyped `--output` never overwrites the recording, the
+/// config, a URDF or a mesh with a result.
+fn replaceable_by(path: &Path, kind: Output) -> std::io::Result<()> {
+    replaceable(path)?;
+    let Ok(m) = std::fs::symlink_metadata(path) else {
+        return Ok(());
+    };
+    let refuse = |why: String| {
+        Err(std::io::Error::other(format!(
+            "{why}: not replaced (move it or choose another output)"
+        )))
+    };
+    if m.len() > MAX_OUTPUT {
+        return refuse(format!(
+            "exists and is {} MB, larger than any output Hydra writes",
+            m.len() >> 20
+        ));
+    }
+    let mut bytes = Vec::new();
+    if let Err(e) =
+        std::fs::File::open(path).and_then(|f| f.take(MAX_OUTPUT + 1).read_to_end(&mut bytes))
+    {
+        return refuse(format!("exists and cannot be read ({e})"));
+    }
+    if kind.is(&bytes) {
+        Ok(())
+    } else {
+        refuse(format!("exists and is not {}", kind.name()))
+    }
 }
 
 /// Writes `contents` to `path` through a temporary file in the same folder and a rename, so a

@@ -48,6 +48,26 @@ pub fn sidecar_path(bag: &Path) -> PathBuf {
     bag.with_extension("truth.json")
 }
 
+/// Whether a session bag may go to `path`: it replaces only a session `hydra sim` wrote (its
+/// truth beside it), never a real cell's recording, a config or whatever else a mistyped
+/// `--output` names.
+pub fn replaceable_session(path: &Path) -> Result<(), HydraError> {
+    crate::report::replaceable(path).map_err(|e| HydraError::io(path, e))?;
+    let side = sidecar_path(path);
+    crate::report::output_allowed(&side, crate::report::Output::Json)?;
+    if std::fs::symlink_metadata(path).is_ok() && !side.is_file() {
+        return Err(HydraError::io(
+            path,
+            std::io::Error::other(format!(
+                "exists and is not a session `hydra sim` wrote (no {} beside it): not replaced \
+                 (move it or choose another output)",
+                side.display()
+            )),
+        ));
+    }
+    Ok(())
+}
+
 /// Writes the session `rec` (true joint values `qs`) to `path`: before each frame a 4 s move and
 /// one second of rest.
 pub fn write_session(
@@ -59,6 +79,7 @@ pub fn write_session(
     topics: &CameraConfig,
     rng: &mut Rng,
 ) -> Result<(), HydraError> {
+    replaceable_session(path)?;
     let mut w = BagWriter::create(path)?;
     let ns = |t: f64| (t * 1e9).round() as u64;
     let mut prev = qs.first().cloned().unwrap_or_default();

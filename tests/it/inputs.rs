@@ -731,6 +731,81 @@ fn devices_are_neither_read_as_inputs_nor_replaced_as_outputs() {
         .is_char_device());
 }
 
+/// A mistyped `--output` naming an input (the recording, the config) or any file that is
+/// not one of Hydra's outputs is refused before any work, the file left byte for byte; an
+/// earlier result there is replaced, and `hydra sim` replaces only a session it wrote.
+#[test]
+fn a_mistyped_output_never_replaces_an_input() {
+    let dir = tmp("mistyped-output");
+    let bag = dir.join("session.mcap");
+    std::fs::copy(fixtures().join("xarm7_realsense.mcap"), &bag).unwrap();
+    let cfg = config_path();
+    let c = cfg.to_str().unwrap();
+    let toml = dir.join("cell.toml");
+    std::fs::copy(&cfg, &toml).unwrap();
+    let urdf = dir.join("robot.urdf");
+    std::fs::write(&urdf, "<robot name=\"r\"/>").unwrap();
+    // A TOML file may start as a JSON array does.
+    let sections = dir.join("sections.toml");
+    std::fs::write(&sections, "[robot]\nurdf = \"robot.urdf\"\n").unwrap();
+    let before: Vec<Vec<u8>> = [&bag, &toml, &urdf, &sections]
+        .iter()
+        .map(|p| std::fs::read(p).unwrap())
+        .collect();
+    let b = bag.to_str().unwrap();
+    for (args, named) in [
+        (
+            vec!["offline", "--config", c, "--recording", b, "--output", b],
+            &bag,
+        ),
+        (
+            vec!["offline", "--config", c, "--output", toml.to_str().unwrap()],
+            &toml,
+        ),
+        (
+            vec!["offline", "--config", c, "--output", urdf.to_str().unwrap()],
+            &urdf,
+        ),
+        (
+            vec![
+                "offline",
+                "--config",
+                c,
+                "--output",
+                sections.to_str().unwrap(),
+            ],
+            &sections,
+        ),
+        (vec!["crossval", "--config", c, "--output", b], &bag),
+        (vec!["bench", "--config", c, "--small", "--output", b], &bag),
+        (vec!["sim", "--config", c, "--output", b], &bag),
+    ] {
+        let (ok, _, e) = hydra_cli(&args);
+        assert!(
+            !ok && e.contains(&named.display().to_string()) && e.contains("not replaced"),
+            "{args:?}: {e}"
+        );
+    }
+    let after: Vec<Vec<u8>> = [&bag, &toml, &urdf, &sections]
+        .iter()
+        .map(|p| std::fs::read(p).unwrap())
+        .collect();
+    assert!(before == after, "an input was changed");
+    // Nothing of the refused runs was left beside them.
+    assert!(!dir.join("session.refused.json").exists());
+    // An earlier result (or an empty file) is replaced.
+    let out = dir.join("result.json");
+    std::fs::write(&out, "{\"old\": true}").unwrap();
+    let (ok, _, e) = hydra_cli(&["offline", "--config", c, "--output", out.to_str().unwrap()]);
+    assert!(ok, "{e}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert!(
+        r.get("old").is_none() && r.get("T_parent_child").is_some(),
+        "{r}"
+    );
+}
+
 #[test]
 fn a_flipped_byte_in_the_bag_is_an_error_or_changes_nothing() {
     // Chunk and data-section CRCs are checked: a damaged bag never changes the result

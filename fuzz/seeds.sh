@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Seeds for the fuzz targets, made from the repository (nothing binary is committed): the
-# configs, a URDF and a mesh's first bytes, the camera files and .npy arrays of the fixtures, a few CDR images, and a tiny simulated bag written
+# configs, a URDF and a mesh's first bytes, the camera files and .npy arrays of the fixtures, a few CDR images, and a tiny simulated bag and a result written
 # by the hydra binary given as $1 (default target/debug/hydra).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -91,4 +91,7 @@ second_robot = false
 color = "/color"
 TOML
 "$hydra" sim --config "$out/tiny-sim.toml" --output "$out/bag/tiny.mcap" > /dev/null
+# A stored result as the offline run writes it (the files target reads it back).
+"$hydra" offline --config config/xarm7_realsense.toml --configurations 0,1,2 \
+  --output "$out/files/result.json" > /dev/null
 rm -f "$out/bag/tiny.truth.json" "$out/tiny-sim.toml"

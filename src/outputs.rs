@@ -10,6 +10,7 @@ use drivers::Capture;
 
 use crate::camera::Intrinsics;
 use crate::error::HydraError;
+use crate::report::stored::{self, Stored};
 use crate::report::{write_atomic, CalibrationResult};
 use crate::robot::RobotModel;
 use crate::segment::model_masks::link_ids;
@@ -29,16 +30,23 @@ pub fn result_path(dir: &Path) -> PathBuf {
     dir.join("result.json")
 }
 
-/// The current result in `dir`, if there is a readable one.
-pub fn previous(dir: &Path) -> Option<CalibrationResult> {
+/// The current result in `dir`: `None` when there is none, an error saying what is wrong
+/// when the file is there but cannot be used (`report::stored`).
+pub fn previous(dir: &Path) -> Result<Option<CalibrationResult>, String> {
     previous_of(dir)
 }
 
-/// The current result in `dir` read as a `T` (a fixed camera's or a camera on a link's),
-/// if there is a readable one of that kind.
-pub fn previous_of<T: serde::de::DeserializeOwned>(dir: &Path) -> Option<T> {
-    let text = drivers::read_bounded(&result_path(dir), 16 << 20).ok()?;
-    serde_json::from_slice(&text).ok()
+/// The current result in `dir` read as a `T` (a fixed camera's or a camera on a link's), as
+/// `previous`.
+pub fn previous_of<T: serde::de::DeserializeOwned + Stored>(
+    dir: &Path,
+) -> Result<Option<T>, String> {
+    let path = result_path(dir);
+    match drivers::read_bounded(&path, 16 << 20) {
+        Ok(bytes) => stored::parse(&bytes, &path.display().to_string()).map(Some),
+        Err(_) if !path.exists() => Ok(None),
+        Err(e) => Err(format!("{}: {}", path.display(), e.reason())),
+    }
 }
 
 /// Writes the result atomically; the one it replaces is copied to `history/` first (also

@@ -105,7 +105,12 @@ pub async fn calibrate_cell(
         bag,
         recorder,
     } = start(cfg, opts, &planner, confirm, &mut progress).await?;
-    let previous = outputs::previous(&dir);
+    let previous = outputs::previous(&dir).unwrap_or_else(|why| {
+        progress(&format!(
+            "the previous result is not used (no prior, no gate against it): {why}"
+        ));
+        None
+    });
     let prior = cfg
         .plan
         .prior

@@ -107,7 +107,13 @@ pub async fn finish_more(
         let mut why = Vec::new();
         let mut published = None;
         if let Ok(r) = &m.result {
-            let previous = outputs::previous(&cdir);
+            let previous = outputs::previous(&cdir).unwrap_or_else(|why| {
+                warnings.push(format!(
+                    "camera `{}`: the previous result is not used (no gate against it): {why}",
+                    m.name
+                ));
+                None
+            });
             why = cfg.session.gates.check(r, previous.as_ref());
             why.extend(
                 m.pair

@@ -19,6 +19,7 @@ use crate::daemon::systemd::Notifier;
 use crate::error::HydraError;
 use crate::outputs::result_path;
 use crate::publish::result_transform;
+use crate::report::stored;
 use crate::report::CalibrationResult;
 
 #[derive(clap::Args, Debug)]
@@ -45,18 +46,7 @@ pub fn load(path: &Path) -> Result<CalibrationResult, HydraError> {
             path.display()
         ))
     })?;
-    let r: CalibrationResult = serde_json::from_slice(&text)
-        .map_err(|e| HydraError::Cell(format!("{} is not a Hydra result: {e}", path.display())))?;
-    let t = r.transform();
-    if !(t.translation.vector.iter().all(|v| v.is_finite())
-        && t.rotation.coords.iter().all(|v| v.is_finite()))
-    {
-        return Err(HydraError::Cell(format!(
-            "{}: the transform is not finite",
-            path.display()
-        )));
-    }
-    Ok(r)
+    stored::parse(&text, &path.display().to_string()).map_err(HydraError::Cell)
 }
 
 fn modified(path: &Path) -> Option<SystemTime> {

@@ -21,14 +21,20 @@ pub enum Held {
 
 impl Held {
     /// The stored result in `dir` for a camera on `link` (its index in the robot), or for a
-    /// fixed camera (`None`). A result of the other kind, or for another link, is not held:
-    /// publishing it would place the camera in a frame it does not belong to.
-    pub fn read(dir: &Path, link: Option<(&str, usize)>) -> Option<Held> {
+    /// fixed camera (`None`): `None` when there is none, an error saying why a stored one is
+    /// not held. A result of the other kind, or for another link, is not held: publishing it
+    /// would place the camera in a frame it does not belong to.
+    pub fn read(dir: &Path, link: Option<(&str, usize)>) -> Result<Option<Held>, String> {
         match link {
-            None => outputs::previous(dir).map(Held::Fixed),
-            Some((name, index)) => outputs::previous_of::<EyeInHandResult>(dir)
-                .filter(|r| r.parent_frame == name)
-                .map(|r| Held::Link(r, index)),
+            None => Ok(outputs::previous(dir)?.map(Held::Fixed)),
+            Some((name, index)) => match outputs::previous_of::<EyeInHandResult>(dir)? {
+                Some(r) if r.parent_frame != name => Err(format!(
+                    "{} is for a camera on `{}`, not on `{name}`",
+                    outputs::result_path(dir).display(),
+                    r.parent_frame
+                )),
+                r => Ok(r.map(|r| Held::Link(r, index))),
+            },
         }
     }
 

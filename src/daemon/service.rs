@@ -366,18 +366,36 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             Some(l) => Some((l.to_string(), mount_link(model, l)?)),
             None => None,
         };
-        let current = Held::read(dir, link.as_ref().map(|(l, i)| (l.as_str(), *i)));
-        if let Some(r) = &current {
-            publish(&cell, r, &c.topics.cell.camera_link, &statics).await?;
-            shared.set_result(outputs::result_path(dir), r);
-            shared.set(DaemonState::Calibrated, "published the stored calibration");
-        } else {
-            shared.set(DaemonState::Uncalibrated, "no stored calibration");
-        }
+        let current = match Held::read(dir, link.as_ref().map(|(l, i)| (l.as_str(), *i))) {
+            Ok(Some(r)) => {
+                publish(&cell, &r, &c.topics.cell.camera_link, &statics).await?;
+                shared.set_result(outputs::result_path(dir), &r);
+                shared.set(DaemonState::Calibrated, "published the stored calibration");
+                Some(r)
+            }
+            Ok(None) => {
+                shared.set(DaemonState::Uncalibrated, "no stored calibration");
+                None
+            }
+            Err(why) => {
+                tracing::warn!("the stored calibration is not used: {why}");
+                shared.set(
+                    DaemonState::Uncalibrated,
+                    format!("the stored calibration is not used: {why}"),
+                );
+                None
+            }
+        };
         let mut further = Vec::new();
         for m in c.topics.more {
             let cdir = outputs::camera_dir(dir, &m.name);
-            let current = outputs::previous(&cdir);
+            let current = outputs::previous(&cdir).unwrap_or_else(|why| {
+                tracing::warn!(
+                    "camera `{}`: the stored calibration is not used: {why}",
+                    m.name
+                );
+                None
+            });
             let camera_link = m.camera_link();
             if let Some(r) = &current {
                 cell.publish_result(r, &camera_link, &statics).await?;

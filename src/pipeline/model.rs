@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use crate::register::{Extension, ExtensionFit, Priors};
+use crate::report::stored;
 use crate::report::{CalibrationResult, ModelReport, ParameterReport};
 use crate::robot::{JointKind, Robot};
 
@@ -47,8 +48,7 @@ struct Stored {
 fn read_corrections(path: &Path) -> Result<Stored, String> {
     let bad = |msg: String| format!("`model.corrections` {}: {msg}", path.display());
     let bytes = drivers::read_bounded(path, 16 << 20).map_err(|e| bad(e.reason()))?;
-    let result: CalibrationResult =
-        serde_json::from_slice(&bytes).map_err(|e| bad(format!("not a Hydra result: {e}")))?;
+    let result: CalibrationResult = stored::parse(&bytes, "the file").map_err(bad)?;
     let model = result
         .model
         .ok_or_else(|| bad("the result has no `model` (it estimated no joint offsets)".into()))?;

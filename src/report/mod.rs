@@ -1,6 +1,7 @@
 //! The result file (JSON, written atomically) and the summary printed for people.
 
 pub mod eye_in_hand;
+pub mod stored;
 
 use std::collections::BTreeMap;
 use std::io::{Read, Write};

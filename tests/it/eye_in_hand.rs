@@ -691,23 +691,27 @@ async fn without_motion_a_camera_on_a_link_is_recalibrated_from_the_robots_own_p
 
 /// A stored result is held only as what the config says: a T_link7_camera is neither a fixed
 /// camera's T_base_camera nor another link's (publishing it would place the camera in a frame
-/// it does not belong to); a broken file is no result.
+/// it does not belong to); a broken file is no result. Each is an error saying why.
 #[test]
 fn a_stored_result_is_held_only_for_its_own_mount() {
     use hydra::daemon::held::Held;
     let dir = tmp("held-kinds");
     store_link_result(&dir, &Isometry3::translation(0.01, 0.02, 0.03));
-    let held = Held::read(&dir, Some(("link7", 7))).expect("held for link7");
+    let held = Held::read(&dir, Some(("link7", 7)))
+        .unwrap()
+        .expect("held for link7");
     assert_eq!(held.parent_frame(), "link7");
     assert!((held.transform().translation.vector.y - 0.02).abs() < 1e-12);
-    assert!(Held::read(&dir, Some(("link6", 6))).is_none());
-    assert!(Held::read(&dir, None).is_none());
+    let e = Held::read(&dir, Some(("link6", 6))).err().unwrap();
+    assert!(e.contains("for a camera on `link7`, not on `link6`"), "{e}");
+    let e = Held::read(&dir, None).err().unwrap();
+    assert!(e.contains("not a Hydra result of this kind"), "{e}");
     std::fs::write(
         dir.join("result.json"),
         b"{\"mount\": \"link:link7\", \"parent_frame\": ",
     )
     .unwrap();
-    assert!(Held::read(&dir, Some(("link7", 7))).is_none());
+    assert!(Held::read(&dir, Some(("link7", 7))).is_err());
 }
 
 /// The scene check on frames from outside: a wall seen twice agrees with itself (first frame

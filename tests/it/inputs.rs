@@ -922,3 +922,118 @@ fn files_written_by_numpy_and_opencv_read_back_equal() {
         report["opencv"]
     );
 }
+
+/// A stored result is checked before it is used (published on /tf_static, a planner's prior, a
+/// gate's reference, stored corrections): a file edited by hand, copied from a refused result
+/// or damaged is an error naming what is wrong, not a camera placed at NaN or at a pose its own
+/// matrix contradicts, and `hydra publish --export` writes nothing from it. No file is `None`.
+#[test]
+fn a_stored_result_that_cannot_be_used_is_refused_naming_why() {
+    use hydra::daemon::held::Held;
+    use hydra::outputs::previous;
+    use serde_json::{json, Value};
+    let dir = tmp("stored-result");
+    assert!(matches!(previous(&dir), Ok(None)));
+    assert!(matches!(Held::read(&dir, None), Ok(None)));
+    let good = run(&config(), &OfflineOptions::default()).unwrap();
+    let path = dir.join("result.json");
+    let write = |v: &Value| std::fs::write(&path, serde_json::to_vec_pretty(v).unwrap()).unwrap();
+    let base = serde_json::to_value(&good).unwrap();
+    write(&base);
+    assert_eq!(previous(&dir).unwrap(), Some(good.clone()));
+    assert!(matches!(Held::read(&dir, None), Ok(Some(_))));
+    // Hand-typed to 4 decimals, the matrix as well: used (the quaternion is normalised).
+    let mut rounded = base.clone();
+    let round = |v: &mut Value| {
+        for x in v.as_array_mut().unwrap() {
+            if x.is_array() {
+                for y in x.as_array_mut().unwrap() {
+                    *y = json!((y.as_f64().unwrap() * 1e4).round() / 1e4);
+                }
+            } else {
+                *x = json!((x.as_f64().unwrap() * 1e4).round() / 1e4);
+            }
+        }
+    };
+    round(&mut rounded["quaternion_xyzw"]);
+    round(&mut rounded["translation_m"]);
+    round(&mut rounded["T_parent_child"]);
+    write(&rounded);
+    assert!(previous(&dir).unwrap().is_some());
+    let out = dir.join("ros");
+    let publish_export = || {
+        hydra_cli(&[
+            "publish",
+            "--config",
+            config_path().to_str().unwrap(),
+            "--result",
+            path.to_str().unwrap(),
+            "--export",
+            out.to_str().unwrap(),
+        ])
+    };
+    type Edit = fn(&mut Value);
+    let cases: [(Edit, &str); 11] = [
+        (
+            |v| v["quaternion_xyzw"] = json!([0.0, 0.0, 0.0, 0.0]),
+            "not a unit quaternion",
+        ),
+        (
+            |v| v["quaternion_xyzw"][3] = json!(2.0),
+            "not a unit quaternion",
+        ),
+        (
+            |v| v["translation_m"][0] = json!(v["translation_m"][0].as_f64().unwrap() + 0.01),
+            "`T_parent_child` disagrees",
+        ),
+        (
+            |v| v["T_parent_child"][0][0] = json!(-1.0),
+            "`T_parent_child` disagrees",
+        ),
+        (
+            |v| v["translation_m"] = json!([1e6, 0.0, 0.0]),
+            "within 100 m",
+        ),
+        (
+            |v| v["refused"] = json!(["stddev 9.1 mm above 5 mm"]),
+            "a refused result",
+        ),
+        (|v| v["stddev_mm"][1] = json!(-1.0), "`stddev_mm`"),
+        (|v| v["child_frame"] = json!(""), "`child_frame`"),
+        (|v| v["parent_frame"] = json!("link base"), "`parent_frame`"),
+        (
+            |v| v["translation_m"] = json!("0 0 0"),
+            "not a Hydra result",
+        ),
+        (
+            |v| {
+                v.as_object_mut().unwrap().remove("quaternion_xyzw");
+            },
+            "not a Hydra result",
+        ),
+    ];
+    for (edit, needle) in cases {
+        let mut v = base.clone();
+        edit(&mut v);
+        write(&v);
+        let e = previous(&dir).unwrap_err();
+        assert!(
+            e.contains(needle) && e.contains(&path.display().to_string()),
+            "{needle}: {e}"
+        );
+        assert!(Held::read(&dir, None).is_err(), "{needle}");
+        let (ok, _, stderr) = publish_export();
+        assert!(!ok && stderr.contains(needle), "{needle}: {stderr}");
+        assert!(!out.exists(), "{needle}: files were exported");
+    }
+    // Cut short, a folder in its place, and a fixed camera's result read for a camera on a link.
+    let text = serde_json::to_string_pretty(&base).unwrap();
+    std::fs::write(&path, &text[..text.len() / 2]).unwrap();
+    assert!(previous(&dir).unwrap_err().contains("not a Hydra result"));
+    write(&base);
+    let e = Held::read(&dir, Some(("link7", 7))).err().unwrap();
+    assert!(e.contains("not a Hydra result of this kind"), "{e}");
+    std::fs::remove_file(&path).unwrap();
+    std::fs::create_dir(&path).unwrap();
+    assert!(previous(&dir).is_err());
+}

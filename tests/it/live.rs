@@ -1451,12 +1451,21 @@ async fn keep_asking(cfg: &Config, until: Duration) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_restart_never_moves_the_arm_on_what_was_pending_before_it() {
-    for stored in [true, false] {
+    // A stored result, none, and one that says it was refused (copied over by hand): that one
+    // is not published, the daemon says why and is uncalibrated.
+    for (stored, refused) in [(true, false), (false, false), (false, true)] {
         // A daemon stopped mid-recalibration (policy: immediately, motion enabled) left this.
-        let dir = tmp(&format!("daemon-restart-{stored}"));
+        let dir = tmp(&format!("daemon-restart-{stored}-{refused}"));
         let (sim, cfg) = served(11, &dir).await;
-        if stored {
+        if stored || refused {
             store_truth(&dir, &sim.truth);
+        }
+        if refused {
+            let path = dir.join("result.json");
+            let mut r: hydra::report::CalibrationResult =
+                serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            r.refused = vec!["the translation stddev 9.1 mm exceeds 5 mm".into()];
+            std::fs::write(&path, r.to_json()).unwrap();
         }
         let left = Status {
             state: DaemonState::Recalibrating,
@@ -1503,6 +1512,16 @@ async fn a_restart_never_moves_the_arm_on_what_was_pending_before_it() {
             );
         } else {
             assert_eq!(last.state, DaemonState::Uncalibrated);
+        }
+        if refused {
+            assert!(
+                l.iter().any(|(_, s)| s.state == DaemonState::Uncalibrated
+                    && s.message.contains("not used")
+                    && s.message.contains("refused result")),
+                "{:?}",
+                l.iter().map(|x| &x.1.message).collect::<Vec<_>>()
+            );
+            assert!(l.iter().all(|(_, s)| s.state != DaemonState::Calibrated));
         }
         tx.send(true).unwrap();
         h.await.unwrap().unwrap();

@@ -107,7 +107,7 @@ pub async fn calibrate_cell(
     } = start(cfg, opts, &planner, confirm, &mut progress).await?;
     let previous = outputs::previous(&dir).unwrap_or_else(|why| {
         progress(&format!(
-            "the previous result is not used (no prior, no gate against it): {why}"
+            "the previous result is neither the planner's prior nor the gates' reference: {why}"
         ));
         None
     });

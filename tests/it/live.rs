@@ -341,8 +341,36 @@ async fn a_cell_whose_margin_leaves_no_room_moves_nothing() {
 async fn calibrate_from_a_cold_start_on_the_simulated_cell() {
     let dir = tmp("calibrate-cold");
     let cfg = live_config(&dir);
+    // A result.json that is none (a file copied over by hand): said, then a cold start.
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("result.json"),
+        b"{\"parent_frame\": \"link_base\"}",
+    )
+    .unwrap();
     let (_tx, rx) = tokio::sync::watch::channel(false);
-    let out = calibrate_confirmed(&cfg, rx).await.unwrap();
+    let said = std::sync::Mutex::new(Vec::new());
+    let out = calibrate_cell(
+        &cfg,
+        &CalibrateOptions {
+            yes: true,
+            ..Default::default()
+        },
+        rx,
+        |_| false,
+        |m| {
+            eprintln!("calibrate: {m}");
+            said.lock().unwrap().push(m.to_string());
+        },
+    )
+    .await
+    .unwrap();
+    let said = said.into_inner().unwrap();
+    assert!(
+        said.iter()
+            .any(|m| m.contains("neither the planner's prior") && m.contains("not a Hydra result")),
+        "{said:#?}"
+    );
     let t = out.truth.unwrap();
     let (dt, dr) = difference(&out.result.transform(), &t);
     eprintln!(
@@ -377,6 +405,7 @@ async fn calibrate_from_a_cold_start_on_the_simulated_cell() {
     let result: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("result.json")).unwrap()).unwrap();
     assert_eq!(result["parent_frame"], "link_base");
+    assert!(hydra::outputs::previous(&dir).unwrap().is_some());
     assert!(dir.join("overlay_0.png").exists());
     // The report links its pictures, which decode to their sizes with something drawn.
     let report = std::fs::read_to_string(dir.join("report.md")).unwrap();

@@ -41,11 +41,10 @@ pub fn previous(dir: &Path) -> Result<Option<CalibrationResult>, String> {
 pub fn previous_of<T: serde::de::DeserializeOwned + Stored>(
     dir: &Path,
 ) -> Result<Option<T>, String> {
-    let path = result_path(dir);
-    match drivers::read_bounded(&path, 16 << 20) {
-        Ok(bytes) => stored::parse(&bytes, &path.display().to_string()).map(Some),
-        Err(_) if !path.exists() => Ok(None),
-        Err(e) => Err(format!("{}: {}", path.display(), e.reason())),
+    match stored::read(&result_path(dir)) {
+        Ok(r) => Ok(Some(r)),
+        Err(stored::Unread::Absent) => Ok(None),
+        Err(stored::Unread::Unusable(why)) => Err(why),
     }
 }
 

@@ -40,13 +40,13 @@ const POLL: Duration = Duration::from_secs(2);
 
 /// The result at `path`: a clear error when it is missing or broken.
 pub fn load(path: &Path) -> Result<CalibrationResult, HydraError> {
-    let text = drivers::read_bounded(path, 16 << 20).map_err(|e| {
-        HydraError::Cell(format!(
-            "no calibration to publish at {}: {e} (run `hydra calibrate` first)",
+    stored::read(path).map_err(|e| match e {
+        stored::Unread::Absent => HydraError::Cell(format!(
+            "no calibration to publish at {}: there is no file (run `hydra calibrate` first)",
             path.display()
-        ))
-    })?;
-    stored::parse(&text, &path.display().to_string()).map_err(HydraError::Cell)
+        )),
+        stored::Unread::Unusable(why) => HydraError::Cell(why),
+    })
 }
 
 fn modified(path: &Path) -> Option<SystemTime> {

@@ -176,6 +176,8 @@ struct Further {
     dir: PathBuf,
     current: Option<CalibrationResult>,
     result_path: Option<PathBuf>,
+    /// Why its stored result is not used, until it is calibrated.
+    unused: Option<String>,
     monitor: Monitor,
     checker: Checker,
     /// Its move (or a request) is owed a recalibration.
@@ -219,6 +221,24 @@ async fn join_all<F: std::future::Future>(futures: Vec<F>) -> Vec<F::Output> {
     out.into_iter().flatten().collect()
 }
 
+/// The state the daemon wrote before a restart: `None` when there is none, or (said) when
+/// it cannot be read. Only its pending state is used, and only to say so.
+fn restore(path: &Path) -> Option<Status> {
+    if !path.exists() {
+        return None;
+    }
+    let read = drivers::read_bounded(path, 16 << 20)
+        .map_err(|e| e.reason())
+        .and_then(|b| serde_json::from_slice(&b).map_err(|e| e.to_string()));
+    read.map_err(|why| {
+        tracing::warn!(
+            "the state before the restart ({}) is not read: {why}",
+            path.display()
+        )
+    })
+    .ok()
+}
+
 impl Further {
     fn status(&self) -> CameraStatus {
         CameraStatus {
@@ -240,6 +260,7 @@ impl Further {
             recalibrations: self.recalibrations,
             last_pair_sigma_mm: self.last_pair.map(|p| p.0),
             last_pair_overlap: self.last_pair.map(|p| p.1),
+            message: self.unused.clone(),
         }
     }
 }
@@ -323,9 +344,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let shared = Arc::new(Shared::default());
         shared.edit(|s| s.cell = cell.ros.cell.clone());
         // Restart-safe: a recalibration cut short by a restart is done again.
-        let restored: Option<Status> = drivers::read_bounded(&state_path, 16 << 20)
-            .ok()
-            .and_then(|t| serde_json::from_slice(&t).ok());
+        let restored = restore(&state_path);
         // Status and requests on the operators' own authenticated session when there is one;
         // without it the status is on the cell's network and no request is accepted.
         let operators = match &d.operators {
@@ -389,13 +408,19 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let mut further = Vec::new();
         for m in c.topics.more {
             let cdir = outputs::camera_dir(dir, &m.name);
-            let current = outputs::previous(&cdir).unwrap_or_else(|why| {
-                tracing::warn!(
-                    "camera `{}`: the stored calibration is not used: {why}",
-                    m.name
-                );
-                None
-            });
+            let (current, unused) = match outputs::previous(&cdir) {
+                Ok(r) => (r, None),
+                Err(why) => {
+                    tracing::warn!(
+                        "camera `{}`: the stored calibration is not used: {why}",
+                        m.name
+                    );
+                    (
+                        None,
+                        Some(format!("the stored calibration is not used: {why}")),
+                    )
+                }
+            };
             let camera_link = m.camera_link();
             if let Some(r) = &current {
                 cell.publish_result(r, &camera_link, &statics).await?;
@@ -406,6 +431,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 name: m.name.clone(),
                 camera_link,
                 result_path: current.as_ref().map(|_| outputs::result_path(&cdir)),
+                unused,
                 dir: cdir,
                 current,
                 monitor,
@@ -1100,6 +1126,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             .publish_result(&r, &f.camera_link, &self.statics)
             .await;
         f.current = Some(r);
+        f.unused = None;
         match published {
             Ok(_) => None,
             Err(e) => Some(format!(

@@ -111,6 +111,9 @@ pub struct CameraStatus {
     pub last_pair_sigma_mm: Option<f64>,
     #[serde(default)]
     pub last_pair_overlap: Option<f64>,
+    /// Why it has no calibration when that is known (its stored result cannot be used).
+    #[serde(default)]
+    pub message: Option<String>,
 }
 
 impl Status {
@@ -181,6 +184,9 @@ impl Status {
             }
             if let Some(o) = c.last_pair_overlap {
                 values.push((key("pair_overlap"), format!("{o:.3}")));
+            }
+            if let Some(m) = &c.message {
+                values.push((key("message"), m.clone()));
             }
         }
         for (k, n) in [

@@ -47,8 +47,7 @@ struct Stored {
 /// The corrections a result file determined (`model` of `CalibrationResult`).
 fn read_corrections(path: &Path) -> Result<Stored, String> {
     let bad = |msg: String| format!("`model.corrections` {}: {msg}", path.display());
-    let bytes = drivers::read_bounded(path, 16 << 20).map_err(|e| bad(e.reason()))?;
-    let result: CalibrationResult = stored::parse(&bytes, "the file").map_err(bad)?;
+    let result: CalibrationResult = stored::read(path).map_err(|e| bad(e.to_string()))?;
     let model = result
         .model
         .ok_or_else(|| bad("the result has no `model` (it estimated no joint offsets)".into()))?;

@@ -125,6 +125,40 @@ impl Stored for EyeInHandResult {
     }
 }
 
+/// Largest result file read (a result with its per-configuration entries is a few kB).
+const MAX_FILE: u64 = 16 << 20;
+
+/// Why a stored result was not read.
+#[derive(Debug)]
+pub enum Unread {
+    /// There is no file at the path.
+    Absent,
+    /// The file is there but cannot be used: what is wrong, naming the file.
+    Unusable(String),
+}
+
+impl std::fmt::Display for Unread {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Unread::Absent => f.write_str("there is no result file"),
+            Unread::Unusable(why) => f.write_str(why),
+        }
+    }
+}
+
+/// The result in the file at `path`, read (bounded) and checked.
+pub fn read<T: serde::de::DeserializeOwned + Stored>(path: &std::path::Path) -> Result<T, Unread> {
+    match drivers::read_bounded(path, MAX_FILE) {
+        Ok(bytes) => parse(&bytes, &path.display().to_string()).map_err(Unread::Unusable),
+        Err(_) if !path.exists() => Err(Unread::Absent),
+        Err(e) => Err(Unread::Unusable(format!(
+            "{}: {}",
+            path.display(),
+            e.reason()
+        ))),
+    }
+}
+
 /// A result read from `bytes` (the file at `what`) and checked.
 pub fn parse<T: serde::de::DeserializeOwned + Stored>(
     bytes: &[u8],

@@ -522,6 +522,66 @@ async fn the_daemon_names_a_silent_further_camera_and_still_checks_the_first() {
     h.await.unwrap().unwrap();
 }
 
+/// A further camera whose stored result cannot be used (a zero quaternion), and a damaged
+/// state file from before a restart: the daemon starts, the camera is uncalibrated with the
+/// reason in its status and diagnostics, the first camera is calibrated, and nothing moves.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_daemon_says_why_a_further_cameras_stored_result_is_not_used() {
+    use super::live::{spawn_daemon, store_result, store_truth, wait_for};
+    use std::time::Duration;
+    let dir = tmp("daemon-two-cameras-unusable");
+    let mut cfg = two_camera_config(&dir);
+    let sim = serve_sim(&mut cfg, None, 3).await;
+    store_truth(&dir, &sim.truth);
+    let side_dir = camera_dir(&dir, "side");
+    store_result(
+        &side_dir,
+        &sim.more_truths[0].1,
+        &hydra::cell::sim_node::more_optical_frame("side"),
+    );
+    let path = side_dir.join("result.json");
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    v["quaternion_xyzw"] = serde_json::json!([0.0, 0.0, 0.0, 0.0]);
+    std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+    std::fs::write(dir.join("daemon-state.json"), b"{\"state\": \"recal").unwrap();
+    let start = sim.robot.true_joint_values();
+    let (h, tx, log) = spawn_daemon(&cfg);
+    wait_for(
+        &log,
+        "the side camera's status",
+        Duration::from_secs(60),
+        |s| s.cameras.len() == 1 && s.last_robot_check.is_some(),
+    )
+    .await;
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let last = log.lock().unwrap().last().unwrap().1.clone();
+    assert_eq!(
+        last.state,
+        hydra::daemon::DaemonState::Calibrated,
+        "{}",
+        last.message
+    );
+    let side = &last.cameras[0];
+    assert_eq!(side.state, "uncalibrated");
+    assert!(side.translation_m.is_none());
+    let message = side.message.as_deref().unwrap_or_default();
+    assert!(
+        message.contains("not used") && message.contains("quaternion_xyzw"),
+        "{message}"
+    );
+    let diagnostics = last.diagnostics();
+    let values = &diagnostics.status[0].values;
+    assert!(
+        values
+            .iter()
+            .any(|kv| kv.key == "side.message" && kv.value == message),
+        "{values:?}"
+    );
+    assert_eq!(start, sim.robot.true_joint_values(), "nothing moved");
+    tx.send(true).unwrap();
+    h.await.unwrap().unwrap();
+}
+
 /// A two-camera cell watched by a daemon: the cell, its config, the output folder, the side
 /// camera's pose, the daemon, its stop and its status log.
 type Watched = (

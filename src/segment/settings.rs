@@ -80,17 +80,15 @@ impl SegmentConfig {
     }
 
     pub fn validate(&self) -> Result<(), String> {
-        if self.motion_support == 0 {
-            return Err("`segment.motion_support` must be at least 1 frame".into());
-        }
-        // Each model-guided round is a registration; an opening a pass over the image.
-        for (k, v, hi) in [
-            ("motion_support", self.motion_support, 1000),
-            ("motion_open", self.motion_open, 200),
-            ("model_rounds", self.model_rounds, 20),
-            ("sam2.threads", self.sam2.threads, 256),
+        // Each model-guided round is a registration; an opening a pass over the image; motion
+        // needs a frame that supports it.
+        for (k, v, lo, hi) in [
+            ("motion_support", self.motion_support, 1, 1000),
+            ("motion_open", self.motion_open, 0, 200),
+            ("model_rounds", self.model_rounds, 0, 20),
+            ("sam2.threads", self.sam2.threads, 0, 256),
         ] {
-            crate::bounds::count(&format!("segment.{k}"), v, 0, hi)?;
+            crate::bounds::count(&format!("segment.{k}"), v, lo, hi)?;
         }
         for (k, v, hi) in [
             ("motion_threshold", self.motion_threshold, 10.0),

@@ -65,6 +65,11 @@ pub fn parse_mesh(bytes: &[u8], path: &Path) -> Result<TriMesh, RobotError> {
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
+    if ext == "stl" {
+        if let Some(m) = binary_stl(bytes) {
+            return m.map_err(bad);
+        }
+    }
     let loader = mesh_loader::Loader::default();
     let scene = match ext.as_str() {
         "stl" => loader.load_stl_from_slice(bytes, path),
@@ -98,6 +103,45 @@ pub fn parse_mesh(bytes: &[u8], path: &Path) -> Result<TriMesh, RobotError> {
         return Err(bad("no triangles".into()));
     }
     Ok(out)
+}
+
+/// A binary STL told by its size (80-byte header, triangle count, 50 bytes per triangle),
+/// whatever its header says: exporters write "solid ..." into binary headers, and a count
+/// holding a line-break byte then defeats mesh-loader's ASCII test (example-robot-data's
+/// bolt, solo12 and tiago_pro meshes). `None` when the size is not a binary STL's.
+fn binary_stl(bytes: &[u8]) -> Option<Result<TriMesh, String>> {
+    let count = u32::from_le_bytes(bytes.get(80..84)?.try_into().ok()?) as usize;
+    if count.checked_mul(50)?.checked_add(84)? != bytes.len() {
+        return None;
+    }
+    let f = |b: &[u8], k: usize| {
+        f32::from_le_bytes([b[4 * k], b[4 * k + 1], b[4 * k + 2], b[4 * k + 3]])
+    };
+    let mut out = TriMesh {
+        vertices: Vec::with_capacity(3 * count),
+        triangles: Vec::with_capacity(count),
+    };
+    for (t, record) in bytes[84..].chunks_exact(50).enumerate() {
+        // The record's normal (floats 0-2) is not used: the faces' own are.
+        for v in 0..3 {
+            let p = [
+                f(record, 3 + 3 * v),
+                f(record, 4 + 3 * v),
+                f(record, 5 + 3 * v),
+            ];
+            if !p.iter().all(|x| x.is_finite()) {
+                return Some(Err(format!("non-finite vertex in triangle {t}")));
+            }
+            out.vertices
+                .push(Point3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+        }
+        let k = 3 * t as u32;
+        out.triangles.push([k, k + 1, k + 2]);
+    }
+    if out.triangles.is_empty() {
+        return Some(Err("no triangles".into()));
+    }
+    Some(Ok(out))
 }
 
 pub(crate) fn box_mesh(s: &Vector3<f64>) -> TriMesh {
@@ -212,5 +256,88 @@ mod tests {
         assert!((c.area() - want).abs() / want < 1e-3);
         let s = sphere_mesh(1.0, 128);
         assert!((s.area() - 4.0 * std::f64::consts::PI).abs() / 12.57 < 2e-3);
+    }
+
+    fn triangles_of(m: &TriMesh) -> Vec<[Point3<f64>; 3]> {
+        m.triangles
+            .iter()
+            .map(|t| t.map(|i| m.vertices[i as usize]))
+            .collect()
+    }
+
+    /// The binary reader gives the triangles mesh-loader gives, on every binary STL of the
+    /// fixtures (the xArm's visual meshes, the Panda's collision meshes).
+    #[test]
+    fn binary_stls_read_as_mesh_loader_reads_them() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/example-robot-data");
+        let mut files = vec![root.clone()];
+        let mut read = 0;
+        while let Some(d) = files.pop() {
+            for e in std::fs::read_dir(&d).unwrap() {
+                let p = e.unwrap().path();
+                if p.is_dir() {
+                    files.push(p);
+                } else if p.extension().is_some_and(|e| e == "stl") {
+                    let bytes = std::fs::read(&p).unwrap();
+                    let ours = binary_stl(&bytes).expect("binary").unwrap();
+                    let scene = mesh_loader::Loader::default()
+                        .load_stl_from_slice(&bytes, &p)
+                        .unwrap();
+                    let mut theirs = TriMesh::default();
+                    for m in &scene.meshes {
+                        let base = theirs.vertices.len() as u32;
+                        theirs.vertices.extend(
+                            m.vertices
+                                .iter()
+                                .map(|v| Point3::new(v[0] as f64, v[1] as f64, v[2] as f64)),
+                        );
+                        theirs
+                            .triangles
+                            .extend(m.faces.iter().map(|f| f.map(|i| i + base)));
+                    }
+                    assert_eq!(triangles_of(&ours), triangles_of(&theirs), "{p:?}");
+                    read += 1;
+                }
+            }
+        }
+        assert!(read >= 18, "{read} STL files");
+    }
+
+    /// A binary STL whose header starts with "solid" and whose triangle count holds a
+    /// carriage return (13 triangles) is read as binary; a broken one is an error naming
+    /// the file, and ASCII STL still reads.
+    #[test]
+    fn a_binary_stl_with_a_solid_header_is_read_as_binary() {
+        let tri = |k: f32| {
+            let mut r = vec![0u8; 12];
+            for v in [[k, 0.0, 0.0], [k + 1.0, 0.0, 0.0], [k, 1.0, 0.0]] {
+                for x in v {
+                    r.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+            r.extend_from_slice(&[0, 0]);
+            r
+        };
+        let mut bytes = format!("{:<80}", "solid exported by a CAD tool").into_bytes();
+        bytes.extend_from_slice(&13u32.to_le_bytes());
+        for k in 0..13 {
+            bytes.extend(tri(k as f32));
+        }
+        let path = Path::new("/x/link.stl");
+        let m = parse_mesh(&bytes, path).unwrap();
+        assert_eq!(m.triangles.len(), 13);
+        assert!((m.area() - 6.5).abs() < 1e-9);
+        // A vertex that is no number.
+        let mut nan = bytes.clone();
+        nan[84 + 12..84 + 16].copy_from_slice(&f32::NAN.to_le_bytes());
+        let e = parse_mesh(&nan, path).unwrap_err().to_string();
+        assert!(e.contains("link.stl") && e.contains("non-finite"), "{e}");
+        // One byte short: not a binary STL by its size, and no ASCII one either.
+        let e = parse_mesh(&bytes[..bytes.len() - 1], path)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("link.stl"), "{e}");
+        let ascii = b"solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\nendloop\nendfacet\nendsolid t\n";
+        assert_eq!(parse_mesh(ascii, path).unwrap().triangles.len(), 1);
     }
 }

@@ -161,6 +161,7 @@ pub async fn start(
             "motion is disabled in the config ([session] motion_enabled = false): nothing was moved\n{plan}"
         )));
     }
+    planner.check_speeds()?;
     if !(opts.yes || confirm(&plan)) {
         return Err(HydraError::Cell("not confirmed: nothing was moved".into()));
     }

@@ -86,6 +86,9 @@ pub async fn run(
     std::fs::create_dir_all(&dir).map_err(|e| HydraError::io(&dir, e))?;
     let model = load_robot(c.robot)?;
     let planner = Planner::new(&model, c.plan.clone())?;
+    if c.session.motion_enabled {
+        planner.check_speeds()?;
+    }
     let heartbeat = Heartbeat::default();
     // Pings from a task of its own, so a long recalibration never starves the watchdog; a
     // main loop that makes no progress for `STALLED` stops them.

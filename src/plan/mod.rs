@@ -209,6 +209,8 @@ pub enum PlanError {
     },
     #[error("{0}")]
     EyeInHand(String),
+    #[error("the URDF gives no velocity limit (0) for {}: Hydra moves no joint whose speed limit it does not know (give one in the URDF); nothing was moved", .0.iter().map(|j| format!("`{j}`")).collect::<Vec<_>>().join(", "))]
+    UnknownSpeed(Vec<String>),
 }
 
 pub struct Planner<'a> {
@@ -336,6 +338,23 @@ impl<'a> Planner<'a> {
             model,
             cfg,
         })
+    }
+
+    /// Before anything moves: `Err` naming the joints the planner would move whose speed
+    /// limit the URDF does not give.
+    pub fn check_speeds(&self) -> Result<(), PlanError> {
+        let unknown: Vec<String> = self
+            .act
+            .iter()
+            .map(|&i| &self.model.robot.joints[i])
+            .filter(|j| !j.speed_known())
+            .map(|j| j.name.clone())
+            .collect();
+        if unknown.is_empty() {
+            Ok(())
+        } else {
+            Err(PlanError::UnknownSpeed(unknown))
+        }
     }
 
     pub fn joint_names(&self) -> Vec<String> {
@@ -491,6 +510,16 @@ impl<'a> Planner<'a> {
             (Some(r), _) => SceneRule::NoCloserThan(r),
             (None, _) => SceneRule::Full,
         };
+        // A move's duration comes from the velocity limits: a joint without one stays put.
+        for ((&i, a), b) in self.act.iter().zip(from).zip(to) {
+            let j = &self.model.robot.joints[i];
+            if !j.speed_known() && a != b {
+                return Err(Reject::Limits(format!(
+                    "joint `{}` has no velocity limit in the URDF and is not moved",
+                    j.name
+                )));
+            }
+        }
         self.check_at(to, rule)?;
         self.check_steps(from, to, rule)
     }

@@ -20,6 +20,8 @@ pub enum RobotError {
         origin: String,
         have: Vec<String>,
     },
+    #[error("the robot has no surface to register: none of its links has a <visual> geometry with area (Hydra registers the camera against the visual meshes)")]
+    NoSurface,
     #[error("joint state from {origin}: {msg}")]
     JointState { origin: String, msg: String },
 }

@@ -19,6 +19,9 @@ impl RobotModel {
     pub fn load(robot: Robot, mesh_points: usize) -> Result<Self, RobotError> {
         let meshes = link_meshes(&robot)?;
         let samples = sample_surfaces(&meshes, mesh_points);
+        if samples.points.is_empty() {
+            return Err(RobotError::NoSurface);
+        }
         Ok(Self {
             robot,
             samples,

@@ -44,6 +44,11 @@ impl Joint {
     pub fn is_actuated(&self) -> bool {
         self.kind != JointKind::Fixed && self.mimic.is_none()
     }
+
+    /// Whether the URDF gives its velocity limit (0 there means it does not).
+    pub fn speed_known(&self) -> bool {
+        self.velocity > 0.0
+    }
 }
 
 #[derive(Clone, Debug)]
@@ -122,8 +127,50 @@ fn finite_pose(t: &Isometry3<f64>) -> bool {
         && t.rotation.coords.iter().all(|v| v.is_finite())
 }
 
+/// `text` without the `<texture>` elements that name no file: ROS's URDF parser ignores
+/// them, urdf-rs refuses the whole file (example-robot-data's iCub writes `<texture />` in
+/// every material). Hydra reads no material.
+fn without_nameless_textures(text: &str) -> std::borrow::Cow<'_, str> {
+    let mut out = String::new();
+    let mut rest = text;
+    let mut changed = false;
+    while let Some(at) = rest.find("<texture") {
+        let after = &rest[at + "<texture".len()..];
+        // A tag `<texture...>`: its end, and whether it names a file.
+        let named = after
+            .chars()
+            .next()
+            .is_some_and(|c| !c.is_whitespace() && c != '/' && c != '>');
+        let Some(end) = after.find('>') else { break };
+        let tag = &after[..end];
+        if named || tag.contains("filename") {
+            out.push_str(&rest[..at + "<texture".len()]);
+            rest = after;
+            continue;
+        }
+        let mut skip = at + "<texture".len() + end + 1;
+        if !tag.ends_with('/') {
+            // `<texture ...></texture>`: up to its closing tag.
+            match rest[skip..].find("</texture>") {
+                Some(close) => skip += close + "</texture>".len(),
+                None => break,
+            }
+        }
+        out.push_str(&rest[..at]);
+        rest = &rest[skip..];
+        changed = true;
+    }
+    if !changed {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    out.push_str(rest);
+    std::borrow::Cow::Owned(out)
+}
+
 /// What forward kinematics and the planner rely on: finite origins and axes, and for a joint
-/// that moves, finite limits in order and a positive velocity limit.
+/// that moves, finite limits in order and a velocity limit that is positive or 0 (URDFs
+/// write 0 where the limit is not known: such a robot is calibrated from recordings, and the
+/// planner moves no joint whose speed limit it does not know).
 fn validate_joint(j: &Joint) -> Result<(), String> {
     if !finite_pose(&j.origin) {
         return Err("the origin is not finite".into());
@@ -143,9 +190,9 @@ fn validate_joint(j: &Joint) -> Result<(), String> {
             j.lower, j.upper
         ));
     }
-    if j.is_actuated() && !(j.velocity.is_finite() && j.velocity > 0.0) {
+    if j.is_actuated() && !(j.velocity.is_finite() && j.velocity >= 0.0) {
         return Err(format!(
-            "velocity limit {:?} is not a positive number",
+            "velocity limit {:?} is not a positive number (or 0: not known)",
             j.velocity
         ));
     }
@@ -186,7 +233,19 @@ impl Robot {
             path: urdf_path.to_path_buf(),
             msg,
         };
-        let u = urdf_rs::read_from_string(text).map_err(|e| bad(e.to_string()))?;
+        let text = without_nameless_textures(text);
+        let u = urdf_rs::read_from_string(&text).map_err(|e| bad(e.to_string()))?;
+        if u.links.is_empty() {
+            let xacro = text.contains("xacro:");
+            return Err(bad(format!(
+                "it has no links{}",
+                if xacro {
+                    " (it holds xacro macros: expand it with `xacro` first)"
+                } else {
+                    ""
+                }
+            )));
+        }
         let dir = urdf_path.parent().unwrap_or(Path::new("."));
         let index: HashMap<&str, usize> = u
             .links
@@ -372,6 +431,17 @@ impl Robot {
         Self::from_urdf_str(&text, path, root, packages)
     }
 
+    /// Per link: whether a joint between it and the root moves (the root and links fixed to
+    /// it stand where the robot is mounted).
+    pub fn moving_links(&self) -> Vec<bool> {
+        let mut moving = vec![false; self.links.len()];
+        // Joints come in tree order: a parent's entry is set before its children's.
+        for j in &self.joints {
+            moving[j.child] = moving[j.parent] || j.kind != JointKind::Fixed;
+        }
+        moving
+    }
+
     pub fn joint(&self, name: &str) -> Option<&Joint> {
         self.joints.iter().find(|j| j.name == name)
     }
@@ -399,5 +469,53 @@ impl Robot {
             .filter(|(j, _)| j.is_actuated())
             .map(|(_, v)| *v)
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A URDF whose materials hold `<texture />` (as iCub's) loads as it would in ROS; a
+    /// texture with a file and other elements are left as they are.
+    #[test]
+    fn textures_without_a_file_are_ignored() {
+        let urdf = |material: &str| {
+            format!(
+                r#"<robot name="r">
+  <material name="top">{material}</material>
+  <link name="base"><visual><geometry><box size="0.1 0.1 0.1"/></geometry>
+    <material name="m">{material}<color rgba="1 0 0 1"/></material></visual></link>
+</robot>"#
+            )
+        };
+        let load = |text: &str| {
+            Robot::from_urdf_str(text, Path::new("/x/r.urdf"), None, &HashMap::new())
+                .map(|r| r.links.len())
+                .map_err(|e| e.to_string())
+        };
+        for nameless in [
+            "<texture />",
+            "<texture/>",
+            "<texture\n/>",
+            "<texture></texture>",
+        ] {
+            assert_eq!(load(&urdf(nameless)), Ok(1), "{nameless}");
+        }
+        let named = r#"<texture filename="wood.png"/>"#;
+        let text = urdf(named);
+        assert!(matches!(
+            without_nameless_textures(&text),
+            std::borrow::Cow::Borrowed(_)
+        ));
+        assert_eq!(load(&text), Ok(1));
+        let both = format!("{named}<texture />");
+        assert_eq!(
+            without_nameless_textures(&both),
+            named,
+            "only the nameless one goes"
+        );
+        // A tag that never closes is left to the parser, which names the error.
+        assert!(load(&urdf("<texture ")).is_err());
     }
 }

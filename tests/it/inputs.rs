@@ -594,7 +594,12 @@ fn urdf_with_nan_origins_or_bad_limits_is_refused_naming_the_joint() {
         ),
         (
             "0 0 0.1",
-            r#"<limit lower="-1" upper="1" effort="1" velocity="0"/>"#,
+            r#"<limit lower="-1" upper="1" effort="1" velocity="-1"/>"#,
+            "velocity",
+        ),
+        (
+            "0 0 0.1",
+            r#"<limit lower="-1" upper="1" effort="1" velocity="NaN"/>"#,
             "velocity",
         ),
     ] {
@@ -607,6 +612,37 @@ fn urdf_with_nan_origins_or_bad_limits_is_refused_naming_the_joint() {
     let e =
         load(urdf("0 0 0.1", ok_limit).replace(r#"radius="0.05""#, r#"radius="-1""#)).unwrap_err();
     assert!(e.contains("l1") && e.contains("visual"), "{e}");
+    // Velocity 0 is how URDFs say "not known" (example-robot-data's Bravo 7, double
+    // pendulum, Romeo, TIAGo dual): the robot loads (it can be calibrated from recordings),
+    // and the planner refuses to move it, naming the joint.
+    let unknown = urdf(
+        "0 0 0.1",
+        r#"<limit lower="-1" upper="1" effort="1" velocity="0"/>"#,
+    );
+    let robot =
+        Robot::from_urdf_str(&unknown, Path::new("/x/r.urdf"), None, &HashMap::new()).unwrap();
+    let model = hydra::robot::RobotModel::load(robot, 2000).unwrap();
+    let planner = hydra::plan::Planner::new(&model, Default::default()).unwrap();
+    let e = planner.check_speeds().unwrap_err().to_string();
+    assert!(
+        e.contains("`elbow`") && e.contains("velocity limit") && e.contains("nothing was moved"),
+        "{e}"
+    );
+    let refused = planner
+        .check_move(&[0.0], &[0.5], hydra::plan::Way::New)
+        .unwrap_err()
+        .to_string();
+    assert!(refused.contains("`elbow`"), "{refused}");
+    let known = Robot::from_urdf_str(
+        &urdf("0 0 0.1", ok_limit),
+        Path::new("/x/r.urdf"),
+        None,
+        &HashMap::new(),
+    )
+    .unwrap();
+    let model = hydra::robot::RobotModel::load(known, 2000).unwrap();
+    let planner = hydra::plan::Planner::new(&model, Default::default()).unwrap();
+    planner.check_speeds().unwrap();
 }
 
 #[test]

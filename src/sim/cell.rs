@@ -607,11 +607,13 @@ impl Cell {
     /// Whether the robot at `q` stays above the floor.
     pub fn above_floor(&self, q: &[f64]) -> bool {
         let poses = self.robot.link_poses(q);
+        let moving = self.robot.moving_links();
         poses
             .iter()
             .zip(&self.meshes)
-            .skip(1)
-            .all(|(t, m)| m.vertices.iter().step_by(7).all(|v| (t * v).z > 0.005))
+            .zip(moving)
+            .filter(|(_, moves)| *moves)
+            .all(|((t, m), _)| m.vertices.iter().step_by(7).all(|v| (t * v).z > 0.005))
     }
 
     /// A capture at true joint values `q`, or `None` if the robot is too little in view.

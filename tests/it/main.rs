@@ -10,6 +10,7 @@ mod layering;
 mod live;
 mod offline;
 mod robot;
+mod robots;
 mod sam2;
 mod security;
 mod sim;

@@ -346,7 +346,7 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
         let cell = LiveCell::connect(settings, "hydra_daemon", &c.topics, names.clone()).await?;
         let shared = Arc::new(Shared::default());
         shared.edit(|s| s.cell = cell.ros.cell.clone());
-        // Restart-safe: a recalibration cut short by a restart is done again.
+        // What was pending before a restart is said, never acted on (below).
         let restored = restore(&state_path);
         // Status and requests on the operators' own authenticated session when there is one;
         // without it the status is on the cell's network and no request is accepted.

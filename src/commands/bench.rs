@@ -83,9 +83,13 @@ pub fn run(a: Args) -> Result<(), HydraError> {
     };
     if cfg.camera.mount.link().is_some() {
         // Each bench robot's camera goes on its `flange_link`.
-        let report = crate::sim::eye_in_hand_bench::run(&sections, &protocol, cfg.seed, |s| {
-            eprintln!("bench: {s}")
-        })?;
+        let report = crate::sim::eye_in_hand_bench::run(
+            &sections,
+            &protocol,
+            &cfg.session.gates,
+            cfg.seed,
+            |s| eprintln!("bench: {s}"),
+        )?;
         return emit(&report.table(), a.output.as_deref(), &report);
     }
     if !cfg.cameras.is_empty() {

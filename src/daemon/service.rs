@@ -400,11 +400,9 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
                 None
             }
             Err(why) => {
-                tracing::warn!("the stored calibration is not used: {why}");
-                shared.set(
-                    DaemonState::Uncalibrated,
-                    format!("the stored calibration is not used: {why}"),
-                );
+                let said = format!("the stored calibration is not used: {why}");
+                tracing::warn!("{said}");
+                shared.set(DaemonState::Uncalibrated, said);
                 None
             }
         };
@@ -414,14 +412,9 @@ impl<'a, F: FnMut(&Status)> Daemon<'a, F> {
             let (current, unused) = match outputs::previous(&cdir) {
                 Ok(r) => (r, None),
                 Err(why) => {
-                    tracing::warn!(
-                        "camera `{}`: the stored calibration is not used: {why}",
-                        m.name
-                    );
-                    (
-                        None,
-                        Some(format!("the stored calibration is not used: {why}")),
-                    )
+                    let said = format!("the stored calibration is not used: {why}");
+                    tracing::warn!("camera `{}`: {said}", m.name);
+                    (None, Some(said))
                 }
             };
             let camera_link = m.camera_link();

@@ -288,6 +288,7 @@ fn refinement<'a>(p: &RegisterParams, stride: &'a [usize]) -> Run<'a> {
         stride,
         outer_tolerance: 1.0,
         known: &[],
+        ray: p.ray(),
     }
 }
 

@@ -441,7 +441,7 @@ pub fn refine(
     let (mut theta, mut x) = start;
     for outer in 1..=p.max_outer_iterations {
         let scale = 1.0 + x.depth_scale;
-        let matches = correspondences(configs, &theta, scale, radius, stride, tracks);
+        let matches = correspondences(configs, &theta, scale, radius, stride, p.ray(), tracks);
         let n: usize = matches.iter().map(Vec::len).sum();
         if n < layout.len() {
             return Err(RegisterError::TooFewMatches(n, radius));

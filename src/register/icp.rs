@@ -29,6 +29,8 @@ pub struct Run<'a> {
     pub outer_tolerance: f64,
     /// Estimates found before: the run stops, merged, once it comes close to one of them.
     pub known: &'a [Isometry3<f64>],
+    /// Pair along the pixels' rays with this margin (`Association::Ray`); none: nearest.
+    pub ray: Option<f64>,
 }
 
 pub struct Outcome {
@@ -73,7 +75,9 @@ pub fn icp(
                 merged: Some(k),
             });
         }
-        let matches = correspondences(configs, &theta, 1.0, run.radius, run.stride, tracks);
+        let matches = correspondences(
+            configs, &theta, 1.0, run.radius, run.stride, run.ray, tracks,
+        );
         let n: usize = matches.iter().map(Vec::len).sum();
         if n < 6 {
             return Err(RegisterError::TooFewMatches(n, run.radius));

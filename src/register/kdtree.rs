@@ -107,6 +107,25 @@ impl Default for Track {
     }
 }
 
+/// Every point within a fixed squared radius (`KdTree::within_from`).
+struct Within<'a> {
+    radius2: f64,
+    out: &'a mut Vec<(u32, f64)>,
+}
+
+impl Best for Within<'_> {
+    #[inline]
+    fn bound(&self) -> f64 {
+        self.radius2
+    }
+    #[inline]
+    fn offer(&mut self, i: u32, d: f64) {
+        if d <= self.radius2 {
+            self.out.push((i, d));
+        }
+    }
+}
+
 /// A split (its left child the next node, its right `b`, `a` the axis) or a leaf (`a` =
 /// `LEAF_FLAG` | first point, `b` = one past its last), with the tight box of its points.
 #[derive(Clone, Copy, Debug)]
@@ -338,6 +357,31 @@ impl KdTree {
         (i != u32::MAX).then_some((i as usize, d))
     }
 
+    /// Every point within `radius` of `q` into `out` (original index, squared distance; in no
+    /// particular order), searched from the leaf of point `near` (an original index, e.g. q's
+    /// nearest) up, so a small ball near it costs a few leaves. Nothing for a NaN query or an
+    /// index out of range.
+    pub fn within_from(
+        &self,
+        q: &Point3<f64>,
+        radius: f64,
+        near: usize,
+        out: &mut Vec<(u32, f64)>,
+    ) {
+        out.clear();
+        let Some(&k) = self.slot.get(near) else {
+            return;
+        };
+        if q.coords.iter().any(|v| v.is_nan()) {
+            return;
+        }
+        let mut within = Within {
+            radius2: radius * radius,
+            out,
+        };
+        self.search_up(&[q.x, q.y, q.z], self.leaf[k as usize], &mut within);
+    }
+
     /// From the leaf of the best so far up: the leaf, then at each split the other child
     /// (when its box is not farther than the best), until the node's cell holds every point
     /// as near as the best: nothing outside it can be, so the answer is the exhaustive
@@ -492,6 +536,44 @@ mod tests {
             .map(|(i, p)| (i, (p - q).norm_squared()))
             .filter(|(_, d)| *d <= radius * radius)
             .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// `within_from` finds exactly the points the exhaustive search finds, from any start,
+    /// the ball's edge and lattice points (many at one distance) among them.
+    #[test]
+    fn within_from_matches_brute_force() {
+        let mut r = Rng::new(11);
+        let mut pts: Vec<Point3<f64>> = (0..2000)
+            .map(|_| Point3::new(r.uniform(), r.uniform(), r.uniform() * 0.2))
+            .collect();
+        pts.extend(
+            (0..400).map(|i| Point3::new((i % 20) as f64 * 0.01, (i / 20) as f64 * 0.01, 0.5)),
+        );
+        let t = KdTree::new(&pts);
+        let mut out = Vec::new();
+        for k in 0..600 {
+            let q = if k % 3 == 0 {
+                Point3::new(r.below(20) as f64 * 0.01, r.below(20) as f64 * 0.01, 0.5)
+            } else {
+                Point3::new(r.uniform() * 1.2 - 0.1, r.uniform(), r.uniform() * 0.6)
+            };
+            let radius = [0.0, 0.01, 0.03, 0.2][k % 4];
+            let start = r.below(pts.len());
+            t.within_from(&q, radius, start, &mut out);
+            let mut got: Vec<u32> = out.iter().map(|&(i, _)| i).collect();
+            got.sort_unstable();
+            let want: Vec<u32> = (0..pts.len() as u32)
+                .filter(|&i| (pts[i as usize] - q).norm_squared() <= radius * radius)
+                .collect();
+            assert_eq!(got, want, "query {q} radius {radius} from {start}");
+            for &(i, d) in &out {
+                assert_eq!(d, (pts[i as usize] - q).norm_squared());
+            }
+        }
+        t.within_from(&Point3::new(f64::NAN, 0.0, 0.0), 1.0, 0, &mut out);
+        assert!(out.is_empty());
+        t.within_from(&Point3::origin(), 1.0, pts.len(), &mut out);
+        assert!(out.is_empty());
     }
 
     #[test]

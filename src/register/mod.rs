@@ -30,5 +30,5 @@ pub use estimate::{register, register_with};
 pub use extended::Priors;
 pub use model::{Extension, Layout, LinkScrew};
 pub use objective::NormalEquations;
-pub use params::RegisterParams;
+pub use params::{Association, RegisterParams};
 pub use result::{ConfigurationFit, ExtensionFit, Registration};

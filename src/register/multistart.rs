@@ -184,6 +184,8 @@ impl Search {
                 stride: coarse,
                 outer_tolerance: RANKING_TOLERANCE,
                 known: &self.known,
+                // Ranking starts needs no more than the nearest.
+                ray: None,
             };
             let out = match icp(configs, s, p, &run, &mut vec![Vec::new(); configs.len()]) {
                 Ok(r) => r,

@@ -2,6 +2,22 @@
 
 use crate::register::robust::HUBER_K;
 
+/// Which model point an observed point is paired with in the refinement.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Association {
+    /// Its nearest (the paper's eq. 1). Depth noise moves a point along its pixel's ray, and
+    /// which model point is nearest then depends on the noise: on a curved surface a point
+    /// pushed behind it finds a nearer point on the curving side than one pushed in front, so
+    /// the residuals are biased and the fit places the camera forward along its optical axis
+    /// (the simulated cell's D435 sessions: every seed, most on thin links).
+    Nearest,
+    /// Of the model points facing the camera and not more than `ray_margin` farther than the
+    /// nearest, the one nearest the pixel's line of sight: where the ray meets the surface,
+    /// which the noise along the ray does not change.
+    Ray,
+}
+
 /// `[registration]` of the config; every field has the default below.
 #[derive(Clone, Debug, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -33,6 +49,13 @@ pub struct RegisterParams {
     /// Observed points per configuration (every k-th) while the estimate converges from the
     /// best start; the last refinement then uses every point, so no subset decides the answer.
     pub working_points: usize,
+    /// How the refinement pairs an observed point with a model point: `nearest` (the paper's
+    /// eq. 1, the default) or `ray`, see `Association`.
+    pub association: Association,
+    /// With `ray`: the model points considered lie at most this much (m) farther from the
+    /// observed point than its nearest one: the depth noise along the ray (a few mm at a
+    /// metre) and the model points' spacing.
+    pub ray_margin: f64,
     /// Point-to-point distances are truncated here in the hypothesis score (m).
     pub score_distance: f64,
     /// If, after the local starts, fewer than this fraction of the points lie within half
@@ -57,6 +80,8 @@ impl Default for RegisterParams {
             coarse_points: 50,
             coarse_iterations: 20,
             working_points: 1000,
+            association: Association::Nearest,
+            ray_margin: 0.006,
             score_distance: 0.02,
             escalate_below: 0.5,
         }
@@ -64,6 +89,11 @@ impl Default for RegisterParams {
 }
 
 impl RegisterParams {
+    /// The ray association's margin, when the refinement pairs along rays.
+    pub fn ray(&self) -> Option<f64> {
+        (self.association == Association::Ray).then_some(self.ray_margin)
+    }
+
     pub fn validate(&self) -> Result<(), String> {
         let positive = [
             (
@@ -82,6 +112,7 @@ impl RegisterParams {
             ),
             ("registration.rotation_tolerance", self.rotation_tolerance),
             ("registration.score_distance", self.score_distance),
+            ("registration.ray_margin", self.ray_margin),
         ];
         for (k, v) in positive {
             if !(v > 0.0 && v.is_finite()) {
@@ -108,6 +139,7 @@ impl RegisterParams {
         ] {
             crate::bounds::count(&format!("registration.{k}"), v, 0, hi)?;
         }
+        crate::bounds::within("registration.ray_margin", self.ray_margin, 0.0, 1.0)?;
         for (k, v, hi) in [
             ("hypothesis_angle_deg", self.hypothesis_angle_deg, 180.0),
             ("hypothesis_shift", self.hypothesis_shift, 10.0),

@@ -483,6 +483,27 @@ fn out_of_range_values_are_refused_at_load_naming_the_key() {
             "escalate_below = nan",
             "registration.escalate_below",
         ),
+        (
+            "registration",
+            "ray_margin = 0.0",
+            "registration.ray_margin",
+        ),
+        (
+            "registration",
+            "ray_margin = nan",
+            "registration.ray_margin",
+        ),
+        // A margin of kilometres searches every model point for every observed one.
+        (
+            "registration",
+            "ray_margin = 5.0",
+            "registration.ray_margin",
+        ),
+        (
+            "registration",
+            "association = \"projective\"",
+            "association",
+        ),
         ("observe", "dilate = 1000000000000000000", "observe.dilate"),
         ("observe", "edge_threshold = nan", "observe.edge_threshold"),
         (

@@ -294,3 +294,49 @@ async fn the_simulated_camera_keeps_its_frames_while_the_shared_pool_is_busy() {
         "the job ended before the frames were taken: nothing was measured"
     );
 }
+
+/// The nearest-point pairing places the simulated D435's camera forward along its optical
+/// axis (the depth noise on curved links: every seed); pairing along the pixels' rays does
+/// not. The camera position's error is taken in the true camera frame, seeds 0-2.
+#[test]
+fn pairing_along_the_ray_removes_the_optical_axis_bias() {
+    let mut cfg = sim_config();
+    let forward = |cfg: &hydra::config::Config, seed| {
+        let out = hydra::sim::job::run_sim(
+            &cfg.robot,
+            &cfg.sim,
+            &hydra::commands::pipeline(cfg),
+            cfg.sim.camera,
+            None,
+            seed,
+        )
+        .unwrap();
+        let error = out.truth.inverse() * iso(&out.result);
+        (error.translation.vector.z * 1e3, out.translation_error_mm)
+    };
+    let mut rows = Vec::new();
+    for seed in 0..3 {
+        cfg.registration.association = hydra::register::Association::Nearest;
+        let nearest = forward(&cfg, seed);
+        cfg.registration.association = hydra::register::Association::Ray;
+        let ray = forward(&cfg, seed);
+        rows.push((nearest, ray));
+    }
+    eprintln!("(along the axis, error) mm per seed, nearest and ray: {rows:?}");
+    // Measured (mm along the optical axis, error): nearest +0.49 / 0.68, +0.37 / 0.41,
+    // +0.23 / 0.27; ray -0.11 / 0.45, -0.10 / 0.22, -0.11 / 0.12.
+    for (seed, ((near_z, near), (ray_z, ray))) in rows.iter().enumerate() {
+        assert!(
+            *near_z > 0.15,
+            "seed {seed}: nearest {near_z:.3} mm along the axis"
+        );
+        assert!(
+            ray_z.abs() < 0.2,
+            "seed {seed}: ray {ray_z:.3} mm along the axis"
+        );
+        assert!(
+            ray < near,
+            "seed {seed}: ray {ray:.3} mm, nearest {near:.3} mm"
+        );
+    }
+}

@@ -139,9 +139,9 @@ impl RegisterParams {
         ] {
             crate::bounds::count(&format!("registration.{k}"), v, 0, hi)?;
         }
-        crate::bounds::within("registration.ray_margin", self.ray_margin, 0.0, 1.0)?;
         for (k, v, hi) in [
             ("hypothesis_angle_deg", self.hypothesis_angle_deg, 180.0),
+            ("ray_margin", self.ray_margin, 1.0),
             ("hypothesis_shift", self.hypothesis_shift, 10.0),
             ("escalate_below", self.escalate_below, 1.0),
         ] {

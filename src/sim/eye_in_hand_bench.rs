@@ -17,6 +17,7 @@ use crate::report::eye_in_hand::EyeInHandResult;
 use crate::session::gates::Gates;
 use crate::sim::bench::{for_each_cell, groups, median, scored, skipped_lines, BenchSections};
 use crate::sim::cell::{SimMount, T0};
+use crate::sim::gate_bench::{FAR_DEG, FAR_MM};
 use crate::sim::job::errors;
 use crate::sim::protocol::BenchConfig;
 use crate::sim::sensor::CameraModel;
@@ -82,10 +83,15 @@ fn within(t: Option<f64>, r: Option<f64>, mm: f64, deg: f64) -> bool {
     matches!((t, r), (Some(t), Some(r)) if t <= mm && r <= deg)
 }
 
-/// An estimate more than 10 mm / 1° from the truth.
+/// An estimate more than 10 mm / 1° from the truth (the gate bench's far).
 fn far(r: &EyeInHandRun) -> bool {
     r.translation_error_mm.is_some()
-        && !within(r.translation_error_mm, r.rotation_error_deg, 10.0, 1.0)
+        && !within(
+            r.translation_error_mm,
+            r.rotation_error_deg,
+            FAR_MM,
+            FAR_DEG,
+        )
 }
 
 /// The share of `runs` the gates refuse (`None` without runs).
@@ -186,65 +192,72 @@ pub fn run(
         }
         Ok(())
     })?;
-    let summary =
-        groups(bench, &runs, |r| (&r.robot, r.camera, r.n))
-            .into_iter()
-            .map(|(robot, camera, n, rs)| {
-                let count = rs.len() as f64;
-                let med = |g: &dyn Fn(&EyeInHandRun) -> Option<f64>| {
-                    median(rs.iter().filter_map(|r| g(r)).collect())
-                };
-                let share = |g: &dyn Fn(&EyeInHandRun) -> bool| {
-                    rs.iter().filter(|r| g(r)).count() as f64 / count
-                };
-                EyeInHandSummary {
-                    robot,
-                    camera,
-                    n,
-                    runs: rs.len(),
-                    failed: rs.iter().filter(|r| r.error.is_some()).count(),
-                    median_translation_mm: med(&|r| r.translation_error_mm),
-                    median_rotation_deg: med(&|r| r.rotation_error_deg),
-                    within_5mm_05deg: share(&|r| {
-                        within(r.translation_error_mm, r.rotation_error_deg, 5.0, 0.5)
-                    }),
-                    within_10mm_1deg: share(&|r| {
-                        within(r.translation_error_mm, r.rotation_error_deg, 10.0, 1.0)
-                    }),
-                    covered_rate: share(&|r| r.covered == Some(true)),
-                    classic_median_translation_mm: med(&|r| r.classic_translation_error_mm),
-                    classic_median_rotation_deg: med(&|r| r.classic_rotation_error_deg),
-                    classic_within_5mm_05deg: share(&|r| {
-                        within(
-                            r.classic_translation_error_mm,
-                            r.classic_rotation_error_deg,
-                            5.0,
-                            0.5,
-                        )
-                    }),
-                    classic_within_10mm_1deg: share(&|r| {
-                        within(
-                            r.classic_translation_error_mm,
-                            r.classic_rotation_error_deg,
-                            10.0,
-                            1.0,
-                        )
-                    }),
-                    far: rs.iter().filter(|r| far(r)).count(),
-                    far_refused: refused_share(rs.iter().copied().filter(|r| far(r))),
-                    good_refused: refused_share(rs.iter().copied().filter(|r| {
-                        within(r.translation_error_mm, r.rotation_error_deg, 5.0, 0.5)
-                    })),
-                    median_solve_ms: median(rs.iter().map(|r| r.solve_seconds * 1e3).collect()),
-                }
-            })
-            .collect();
+    let summary = groups(bench, &runs, |r| (&r.robot, r.camera, r.n))
+        .into_iter()
+        .map(|(robot, camera, n, rs)| summarise(robot, camera, n, &rs))
+        .collect();
     Ok(EyeInHandReport {
         runs,
         summary,
         skipped,
         total_seconds: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// The summary of the runs `rs` of one robot, camera and N.
+fn summarise(
+    robot: String,
+    camera: CameraModel,
+    n: usize,
+    rs: &[&EyeInHandRun],
+) -> EyeInHandSummary {
+    let count = rs.len() as f64;
+    let med =
+        |g: &dyn Fn(&EyeInHandRun) -> Option<f64>| median(rs.iter().filter_map(|r| g(r)).collect());
+    let share =
+        |g: &dyn Fn(&EyeInHandRun) -> bool| rs.iter().filter(|r| g(r)).count() as f64 / count;
+    EyeInHandSummary {
+        robot,
+        camera,
+        n,
+        runs: rs.len(),
+        failed: rs.iter().filter(|r| r.error.is_some()).count(),
+        median_translation_mm: med(&|r| r.translation_error_mm),
+        median_rotation_deg: med(&|r| r.rotation_error_deg),
+        within_5mm_05deg: share(&|r| {
+            within(r.translation_error_mm, r.rotation_error_deg, 5.0, 0.5)
+        }),
+        within_10mm_1deg: share(&|r| {
+            within(r.translation_error_mm, r.rotation_error_deg, 10.0, 1.0)
+        }),
+        covered_rate: share(&|r| r.covered == Some(true)),
+        classic_median_translation_mm: med(&|r| r.classic_translation_error_mm),
+        classic_median_rotation_deg: med(&|r| r.classic_rotation_error_deg),
+        classic_within_5mm_05deg: share(&|r| {
+            within(
+                r.classic_translation_error_mm,
+                r.classic_rotation_error_deg,
+                5.0,
+                0.5,
+            )
+        }),
+        classic_within_10mm_1deg: share(&|r| {
+            within(
+                r.classic_translation_error_mm,
+                r.classic_rotation_error_deg,
+                10.0,
+                1.0,
+            )
+        }),
+        far: rs.iter().filter(|r| far(r)).count(),
+        far_refused: refused_share(rs.iter().copied().filter(|r| far(r))),
+        good_refused: refused_share(
+            rs.iter()
+                .copied()
+                .filter(|r| within(r.translation_error_mm, r.rotation_error_deg, 5.0, 0.5)),
+        ),
+        median_solve_ms: median(rs.iter().map(|r| r.solve_seconds * 1e3).collect()),
+    }
 }
 
 impl EyeInHandReport {
